@@ -1,0 +1,9 @@
+//! printmesh: multi-part organ surface meshes whose parts share their walls (PrIntMesh).
+//!
+//! Data flows top to bottom: templates are glued and spherified (`template`), giving a
+//! `LabeledMesh` (`mesh`) that is checked, subdivided, sampled and exported; scans are
+//! `Volume`s (`volume`).
+
+pub mod mesh;
+pub mod template;
+pub mod volume;

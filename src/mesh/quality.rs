@@ -1,0 +1,310 @@
+//! Validity checks and quality figures of a labelled mesh: what a template must satisfy and
+//! what a simulation user needs to know (closed parts, shared walls, self-intersections,
+//! edge-length uniformity, triangle angles).
+
+use super::geometry::{enclosed_volume, min_angle_deg};
+use super::intersect::self_intersections;
+use super::topology::Topology;
+use super::LabeledMesh;
+use glam::Vec3;
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// A part's closed surface (own faces + its walls).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PartCheck {
+    pub class: u32,
+    pub name: String,
+    pub faces: usize,
+    /// Every edge has exactly two faces, traversed in opposite directions.
+    pub closed_and_oriented: bool,
+    /// The faces around every vertex form one disk.
+    pub vertex_manifold: bool,
+    pub euler_characteristic: i64,
+    /// Enclosed volume in the mesh's units cubed (mm³ for a scan-world mesh).
+    pub volume: f64,
+}
+
+impl PartCheck {
+    /// A closed, consistently oriented 2-manifold sphere with positive volume.
+    pub fn is_valid_sphere(&self) -> bool {
+        self.closed_and_oriented && self.vertex_manifold && self.euler_characteristic == 2 && self.volume > 0.0
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WallCheck {
+    pub class: u32,
+    pub name: String,
+    pub faces: usize,
+    pub parts: [String; 2],
+    /// Non-empty, and both its parts' closed surfaces are valid spheres, which they can only
+    /// be if the wall's triangles use the same vertex indices as both parts' outer faces.
+    pub shared: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct QualityReport {
+    pub vertices: usize,
+    pub faces: usize,
+    pub faces_per_class: Vec<usize>,
+    pub components: usize,
+    pub edge_length_mean: f64,
+    /// Coefficient of variation (std / mean) of the unique edges' lengths.
+    pub edge_length_cv: f64,
+    pub min_angle_deg: f64,
+    pub mean_min_angle_deg: f64,
+    /// Vertices that coincide with another vertex (within 1e-6 of the bounding-box diagonal).
+    pub duplicate_vertices: usize,
+    pub self_intersecting_pairs: usize,
+    pub parts: Vec<PartCheck>,
+    pub walls: Vec<WallCheck>,
+}
+
+impl QualityReport {
+    /// Human-readable list of every failed property; empty when the mesh is valid.
+    pub fn problems(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for p in &self.parts {
+            if !p.closed_and_oriented {
+                out.push(format!("part {}: closed surface is not closed and consistently oriented", p.name));
+            }
+            if !p.vertex_manifold {
+                out.push(format!("part {}: closed surface is not vertex-manifold", p.name));
+            }
+            if p.euler_characteristic != 2 {
+                out.push(format!("part {}: Euler characteristic {} (a sphere has 2)", p.name, p.euler_characteristic));
+            }
+            if p.volume <= 0.0 {
+                out.push(format!("part {}: volume {} is not positive", p.name, p.volume));
+            }
+        }
+        for w in &self.walls {
+            if !w.shared {
+                out.push(format!("wall {}: not shared exactly by {} and {}", w.name, w.parts[0], w.parts[1]));
+            }
+        }
+        if self.duplicate_vertices > 0 {
+            out.push(format!("{} duplicated vertices", self.duplicate_vertices));
+        }
+        if self.self_intersecting_pairs > 0 {
+            out.push(format!("{} self-intersecting face pairs", self.self_intersecting_pairs));
+        }
+        out
+    }
+
+    pub fn is_valid(&self) -> bool {
+        self.problems().is_empty()
+    }
+}
+
+impl LabeledMesh {
+    /// Runs every check. Cost: one BVH self-intersection pass plus linear work.
+    pub fn quality(&self) -> QualityReport {
+        let topo = Topology::new(self.num_vertices(), &self.triangles);
+        let lengths: Vec<f64> = topo
+            .edges
+            .iter()
+            .map(|&[a, b]| self.positions[a as usize].distance(self.positions[b as usize]) as f64)
+            .collect();
+        let (mean, cv) = mean_and_cv(&lengths);
+        let angles: Vec<f64> = (0..self.num_faces())
+            .map(|f| {
+                let [a, b, c] = self.corners(f);
+                min_angle_deg(a, b, c)
+            })
+            .collect();
+        let parts: Vec<PartCheck> = self
+            .classes
+            .parts()
+            .map(|p| {
+                let tris = self.closed_surface_triangles(p);
+                let (closed_and_oriented, vertex_manifold, euler) = surface_topology(&tris);
+                PartCheck {
+                    class: p,
+                    name: self.classes.classes[p as usize].name.clone(),
+                    faces: tris.len(),
+                    closed_and_oriented,
+                    vertex_manifold,
+                    euler_characteristic: euler,
+                    volume: enclosed_volume(&self.positions, &tris),
+                }
+            })
+            .collect();
+        let faces_per_class = self.faces_per_class();
+        let walls = self
+            .classes
+            .walls()
+            .map(|w| {
+                let [a, b] = self.classes.wall_parts(w).unwrap_or(["?", "?"]);
+                let valid = |name: &str| parts.iter().any(|p| p.name == name && p.is_valid_sphere());
+                WallCheck {
+                    class: w,
+                    name: self.classes.classes[w as usize].name.clone(),
+                    faces: faces_per_class[w as usize],
+                    parts: [a.to_string(), b.to_string()],
+                    shared: faces_per_class[w as usize] > 0 && valid(a) && valid(b),
+                }
+            })
+            .collect();
+        QualityReport {
+            vertices: self.num_vertices(),
+            faces: self.num_faces(),
+            faces_per_class,
+            components: topo.face_components().1,
+            edge_length_mean: mean,
+            edge_length_cv: cv,
+            min_angle_deg: angles.iter().copied().fold(f64::INFINITY, f64::min),
+            mean_min_angle_deg: angles.iter().sum::<f64>() / angles.len().max(1) as f64,
+            duplicate_vertices: count_duplicate_vertices(&self.positions),
+            self_intersecting_pairs: self_intersections(&self.positions, &self.triangles).len(),
+            parts,
+            walls,
+        }
+    }
+}
+
+fn mean_and_cv(values: &[f64]) -> (f64, f64) {
+    let n = values.len().max(1) as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    (mean, if mean > 0.0 { var.sqrt() / mean } else { 0.0 })
+}
+
+/// (closed and consistently oriented, vertex-manifold, Euler characteristic V − E + F) of a
+/// triangle set, counting only the vertices it uses.
+pub fn surface_topology(triangles: &[[u32; 3]]) -> (bool, bool, i64) {
+    let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
+    // Link of each vertex: the edges opposite to it in its faces.
+    let mut links: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
+    for &[a, b, c] in triangles {
+        for (u, v, w) in [(a, b, c), (b, c, a), (c, a, b)] {
+            *directed.entry((u, v)).or_default() += 1;
+            links.entry(w).or_default().push((u, v));
+        }
+    }
+    let closed = directed
+        .iter()
+        .all(|(&(u, v), &n)| n == 1 && directed.get(&(v, u)) == Some(&1));
+    let manifold = links.values().all(|link| is_single_cycle(link));
+    let undirected: std::collections::HashSet<(u32, u32)> =
+        directed.keys().map(|&(u, v)| (u.min(v), u.max(v))).collect();
+    let euler = links.len() as i64 - undirected.len() as i64 + triangles.len() as i64;
+    (closed, manifold, euler)
+}
+
+/// Whether directed link edges u→v chain into exactly one cycle through all of them.
+fn is_single_cycle(link: &[(u32, u32)]) -> bool {
+    let mut next: HashMap<u32, u32> = HashMap::new();
+    for &(u, v) in link {
+        if next.insert(u, v).is_some() {
+            return false;
+        }
+    }
+    let Some(&(start, _)) = link.first() else { return false };
+    let mut at = start;
+    for _ in 0..link.len() {
+        match next.get(&at) {
+            Some(&n) => at = n,
+            None => return false,
+        }
+    }
+    at == start && {
+        // Walk once more to count the cycle's length.
+        let mut len = 1;
+        let mut v = next[&start];
+        while v != start && len <= link.len() {
+            v = next[&v];
+            len += 1;
+        }
+        len == link.len()
+    }
+}
+
+/// Number of vertices lying within 1e-6 × bounding-box diagonal of an earlier vertex.
+pub fn count_duplicate_vertices(positions: &[Vec3]) -> usize {
+    if positions.is_empty() {
+        return 0;
+    }
+    let (lo, hi) = positions
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let eps = (1e-6 * lo.distance(hi)).max(f32::MIN_POSITIVE);
+    let cell = |p: Vec3| ((p - lo) / eps).floor().as_ivec3();
+    let mut grid: HashMap<glam::IVec3, Vec<u32>> = HashMap::new();
+    let mut duplicates = 0;
+    for (i, &p) in positions.iter().enumerate() {
+        let c = cell(p);
+        let mut found = false;
+        'search: for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let key = c + glam::IVec3::new(dx, dy, dz);
+                    if let Some(list) = grid.get(&key)
+                        && list.iter().any(|&j| positions[j as usize].distance(p) <= eps)
+                    {
+                        found = true;
+                        break 'search;
+                    }
+                }
+            }
+        }
+        duplicates += found as usize;
+        grid.entry(c).or_default().push(i as u32);
+    }
+    duplicates
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_meshes::two_tets;
+
+    #[test]
+    fn two_tets_are_valid_and_report_expected_figures() {
+        let r = two_tets().quality();
+        assert!(r.is_valid(), "{:?}", r.problems());
+        assert_eq!(r.parts.len(), 2);
+        assert!(r.parts.iter().all(|p| p.euler_characteristic == 2 && p.faces == 4));
+        assert_eq!(r.walls.len(), 1);
+        assert!(r.walls[0].shared);
+        assert_eq!(r.components, 1);
+    }
+
+    #[test]
+    fn a_duplicated_wall_vertex_breaks_sharing() {
+        let mut m = two_tets();
+        // Give part B's faces their own copy of vertex 0: the wall is no longer shared.
+        m.positions.push(m.positions[0]);
+        for f in 4..7 {
+            for v in &mut m.triangles[f] {
+                if *v == 0 {
+                    *v = 5;
+                }
+            }
+        }
+        let r = m.quality();
+        assert_eq!(r.duplicate_vertices, 1);
+        assert!(!r.walls[0].shared);
+        assert!(r.problems().iter().any(|p| p.contains("part B")));
+    }
+
+    #[test]
+    fn flipped_face_is_not_consistently_oriented() {
+        let mut m = two_tets();
+        m.triangles[1].swap(1, 2);
+        let r = m.quality();
+        assert!(!r.parts[0].closed_and_oriented);
+        assert!(r.parts[1].is_valid_sphere());
+    }
+
+    #[test]
+    fn two_cones_touching_at_a_vertex_are_not_vertex_manifold() {
+        // Two tetrahedra sharing only vertex 0: closed and oriented, but 0's link is two cycles.
+        let tets = [[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0], [0, 4, 5], [0, 6, 4], [4, 6, 5], [5, 6, 0]];
+        let (closed, manifold, euler) = surface_topology(&tets);
+        assert!(closed);
+        assert!(!manifold);
+        assert_eq!(euler, 7 - 12 + 8);
+    }
+}

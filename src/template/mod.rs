@@ -1,0 +1,263 @@
+//! Unified templates: parts glued from rhombicuboctahedra so that neighbouring parts share
+//! their wall faces by construction, subdivided, then made spherical part by part.
+
+pub mod assemble;
+pub mod cell;
+pub mod spec;
+pub mod spherify;
+
+use crate::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh};
+use assemble::{PlacedCell, assemble};
+use cell::{ConvexCell, SQUARE_DISTANCE};
+use glam::{DVec3, Vec3};
+pub use spec::{Organ, TemplateSpec};
+use spherify::{Sphere, spherify};
+
+/// Subdivision levels above this would give millions of faces from a template.
+pub const MAX_LEVELS: u32 = 6;
+/// Wall relaxation rounds after each level: enough to spread the subdivided wall over its
+/// disk, cheap because every level starts from the previous, already relaxed, one.
+const SMOOTHING_ROUNDS: usize = 40;
+const OUTER_ROUNDS: usize = 5;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum TemplateError {
+    #[error("template spec is not valid JSON: {0}")]
+    Json(String),
+    #[error("template spec: {0}")]
+    Spec(String),
+    #[error("parts {0} and {1} touch, but the spec declares no wall between them: add one to \"walls\"")]
+    UndeclaredWall(String, String),
+    #[error("wall {0} is declared, but its two parts do not touch")]
+    MissingWall(String),
+    #[error("invalid cell arrangement: {0}")]
+    Arrangement(String),
+    #[error("{0} subdivision levels requested; at most {MAX_LEVELS} are supported")]
+    TooManyLevels(u32),
+}
+
+/// A built template: the labelled mesh in its own frame (centred, largest half-extent 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Template {
+    pub spec: TemplateSpec,
+    pub levels: u32,
+    pub mesh: LabeledMesh,
+}
+
+impl Template {
+    pub fn preset(organ: Organ, levels: u32) -> Result<Self, TemplateError> {
+        let spec = TemplateSpec::from_json(organ.spec_json())?;
+        Self::build(spec, levels)
+    }
+
+    /// Glues the cells, then alternates subdivision and spherification `levels` times.
+    pub fn build(spec: TemplateSpec, levels: u32) -> Result<Self, TemplateError> {
+        if levels > MAX_LEVELS {
+            return Err(TemplateError::TooManyLevels(levels));
+        }
+        let classes = spec.class_table()?;
+        let (cells, spheres) = spec.place_cells(&classes)?;
+        let mut mesh = assemble(&cells, &classes)?;
+        spherify(&mut mesh, &spheres, SMOOTHING_ROUNDS, OUTER_ROUNDS);
+        for _ in 0..levels {
+            mesh = mesh.subdivide();
+            spherify(&mut mesh, &spheres, SMOOTHING_ROUNDS, OUTER_ROUNDS);
+        }
+        normalise(&mut mesh);
+        Ok(Self { spec, levels, mesh })
+    }
+}
+
+/// Centres the bounding box at the origin and scales its largest half-extent to 1.
+fn normalise(mesh: &mut LabeledMesh) {
+    let (lo, hi) = mesh
+        .positions
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+    let centre = (lo + hi) / 2.0;
+    let half = ((hi - lo) / 2.0).max_element().max(f32::MIN_POSITIVE);
+    mesh.map_positions(|p| (p - centre) / half);
+}
+
+impl TemplateSpec {
+    pub fn from_json(text: &str) -> Result<Self, TemplateError> {
+        serde_json::from_str(text).map_err(|e| TemplateError::Json(e.to_string()))
+    }
+
+    /// Parts first (ids in spec order), then walls (a < b by part id), validated.
+    pub fn class_table(&self) -> Result<ClassTable, TemplateError> {
+        let part_id = |name: &str| {
+            self.parts
+                .iter()
+                .position(|p| p.name == name)
+                .map(|i| i as u32)
+                .ok_or_else(|| TemplateError::Spec(format!("unknown part {name:?}")))
+        };
+        let mut classes: Vec<ClassInfo> = self
+            .parts
+            .iter()
+            .map(|p| ClassInfo { name: p.name.clone(), colour: p.colour, kind: ClassKind::Part, supervised: true })
+            .collect();
+        for w in &self.walls {
+            let (p, q) = (part_id(&w.parts[0])?, part_id(&w.parts[1])?);
+            let (a, b) = (p.min(q), p.max(q));
+            let name = w.name.clone().unwrap_or_else(|| format!("{}_{}", self.parts[a as usize].name, self.parts[b as usize].name));
+            classes.push(ClassInfo { name, colour: w.colour, kind: ClassKind::Wall { a, b }, supervised: w.supervised });
+        }
+        let table = ClassTable { classes };
+        table.validate().map_err(TemplateError::Spec)?;
+        Ok(table)
+    }
+
+    /// Places and splits the cells; returns them with one sphere per part (its cell's or
+    /// half-cell's vertex centroid and the radius reaching its farthest vertex).
+    fn place_cells(&self, classes: &ClassTable) -> Result<(Vec<PlacedCell>, Vec<Sphere>), TemplateError> {
+        let spec_err = |m: String| TemplateError::Spec(m);
+        let part_id = |name: &str| classes.id_of(name).ok_or_else(|| spec_err(format!("unknown part {name:?}")));
+        let mut centres: Vec<(String, DVec3)> = Vec::new();
+        let mut cells: Vec<PlacedCell> = Vec::new();
+        let mut splits: Vec<(usize, DVec3, f64, DVec3)> = Vec::new();
+        let mut spheres: Vec<Option<Sphere>> = vec![None; self.parts.len()];
+        // A part's sphere comes from its cell as placed, before neighbours' cuts add vertices.
+        let mut add = |cells: &mut Vec<PlacedCell>, cell: ConvexCell, part: u32| {
+            let slot = &mut spheres[part as usize];
+            if slot.is_some() {
+                let name = &classes.classes[part as usize].name;
+                return Err(spec_err(format!("part {name:?} is given more than one cell; one cell (or half cell) per part")));
+            }
+            let centre = cell.vertex_centroid();
+            let radius = cell.vertices.iter().map(|v| v.distance(centre)).fold(0.0, f64::max);
+            *slot = Some(Sphere { centre, radius });
+            cells.push(PlacedCell { cell, part });
+            Ok(())
+        };
+        for c in &self.cells {
+            if centres.iter().any(|(n, _)| *n == c.name) {
+                return Err(spec_err(format!("cell name {:?} is used twice", c.name)));
+            }
+            let centre = match (&c.at, &c.glued_to) {
+                (Some(at), None) => DVec3::from(*at),
+                (None, None) => DVec3::ZERO,
+                (None, Some(glue)) => {
+                    let base = centres
+                        .iter()
+                        .find(|(n, _)| *n == glue.cell)
+                        .ok_or_else(|| spec_err(format!("cell {:?} is glued to {:?}, which is not an earlier cell", c.name, glue.cell)))?
+                        .1;
+                    base + 2.0 * SQUARE_DISTANCE * square_direction(glue.direction).ok_or_else(|| {
+                        spec_err(format!(
+                            "cell {:?}: direction {:?} is not a square's normal (one axis, or two non-zero ±1 components)",
+                            c.name, glue.direction
+                        ))
+                    })?
+                }
+                (Some(_), Some(_)) => return Err(spec_err(format!("cell {:?}: give either \"at\" or \"glued_to\", not both", c.name))),
+            };
+            if !centre.is_finite() {
+                return Err(spec_err(format!("cell {:?}: centre is not finite", c.name)));
+            }
+            centres.push((c.name.clone(), centre));
+            let cell = ConvexCell::rhombicuboctahedron(centre);
+            match (&c.part, &c.split) {
+                (Some(part), None) => add(&mut cells, cell, part_id(part)?)?,
+                (None, Some(split)) => {
+                    let normal = DVec3::from(split.normal);
+                    if !(normal.length() > 1e-9) || !normal.is_finite() {
+                        return Err(spec_err(format!("cell {:?}: split normal must be non-zero", c.name)));
+                    }
+                    let normal = normal.normalize();
+                    let offset = normal.dot(centre);
+                    let (pos, neg) = cell.split(normal, offset).ok_or_else(|| spec_err(format!("cell {:?}: split plane misses the cell", c.name)))?;
+                    splits.push((cells.len(), normal, offset, centre));
+                    add(&mut cells, pos, part_id(&split.positive)?)?;
+                    add(&mut cells, neg, part_id(&split.negative)?)?;
+                }
+                _ => return Err(spec_err(format!("cell {:?}: give exactly one of \"part\" or \"split\"", c.name))),
+            }
+        }
+        // Neighbours glued to a split cell get the cut too, so the glued faces stay conforming.
+        for &(first, normal, offset, centre) in &splits {
+            let whole = ConvexCell::rhombicuboctahedron(centre);
+            let glued = whole.face_loops();
+            for (i, placed) in cells.iter_mut().enumerate() {
+                if i != first && i != first + 1 {
+                    placed.cell.split_glued_faces(&glued, normal, offset);
+                }
+            }
+        }
+        let spheres = spheres
+            .into_iter()
+            .zip(&self.parts)
+            .map(|(s, p)| s.ok_or_else(|| spec_err(format!("part {:?} has no cell", p.name))))
+            .collect::<Result<_, _>>()?;
+        Ok((cells, spheres))
+    }
+}
+
+/// Unit normal of a square, if `d` names one: one ±1 axis, or two ±1 components.
+fn square_direction(d: [i32; 3]) -> Option<DVec3> {
+    let nonzero = d.iter().filter(|&&x| x != 0).count();
+    let unit = d.iter().all(|&x| (-1..=1).contains(&x));
+    (unit && (nonzero == 1 || nonzero == 2)).then(|| DVec3::new(d[0] as f64, d[1] as f64, d[2] as f64).normalize())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn heart_spec() -> TemplateSpec {
+        TemplateSpec::from_json(Organ::Heart.spec_json()).unwrap()
+    }
+
+    #[test]
+    fn presets_parse_and_name_their_classes() {
+        let t = heart_spec().class_table().unwrap();
+        let names: Vec<&str> = t.classes.iter().map(|c| c.name.as_str()).collect();
+        assert_eq!(names, ["LV", "RV", "LA", "RA", "LV_RV", "LV_LA", "RV_RA", "LA_RA"]);
+        let la_ra = t.id_of("LA_RA").unwrap();
+        assert!(!t.classes[la_ra as usize].supervised);
+        assert_eq!(t.wall_parts(la_ra), Some(["LA", "RA"]));
+        assert_eq!("Lungs".parse::<Organ>(), Ok(Organ::Lungs));
+        assert!("liver".parse::<Organ>().unwrap_err().contains("heart, hippocampus or lungs"));
+    }
+
+    #[test]
+    fn a_touching_pair_without_a_declared_wall_is_refused() {
+        let mut spec = heart_spec();
+        spec.walls.retain(|w| w.parts != ["LA", "RA"]);
+        assert_eq!(Template::build(spec, 0), Err(TemplateError::UndeclaredWall("LA".into(), "RA".into())));
+    }
+
+    #[test]
+    fn a_declared_wall_between_parts_that_do_not_touch_is_refused() {
+        let mut spec = heart_spec();
+        spec.walls.push(spec::WallSpec { parts: ["LV".into(), "RA".into()], supervised: true, name: None, colour: [0.5; 3] });
+        assert_eq!(Template::build(spec, 0), Err(TemplateError::MissingWall("LV_RA".into())));
+    }
+
+    #[test]
+    fn bad_specs_get_named_errors() {
+        let mut spec = heart_spec();
+        spec.cells[1].glued_to.as_mut().unwrap().direction = [1, 1, 1];
+        let err = Template::build(spec, 0).unwrap_err().to_string();
+        assert!(err.contains("not a square's normal"), "{err}");
+        let mut spec = heart_spec();
+        spec.cells[2].part = Some("LX".into());
+        assert!(Template::build(spec, 0).unwrap_err().to_string().contains("unknown part \"LX\""));
+        let mut spec = heart_spec();
+        spec.cells[3].glued_to.as_mut().unwrap().cell = "nowhere".into();
+        assert!(Template::build(spec, 0).unwrap_err().to_string().contains("not an earlier cell"));
+        assert_eq!(Template::preset(Organ::Heart, 7), Err(TemplateError::TooManyLevels(7)));
+        assert!(matches!(TemplateSpec::from_json("{\"organ\": 3}"), Err(TemplateError::Json(_))));
+        let unknown_field = Organ::Heart.spec_json().replacen("\"walls\"", "\"wals\"", 1);
+        assert!(matches!(TemplateSpec::from_json(&unknown_field), Err(TemplateError::Json(_))));
+    }
+
+    #[test]
+    fn template_is_centred_in_the_unit_box() {
+        let m = Template::preset(Organ::Hippocampus, 1).unwrap().mesh;
+        let (lo, hi) = m.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        assert!(((hi - lo) / 2.0).max_element() - 1.0 < 1e-6);
+        assert!(((hi + lo) / 2.0).length() < 1e-6);
+    }
+}

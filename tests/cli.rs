@@ -1,0 +1,109 @@
+//! The `printmesh` binary as a user runs it: every organ at levels 0..=3 writes a GLB the
+//! Khronos validator accepts and prints passing checks; bad arguments fail with a message and
+//! a non-zero exit; nothing existing is overwritten without --force.
+
+mod common;
+
+use common::check_gltf;
+use printmesh::template::{Organ, Template};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn printmesh(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_printmesh")).args(args).output().expect("the binary runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn arg(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn template_writes_a_valid_glb_for_every_organ_and_level() {
+    let dir = tempfile::tempdir().unwrap();
+    for organ in Organ::ALL {
+        for levels in 0..=3u32 {
+            let out = dir.path().join(format!("{}_{levels}.glb", organ.name()));
+            let run = printmesh(&["template", "--organ", organ.name(), "--subdivisions", &levels.to_string(), "-o", arg(&out)]);
+            let stdout = text(&run.stdout);
+            assert!(run.status.success(), "{} L{levels}: {}", organ.name(), text(&run.stderr));
+            assert!(stdout.contains("valid: ok"), "{stdout}");
+            assert!(!stdout.contains("FAIL"), "{stdout}");
+            let expected = Template::preset(organ, levels).unwrap().mesh;
+            assert!(stdout.contains(&format!("vertices {}   faces {}", expected.num_vertices(), expected.num_faces())), "{stdout}");
+            for class in &expected.classes.classes {
+                assert!(stdout.contains(&class.name), "{stdout}");
+            }
+            check_gltf(&format!("{} L{levels}", organ.name()), &expected, &out);
+        }
+    }
+}
+
+#[test]
+fn json_report_and_per_part_stl() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("lungs.stl");
+    let run = printmesh(&["template", "--organ", "lungs", "--subdivisions", "1", "--json", "-o", arg(&out)]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&run.stdout).expect("--json prints JSON");
+    assert_eq!(report["self_intersecting_pairs"], 0);
+    assert_eq!(report["parts"].as_array().unwrap().len(), 5);
+    for part in ["LR", "MR", "UR", "LL", "UL"] {
+        let file = dir.path().join(format!("lungs_{part}.stl"));
+        let bytes = std::fs::read(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        let triangles = u32::from_le_bytes(bytes[80..84].try_into().unwrap()) as usize;
+        assert_eq!(bytes.len(), 84 + 50 * triangles);
+    }
+}
+
+#[test]
+fn existing_output_is_kept_unless_forced() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("heart.obj");
+    std::fs::write(&out, b"precious").unwrap();
+    let run = printmesh(&["template", "--organ", "heart", "-o", arg(&out)]);
+    assert!(!run.status.success());
+    assert!(text(&run.stderr).contains("--force"), "{}", text(&run.stderr));
+    assert_eq!(std::fs::read(&out).unwrap(), b"precious");
+    let run = printmesh(&["template", "--organ", "heart", "--force", "-o", arg(&out)]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    assert!(std::fs::read_to_string(&out).unwrap().contains("g LV_RV"));
+}
+
+#[test]
+fn bad_arguments_fail_with_a_message() {
+    let dir = tempfile::tempdir().unwrap();
+    let glb = dir.path().join("t.glb");
+    let cases: [(&[&str], &str); 5] = [
+        (&["template", "--organ", "liver", "-o", arg(&glb)], "unknown organ"),
+        (&["template", "--organ", "heart", "-o", "mesh.xyz"], ".glb"),
+        (&["template", "--organ", "heart", "--subdivisions", "9", "-o", arg(&glb)], "subdivisions"),
+        (&["template", "-o", arg(&glb)], "--organ"),
+        (&["template", "--spec", "/nonexistent/spec.json", "-o", arg(&glb)], "cannot read"),
+    ];
+    for (args, needle) in cases {
+        let run = printmesh(args);
+        assert!(!run.status.success(), "{args:?} succeeded");
+        let stderr = text(&run.stderr);
+        assert!(stderr.contains(needle), "{args:?}: {stderr}");
+    }
+    let spec = dir.path().join("spec.json");
+    std::fs::write(&spec, "{\"organ\": \"x\", \"parts\": []").unwrap();
+    let run = printmesh(&["template", "--spec", arg(&spec), "-o", arg(&glb)]);
+    assert!(!run.status.success());
+    assert!(text(&run.stderr).contains("not valid JSON"), "{}", text(&run.stderr));
+    assert!(!glb.exists(), "nothing is written on failure");
+}
+
+#[test]
+fn help_is_available_everywhere() {
+    for args in [&["--help"][..], &["template", "--help"][..]] {
+        let run = printmesh(args);
+        assert!(run.status.success());
+        assert!(text(&run.stdout).contains("Usage"), "{}", text(&run.stdout));
+    }
+    assert!(text(&printmesh(&["template", "--help"]).stdout).contains("--subdivisions"));
+}

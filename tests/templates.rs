@@ -1,0 +1,115 @@
+//! The properties every unified template must have, for every organ and subdivision level
+//! 0..=3: closed, oriented, genus-0 parts with positive volume; walls shared by exactly their
+//! two parts through the same vertex indices; no duplicated vertices; no self-intersections.
+
+use printmesh::mesh::topology::Topology;
+use printmesh::mesh::{ClassKind, LabeledMesh};
+use printmesh::template::{Organ, Template};
+use std::collections::BTreeSet;
+
+fn each_template(check: impl Fn(Organ, u32, &LabeledMesh)) {
+    for organ in Organ::ALL {
+        for levels in 0..=3 {
+            let t = Template::preset(organ, levels).unwrap_or_else(|e| panic!("{} L{levels}: {e}", organ.name()));
+            check(organ, levels, &t.mesh);
+        }
+    }
+}
+
+#[test]
+fn every_part_is_a_closed_oriented_sphere_with_positive_volume() {
+    each_template(|organ, levels, mesh| {
+        let report = mesh.quality();
+        for p in &report.parts {
+            assert!(p.closed_and_oriented, "{} L{levels} {}: not closed/oriented", organ.name(), p.name);
+            assert!(p.vertex_manifold, "{} L{levels} {}: not manifold", organ.name(), p.name);
+            assert_eq!(p.euler_characteristic, 2, "{} L{levels} {}", organ.name(), p.name);
+            assert!(p.volume > 0.0, "{} L{levels} {}: volume {}", organ.name(), p.name, p.volume);
+        }
+        assert_eq!(report.duplicate_vertices, 0, "{} L{levels}", organ.name());
+        assert_eq!(report.self_intersecting_pairs, 0, "{} L{levels}", organ.name());
+        assert!(report.is_valid(), "{} L{levels}: {:?}", organ.name(), report.problems());
+        println!(
+            "{:12} L{levels}: {:6} vertices {:6} faces, edge CV {:.3}, min angle {:5.1}°",
+            organ.name(),
+            report.vertices,
+            report.faces,
+            report.edge_length_cv,
+            report.min_angle_deg
+        );
+    });
+}
+
+/// Each wall face's edges touch only the wall itself, its two parts' outer faces, or other
+/// walls of those parts; the wall's triangles appear in both parts' closed surfaces (once
+/// flipped) and in no other part's.
+#[test]
+fn walls_are_shared_by_exactly_their_two_parts() {
+    each_template(|organ, levels, mesh| {
+        let topo = Topology::new(mesh.num_vertices(), &mesh.triangles);
+        let kind = |c: u32| mesh.classes.classes[c as usize].kind;
+        for wall in mesh.classes.walls() {
+            let ClassKind::Wall { a, b } = kind(wall) else { unreachable!() };
+            let faces = mesh.faces_of_class(wall);
+            assert!(!faces.is_empty(), "{} L{levels}: wall {wall} empty", organ.name());
+            let allowed = |c: u32| match kind(c) {
+                ClassKind::Part => c == a || c == b,
+                ClassKind::Wall { a: p, b: q } => [p, q].iter().any(|x| *x == a || *x == b),
+            };
+            for &f in &faces {
+                for &e in &topo.face_edges[f as usize] {
+                    for &g in topo.edge_faces.row(e as usize) {
+                        assert!(allowed(mesh.face_class[g as usize]), "{} L{levels}: wall {wall} touches class {}", organ.name(), mesh.face_class[g as usize]);
+                    }
+                }
+            }
+            for part in mesh.classes.parts() {
+                let surface: BTreeSet<[u32; 3]> = mesh.closed_surface_triangles(part).into_iter().collect();
+                for &f in &faces {
+                    let t = mesh.triangles[f as usize];
+                    let expected = if part == a { Some(t) } else if part == b { Some([t[0], t[2], t[1]]) } else { None };
+                    match expected {
+                        Some(t) => assert!(surface.contains(&t)),
+                        None => assert!(!surface.contains(&t) && !surface.contains(&[t[0], t[2], t[1]])),
+                    }
+                }
+            }
+        }
+    });
+}
+
+#[test]
+fn organ_specific_structure() {
+    each_template(|organ, levels, mesh| {
+        let classes = &mesh.classes;
+        let topo = Topology::new(mesh.num_vertices(), &mesh.triangles);
+        let components = topo.face_components().1;
+        match organ {
+            Organ::Heart => {
+                assert_eq!(classes.parts().count(), 4);
+                let unsupervised: Vec<&str> =
+                    classes.classes.iter().filter(|c| !c.supervised).map(|c| c.name.as_str()).collect();
+                assert_eq!(unsupervised, ["LA_RA"]);
+                assert_eq!(components, 1);
+            }
+            Organ::Hippocampus => {
+                assert_eq!(classes.walls().count(), 1);
+                assert_eq!(components, 1);
+            }
+            Organ::Lungs => {
+                assert_eq!(components, 2, "L{levels}: left and right lungs are separate");
+                // LR, MR, UR pairwise adjacent, their three walls meeting along a line: edges
+                // whose faces belong to all three walls.
+                let walls: Vec<u32> = ["LR_MR", "LR_UR", "MR_UR"].map(|n| classes.id_of(n).unwrap()).to_vec();
+                let triple_edges = (0..topo.edges.len())
+                    .filter(|&e| {
+                        let on: BTreeSet<u32> = topo.edge_faces.row(e).iter().map(|&f| mesh.face_class[f as usize]).collect();
+                        walls.iter().all(|w| on.contains(w))
+                    })
+                    .count();
+                assert!(triple_edges >= 1 << levels, "L{levels}: {triple_edges} triple-line edges");
+                assert!(classes.id_of("LL_UL").is_some());
+            }
+        }
+    });
+}
