@@ -113,3 +113,36 @@ fn organ_specific_structure() {
         }
     });
 }
+
+/// "Every part initially a sphere while walls stay flat": a vertex on the outer faces of part
+/// p lies on p's sphere; all vertices of a wall lie in one plane.
+#[test]
+fn parts_are_spherical_and_walls_are_flat() {
+    for organ in Organ::ALL {
+        for levels in 0..=3 {
+            let t = Template::preset(organ, levels).unwrap();
+            let mesh = &t.mesh;
+            for (f, tri) in mesh.triangles.iter().enumerate() {
+                let class = mesh.face_class[f];
+                if mesh.classes.classes[class as usize].kind != ClassKind::Part {
+                    continue;
+                }
+                let s = t.part_spheres[class as usize];
+                for &v in tri {
+                    let r = mesh.positions[v as usize].as_dvec3().distance(s.centre);
+                    assert!((r - s.radius).abs() < 1e-5 * s.radius, "{} L{levels}: vertex {v} at {r}, sphere {}", organ.name(), s.radius);
+                }
+            }
+            for wall in mesh.classes.walls() {
+                let faces = mesh.faces_of_class(wall);
+                let normals = mesh.face_normals();
+                let areas = mesh.face_areas();
+                let n = faces.iter().map(|&f| normals[f as usize] * areas[f as usize]).sum::<glam::Vec3>().normalize();
+                let verts: BTreeSet<u32> = faces.iter().flat_map(|&f| mesh.triangles[f as usize]).collect();
+                let centroid = verts.iter().map(|&v| mesh.positions[v as usize]).sum::<glam::Vec3>() / verts.len() as f32;
+                let worst = verts.iter().map(|&v| (mesh.positions[v as usize] - centroid).dot(n).abs()).fold(0.0, f32::max);
+                assert!(worst < 1e-5, "{} L{levels} wall {wall}: {worst} off its plane", organ.name());
+            }
+        }
+    }
+}

@@ -11,14 +11,19 @@ use assemble::{PlacedCell, assemble};
 use cell::{ConvexCell, SQUARE_DISTANCE};
 use glam::{DVec3, Vec3};
 pub use spec::{Organ, TemplateSpec};
-use spherify::{Sphere, spherify};
+pub use spherify::Sphere;
+use spherify::spherify;
 
 /// Subdivision levels above this would give millions of faces from a template.
 pub const MAX_LEVELS: u32 = 6;
 /// Wall relaxation rounds after each level: enough to spread the subdivided wall over its
 /// disk, cheap because every level starts from the previous, already relaxed, one.
 const SMOOTHING_ROUNDS: usize = 40;
-const OUTER_ROUNDS: usize = 5;
+/// Of those, the rounds that also move the vertices on spheres: enough to unpinch triangles
+/// next to the junction circles, few enough that a patch larger than a hemisphere does not
+/// slide (measured: 40 rounds fold the heart, 0 rounds fold the lungs at level 3; 10 gives
+/// the best minimum angles, valid up to level 5).
+const OUTER_ROUNDS: usize = 10;
 
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum TemplateError {
@@ -42,6 +47,9 @@ pub struct Template {
     pub spec: TemplateSpec,
     pub levels: u32,
     pub mesh: LabeledMesh,
+    /// Each part's sphere (indexed by part class id), in the template frame: the part's
+    /// outer faces lie on it, and its centre is where alignment maps the part's centroid.
+    pub part_spheres: Vec<Sphere>,
 }
 
 impl Template {
@@ -63,13 +71,18 @@ impl Template {
             mesh = mesh.subdivide();
             spherify(&mut mesh, &spheres, SMOOTHING_ROUNDS, OUTER_ROUNDS);
         }
-        normalise(&mut mesh);
-        Ok(Self { spec, levels, mesh })
+        let (centre, scale) = normalise(&mut mesh);
+        let part_spheres = spheres
+            .iter()
+            .map(|s| Sphere { centre: (s.centre - centre) * scale, radius: s.radius * scale })
+            .collect();
+        Ok(Self { spec, levels, mesh, part_spheres })
     }
 }
 
-/// Centres the bounding box at the origin and scales its largest half-extent to 1.
-fn normalise(mesh: &mut LabeledMesh) {
+/// Centres the bounding box at the origin and scales its largest half-extent to 1; returns
+/// the old centre and the scale applied.
+fn normalise(mesh: &mut LabeledMesh) -> (DVec3, f64) {
     let (lo, hi) = mesh
         .positions
         .iter()
@@ -77,6 +90,7 @@ fn normalise(mesh: &mut LabeledMesh) {
     let centre = (lo + hi) / 2.0;
     let half = ((hi - lo) / 2.0).max_element().max(f32::MIN_POSITIVE);
     mesh.map_positions(|p| (p - centre) / half);
+    (centre.as_dvec3(), 1.0 / half as f64)
 }
 
 impl TemplateSpec {

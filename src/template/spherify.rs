@@ -5,8 +5,8 @@
 //! outer faces of both parts) lies on the circle where both spheres and the plane meet, and a
 //! vertex where three walls meet lies on the common line of their planes. A vertex's
 //! constraints are the spheres of the parts whose outer faces touch it and the planes of the
-//! walls that touch it; it is projected exactly onto their intersection. Walls are then
-//! relaxed inside their planes.
+//! walls that touch it; it is projected exactly onto their intersection, then relaxed within
+//! it.
 
 use crate::mesh::{ClassKind, LabeledMesh};
 use crate::mesh::topology::Topology;
@@ -89,9 +89,11 @@ impl Constraint {
     }
 }
 
-/// Projects every vertex onto its constraints, then relaxes the wall vertices off the
-/// junctions by `iterations` Jacobi rounds towards their like-constrained neighbours.
-pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, outer_iterations: usize) {
+/// Projects every vertex onto its constraints, then relaxes vertices by Jacobi rounds towards
+/// their like-constrained neighbours, re-projecting each time: wall vertices for `iterations`
+/// rounds, vertices on spheres only for the first `sphere_iterations`. Junction vertices (on
+/// a sphere and a plane) stay where projection put them.
+pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, sphere_iterations: usize) {
     let n = mesh.num_vertices();
     let mut touching: Vec<Vec<u32>> = vec![Vec::new(); n];
     for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
@@ -118,10 +120,10 @@ pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, o
             constraint
         })
         .collect();
-    // Only wall vertices off the junction circles are smoothed: inside a flat wall with its
-    // boundary held on the circles, Laplacian smoothing converges to a Tutte embedding, which
-    // cannot fold. Vertices on spheres are only projected: smoothing a patch larger than a
-    // hemisphere lets it slide towards its short side and fold.
+    // Inside a flat wall with its boundary held on the circles, smoothing converges to a Tutte
+    // embedding, which cannot fold, so walls get many rounds. On a sphere, a patch larger than
+    // a hemisphere slides towards its short side and folds if smoothed for long, so spheres
+    // get only the few rounds that unpinch triangles next to the held junctions.
     let topo = Topology::new(n, &mesh.triangles);
     let neighbours: Vec<Vec<u32>> = (0..n)
         .map(|v| {
@@ -144,7 +146,7 @@ pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, o
             .map(|v| {
                 let nb = &neighbours[v];
                 let on_sphere = constraints[v].sphere.is_some();
-                if nb.is_empty() || (on_sphere && round >= outer_iterations) {
+                if nb.is_empty() || (on_sphere && round >= sphere_iterations) {
                     return p[v];
                 }
                 let mean = nb.iter().map(|&w| p[w as usize]).sum::<DVec3>() / nb.len() as f64;
