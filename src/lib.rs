@@ -4,6 +4,10 @@
 //! `LabeledMesh` (`mesh`) that is checked, subdivided, sampled and exported; scans are
 //! `Volume`s (`volume`).
 
+#[cfg(not(target_arch = "wasm32"))]
+pub mod dataset;
 pub mod mesh;
+pub mod phantom;
+pub mod surface;
 pub mod template;
 pub mod volume;

@@ -107,3 +107,42 @@ fn help_is_available_everywhere() {
     }
     assert!(text(&printmesh(&["template", "--help"]).stdout).contains("--subdivisions"));
 }
+
+/// What a user does with a segmentation: make a phantom, inspect it, mesh its labels.
+#[test]
+fn phantom_info_and_surface() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = printmesh(&["phantom", "--organ", "hippocampus", "--seed", "5", "--count", "2", "-o", arg(dir.path())]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let labels = dir.path().join("hippocampus_5_label.nii.gz");
+    for name in ["hippocampus_5_image.nii.gz", "hippocampus_6_image.nii.gz", "hippocampus_6_label.nii.gz", "hippocampus_labels.json"] {
+        assert!(dir.path().join(name).is_file(), "{name} missing");
+    }
+    // Writing the same phantoms again is refused without --force.
+    let again = printmesh(&["phantom", "--organ", "hippocampus", "--seed", "5", "-o", arg(dir.path())]);
+    assert!(!again.status.success() && text(&again.stderr).contains("--force"));
+
+    let info = printmesh(&["info", arg(&labels)]);
+    let out = text(&info.stdout);
+    assert!(info.status.success(), "{}", text(&info.stderr));
+    assert!(out.contains("NIfTI-1") && out.contains("3 distinct values"), "{out}");
+    let json = printmesh(&["info", "--json", arg(&labels)]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(v["labels"].as_array().unwrap().len(), 3);
+    assert_eq!(v["dims"], serde_json::json!([48, 48, 48]));
+
+    let mesh = dir.path().join("hippocampus.glb");
+    let spec = dir.path().join("hippocampus_labels.json");
+    let surface = printmesh(&["surface", arg(&labels), "--labels", arg(&spec), "-o", arg(&mesh)]);
+    let out = text(&surface.stdout);
+    assert!(surface.status.success(), "{}", text(&surface.stderr));
+    assert!(out.contains("anterior_posterior") && out.contains("valid: ok"), "{out}");
+    let bytes = std::fs::read(&mesh).unwrap();
+    assert_eq!(&bytes[..4], b"glTF");
+
+    let bad = dir.path().join("broken.nii");
+    std::fs::write(&bad, &std::fs::read(dir.path().join("hippocampus_5_image.nii.gz")).unwrap()[..40]).unwrap();
+    let run = printmesh(&["info", arg(&bad)]);
+    assert!(!run.status.success());
+    assert!(text(&run.stderr).contains("broken.nii"), "{}", text(&run.stderr));
+}

@@ -10,12 +10,16 @@ step() { printf '\n== %s (%s)\n' "$1" "$(date +%T)"; }
 step "toolchain"
 rustup target add wasm32-unknown-unknown
 
-step "independent checkers: Khronos glTF validator (npm), meshio + trimesh (PyPI)"
+step "independent checkers: Khronos glTF validator (npm); meshio, trimesh, vtk, nibabel, pynrrd, SimpleITK (PyPI); nifti_tool (Debian nifti-bin)"
 npm ci --no-audit --no-fund --loglevel=error
 python3 -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
+if ! command -v nifti_tool >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq nifti-bin >/dev/null
+fi
 
 step "wasm32 build of the library"
-cargo build --locked --lib --target wasm32-unknown-unknown
+cargo build --locked --lib --profile wasm-check --target wasm32-unknown-unknown
 
 step "native tests"
 cargo test --locked

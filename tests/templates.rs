@@ -146,3 +146,22 @@ fn parts_are_spherical_and_walls_are_flat() {
         }
     }
 }
+
+/// The presets sit in RAS+ like the scans they will be aligned to: +x patient right,
+/// +y anterior, +z superior (a mirrored template could only be aligned by a reflection).
+#[test]
+fn presets_are_placed_anatomically_in_ras() {
+    let centre = |organ: Organ, part: &str| {
+        let t = Template::preset(organ, 0).unwrap();
+        t.part_spheres[t.mesh.classes.id_of(part).unwrap() as usize].centre
+    };
+    let heart = |p| centre(Organ::Heart, p);
+    assert!(heart("RV").x > heart("LV").x && heart("RA").x > heart("LA").x);
+    assert!(heart("LA").z > heart("LV").z && heart("RA").z > heart("RV").z);
+    let lungs = |p| centre(Organ::Lungs, p);
+    assert!(lungs("LR").x > 0.0 && lungs("LL").x < 0.0);
+    assert!(lungs("UR").z > lungs("LR").z && lungs("UL").z > lungs("LL").z);
+    assert!(lungs("MR").y > lungs("UR").y, "the middle lobe is anterior");
+    let hippo = |p| centre(Organ::Hippocampus, p);
+    assert!(hippo("anterior").y > hippo("posterior").y);
+}

@@ -48,8 +48,9 @@ pub fn assemble(cells: &[PlacedCell], classes: &ClassTable) -> Result<LabeledMes
     let mut faces: Vec<(Vec<u32>, u32)> = Vec::new();
     for members in groups.values() {
         match members.as_slice() {
-            &[only] => faces.push(polygons[only].clone()),
-            &[i, j] => {
+            [only] => faces.push(polygons[*only].clone()),
+            [i, j] => {
+                let (i, j) = (*i, *j);
                 let (pi, pj) = (polygons[i].1, polygons[j].1);
                 if pi == pj {
                     continue; // interior of one part

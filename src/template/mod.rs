@@ -176,7 +176,7 @@ impl TemplateSpec {
                 (Some(part), None) => add(&mut cells, cell, part_id(part)?)?,
                 (None, Some(split)) => {
                     let normal = DVec3::from(split.normal);
-                    if !(normal.length() > 1e-9) || !normal.is_finite() {
+                    if !normal.is_finite() || normal.length() <= 1e-9 {
                         return Err(spec_err(format!("cell {:?}: split normal must be non-zero", c.name)));
                     }
                     let normal = normal.normalize();

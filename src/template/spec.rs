@@ -71,7 +71,8 @@ pub struct WallSpec {
 }
 
 /// The built-in organs.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Organ {
     Heart,
     Hippocampus,

@@ -3,6 +3,20 @@
 
 use glam::{DMat3, DMat4, DVec3};
 
+pub mod error;
+pub mod metaimage;
+pub mod nifti;
+pub mod nrrd;
+pub mod preprocess;
+pub mod read;
+
+pub use error::VolumeError;
+pub use nifti::{NiftiVoxel, WriteOptions, read_nifti, write_nifti, write_nifti_path};
+pub use read::{
+    ByteOrder, Datatype, Format, ReadOptions, ScanFile, ScanInfo, read_volume, read_volume_path,
+    read_volume_with,
+};
+
 /// Voxels in x-fastest order (NIfTI's): index = i + nx·(j + ny·k).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Volume<T> {
@@ -20,12 +34,18 @@ pub type LabelVolume = Volume<u16>;
 impl<T: Copy> Volume<T> {
     /// A volume, if `data` has exactly nx·ny·nz voxels and the affine is finite and invertible.
     pub fn new(dims: [usize; 3], data: Vec<T>, affine: DMat4) -> Result<Self, String> {
-        let count = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d)).ok_or("dimensions overflow")?;
+        let count = dims
+            .iter()
+            .try_fold(1usize, |n, &d| n.checked_mul(d))
+            .ok_or("dimensions overflow")?;
         if dims.contains(&0) {
             return Err(format!("dimensions {dims:?} contain a zero"));
         }
         if data.len() != count {
-            return Err(format!("{} voxels for dimensions {dims:?} (need {count})", data.len()));
+            return Err(format!(
+                "{} voxels for dimensions {dims:?} (need {count})",
+                data.len()
+            ));
         }
         if !affine.is_finite() || DMat3::from_mat4(affine).determinant().abs() < 1e-12 {
             return Err("the voxel-to-world affine is not finite and invertible".into());
@@ -51,7 +71,11 @@ impl<T: Copy> Volume<T> {
 
     /// Voxel size along each voxel axis (mm): the lengths of the affine's first three columns.
     pub fn spacing(&self) -> DVec3 {
-        DVec3::new(self.affine.x_axis.truncate().length(), self.affine.y_axis.truncate().length(), self.affine.z_axis.truncate().length())
+        DVec3::new(
+            self.affine.x_axis.truncate().length(),
+            self.affine.y_axis.truncate().length(),
+            self.affine.z_axis.truncate().length(),
+        )
     }
 
     pub fn voxel_to_world(&self, voxel: DVec3) -> DVec3 {
@@ -68,30 +92,52 @@ impl<T: Copy> Volume<T> {
         DMat3::from_mat4(self.affine).determinant() < 0.0
     }
 
-    /// Axis codes as nibabel's `aff2axcodes`: for each voxel axis, the world direction
-    /// (R/L, A/P, S/I) it points to most, e.g. "RAS" or "LPS".
+    /// Axis codes as nibabel's `aff2axcodes`, e.g. "RAS": for each voxel axis, the world
+    /// direction (R/L, A/P, S/I) it points to most. As in nibabel's `io_orientation`, the
+    /// axes are first replaced by the closest orthogonal ones (polar decomposition), then
+    /// assigned greedily, the most decisive axis (largest component) first, each world axis
+    /// used once; so sheared and oblique affines get nibabel's answer.
     pub fn orientation_code(&self) -> String {
         let m = DMat3::from_mat4(self.affine);
+        let unit = |c: DVec3| if c.length() > 0.0 { c / c.length() } else { c };
+        let normalised = DMat3::from_cols(unit(m.x_axis), unit(m.y_axis), unit(m.z_axis));
+        let r = polar_orthogonal(normalised).unwrap_or(normalised);
+        let cols = [r.x_axis, r.y_axis, r.z_axis];
+        let mut order = [0usize, 1, 2];
+        // Stable sort by decreasing largest squared component (numpy's argsort, kind=stable).
+        order.sort_by(|&a, &b| {
+            cols[b]
+                .abs()
+                .max_element()
+                .powi(2)
+                .total_cmp(&cols[a].abs().max_element().powi(2))
+        });
         let mut used = [false; 3];
-        let mut code = String::new();
-        for col in [m.x_axis, m.y_axis, m.z_axis] {
-            // Largest remaining world component, so three axes give three distinct letters.
+        let mut letters = ['?'; 3];
+        for in_axis in order {
+            let col = cols[in_axis];
+            // Largest remaining world component (the first one on ties, as numpy's argmax).
             let (axis, _) = (0..3)
                 .filter(|&a| !used[a])
                 .map(|a| (a, col[a].abs()))
-                .fold((usize::MAX, -1.0), |best, c| if c.1 > best.1 { c } else { best });
-            used[axis] = true;
-            let positive = col[axis] >= 0.0;
-            code.push(match (axis, positive) {
+                .fold(
+                    (usize::MAX, -1.0),
+                    |best, c| if c.1 > best.1 { c } else { best },
+                );
+            let Some(slot) = used.get_mut(axis) else {
+                break;
+            };
+            *slot = true;
+            letters[in_axis] = match (axis, col[axis] >= 0.0) {
                 (0, true) => 'R',
                 (0, false) => 'L',
                 (1, true) => 'A',
                 (1, false) => 'P',
                 (2, true) => 'S',
                 _ => 'I',
-            });
+            };
         }
-        code
+        letters.iter().collect()
     }
 
     /// A volume of the same grid with other voxel values.
@@ -100,20 +146,59 @@ impl<T: Copy> Volume<T> {
     }
 }
 
+/// The orthogonal factor of the polar decomposition (the rotation or reflection closest to
+/// `m`), by Newton's iteration X ← (X + X⁻ᵀ)/2; `None` for a singular or non-finite `m`.
+pub(crate) fn polar_orthogonal(m: DMat3) -> Option<DMat3> {
+    if !m.is_finite() || m.determinant().abs() < 1e-300 {
+        return None;
+    }
+    let mut x = m;
+    for _ in 0..100 {
+        let next = (x + x.inverse().transpose()) * 0.5;
+        if !next.is_finite() {
+            return None;
+        }
+        let change = (next - x)
+            .to_cols_array()
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()));
+        x = next;
+        if change < 1e-15 {
+            break;
+        }
+    }
+    Some(x)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn lps_affine_gives_lps_code_and_mirrors() {
-        let affine = DMat4::from_cols_array(&[-1.0, 0.0, 0.0, 0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 10.0, 20.0, 30.0, 1.0]);
+        let affine = DMat4::from_cols_array(&[
+            -1.0, 0.0, 0.0, 0.0, 0.0, -2.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 10.0, 20.0, 30.0, 1.0,
+        ]);
         let v = Volume::new([2, 3, 4], vec![0u16; 24], affine).unwrap();
         assert_eq!(v.orientation_code(), "LPS");
         assert!(!v.is_mirroring()); // two flips
         assert_eq!(v.spacing(), DVec3::new(1.0, 2.0, 3.0));
-        assert_eq!(v.voxel_to_world(DVec3::new(1.0, 1.0, 1.0)), DVec3::new(9.0, 18.0, 33.0));
+        assert_eq!(
+            v.voxel_to_world(DVec3::new(1.0, 1.0, 1.0)),
+            DVec3::new(9.0, 18.0, 33.0)
+        );
         assert!((v.world_to_voxel(DVec3::new(9.0, 18.0, 33.0)) - DVec3::ONE).length() < 1e-12);
         assert_eq!(v.index(1, 2, 3), 1 + 2 * (2 + 3 * 3));
+    }
+
+    #[test]
+    fn sheared_affine_gets_nibabels_code() {
+        // nibabel.aff2axcodes gives RAS: the polar factor of this shear is close to identity,
+        // though the first column's largest component is y.
+        let mut affine = DMat4::IDENTITY;
+        affine.x_axis = glam::DVec4::new(0.6, 0.8, 0.0, 0.0);
+        let v = Volume::new([2, 2, 2], vec![0u8; 8], affine).unwrap();
+        assert_eq!(v.orientation_code(), "RAS");
     }
 
     #[test]
@@ -122,5 +207,28 @@ mod tests {
         assert!(Volume::new([2, 0, 2], Vec::<u8>::new(), DMat4::IDENTITY).is_err());
         assert!(Volume::new([1, 1, 1], vec![0u8], DMat4::ZERO).is_err());
         assert!(Volume::new([usize::MAX, 2, 2], Vec::<u8>::new(), DMat4::IDENTITY).is_err());
+    }
+}
+
+impl Volume<f32> {
+    /// The distinct values and their voxel counts, ascending, when every voxel holds an
+    /// integer and there are at most `max_distinct` of them (i.e. it looks like a label map).
+    pub fn label_values(&self, max_distinct: usize) -> Option<Vec<(f32, usize)>> {
+        let mut counts: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
+        for &v in &self.data {
+            if v.fract() != 0.0 || !v.is_finite() {
+                return None;
+            }
+            *counts.entry(v as i64).or_default() += 1;
+            if counts.len() > max_distinct {
+                return None;
+            }
+        }
+        Some(counts.into_iter().map(|(v, n)| (v as f32, n)).collect())
+    }
+
+    /// Volume of one voxel in mm³.
+    pub fn voxel_volume_mm3(&self) -> f64 {
+        DMat3::from_mat4(self.affine).determinant().abs()
     }
 }

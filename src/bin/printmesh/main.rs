@@ -1,6 +1,10 @@
 //! The printmesh command line.
 
+mod info_cmd;
+mod output;
+mod phantom_cmd;
 mod report;
+mod surface_cmd;
 mod template_cmd;
 
 use clap::{Parser, Subcommand};
@@ -18,12 +22,23 @@ enum Command {
     /// Build a unified template (heart, hippocampus, lungs or your own spec), check it and
     /// write it as GLB, OBJ, PLY, VTK or per-part STL.
     Template(template_cmd::TemplateArgs),
+    /// Describe a scan: format, dimensions, datatype, spacing, the voxel→world affine (RAS mm),
+    /// orientation, value range and label values.
+    Info(info_cmd::InfoArgs),
+    /// Mesh an existing segmentation: one surface whose parts share their walls, in the scan's
+    /// world coordinates.
+    Surface(surface_cmd::SurfaceArgs),
+    /// Write synthetic phantoms (image + label NIfTI) with exact ground truth.
+    Phantom(phantom_cmd::PhantomArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Template(args) => template_cmd::run(args),
+        Command::Info(args) => info_cmd::run(args),
+        Command::Surface(args) => surface_cmd::run(args),
+        Command::Phantom(args) => phantom_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,8 +1,9 @@
 //! `printmesh template`: build, check and export a unified template.
 
+use crate::output::write_outputs;
 use crate::report::print_quality;
 use clap::Args;
-use printmesh::mesh::export::{MeshFormat, export, write_export};
+use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::template::{MAX_LEVELS, Organ, Template, TemplateSpec};
 use std::path::PathBuf;
 
@@ -57,9 +58,5 @@ pub fn run(args: TemplateArgs) -> Result<(), String> {
         ));
     }
     let files = export(&template.mesh, format).map_err(|e| e.to_string())?;
-    let written = write_export(&args.output, &files, args.force).map_err(|e| e.to_string())?;
-    for path in written {
-        eprintln!("wrote {}", path.display());
-    }
-    Ok(())
+    write_outputs(&args.output, files, args.force)
 }

@@ -1,0 +1,49 @@
+//! `printmesh info`: what a scan file holds, as its header and voxels say.
+
+use clap::Args;
+use printmesh::volume::{ReadOptions, read_volume_path};
+use std::path::PathBuf;
+
+/// Label maps have few distinct integer values; more than this is an image.
+const MAX_LABELS: usize = 256;
+
+#[derive(Args)]
+pub struct InfoArgs {
+    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr-free) or MetaImage (.mha, .mhd) file.
+    scan: PathBuf,
+    /// Frame to read from a 4D file.
+    #[arg(long)]
+    frame: Option<usize>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: InfoArgs) -> Result<(), String> {
+    let opts = ReadOptions { frame: args.frame, ..ReadOptions::default() };
+    let scan = read_volume_path(&args.scan, &opts).map_err(|e| format!("{}: {e}", args.scan.display()))?;
+    let info = scan.info();
+    let labels = scan.volume.label_values(MAX_LABELS);
+    let voxel_ml = scan.volume.voxel_volume_mm3() / 1000.0;
+    if args.json {
+        let mut value = serde_json::to_value(&info).map_err(|e| e.to_string())?;
+        value["labels"] = match &labels {
+            Some(l) => l.iter().map(|&(v, n)| serde_json::json!({"value": v, "voxels": n, "ml": n as f64 * voxel_ml})).collect(),
+            None => serde_json::Value::Null,
+        };
+        println!("{}", serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?);
+        return Ok(());
+    }
+    println!("{}", args.scan.display());
+    println!("{info}");
+    match labels {
+        Some(labels) => {
+            println!("labels       {} distinct values (a label map):", labels.len());
+            for (value, voxels) in labels {
+                println!("  {value:>8}  {voxels:>10} voxels  {:>10.2} mL", voxels as f64 * voxel_ml);
+            }
+        }
+        None => println!("labels       none (non-integer values or more than {MAX_LABELS} distinct values: an image)"),
+    }
+    Ok(())
+}

@@ -1,0 +1,62 @@
+//! `printmesh surface`: the multi-label surface of an existing segmentation — one mesh whose
+//! parts share their walls, in the scan's world coordinates.
+
+use crate::output::write_outputs;
+use crate::report::print_quality;
+use clap::Args;
+use printmesh::mesh::export::{MeshFormat, export};
+use printmesh::surface::{ExtractOptions, LabelSpec, extract_with};
+use printmesh::volume::{ReadOptions, read_volume_path};
+use std::path::PathBuf;
+
+#[derive(Args)]
+pub struct SurfaceArgs {
+    /// Label volume (NIfTI, NRRD or MetaImage) with integer labels, 0 = background.
+    #[arg(value_name = "LABELS")]
+    label_volume: PathBuf,
+    /// Output mesh; the format follows the extension: .glb .obj .ply .vtk .stl (one file per part).
+    #[arg(short, long, value_name = "FILE")]
+    output: PathBuf,
+    /// JSON naming the labels to mesh, e.g. {"parts": [{"label": 1, "name": "LV"}, ...]};
+    /// labels not listed are background. Default: every non-zero label, named label_<v>.
+    #[arg(long = "labels", value_name = "SPEC.json")]
+    labels_spec: Option<PathBuf>,
+    /// Smoothing iterations (0 = the raw voxel-face surface).
+    #[arg(long, default_value_t = 16)]
+    smoothing: u32,
+    /// Frame to read from a 4D file.
+    #[arg(long)]
+    frame: Option<usize>,
+    /// Replace existing output files.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(args: SurfaceArgs) -> Result<(), String> {
+    let format = MeshFormat::from_path(&args.output).map_err(|e| e.to_string())?;
+    let opts = ReadOptions { frame: args.frame, ..ReadOptions::default() };
+    let scan = read_volume_path(&args.label_volume, &opts).map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
+    let labels = scan.volume.to_labels().map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
+    let spec = match &args.labels_spec {
+        Some(path) => {
+            let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            LabelSpec::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?
+        }
+        None => LabelSpec::from_volume(&labels),
+    };
+    let mut options = ExtractOptions::default();
+    options.smoothing.iterations = args.smoothing;
+    let extraction = extract_with(&labels, &spec, &options).map_err(|e| e.to_string())?;
+    let mesh = extraction.mesh;
+    let report = mesh.quality();
+    println!("surface of {} ({} parts)", args.label_volume.display(), mesh.classes.parts().count());
+    print_quality(&mesh, &report);
+    for absent in &extraction.stats.absent_parts {
+        println!("  note: part {absent} is listed but has no voxels");
+    }
+    if extraction.stats.non_manifold_vertices > 0 {
+        println!("  note: {} vertices where 4+ labels pinch could not be made manifold", extraction.stats.non_manifold_vertices);
+    }
+    let files = export(&mesh, format).map_err(|e| e.to_string())?;
+    write_outputs(&args.output, files, args.force)
+}

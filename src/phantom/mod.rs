@@ -1,0 +1,728 @@
+//! Synthetic phantoms: procedural heart, hippocampus and lung volumes with exact part labels
+//! and a CT- or MRI-like image: the project's default training and test data.
+//!
+//! A phantom is built in four steps, each from its own random stream of the seed:
+//! 1. anatomy — the organ's parts as implicit shapes in a canonical frame (mm, patient axes),
+//!    with random sizes (`heart.rs`, `hippocampus.rs`, `lungs.rs`);
+//! 2. pose and scan geometry — a random rotation and translation, a random anisotropic voxel
+//!    spacing whose field of view holds the organ, optional axis flips in the affine;
+//! 3. shape variation — a smooth low-frequency random displacement (B-spline, a few mm) applied
+//!    to every sample point, so parts deform together and their shared walls stay shared;
+//! 4. image — tissue classes → intensities, blur, bias, noise (`image.rs`).
+//!
+//! World coordinates are RAS+ millimetres as NIfTI/nibabel define them: +x is the patient's
+//! RIGHT, +y anterior, +z superior (so the left lung and the left ventricle lie at smaller x).
+//! Labels are 1..=P in the order of the template preset's parts, 0 is background.
+//!
+//! Everything is deterministic: ChaCha8 streams and only IEEE-exact f64 arithmetic in a fixed
+//! order (see `shape.rs`), so a seed gives the same bytes on every platform.
+
+mod heart;
+mod hippocampus;
+mod image;
+mod lungs;
+mod shape;
+
+use glam::{DMat3, DMat4, DVec3, DVec4};
+use serde::{Deserialize, Serialize};
+
+use crate::template::Organ;
+use crate::volume::{ImageVolume, LabelVolume, Volume};
+pub use image::{Modality, Tissue};
+use shape::{Aabb, Rng, SplineField};
+
+pub const HEART_PARTS: [(u16, &str); 4] = [(1, "LV"), (2, "RV"), (3, "LA"), (4, "RA")];
+pub const HIPPOCAMPUS_PARTS: [(u16, &str); 2] = [(1, "anterior"), (2, "posterior")];
+pub const LUNG_PARTS: [(u16, &str); 5] = [(1, "LR"), (2, "MR"), (3, "UR"), (4, "LL"), (5, "UL")];
+
+/// What each organ's phantom is: its parts (label values in the template preset's order) and
+/// its defaults.
+pub trait OrganPhantom {
+    fn parts(self) -> &'static [(u16, &'static str)];
+    fn default_grid(self) -> [usize; 3];
+    fn default_modality(self) -> Modality;
+}
+
+impl OrganPhantom for Organ {
+    /// Label value and name of every part, in the template preset's order.
+    fn parts(self) -> &'static [(u16, &'static str)] {
+        match self {
+            Organ::Heart => &HEART_PARTS,
+            Organ::Hippocampus => &HIPPOCAMPUS_PARTS,
+            Organ::Lungs => &LUNG_PARTS,
+        }
+    }
+
+    /// Grid used when `PhantomOptions::grid` is `None`.
+    fn default_grid(self) -> [usize; 3] {
+        organ_spec(self).grid
+    }
+
+    /// Modality used when `PhantomOptions::modality` is `None`.
+    fn default_modality(self) -> Modality {
+        organ_spec(self).modality
+    }
+
+}
+
+fn organ_spec(organ: Organ) -> &'static Spec {
+    match organ {
+        Organ::Heart => &heart::SPEC,
+        Organ::Hippocampus => &hippocampus::SPEC,
+        Organ::Lungs => &lungs::SPEC,
+    }
+}
+
+/// Options of `generate`. `None` fields take the organ's defaults (documented on each field).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct PhantomOptions {
+    /// Voxels per axis; default 96³ for heart and lungs, 48³ for the hippocampus. Each axis
+    /// must lie in 16..=1024 and the total at most 2²⁶ voxels.
+    pub grid: Option<[usize; 3]>,
+    /// Voxel size (mm) per voxel axis. Default: random, in-plane chosen so the organ (plus
+    /// margins for pose and deformation) fills 87–100 % of the field of view, so it scales as
+    /// 1/grid (at 96³: heart ~1.9–2.1 mm, lungs ~3.7–4.1 mm; at 48³ hippocampus ~1.1–1.4 mm),
+    /// and slices (third axis) thicker by a random factor: heart 1.2–2×, lungs 1–1.5×,
+    /// hippocampus 1–1.4×. The anatomy in world space does not depend on the grid.
+    pub spacing: Option<[f64; 3]>,
+    /// Default: CT for heart and lungs, MRI for the hippocampus.
+    pub modality: Option<Modality>,
+    /// Standard deviation of the added noise in image units (HU for CT); default 20 HU for CT,
+    /// 16 for MRI (2 % of white matter). 0 disables noise.
+    pub noise: Option<f64>,
+    /// Partial-volume blur: Gaussian σ in voxels along each voxel axis (so thick slices blur
+    /// more in mm, as they do in a scanner). 0 disables it.
+    pub blur: f64,
+    /// Multiplicative bias field: approximate standard deviation of its log gain; default 0.1
+    /// for MRI, 0 for CT.
+    pub bias: Option<f64>,
+    /// Relative per-case jitter of tissue intensities (contrast timing, calibration).
+    pub intensity_jitter: f64,
+    /// Scale of the random shape deformation (1 = the organ's default of a few mm, 0 = none).
+    pub deformation: f64,
+    /// Largest random rotation (degrees) about a random axis; default 15 (lungs 5: patients lie
+    /// straight, the heart and the head vary more).
+    pub max_rotation_deg: Option<f64>,
+    /// Largest random translation per axis (mm); default 10 (hippocampus 4, lungs 15).
+    pub max_translation_mm: Option<f64>,
+    /// Store voxel axis a reversed (negative affine column), as scanners that write LPS do.
+    /// The anatomy in world coordinates is unchanged; only the voxel order and affine are.
+    pub flip_axes: [bool; 3],
+}
+
+impl Default for PhantomOptions {
+    fn default() -> Self {
+        Self {
+            grid: None,
+            spacing: None,
+            modality: None,
+            noise: None,
+            blur: 0.8,
+            bias: None,
+            intensity_jitter: 0.08,
+            deformation: 1.0,
+            max_rotation_deg: None,
+            max_translation_mm: None,
+            flip_axes: [false; 3],
+        }
+    }
+}
+
+/// A generated case: image and labels on the same grid (same affine), plus the tissue class of
+/// every voxel (`Tissue as u8`), which tells what the image shows where.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Phantom {
+    pub image: ImageVolume,
+    pub labels: LabelVolume,
+    pub tissue: Volume<u8>,
+    /// (label value, part name) in the template preset's order.
+    pub parts: Vec<(u16, &'static str)>,
+    pub modality: Modality,
+}
+
+/// What was wrong with a request.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PhantomError {
+    #[error("invalid grid {grid:?}: {reason}")]
+    InvalidGrid { grid: [usize; 3], reason: String },
+    #[error("invalid option `{name}`: {reason}")]
+    InvalidOption { name: &'static str, reason: String },
+    #[error(
+        "the field of view {fov:?} mm is too small for the {organ} (needs at least {needed:?} mm): enlarge `grid` or `spacing`, or leave `spacing` unset"
+    )]
+    FieldOfView {
+        organ: &'static str,
+        fov: [f64; 3],
+        needed: [f64; 3],
+    },
+    #[error(
+        "the grid is too coarse for the {organ}: part {part} vanished; use more voxels per axis"
+    )]
+    TooCoarse {
+        organ: &'static str,
+        part: &'static str,
+    },
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+pub const MIN_GRID: usize = 16;
+pub const MAX_GRID: usize = 1024;
+pub const MAX_VOXELS: usize = 1 << 26;
+
+/// Synthesises one case of `organ` from `seed`.
+pub fn generate(
+    organ: Organ,
+    seed: u64,
+    options: &PhantomOptions,
+) -> Result<Phantom, PhantomError> {
+    generate_with_stats(organ, seed, options).map(|(p, _)| p)
+}
+
+/// Per-organ constants.
+pub(crate) struct Spec {
+    pub grid: [usize; 3],
+    pub modality: Modality,
+    /// B-spline knot spacing (mm) and control-point σ (mm) of the shape deformation.
+    pub deform_step: f64,
+    pub deform_sigma: f64,
+    /// Slice spacing / in-plane spacing range.
+    pub slice_ratio: (f64, f64),
+    pub max_rotation_deg: f64,
+    pub max_translation_mm: f64,
+    /// Empty margin (mm) between the labelled parts and the edge of the field of view.
+    pub margin_mm: f64,
+}
+
+/// An organ model: implicit parts in a canonical frame.
+pub(crate) trait OrganModel {
+    /// Canonical-frame box that holds every labelled part.
+    fn bounds(&self) -> Aabb;
+    /// Canonical axes → patient (RAS) axes before the random pose.
+    fn orientation(&self) -> DMat3;
+    /// World-axis box of the labelled parts after rotating the canonical frame by `rot` about
+    /// its origin (sizes the field of view). The default rotates the `bounds` box, which can
+    /// be loose; organs override it with their primitives.
+    fn extent(&self, rot: &DMat3) -> Aabb {
+        self.bounds().rotated(rot)
+    }
+    /// Label and tissue at canonical point `q`; `w` is the same point in patient axes, from
+    /// the canonical origin, with the random pose's translation but not its rotation (for
+    /// surroundings that do not turn with the organ, like the spine).
+    fn classify(&self, q: DVec3, w: DVec3) -> (u16, Tissue);
+    /// Voxel-level fix-ups (enforced gaps, fissure lines); returns voxels relabelled.
+    fn finish(&self, _grid: &Grid, _labels: &mut [u16], _tissue: &mut [u8]) -> usize {
+        0
+    }
+}
+
+/// The sampling grid: dimensions and the world coordinate of every voxel centre along each
+/// axis (the affine is diagonal up to flips).
+pub(crate) struct Grid {
+    pub dims: [usize; 3],
+    pub axes: [Vec<f64>; 3],
+}
+
+impl Grid {
+    pub fn len(&self) -> usize {
+        self.dims[0] * self.dims[1] * self.dims[2]
+    }
+
+    /// Offsets of the 6 face neighbours of voxel `idx` that lie inside the grid.
+    pub fn face_neighbours(&self, idx: usize) -> impl Iterator<Item = usize> + use<> {
+        let [nx, ny, nz] = self.dims;
+        let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+        let plane = nx * ny;
+        let cand = [
+            (i > 0).then(|| idx - 1),
+            (i + 1 < nx).then(|| idx + 1),
+            (j > 0).then(|| idx - nx),
+            (j + 1 < ny).then(|| idx + nx),
+            (k > 0).then(|| idx - plane),
+            (k + 1 < nz).then(|| idx + plane),
+        ];
+        cand.into_iter().flatten()
+    }
+
+    /// The up-to-26 neighbours of voxel `idx` (faces, edges, corners).
+    pub fn all_neighbours(&self, idx: usize) -> impl Iterator<Item = usize> + use<> {
+        let [nx, ny, nz] = self.dims;
+        let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+        (0..27usize).filter_map(move |c| {
+            let (di, dj, dk) = (
+                (c % 3) as isize - 1,
+                ((c / 3) % 3) as isize - 1,
+                (c / 9) as isize - 1,
+            );
+            if c == 13 {
+                return None;
+            }
+            let (a, b, e) = (i as isize + di, j as isize + dj, k as isize + dk);
+            if a < 0 || b < 0 || e < 0 || a >= nx as isize || b >= ny as isize || e >= nz as isize {
+                return None;
+            }
+            Some(a as usize + nx * (b as usize + ny * e as usize))
+        })
+    }
+}
+
+/// Counters a test can check: how much the voxel-level fix-ups had to change.
+#[derive(Clone, Copy, Debug, Default)]
+#[cfg_attr(not(test), allow(dead_code))]
+pub(crate) struct Stats {
+    /// Voxels relabelled by the organ's `finish` (enforced gaps).
+    pub fixed: usize,
+    /// Voxels dropped because they were not in their part's largest 6-connected component.
+    pub islands: usize,
+}
+
+fn invalid(name: &'static str, reason: impl Into<String>) -> PhantomError {
+    PhantomError::InvalidOption {
+        name,
+        reason: reason.into(),
+    }
+}
+
+fn check_range(name: &'static str, v: f64, lo: f64, hi: f64) -> Result<f64, PhantomError> {
+    if !v.is_finite() || v < lo || v > hi {
+        return Err(invalid(
+            name,
+            format!("{v} is not a finite number in [{lo}, {hi}]"),
+        ));
+    }
+    Ok(v)
+}
+
+pub(crate) fn generate_with_stats(
+    organ: Organ,
+    seed: u64,
+    options: &PhantomOptions,
+) -> Result<(Phantom, Stats), PhantomError> {
+    let spec = organ_spec(organ);
+    let dims = options.grid.unwrap_or(spec.grid);
+    for &d in &dims {
+        if !(MIN_GRID..=MAX_GRID).contains(&d) {
+            return Err(PhantomError::InvalidGrid {
+                grid: dims,
+                reason: format!("each axis needs {MIN_GRID}..={MAX_GRID} voxels"),
+            });
+        }
+    }
+    let total = dims[0] * dims[1] * dims[2];
+    if total > MAX_VOXELS {
+        return Err(PhantomError::InvalidGrid {
+            grid: dims,
+            reason: format!("{total} voxels exceed the limit of {MAX_VOXELS}"),
+        });
+    }
+    let modality = options.modality.unwrap_or(spec.modality);
+    let noise = check_range(
+        "noise",
+        options.noise.unwrap_or(modality.default_noise()),
+        0.0,
+        1e4,
+    )?;
+    let blur = check_range("blur", options.blur, 0.0, 8.0)?;
+    let bias = check_range(
+        "bias",
+        options.bias.unwrap_or(modality.default_bias()),
+        0.0,
+        1.0,
+    )?;
+    let jitter = check_range("intensity_jitter", options.intensity_jitter, 0.0, 0.5)?;
+    let deformation = check_range("deformation", options.deformation, 0.0, 3.0)?;
+    let max_rot = check_range(
+        "max_rotation_deg",
+        options.max_rotation_deg.unwrap_or(spec.max_rotation_deg),
+        0.0,
+        180.0,
+    )?;
+    let max_trans = check_range(
+        "max_translation_mm",
+        options
+            .max_translation_mm
+            .unwrap_or(spec.max_translation_mm),
+        0.0,
+        500.0,
+    )?;
+    if let Some(s) = options.spacing {
+        for v in s {
+            check_range("spacing", v, 0.01, 100.0)?;
+        }
+    }
+
+    let r = Resolved {
+        modality,
+        noise,
+        blur,
+        bias,
+        jitter,
+        deformation,
+        max_rot,
+        max_trans,
+    };
+    // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own.
+    let mut rng = Rng::new(seed, 0);
+    match organ {
+        Organ::Heart => build(
+            &heart::Heart::sample(&mut rng),
+            organ,
+            seed,
+            dims,
+            options,
+            r,
+        ),
+        Organ::Hippocampus => build(
+            &hippocampus::Hippocampus::sample(&mut rng),
+            organ,
+            seed,
+            dims,
+            options,
+            r,
+        ),
+        Organ::Lungs => build(
+            &lungs::Lungs::sample(&mut rng),
+            organ,
+            seed,
+            dims,
+            options,
+            r,
+        ),
+    }
+}
+
+/// Validated option values.
+#[derive(Clone, Copy)]
+struct Resolved {
+    modality: Modality,
+    noise: f64,
+    blur: f64,
+    bias: f64,
+    jitter: f64,
+    deformation: f64,
+    max_rot: f64,
+    max_trans: f64,
+}
+
+fn build<O: OrganModel>(
+    anatomy: &O,
+    organ: Organ,
+    seed: u64,
+    dims: [usize; 3],
+    options: &PhantomOptions,
+    r: Resolved,
+) -> Result<(Phantom, Stats), PhantomError> {
+    let spec = organ_spec(organ);
+    // Pose: canonical → world rotation (random pose × the organ's anatomical orientation).
+    let mut rng_pose = Rng::new(seed, 1);
+    let rot = shape::random_rotation(&mut rng_pose, r.max_rot) * anatomy.orientation();
+    // The organ centre (placed at organ_centre in world) is the centre of its rotated extent.
+    let extent = anatomy.extent(&rot);
+    let pivot = extent.centre();
+    let half = (extent.max - extent.min) * 0.5;
+    let t = DVec3::new(
+        rng_pose.around(0.0, r.max_trans),
+        rng_pose.around(0.0, r.max_trans),
+        rng_pose.around(0.0, r.max_trans),
+    );
+    let organ_centre = DVec3::new(
+        rng_pose.around(0.0, 40.0),
+        rng_pose.around(0.0, 40.0),
+        rng_pose.around(0.0, 40.0),
+    );
+    let zoom = rng_pose.range(1.0, 1.15);
+    let ratio = rng_pose.range(spec.slice_ratio.0, spec.slice_ratio.1);
+
+    // Displacements never exceed 3σ (clamped controls, partition of unity).
+    let sigma = spec.deform_sigma * r.deformation;
+    let needed = (half + t.abs() + DVec3::splat(3.0 * sigma + spec.margin_mm)) * 2.0;
+    let n = DVec3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64);
+    let spacing = match options.spacing {
+        Some(s) => {
+            let s = DVec3::from_array(s);
+            let fov = s * n;
+            if fov.x < needed.x || fov.y < needed.y || fov.z < needed.z {
+                return Err(PhantomError::FieldOfView {
+                    organ: organ.name(),
+                    fov: fov.to_array(),
+                    needed: needed.to_array(),
+                });
+            }
+            s
+        }
+        None => {
+            let in_plane = (needed.x / n.x).max(needed.y / n.y) * zoom;
+            DVec3::new(in_plane, in_plane, (in_plane * ratio).max(needed.z / n.z))
+        }
+    };
+
+    // Voxel centres: the volume is centred at organ_centre − t.
+    let vol_centre = organ_centre - t;
+    let sign = options.flip_axes.map(|f| if f { -1.0 } else { 1.0 });
+    let axes: [Vec<f64>; 3] = [0, 1, 2].map(|a| {
+        (0..dims[a])
+            .map(|i| {
+                vol_centre[a] + (i as f64 - (dims[a] as f64 - 1.0) * 0.5) * spacing[a] * sign[a]
+            })
+            .collect()
+    });
+    let affine = DMat4::from_cols(
+        DVec4::new(spacing.x * sign[0], 0.0, 0.0, 0.0),
+        DVec4::new(0.0, spacing.y * sign[1], 0.0, 0.0),
+        DVec4::new(0.0, 0.0, spacing.z * sign[2], 0.0),
+        DVec4::new(axes[0][0], axes[1][0], axes[2][0], 1.0),
+    );
+    let grid = Grid { dims, axes };
+
+    // Shape variation: the lattice covers the organ's box (not the field of view), so the
+    // anatomy in world space is the same whatever the grid or spacing; beyond it the field
+    // extends smoothly.
+    let organ_box = Aabb {
+        min: organ_centre - needed * 0.5,
+        max: organ_centre + needed * 0.5,
+    };
+    let mut rng_def = Rng::new(seed, 2);
+    let field = SplineField::random(&mut rng_def, organ_box, spec.deform_step, sigma);
+    let total = grid.len();
+    let mut labels = vec![0u16; total];
+    let mut tissue = vec![0u8; total];
+    let rt = rot.transpose();
+    let plane = dims[0] * dims[1];
+    let (ax, ay, az) = (&grid.axes[0], &grid.axes[1], &grid.axes[2]);
+    field.for_each_slice([ax, ay, az], |k, slice| {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let p = DVec3::new(ax[i], ay[j], az[k]);
+                let w = p + slice[i + dims[0] * j] - organ_centre + pivot;
+                let q = rt * w;
+                let (l, ts) = anatomy.classify(q, w);
+                let idx = i + dims[0] * j + plane * k;
+                labels[idx] = l;
+                tissue[idx] = ts as u8;
+            }
+        }
+    });
+    let fixed = anatomy.finish(&grid, &mut labels, &mut tissue);
+    let islands = keep_largest_components(&grid, &mut labels, organ.parts().len());
+    let fixed = fixed + fill_enclosed_background(&grid, &mut labels);
+    let mut present = vec![false; organ.parts().len() + 1];
+    for &l in &labels {
+        if let Some(p) = present.get_mut(l as usize) {
+            *p = true;
+        }
+    }
+    if let Some(&(_, part)) = organ.parts().iter().find(|(l, _)| !present[*l as usize]) {
+        return Err(PhantomError::TooCoarse {
+            organ: organ.name(),
+            part,
+        });
+    }
+
+    let params = image::ImageParams {
+        modality: r.modality,
+        noise: r.noise,
+        blur_voxels: r.blur,
+        bias: r.bias,
+        jitter: r.jitter,
+    };
+    let (mut c1, mut c2, mut c3) = (Rng::new(seed, 3), Rng::new(seed, 4), Rng::new(seed, 5));
+    let img = image::synthesize(
+        &tissue,
+        dims,
+        [ax, ay, az],
+        &params,
+        (&mut c1, &mut c2, &mut c3),
+    );
+
+    let image = Volume::new(dims, img, affine).map_err(PhantomError::Internal)?;
+    let labels = Volume::new(dims, labels, affine).map_err(PhantomError::Internal)?;
+    let tissue = Volume::new(dims, tissue, affine).map_err(PhantomError::Internal)?;
+    Ok((
+        Phantom {
+            image,
+            labels,
+            tissue,
+            parts: organ.parts().to_vec(),
+            modality: r.modality,
+        },
+        Stats { fixed, islands },
+    ))
+}
+
+/// Background pockets that do not reach the grid border would be unwanted gaps in the ground
+/// truth: each of their voxels takes the label most of its labelled face neighbours have,
+/// layer by layer from the pocket's rim. Returns the voxels filled.
+pub(crate) fn fill_enclosed_background(grid: &Grid, labels: &mut [u16]) -> usize {
+    let background: Vec<bool> = labels.iter().map(|&l| l == 0).collect();
+    let Ok(c) = crate::surface::components(grid.dims, &background, crate::surface::Connectivity::Six) else {
+        return 0;
+    };
+    let mut pending: Vec<usize> = (0..labels.len())
+        .filter(|&i| c.ids[i] != u32::MAX && !c.touches_border[c.ids[i] as usize])
+        .collect();
+    let filled = pending.len();
+    while !pending.is_empty() {
+        let updates: Vec<(usize, u16)> = pending
+            .iter()
+            .filter_map(|&i| {
+                let mut counts: Vec<(u16, usize)> = Vec::new();
+                for n in grid.face_neighbours(i) {
+                    let l = labels[n];
+                    if l != 0 {
+                        match counts.iter_mut().find(|(v, _)| *v == l) {
+                            Some(entry) => entry.1 += 1,
+                            None => counts.push((l, 1)),
+                        }
+                    }
+                }
+                // Most neighbours; ties go to the lower label, so the result is deterministic.
+                counts.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|(l, _)| (i, l))
+            })
+            .collect();
+        if updates.is_empty() {
+            break;
+        }
+        for &(i, l) in &updates {
+            labels[i] = l;
+        }
+        pending.retain(|&i| labels[i] == 0);
+    }
+    filled
+}
+
+/// Keeps, for each label 1..=parts, only its largest 6-connected component (ties: the one
+/// met first in voxel order); the rest become background. Returns voxels dropped.
+pub(crate) fn keep_largest_components(grid: &Grid, labels: &mut [u16], parts: usize) -> usize {
+    let mut comp = vec![u32::MAX; labels.len()];
+    let mut sizes: Vec<usize> = Vec::new();
+    let mut best: Vec<Option<(u32, usize)>> = vec![None; parts + 1];
+    let mut queue = Vec::new();
+    for start in 0..labels.len() {
+        let l = labels[start];
+        if l == 0 || comp[start] != u32::MAX {
+            continue;
+        }
+        let id = sizes.len() as u32;
+        comp[start] = id;
+        queue.clear();
+        queue.push(start);
+        let mut head = 0;
+        while head < queue.len() {
+            let v = queue[head];
+            head += 1;
+            for nb in grid.face_neighbours(v) {
+                if labels[nb] == l && comp[nb] == u32::MAX {
+                    comp[nb] = id;
+                    queue.push(nb);
+                }
+            }
+        }
+        sizes.push(queue.len());
+        if let Some(slot) = best.get_mut(l as usize)
+            && slot.is_none_or(|(_, s)| queue.len() > s)
+        {
+            *slot = Some((id, queue.len()));
+        }
+    }
+    let mut dropped = 0;
+    for (l, c) in labels.iter_mut().zip(&comp) {
+        if *l != 0
+            && best
+                .get(*l as usize)
+                .copied()
+                .flatten()
+                .is_none_or(|(id, _)| id != *c)
+        {
+            *l = 0;
+            dropped += 1;
+        }
+    }
+    dropped
+}
+
+/// Relabels to background (tissue `fill`) every voxel labelled `remove` that has a voxel
+/// labelled `keep` among its 26 neighbours: a one-voxel gap that also keeps diagonal
+/// neighbours apart, so surface extraction never joins the two parts. Returns voxels changed.
+pub(crate) fn separate(
+    grid: &Grid,
+    labels: &mut [u16],
+    tissue: &mut [u8],
+    keep: u16,
+    remove: u16,
+    fill: Tissue,
+) -> usize {
+    let hits: Vec<usize> = (0..labels.len())
+        .filter(|&v| labels[v] == remove && grid.all_neighbours(v).any(|n| labels[n] == keep))
+        .collect();
+    for &v in &hits {
+        labels[v] = 0;
+        tissue[v] = fill as u8;
+    }
+    hits.len()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parts_match_the_template_presets() {
+        for (organ, json) in [
+            (
+                Organ::Heart,
+                include_str!("../template/presets/heart.json"),
+            ),
+            (
+                Organ::Hippocampus,
+                include_str!("../template/presets/hippocampus.json"),
+            ),
+            (
+                Organ::Lungs,
+                include_str!("../template/presets/lungs.json"),
+            ),
+        ] {
+            let v: serde_json::Value = serde_json::from_str(json).unwrap();
+            assert_eq!(v["organ"], organ.name());
+            let names: Vec<&str> = v["parts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|p| p["name"].as_str().unwrap())
+                .collect();
+            let ours: Vec<&str> = organ.parts().iter().map(|p| p.1).collect();
+            assert_eq!(names, ours, "{}", organ.name());
+            assert!(
+                organ
+                    .parts()
+                    .iter()
+                    .enumerate()
+                    .all(|(i, p)| p.0 as usize == i + 1)
+            );
+        }
+    }
+
+    #[test]
+    fn fix_ups_change_little() {
+        // The implicit anatomy is designed so that the voxel-level repairs are small.
+        for organ in Organ::ALL {
+            for seed in 0..3 {
+                let opts = PhantomOptions {
+                    grid: Some([48, 48, 48]),
+                    ..Default::default()
+                };
+                let (p, stats) = generate_with_stats(organ, seed, &opts).unwrap();
+                let labelled = p.labels.data.iter().filter(|&&l| l != 0).count();
+                println!("{organ:?} seed {seed}: {stats:?} of {labelled} labelled voxels");
+                assert!(
+                    stats.islands * 200 < labelled,
+                    "{organ:?} seed {seed}: {stats:?} of {labelled}"
+                );
+                assert!(
+                    stats.fixed * 20 < labelled,
+                    "{organ:?} seed {seed}: {stats:?} of {labelled}"
+                );
+            }
+        }
+    }
+}

@@ -1,0 +1,472 @@
+//! Label volume → ONE conforming multi-label surface mesh (ground-truth surfaces, the voxel
+//! baseline and the data-based template).
+//!
+//! The surface is built by multi-label Surface Nets ([`nets`]): one vertex per voxel-corner
+//! cell that the boundary passes through (more than one where the labels there would
+//! otherwise pinch), one quad per pair of face-adjacent voxels with different labels. Every
+//! label pair that meets at a vertex uses that same vertex, so a wall between two parts is one
+//! set of faces shared by both closed surfaces: no cracks, no duplicated vertices. The vertices
+//! are then relaxed inside their cells, by strata, without shrinking (Taubin λ|μ), and any
+//! self-intersection this creates is undone ([`smooth`]); the quads are split into triangles
+//! and the whole mesh mapped to world coordinates (RAS mm) with the volume's affine, winding
+//! flipped when the affine mirrors.
+//!
+//! Around it: [`mod@voxelise`] fills a mesh's parts back into a grid (Dice), [`mod@components`] counts
+//! floaters and enclosed gaps, [`mod@decimate`] reduces an extracted mesh to a template size.
+
+pub mod components;
+pub mod decimate;
+pub mod nets;
+pub mod smooth;
+pub mod voxelise;
+
+use crate::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh, MeshError};
+use crate::volume::LabelVolume;
+use glam::{DMat3, DMat4};
+use serde::{Deserialize, Serialize};
+use std::collections::{BTreeMap, HashSet};
+
+pub use components::{
+    ComponentStats, Components, Connectivity, GapStats, components, gaps, label_components,
+};
+pub use decimate::{DecimateOptions, DecimateStats, decimate};
+pub use smooth::{SmoothOptions, SmoothStats};
+pub use voxelise::{dice, voxelise, voxelise_part};
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SurfaceError {
+    #[error("label spec is not valid JSON: {0}")]
+    Json(String),
+    #[error("label spec: {0}")]
+    Spec(String),
+    #[error(
+        "the label volume contains none of the spec's labels {labels:?}: nothing to extract \
+         (check that the right label file and spec were given)"
+    )]
+    NoLabels { labels: Vec<u16> },
+    #[error("grid: {0}")]
+    Grid(String),
+    #[error(
+        "the surface needs {0} vertices or faces, more than 32-bit indices address: crop or downsample the volume"
+    )]
+    TooLarge(usize),
+    #[error("class {0} is not a part of this mesh")]
+    NotAPart(u32),
+    #[error("internal error in surface extraction ({0}); please report it with the input")]
+    Internal(String),
+    #[error(transparent)]
+    Mesh(#[from] MeshError),
+}
+
+/// One modelled label: its voxel value, the part name and colour it becomes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabelPart {
+    pub label: u16,
+    /// ASCII identifier `[A-Za-z0-9_]+` (a class name).
+    pub name: String,
+    /// Linear RGB in [0, 1]; a palette colour when left out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub colour: Option<[f32; 3]>,
+}
+
+/// Which label values are parts, and what they are called. Labels not listed (0 included,
+/// unless listed) are background: their boundary with a part is that part's outer surface.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LabelSpec {
+    pub parts: Vec<LabelPart>,
+}
+
+/// Distinct colours for parts without one (cycled).
+const PALETTE: [[f32; 3]; 10] = [
+    [0.84, 0.15, 0.16],
+    [0.12, 0.47, 0.71],
+    [0.17, 0.63, 0.17],
+    [1.00, 0.50, 0.05],
+    [0.58, 0.40, 0.74],
+    [0.55, 0.34, 0.29],
+    [0.89, 0.47, 0.76],
+    [0.50, 0.50, 0.50],
+    [0.74, 0.74, 0.13],
+    [0.09, 0.75, 0.81],
+];
+
+impl LabelSpec {
+    pub fn from_json(text: &str) -> Result<Self, SurfaceError> {
+        let spec: Self =
+            serde_json::from_str(text).map_err(|e| SurfaceError::Json(e.to_string()))?;
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).unwrap_or_default()
+    }
+
+    /// One part per distinct value (sorted), named `label_<v>`, palette colours.
+    pub fn from_labels(values: impl IntoIterator<Item = u16>) -> Self {
+        let set: std::collections::BTreeSet<u16> = values.into_iter().collect();
+        let parts = set
+            .into_iter()
+            .map(|label| LabelPart {
+                label,
+                name: format!("label_{label}"),
+                colour: None,
+            })
+            .collect();
+        Self { parts }
+    }
+
+    /// The default spec of a label volume: every non-zero value present (0 is background).
+    pub fn from_volume(labels: &LabelVolume) -> Self {
+        let mut present = vec![false; 1 << 16];
+        for &v in &labels.data {
+            present[v as usize] = true;
+        }
+        Self::from_labels((1..=u16::MAX).filter(|&v| present[v as usize]))
+    }
+
+    /// Unique labels and names, valid names and colours, at least one part.
+    pub fn validate(&self) -> Result<(), SurfaceError> {
+        let err = |m: String| Err(SurfaceError::Spec(m));
+        if self.parts.is_empty() {
+            return err("no parts: list at least one label in \"parts\"".into());
+        }
+        if self.parts.len() >= u16::MAX as usize {
+            return err(format!(
+                "{} parts; at most {} are supported",
+                self.parts.len(),
+                u16::MAX - 1
+            ));
+        }
+        let mut labels = HashSet::new();
+        let mut names = HashSet::new();
+        for p in &self.parts {
+            if p.name.is_empty()
+                || !p
+                    .name
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+            {
+                return err(format!(
+                    "part name {:?} must be non-empty [A-Za-z0-9_]",
+                    p.name
+                ));
+            }
+            if !labels.insert(p.label) {
+                return err(format!("label {} is listed twice", p.label));
+            }
+            if !names.insert(p.name.as_str()) {
+                return err(format!("part name {:?} is used twice", p.name));
+            }
+            if let Some(c) = p.colour
+                && c.iter().any(|v| !(0.0..=1.0).contains(v))
+            {
+                return err(format!(
+                    "part {}: colour components must lie in [0, 1]",
+                    p.name
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Colour of part `i` (given, or from the palette).
+    pub fn colour(&self, i: usize) -> [f32; 3] {
+        self.parts
+            .get(i)
+            .and_then(|p| p.colour)
+            .unwrap_or(PALETTE[i % PALETTE.len()])
+    }
+
+    /// Slot of every label value: 0 = background, `i + 1` = part `i`.
+    fn slot_table(&self) -> Vec<u16> {
+        let mut table = vec![0u16; 1 << 16];
+        for (i, p) in self.parts.iter().enumerate() {
+            table[p.label as usize] = i as u16 + 1;
+        }
+        table
+    }
+
+    /// The label value of the part named `name`.
+    pub fn label_of(&self, name: &str) -> Option<u16> {
+        self.parts.iter().find(|p| p.name == name).map(|p| p.label)
+    }
+}
+
+/// Settings of [`extract_with`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct ExtractOptions {
+    pub smoothing: SmoothOptions,
+}
+
+/// What the extraction did, for reports and tests.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ExtractStats {
+    pub vertices: usize,
+    pub quads: usize,
+    /// Voxel-corner cells that got more than one vertex: separate sheets through one cell
+    /// (e.g. voxels of a label touching only at a corner) or a split pinch.
+    pub split_cells: usize,
+    /// Vertices where 3+ labels met such that a part would pinch (two cones on one vertex),
+    /// split into 2–3 vertices joined by new edges (see [`nets`]).
+    pub resolved_pinches: usize,
+    /// (vertex, part) pairs where the part's surface still pinches: configurations of 4+
+    /// labels in one cell that no split into ≤ 3 vertices resolves (see [`nets`]). The surface
+    /// stays closed and oriented there. Counted, not repaired.
+    pub non_manifold_vertices: usize,
+    /// Mesh edges given an extra vertex because another edge joined the same two vertices
+    /// (a label connected across a face diagonal only): see [`nets::build`].
+    pub doubled_edges: usize,
+    /// Spec parts with no voxel in the volume: they keep their class id but have no faces.
+    pub absent_parts: Vec<String>,
+    pub smoothing: SmoothStats,
+}
+
+/// An extracted mesh and the figures of its extraction.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Extraction {
+    pub mesh: LabeledMesh,
+    pub stats: ExtractStats,
+}
+
+/// The labelled surface of `labels` in world coordinates with default options: parts in spec
+/// order (class id = index in `spec.parts`), then one wall per pair of parts that touch.
+pub fn extract(labels: &LabelVolume, spec: &LabelSpec) -> Result<LabeledMesh, SurfaceError> {
+    extract_with(labels, spec, &ExtractOptions::default()).map(|e| e.mesh)
+}
+
+/// [`extract`] with options and statistics.
+pub fn extract_with(
+    labels: &LabelVolume,
+    spec: &LabelSpec,
+    options: &ExtractOptions,
+) -> Result<Extraction, SurfaceError> {
+    spec.validate()?;
+    check_grid(labels.dims, labels.data.len(), labels.affine)?;
+    let table = spec.slot_table();
+    let slots: Vec<u16> = labels.data.iter().map(|&v| table[v as usize]).collect();
+    let mut present = vec![false; spec.parts.len() + 1];
+    for &s in &slots {
+        present[s as usize] = true;
+    }
+    if !present[1..].iter().any(|&p| p) {
+        return Err(SurfaceError::NoLabels {
+            labels: spec.parts.iter().map(|p| p.label).collect(),
+        });
+    }
+    let mut net = nets::build(labels.dims, &slots)?;
+    let smoothing = smooth::smooth(&mut net, &options.smoothing, labels.affine);
+    let mesh = assemble(&net, spec, labels.affine)?;
+    let stats = ExtractStats {
+        vertices: mesh.num_vertices(),
+        quads: net.quads.len(),
+        split_cells: net.split_cells,
+        resolved_pinches: net.split_pinches,
+        non_manifold_vertices: net.non_manifold,
+        doubled_edges: net.doubled_edges,
+        absent_parts: spec
+            .parts
+            .iter()
+            .zip(&present[1..])
+            .filter(|(_, p)| !**p)
+            .map(|(p, _)| p.name.clone())
+            .collect(),
+        smoothing,
+    };
+    Ok(Extraction { mesh, stats })
+}
+
+/// Extract, then decimate to about `target_vertices`: the data-based template (a unified
+/// mesh whose walls are shared by construction, built from one subject's labels).
+pub fn data_template(
+    labels: &LabelVolume,
+    spec: &LabelSpec,
+    target_vertices: usize,
+) -> Result<(LabeledMesh, DecimateStats), SurfaceError> {
+    let mesh = extract(labels, spec)?;
+    decimate(
+        &mesh,
+        &DecimateOptions {
+            target_vertices,
+            ..Default::default()
+        },
+    )
+}
+
+/// Dims and data agree, the affine is finite and invertible, and indices fit the net's types.
+pub(crate) fn check_grid(dims: [usize; 3], len: usize, affine: DMat4) -> Result<(), SurfaceError> {
+    let count = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
+    if dims.contains(&0) || count != Some(len) {
+        return Err(SurfaceError::Grid(format!(
+            "{len} voxels do not fill dimensions {dims:?}"
+        )));
+    }
+    if dims.iter().any(|&d| d >= i32::MAX as usize / 2) {
+        return Err(SurfaceError::Grid(format!(
+            "dimensions {dims:?} are too large"
+        )));
+    }
+    if !affine.is_finite() || DMat3::from_mat4(affine).determinant().abs() < 1e-12 {
+        return Err(SurfaceError::Grid(
+            "the voxel-to-world affine is not finite and invertible".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Classes, triangles (shorter quad diagonal in world space) and world positions. Quads come
+/// from the net oriented from their first slot towards the second; each face is turned to
+/// point out of its part (or out of part `a` for a wall), and every face is flipped once more
+/// when the affine mirrors.
+fn assemble(net: &nets::Net, spec: &LabelSpec, affine: DMat4) -> Result<LabeledMesh, SurfaceError> {
+    let num_parts = spec.parts.len() as u32;
+    let mut walls: BTreeMap<(u16, u16), u32> = BTreeMap::new();
+    for &[s, t] in &net.quad_slots {
+        if s != 0 && t != 0 {
+            walls.insert((s.min(t), s.max(t)), 0);
+        }
+    }
+    let mut classes: Vec<ClassInfo> = spec
+        .parts
+        .iter()
+        .enumerate()
+        .map(|(i, p)| ClassInfo {
+            name: p.name.clone(),
+            colour: spec.colour(i),
+            kind: ClassKind::Part,
+            supervised: true,
+        })
+        .collect();
+    for (k, (&(s, t), id)) in walls.iter_mut().enumerate() {
+        let (a, b) = (s as usize - 1, t as usize - 1);
+        *id = num_parts + k as u32;
+        let (ca, cb) = (spec.colour(a), spec.colour(b));
+        classes.push(ClassInfo {
+            name: format!("{}_{}", spec.parts[a].name, spec.parts[b].name),
+            colour: [0, 1, 2].map(|i| 0.5 * (ca[i] + cb[i])),
+            kind: ClassKind::Wall {
+                a: a as u32,
+                b: b as u32,
+            },
+            supervised: true,
+        });
+    }
+    let positions: Vec<glam::Vec3> = net
+        .positions
+        .iter()
+        .map(|&p| affine.transform_point3(p).as_vec3())
+        .collect();
+    let mirror = DMat3::from_mat4(affine).determinant() < 0.0;
+    let split = net.triangles(affine);
+    if split.len() >= u32::MAX as usize {
+        return Err(SurfaceError::TooLarge(split.len()));
+    }
+    let mut triangles = Vec::with_capacity(split.len());
+    let mut face_class = Vec::with_capacity(split.len());
+    for (tri, q) in split {
+        // The quad's normal points from slot s into slot t.
+        let (class, keep) = match net.quad_slots[q as usize] {
+            [0, 0] => {
+                return Err(SurfaceError::Internal(
+                    "a quad between two background voxels".into(),
+                ));
+            }
+            [s, 0] => (s as u32 - 1, true),
+            [0, t] => (t as u32 - 1, false),
+            [s, t] => {
+                let wall = walls.get(&(s.min(t), s.max(t)));
+                (
+                    *wall
+                        .ok_or_else(|| SurfaceError::Internal("a wall class is missing".into()))?,
+                    s < t,
+                )
+            }
+        };
+        triangles.push(if keep != mirror {
+            tri
+        } else {
+            [tri[0], tri[2], tri[1]]
+        });
+        face_class.push(class);
+    }
+    Ok(LabeledMesh::new(
+        positions,
+        triangles,
+        face_class,
+        ClassTable { classes },
+    )?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spec_parses_defaults_and_rejects_bad_input() {
+        let spec = LabelSpec::from_json(r#"{"parts": [{"label": 500, "name": "LV", "colour": [1, 0, 0]}, {"label": 600, "name": "RV"}]}"#)
+            .unwrap();
+        assert_eq!(spec.parts[1].label, 600);
+        assert_eq!(spec.colour(0), [1.0, 0.0, 0.0]);
+        assert_eq!(spec.colour(1), PALETTE[1]);
+        assert_eq!(spec.label_of("RV"), Some(600));
+        assert_eq!(LabelSpec::from_json(&spec.to_json()).unwrap(), spec);
+        let d = LabelSpec::from_labels([3, 1, 3]);
+        assert_eq!(
+            d.parts.iter().map(|p| p.name.as_str()).collect::<Vec<_>>(),
+            ["label_1", "label_3"]
+        );
+        for bad in [
+            r#"{"parts": []}"#,
+            r#"{"parts": [{"label": 1, "name": "a b"}]}"#,
+            r#"{"parts": [{"label": 1, "name": "A"}, {"label": 1, "name": "B"}]}"#,
+            r#"{"parts": [{"label": 1, "name": "A"}, {"label": 2, "name": "A"}]}"#,
+            r#"{"parts": [{"label": 1, "name": "A", "colour": [2, 0, 0]}]}"#,
+        ] {
+            assert!(
+                matches!(LabelSpec::from_json(bad), Err(SurfaceError::Spec(_))),
+                "{bad}"
+            );
+        }
+        assert!(matches!(
+            LabelSpec::from_json(r#"{"parts": [{"label": 70000, "name": "A"}]}"#),
+            Err(SurfaceError::Json(_))
+        ));
+        assert!(matches!(
+            LabelSpec::from_json(r#"{"part": []}"#),
+            Err(SurfaceError::Json(_))
+        ));
+    }
+
+    #[test]
+    fn inconsistent_grids_are_errors_not_panics() {
+        let spec = LabelSpec::from_labels([1]);
+        let mut v = LabelVolume::new([2, 2, 2], vec![1; 8], DMat4::IDENTITY).unwrap();
+        v.data.pop();
+        assert!(matches!(extract(&v, &spec), Err(SurfaceError::Grid(_))));
+        let mut v = LabelVolume::new([2, 2, 2], vec![1; 8], DMat4::IDENTITY).unwrap();
+        v.affine = DMat4::ZERO;
+        assert!(matches!(extract(&v, &spec), Err(SurfaceError::Grid(_))));
+        v.affine = DMat4::IDENTITY;
+        v.affine.x_axis.x = f64::NAN;
+        assert!(matches!(extract(&v, &spec), Err(SurfaceError::Grid(_))));
+    }
+
+    #[test]
+    fn a_single_voxel_is_a_closed_cube() {
+        let v = LabelVolume::new([1, 1, 1], vec![7], DMat4::IDENTITY).unwrap();
+        let opts = ExtractOptions {
+            smoothing: SmoothOptions {
+                iterations: 0,
+                ..Default::default()
+            },
+        };
+        let e = extract_with(&v, &LabelSpec::from_labels([7]), &opts).unwrap();
+        assert_eq!(e.mesh.num_vertices(), 8);
+        assert_eq!(e.mesh.num_faces(), 12);
+        let q = e.mesh.quality();
+        assert!(q.is_valid(), "{:?}", q.problems());
+        assert!((q.parts[0].volume - 1.0).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,359 @@
+//! Preprocessing as in the paper: crop a region (the labels' bounding box in training, a given
+//! or detected region at inference) with a margin, resample it onto the network's grid
+//! (trilinear for images, nearest for labels), z-normalise intensities — and the inverse
+//! mapping from the network's normalised coordinates back to the scan's world.
+
+use super::{ImageVolume, LabelVolume, Volume};
+use glam::{DMat4, DVec3};
+
+/// A box of voxel indices `lo..=hi` (inclusive) of a volume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct VoxelBox {
+    pub lo: [usize; 3],
+    pub hi: [usize; 3],
+}
+
+impl VoxelBox {
+    /// The whole volume.
+    pub fn all(dims: [usize; 3]) -> Self {
+        Self {
+            lo: [0; 3],
+            hi: dims.map(|d| d.saturating_sub(1)),
+        }
+    }
+
+    /// Bounding box of the non-zero labels; `None` when every voxel is background.
+    pub fn of_labels(labels: &LabelVolume) -> Option<Self> {
+        let [nx, ny, _] = labels.dims;
+        let mut lo = [usize::MAX; 3];
+        let mut hi = [0; 3];
+        for (idx, _) in labels.data.iter().enumerate().filter(|(_, l)| **l != 0) {
+            let ijk = [idx % nx, (idx / nx) % ny, idx / (nx * ny)];
+            lo = std::array::from_fn(|a| lo[a].min(ijk[a]));
+            hi = std::array::from_fn(|a| hi[a].max(ijk[a]));
+        }
+        (lo[0] != usize::MAX).then_some(Self { lo, hi })
+    }
+
+    /// Grown by `fraction` of its extent on every side (the paper uses 10%), clipped to the
+    /// volume.
+    pub fn with_margin(self, fraction: f64, dims: [usize; 3]) -> Self {
+        let mut out = self;
+        for a in 0..3 {
+            let extent = (self.hi[a] - self.lo[a] + 1) as f64;
+            let m = (extent * fraction.max(0.0)).ceil() as usize;
+            out.lo[a] = self.lo[a].saturating_sub(m);
+            out.hi[a] = (self.hi[a] + m).min(dims[a] - 1);
+        }
+        out
+    }
+}
+
+/// Where the network grid sits in the scan. Grid voxel g ∈ [0, n)³ maps to the scan's
+/// continuous voxel coordinates so that the grid's first and last voxel centres land on the
+/// region's first and last voxel centres (align_corners = true).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridMapping {
+    pub grid: [usize; 3],
+    /// Grid voxel → scan voxel (continuous).
+    pub grid_to_scan_voxel: DMat4,
+    /// Grid voxel → world (RAS mm): the resampled volume's affine.
+    pub grid_to_world: DMat4,
+}
+
+impl GridMapping {
+    pub fn new<T: Copy>(
+        scan: &Volume<T>,
+        region: VoxelBox,
+        grid: [usize; 3],
+    ) -> Result<Self, String> {
+        if grid.iter().any(|&n| n < 2) {
+            return Err(format!(
+                "network grid {grid:?} needs at least 2 voxels per axis"
+            ));
+        }
+        if (0..3).any(|a| region.lo[a] > region.hi[a] || region.hi[a] >= scan.dims[a]) {
+            return Err(format!(
+                "region {region:?} is not inside the volume {:?}",
+                scan.dims
+            ));
+        }
+        let scale = DVec3::from_array(std::array::from_fn(|a| {
+            (region.hi[a] - region.lo[a]) as f64 / (grid[a] - 1) as f64
+        }));
+        let offset = DVec3::from_array(region.lo.map(|v| v as f64));
+        let grid_to_scan_voxel = DMat4::from_translation(offset) * DMat4::from_scale(scale);
+        Ok(Self {
+            grid,
+            grid_to_scan_voxel,
+            grid_to_world: scan.affine * grid_to_scan_voxel,
+        })
+    }
+
+    /// Network coordinates ([-1, 1] per axis, align_corners) → grid voxel coordinates.
+    pub fn normalised_to_grid(&self, p: DVec3) -> DVec3 {
+        let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
+        (p + DVec3::ONE) * 0.5 * n
+    }
+
+    /// Network coordinates → world (RAS mm): where a mesh predicted on the grid belongs.
+    pub fn normalised_to_world(&self, p: DVec3) -> DVec3 {
+        self.grid_to_world
+            .transform_point3(self.normalised_to_grid(p))
+    }
+
+    pub fn world_to_normalised(&self, w: DVec3) -> DVec3 {
+        let g = self.grid_to_world.inverse().transform_point3(w);
+        let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
+        g / n * 2.0 - DVec3::ONE
+    }
+
+    /// The full normalised → world affine (for mapping whole meshes at once).
+    pub fn normalised_to_world_matrix(&self) -> DMat4 {
+        let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
+        self.grid_to_world * DMat4::from_scale(n * 0.5) * DMat4::from_translation(DVec3::ONE)
+    }
+
+    fn volume<T: Copy>(&self, data: Vec<T>) -> Result<Volume<T>, String> {
+        Volume::new(self.grid, data, self.grid_to_world)
+    }
+
+    fn scan_points(&self) -> impl Iterator<Item = DVec3> + '_ {
+        let [nx, ny, nz] = self.grid;
+        (0..nz).flat_map(move |k| {
+            (0..ny).flat_map(move |j| {
+                (0..nx).map(move |i| {
+                    self.grid_to_scan_voxel
+                        .transform_point3(DVec3::new(i as f64, j as f64, k as f64))
+                })
+            })
+        })
+    }
+}
+
+/// Trilinear resampling of `image` onto the grid; coordinates are clamped to the volume, so
+/// the border voxels extend outward.
+pub fn resample_image(image: &ImageVolume, map: &GridMapping) -> Result<ImageVolume, String> {
+    let data = map.scan_points().map(|p| trilinear(image, p)).collect();
+    map.volume(data)
+}
+
+/// Nearest-neighbour resampling of labels onto the grid (labels must never be blended).
+pub fn resample_labels(labels: &LabelVolume, map: &GridMapping) -> Result<LabelVolume, String> {
+    let data = map
+        .scan_points()
+        .map(|p| {
+            let ijk: [usize; 3] =
+                std::array::from_fn(|a| (p[a].round().max(0.0) as usize).min(labels.dims[a] - 1));
+            labels.get(ijk[0], ijk[1], ijk[2])
+        })
+        .collect();
+    map.volume(data)
+}
+
+fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
+    let mut base = [0usize; 3];
+    let mut frac = [0f64; 3];
+    for a in 0..3 {
+        let max = (v.dims[a] - 1) as f64;
+        let x = p[a].clamp(0.0, max);
+        let b = (x.floor() as usize).min(v.dims[a].saturating_sub(2));
+        base[a] = b;
+        frac[a] = if v.dims[a] == 1 { 0.0 } else { x - b as f64 };
+    }
+    let at = |a: usize, d: usize| (base[a] + d).min(v.dims[a] - 1);
+    let mut sum = 0.0f64;
+    for corner in 0..8 {
+        let d = [corner & 1, (corner >> 1) & 1, (corner >> 2) & 1];
+        let w: f64 = (0..3)
+            .map(|a| if d[a] == 1 { frac[a] } else { 1.0 - frac[a] })
+            .product();
+        if w != 0.0 {
+            sum += w * v.get(at(0, d[0]), at(1, d[1]), at(2, d[2])) as f64;
+        }
+    }
+    sum as f32
+}
+
+/// How intensities are normalised before the network.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum Normalisation {
+    /// (x − mean) / std of this volume.
+    PerInstance,
+    /// (x − mean) / std with statistics of the training set (e.g. CT in HU).
+    Dataset {
+        mean: f32,
+        std: f32,
+    },
+    None,
+}
+
+/// Applies the normalisation in place; a constant image (std 0) becomes all zeros.
+pub fn normalise(image: &mut ImageVolume, how: Normalisation) {
+    let (mean, std) = match how {
+        Normalisation::None => return,
+        Normalisation::Dataset { mean, std } => (mean as f64, std as f64),
+        Normalisation::PerInstance => {
+            let n = image.data.len().max(1) as f64;
+            let mean = image.data.iter().map(|&x| x as f64).sum::<f64>() / n;
+            let var = image
+                .data
+                .iter()
+                .map(|&x| (x as f64 - mean).powi(2))
+                .sum::<f64>()
+                / n;
+            (mean, var.sqrt())
+        }
+    };
+    let inv = if std > 0.0 && std.is_finite() {
+        1.0 / std
+    } else {
+        0.0
+    };
+    for x in &mut image.data {
+        *x = ((*x as f64 - mean) * inv) as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn oblique_affine() -> DMat4 {
+        DMat4::from_cols_array(&[
+            0.0, -1.5, 0.2, 0.0, 0.9, 0.0, 0.0, 0.0, 0.1, 0.0, 2.5, 0.0, -40.0, 12.0, 7.0, 1.0,
+        ])
+    }
+
+    /// A ramp f(i,j,k) = 2i − 3j + 0.5k + 1 is reproduced exactly by trilinear interpolation.
+    fn ramp(dims: [usize; 3]) -> ImageVolume {
+        let mut data = Vec::new();
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    data.push(2.0 * i as f32 - 3.0 * j as f32 + 0.5 * k as f32 + 1.0);
+                }
+            }
+        }
+        Volume::new(dims, data, oblique_affine()).unwrap()
+    }
+
+    #[test]
+    fn trilinear_resampling_is_exact_on_a_linear_ramp() {
+        let img = ramp([9, 7, 5]);
+        let region = VoxelBox {
+            lo: [1, 2, 0],
+            hi: [7, 6, 4],
+        };
+        let map = GridMapping::new(&img, region, [13, 9, 3]).unwrap();
+        let out = resample_image(&img, &map).unwrap();
+        for k in 0..3 {
+            for j in 0..9 {
+                for i in 0..13 {
+                    let p = map
+                        .grid_to_scan_voxel
+                        .transform_point3(DVec3::new(i as f64, j as f64, k as f64));
+                    let expected = 2.0 * p.x - 3.0 * p.y + 0.5 * p.z + 1.0;
+                    assert!((out.get(i, j, k) as f64 - expected).abs() < 1e-4);
+                }
+            }
+        }
+        // The grid's corners are the region's corner voxel centres, in world space too.
+        assert!(
+            (map.normalised_to_world(DVec3::splat(-1.0))
+                - img.voxel_to_world(DVec3::new(1.0, 2.0, 0.0)))
+            .length()
+                < 1e-9
+        );
+        assert!(
+            (map.normalised_to_world(DVec3::ONE) - img.voxel_to_world(DVec3::new(7.0, 6.0, 4.0)))
+                .length()
+                < 1e-9
+        );
+        let w = DVec3::new(-39.0, 10.0, 9.0);
+        assert!((map.normalised_to_world(map.world_to_normalised(w)) - w).length() < 1e-9);
+        let m = map.normalised_to_world_matrix();
+        let q = DVec3::new(0.3, -0.7, 0.1);
+        assert!((m.transform_point3(q) - map.normalised_to_world(q)).length() < 1e-9);
+    }
+
+    #[test]
+    fn labels_resample_by_nearest_and_crop_with_margin() {
+        let dims = [20, 10, 10];
+        let mut labels = Volume::new(dims, vec![0u16; 2000], DMat4::IDENTITY).unwrap();
+        for k in 3..6 {
+            for j in 2..8 {
+                for i in 5..15 {
+                    let idx = labels.index(i, j, k);
+                    labels.data[idx] = if i < 10 { 1 } else { 2 };
+                }
+            }
+        }
+        let bbox = VoxelBox::of_labels(&labels).unwrap();
+        assert_eq!(
+            bbox,
+            VoxelBox {
+                lo: [5, 2, 3],
+                hi: [14, 7, 5]
+            }
+        );
+        // 10% of extents 10, 6, 3 → margins 1, 1, 1 (rounded up).
+        let grown = bbox.with_margin(0.1, dims);
+        assert_eq!(
+            grown,
+            VoxelBox {
+                lo: [4, 1, 2],
+                hi: [15, 8, 6]
+            }
+        );
+        let map = GridMapping::new(&labels, bbox, [10, 6, 3]).unwrap();
+        let out = resample_labels(&labels, &map).unwrap();
+        let ones = out.data.iter().filter(|&&l| l == 1).count();
+        let twos = out.data.iter().filter(|&&l| l == 2).count();
+        assert_eq!((ones, twos), (90, 90)); // identity-sized crop keeps every label
+        assert_eq!(
+            VoxelBox::of_labels(&Volume::new([2, 2, 2], vec![0u16; 8], DMat4::IDENTITY).unwrap()),
+            None
+        );
+        assert!(
+            GridMapping::new(
+                &labels,
+                VoxelBox {
+                    lo: [0; 3],
+                    hi: [20, 9, 9]
+                },
+                [4, 4, 4]
+            )
+            .is_err()
+        );
+        assert!(GridMapping::new(&labels, bbox, [1, 4, 4]).is_err());
+    }
+
+    #[test]
+    fn z_normalisation() {
+        let mut img = ramp([4, 4, 4]);
+        normalise(&mut img, Normalisation::PerInstance);
+        let n = img.data.len() as f64;
+        let mean = img.data.iter().map(|&x| x as f64).sum::<f64>() / n;
+        let var = img
+            .data
+            .iter()
+            .map(|&x| (x as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n;
+        assert!(mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-4);
+        let mut flat = Volume::new([2, 2, 2], vec![5.0f32; 8], DMat4::IDENTITY).unwrap();
+        normalise(&mut flat, Normalisation::PerInstance);
+        assert!(flat.data.iter().all(|&x| x == 0.0));
+        let mut ct = Volume::new([1, 1, 2], vec![40.0f32, -960.0], DMat4::IDENTITY).unwrap();
+        normalise(
+            &mut ct,
+            Normalisation::Dataset {
+                mean: 40.0,
+                std: 500.0,
+            },
+        );
+        assert_eq!(ct.data, vec![0.0, -2.0]);
+    }
+}

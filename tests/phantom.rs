@@ -1,0 +1,1135 @@
+//! Properties of the synthetic phantoms, each computed here from the volumes themselves:
+//! parts present and in one 6-connected piece, which parts share walls (and how much), which
+//! must never touch, volumes in mL, anatomical placement in RAS, image contrast and noise,
+//! spacing and affine, determinism, and errors for bad options.
+
+use std::time::Instant;
+
+use glam::DVec3;
+use printmesh::phantom::{
+    Modality, Phantom, PhantomError, PhantomOptions, Tissue, generate,
+};
+use printmesh::template::Organ;
+
+fn make(organ: Organ, seed: u64, opts: &PhantomOptions) -> Phantom {
+    let t = Instant::now();
+    let p = generate(organ, seed, opts).unwrap_or_else(|e| panic!("{organ:?} seed {seed}: {e}"));
+    println!(
+        "generated {} seed {seed} {:?} in {:.0} ms",
+        organ.name(),
+        p.labels.dims,
+        t.elapsed().as_secs_f64() * 1e3
+    );
+    p
+}
+
+/// Everything the tests look at, measured on the label volume.
+struct Measure {
+    parts: usize,
+    /// Voxels per label (index 0 = background).
+    count: Vec<usize>,
+    /// Face-adjacent contact area (mm²) between labels a < b: contact[a][b].
+    contact: Vec<Vec<f64>>,
+    /// Whether labels a, b are 26-neighbours anywhere.
+    near: Vec<Vec<bool>>,
+    /// 6-connected components per label.
+    components: Vec<usize>,
+    /// Label voxels on the outer faces of the grid.
+    on_border: usize,
+    /// World centroid (mm) per label.
+    centroid: Vec<DVec3>,
+    voxel_ml: f64,
+}
+
+impl Measure {
+    fn ml(&self, l: usize) -> f64 {
+        self.count[l] as f64 * self.voxel_ml
+    }
+    fn area(&self, a: usize, b: usize) -> f64 {
+        self.contact[a.min(b)][a.max(b)]
+    }
+    fn touch26(&self, a: usize, b: usize) -> bool {
+        self.near[a.min(b)][a.max(b)]
+    }
+}
+
+fn measure(p: &Phantom) -> Measure {
+    let v = &p.labels;
+    let [nx, ny, nz] = v.dims;
+    let parts = p.parts.len();
+    let sp = v.spacing();
+    let face = [sp.y * sp.z, sp.x * sp.z, sp.x * sp.y];
+    let mut count = vec![0usize; parts + 1];
+    let mut contact = vec![vec![0.0; parts + 1]; parts + 1];
+    let mut near = vec![vec![false; parts + 1]; parts + 1];
+    let mut on_border = 0;
+    let mut sum = vec![DVec3::ZERO; parts + 1];
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let l = v.get(i, j, k) as usize;
+                assert!(l <= parts, "label {l} out of range");
+                count[l] += 1;
+                if l == 0 {
+                    continue;
+                }
+                sum[l] += v.voxel_to_world(DVec3::new(i as f64, j as f64, k as f64));
+                if i == 0 || j == 0 || k == 0 || i + 1 == nx || j + 1 == ny || k + 1 == nz {
+                    on_border += 1;
+                }
+                for (axis, (di, dj, dk)) in
+                    [(1, 0, 0), (0, 1, 0), (0, 0, 1)].into_iter().enumerate()
+                {
+                    if i + di < nx && j + dj < ny && k + dk < nz {
+                        let m = v.get(i + di, j + dj, k + dk) as usize;
+                        if m != l && m != 0 {
+                            contact[l.min(m)][l.max(m)] += face[axis];
+                        }
+                    }
+                }
+                for dk in -1i64..=1 {
+                    for dj in -1i64..=1 {
+                        for di in -1i64..=1 {
+                            let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                            if a < 0
+                                || b < 0
+                                || c < 0
+                                || a >= nx as i64
+                                || b >= ny as i64
+                                || c >= nz as i64
+                            {
+                                continue;
+                            }
+                            let m = v.get(a as usize, b as usize, c as usize) as usize;
+                            if m != l && m != 0 {
+                                near[l.min(m)][l.max(m)] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let components = (0..=parts)
+        .map(|l| {
+            if l == 0 {
+                0
+            } else {
+                components_of(p, l as u16)
+            }
+        })
+        .collect();
+    let centroid = (0..=parts)
+        .map(|l| {
+            if count[l] > 0 {
+                sum[l] / count[l] as f64
+            } else {
+                DVec3::ZERO
+            }
+        })
+        .collect();
+    Measure {
+        parts,
+        count,
+        contact,
+        near,
+        components,
+        on_border,
+        centroid,
+        voxel_ml: sp.x * sp.y * sp.z / 1000.0,
+    }
+}
+
+/// Number of 6-connected components of `label` (breadth-first search).
+fn components_of(p: &Phantom, label: u16) -> usize {
+    let v = &p.labels;
+    let [nx, ny, nz] = v.dims;
+    let mut seen = vec![false; v.len()];
+    let mut n = 0;
+    let mut queue = std::collections::VecDeque::new();
+    for start in 0..v.len() {
+        if v.data[start] != label || seen[start] {
+            continue;
+        }
+        n += 1;
+        seen[start] = true;
+        queue.push_back(start);
+        while let Some(idx) = queue.pop_front() {
+            let (i, j, k) = (idx % nx, (idx / nx) % ny, idx / (nx * ny));
+            let mut visit = |ok: bool, nb: usize| {
+                if ok && v.data[nb] == label && !seen[nb] {
+                    seen[nb] = true;
+                    queue.push_back(nb);
+                }
+            };
+            visit(i > 0, idx.wrapping_sub(1));
+            visit(i + 1 < nx, idx + 1);
+            visit(j > 0, idx.wrapping_sub(nx));
+            visit(j + 1 < ny, idx + nx);
+            visit(k > 0, idx.wrapping_sub(nx * ny));
+            visit(k + 1 < nz, idx + nx * ny);
+        }
+    }
+    n
+}
+
+fn check_common(p: &Phantom, m: &Measure, what: &str) {
+    for l in 1..=m.parts {
+        assert!(m.count[l] > 0, "{what}: part {} missing", p.parts[l - 1].1);
+        assert_eq!(
+            m.components[l],
+            1,
+            "{what}: part {} is in {} pieces",
+            p.parts[l - 1].1,
+            m.components[l]
+        );
+    }
+    assert_eq!(
+        m.on_border, 0,
+        "{what}: the organ is cut by the field of view"
+    );
+}
+
+fn print_volumes(p: &Phantom, m: &Measure, what: &str) {
+    let vols: Vec<String> = p
+        .parts
+        .iter()
+        .map(|&(l, n)| format!("{n} {:.1}", m.ml(l as usize)))
+        .collect();
+    let sp = p.labels.spacing();
+    println!(
+        "{what}: spacing [{:.2} {:.2} {:.2}] mm, volumes (mL): {}",
+        sp.x,
+        sp.y,
+        sp.z,
+        vols.join(", ")
+    );
+}
+
+const LV: usize = 1;
+const RV: usize = 2;
+const LA: usize = 3;
+const RA: usize = 4;
+
+#[test]
+fn heart_chambers_have_anatomical_walls_sizes_and_placement() {
+    for seed in 0..5 {
+        let p = make(Organ::Heart, seed, &PhantomOptions::default());
+        let m = measure(&p);
+        let what = format!("heart seed {seed}");
+        check_common(&p, &m, &what);
+        print_volumes(&p, &m, &what);
+        println!(
+            "{what}: walls (mm²) LV|RV {:.0}, LV|LA {:.0}, RV|RA {:.0}, LA|RA {:.0}",
+            m.area(LV, RV),
+            m.area(LV, LA),
+            m.area(RV, RA),
+            m.area(LA, RA)
+        );
+        // Shared walls: septum, mitral and tricuspid planes, atrial septum.
+        assert!(
+            m.area(LV, RV) > 3000.0,
+            "{what}: interventricular septum {:.0} mm²",
+            m.area(LV, RV)
+        );
+        assert!(
+            m.area(LV, LA) > 800.0,
+            "{what}: mitral plane {:.0} mm²",
+            m.area(LV, LA)
+        );
+        assert!(
+            m.area(RV, RA) > 350.0,
+            "{what}: tricuspid plane {:.0} mm²",
+            m.area(RV, RA)
+        );
+        assert!(
+            m.area(LA, RA) > 350.0,
+            "{what}: atrial septum {:.0} mm²",
+            m.area(LA, RA)
+        );
+        // LV–RA and RV–LA are separated (aortic root, fibrous body, AV-groove fat): not even
+        // diagonal neighbours, so no surface extractor can join them.
+        assert!(!m.touch26(LV, RA), "{what}: LV touches RA");
+        assert!(!m.touch26(RV, LA), "{what}: RV touches LA");
+        // Volumes (LV includes its myocardium).
+        for (l, lo, hi) in [
+            (LV, 150.0, 350.0),
+            (RV, 80.0, 250.0),
+            (LA, 35.0, 120.0),
+            (RA, 35.0, 130.0),
+        ] {
+            let v = m.ml(l);
+            assert!(
+                v > lo && v < hi,
+                "{what}: {} = {v:.1} mL outside [{lo}, {hi}]",
+                p.parts[l - 1].1
+            );
+        }
+        // RAS placement: LV left (−x) of RV, RV anterior, atria above their ventricles, LA the
+        // most posterior chamber, RA right of LA.
+        let c = &m.centroid;
+        assert!(c[LV].x < c[RV].x - 5.0, "{what}: LV not left of RV");
+        assert!(c[RV].y > c[LV].y + 5.0, "{what}: RV not anterior to LV");
+        assert!(
+            c[LA].z > c[LV].z + 5.0 && c[RA].z > c[RV].z + 5.0,
+            "{what}: atria not above ventricles"
+        );
+        assert!(
+            c[LA].y < c[LV].y && c[LA].y < c[RV].y && c[LA].y < c[RA].y,
+            "{what}: LA not the most posterior"
+        );
+        assert!(c[RA].x > c[LA].x + 5.0, "{what}: RA not right of LA");
+        // LV long axis ~8–9 cm: the largest extent of the LV label along its axis.
+        let lv_len = lv_length(&p);
+        assert!(
+            (70.0..110.0).contains(&lv_len),
+            "{what}: LV length {lv_len:.1} mm"
+        );
+    }
+}
+
+/// Length of the LV label along its longest direction (max distance from the centroid ×2 is
+/// too crude; use the max projected spread over a few directions).
+fn lv_length(p: &Phantom) -> f64 {
+    let v = &p.labels;
+    let pts: Vec<DVec3> = (0..v.len())
+        .filter(|&i| v.data[i] == LV as u16)
+        .map(|i| {
+            let [nx, ny, _] = v.dims;
+            v.voxel_to_world(DVec3::new(
+                (i % nx) as f64,
+                ((i / nx) % ny) as f64,
+                (i / (nx * ny)) as f64,
+            ))
+        })
+        .collect();
+    // Farthest pair through two sweeps (exact enough for convex-ish shapes).
+    let far = |from: DVec3| {
+        pts.iter().copied().fold((from, 0.0), |b, q| {
+            if q.distance(from) > b.1 {
+                (q, q.distance(from))
+            } else {
+                b
+            }
+        })
+    };
+    let (a, _) = far(pts[0]);
+    far(a).1
+}
+
+#[test]
+fn heart_lv_label_holds_a_darker_myocardium_ring() {
+    let p = make(Organ::Heart, 11, &PhantomOptions::default());
+    let (mut myo, mut blood) = (Vec::new(), Vec::new());
+    for i in 0..p.labels.len() {
+        if p.labels.data[i] == LV as u16 {
+            match Tissue::from_u8(p.tissue.data[i]) {
+                Some(Tissue::Myocardium) => myo.push(p.image.data[i] as f64),
+                Some(Tissue::ArterialBlood) => blood.push(p.image.data[i] as f64),
+                other => panic!("LV voxel of tissue {other:?}"),
+            }
+        }
+    }
+    let frac = myo.len() as f64 / (myo.len() + blood.len()) as f64;
+    assert!(
+        (0.3..0.7).contains(&frac),
+        "myocardium is {frac:.2} of the LV label"
+    );
+    let (mm, mb) = (mean(&myo), mean(&blood));
+    println!("LV myocardium {mm:.0} HU, blood pool {mb:.0} HU");
+    assert!(mb - mm > 130.0, "blood {mb:.0} vs myocardium {mm:.0} HU");
+    // Every chamber is brighter than the background around it (lungs, fat, muscle).
+    let m = measure(&p);
+    let bg = mean_where(&p, |l, _| l == 0);
+    for l in 1..=m.parts {
+        let ml = mean_where(&p, |x, _| x as usize == l);
+        assert!(
+            ml > bg + 150.0,
+            "{}: {ml:.0} HU vs background {bg:.0}",
+            p.parts[l - 1].1
+        );
+    }
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn mean_where(p: &Phantom, f: impl Fn(u16, u8) -> bool) -> f64 {
+    let v: Vec<f64> = (0..p.labels.len())
+        .filter(|&i| f(p.labels.data[i], p.tissue.data[i]))
+        .map(|i| p.image.data[i] as f64)
+        .collect();
+    mean(&v)
+}
+
+#[test]
+fn hippocampus_is_a_curved_body_split_across_its_long_axis() {
+    for seed in 0..6 {
+        let p = make(Organ::Hippocampus, seed, &PhantomOptions::default());
+        let m = measure(&p);
+        let what = format!("hippocampus seed {seed}");
+        check_common(&p, &m, &what);
+        print_volumes(&p, &m, &what);
+        assert!(
+            m.area(1, 2) > 40.0,
+            "{what}: anterior|posterior wall {:.0} mm²",
+            m.area(1, 2)
+        );
+        for l in [1, 2] {
+            assert!(
+                (0.6..3.0).contains(&m.ml(l)),
+                "{what}: part {l} {:.2} mL",
+                m.ml(l)
+            );
+        }
+        let total = m.ml(1) + m.ml(2);
+        assert!((2.0..5.0).contains(&total), "{what}: total {total:.2} mL");
+        assert!(
+            m.centroid[1].y > m.centroid[2].y + 5.0,
+            "{what}: head not anterior"
+        );
+
+        // Shape: long axis ~4 cm, ~1 cm thick, curved, head thicker than body + tail.
+        let pts = |l: u16| -> Vec<DVec3> {
+            let v = &p.labels;
+            let [nx, ny, _] = v.dims;
+            (0..v.len())
+                .filter(|&i| v.data[i] == l)
+                .map(|i| {
+                    v.voxel_to_world(DVec3::new(
+                        (i % nx) as f64,
+                        ((i / nx) % ny) as f64,
+                        (i / (nx * ny)) as f64,
+                    ))
+                })
+                .collect()
+        };
+        let (ant, post) = (pts(1), pts(2));
+        let all: Vec<DVec3> = ant.iter().chain(&post).copied().collect();
+        let far = |set: &[DVec3], from: DVec3| {
+            set.iter().copied().fold((from, 0.0), |b, q| {
+                if q.distance(from) > b.1 {
+                    (q, q.distance(from))
+                } else {
+                    b
+                }
+            })
+        };
+        let (a, _) = far(&all, m.centroid[1]); // the far end of the tail
+        let (b, len) = far(&all, a); // the tip of the head
+        assert!((32.0..58.0).contains(&len), "{what}: length {len:.1} mm");
+        let thick = (4.0 * total * 1000.0 / (std::f64::consts::PI * len)).sqrt();
+        assert!(
+            (6.0..15.0).contains(&thick),
+            "{what}: mean thickness {thick:.1} mm"
+        );
+        let axis = (b - a).normalize();
+        let c = all.iter().copied().sum::<DVec3>() / all.len() as f64;
+        let off = (c - a - axis * (c - a).dot(axis)).length();
+        assert!(
+            off > 1.5,
+            "{what}: centroid {off:.2} mm off the chord: not curved"
+        );
+        let span = |set: &[DVec3]| {
+            let t: Vec<f64> = set.iter().map(|q| (*q - a).dot(axis)).collect();
+            t.iter().cloned().fold(f64::MIN, f64::max) - t.iter().cloned().fold(f64::MAX, f64::min)
+        };
+        let (area_a, area_p) = (
+            m.ml(1) * 1000.0 / span(&ant),
+            m.ml(2) * 1000.0 / span(&post),
+        );
+        println!(
+            "{what}: length {len:.1} mm, thickness {thick:.1} mm, bend {off:.1} mm, cross-sections head {area_a:.0} / body {area_p:.0} mm²"
+        );
+        assert!(
+            area_a > area_p,
+            "{what}: head not thicker ({area_a:.0} vs {area_p:.0} mm²)"
+        );
+    }
+}
+
+#[test]
+fn hippocampus_image_has_t1_contrast_and_requested_noise() {
+    // Without jitter, blur, bias and noise every voxel has its tissue's nominal T1 value.
+    let clean = PhantomOptions {
+        intensity_jitter: 0.0,
+        blur: 0.0,
+        bias: Some(0.0),
+        noise: Some(0.0),
+        ..Default::default()
+    };
+    let c = make(Organ::Hippocampus, 3, &clean);
+    assert_eq!(c.modality, Modality::Mri);
+    for i in 0..c.image.len() {
+        let t = Tissue::from_u8(c.tissue.data[i]).expect("valid tissue code");
+        assert_eq!(c.image.data[i], t.nominal(Modality::Mri) as f32);
+        if c.labels.data[i] != 0 {
+            assert_eq!(t, Tissue::GreyMatter);
+        }
+    }
+    let (wm, gm, csf) = (
+        Tissue::WhiteMatter.nominal(Modality::Mri),
+        Tissue::GreyMatter.nominal(Modality::Mri),
+        Tissue::Csf.nominal(Modality::Mri),
+    );
+    assert!(
+        wm > 1.4 * gm && gm > 3.0 * csf,
+        "T1 ordering white > grey > CSF"
+    );
+    for t in [Tissue::WhiteMatter, Tissue::GreyMatter, Tissue::Csf] {
+        assert!(
+            c.tissue.data.iter().filter(|&&x| x == t as u8).count() > 500,
+            "too little {}",
+            t.name()
+        );
+    }
+
+    // Default realism (blur, bias, Rician noise of σ = 16): the contrast survives.
+    let opts = PhantomOptions {
+        noise: Some(16.0),
+        ..Default::default()
+    };
+    let p = make(Organ::Hippocampus, 3, &opts);
+    let inside = mean_where(&p, |l, _| l != 0);
+    let wm = mean_where(&p, |l, t| l == 0 && t == Tissue::WhiteMatter as u8);
+    let csf = mean_where(&p, |l, t| l == 0 && t == Tissue::Csf as u8);
+    println!("MRI means: hippocampus {inside:.0}, white matter {wm:.0}, CSF {csf:.0}");
+    assert!(
+        wm > inside * 1.2 && inside > csf + 150.0,
+        "contrast wm {wm:.0} gm {inside:.0} csf {csf:.0}"
+    );
+    // Noise in homogeneous white matter from neighbour differences (insensitive to bias).
+    let sigma = local_noise(&p, Tissue::WhiteMatter);
+    println!("measured noise {sigma:.2} (requested 16)");
+    assert!((sigma - 16.0).abs() < 1.6, "noise {sigma:.2}");
+}
+
+/// σ from differences of x-neighbours that both lie 4+ voxels deep inside `tissue` (so the
+/// blur saw only that tissue): var(a − b) = 2σ².
+fn local_noise(p: &Phantom, tissue: Tissue) -> f64 {
+    let [nx, ny, nz] = p.tissue.dims;
+    let t = tissue as u8;
+    let mut deep: Vec<bool> = p.tissue.data.iter().map(|&x| x == t).collect();
+    for _ in 0..4 {
+        let prev = deep.clone();
+        for k in 0..nz {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let idx = i + nx * (j + ny * k);
+                    if !prev[idx] {
+                        continue;
+                    }
+                    let mut ok = i > 0 && j > 0 && k > 0 && i + 1 < nx && j + 1 < ny && k + 1 < nz;
+                    if ok {
+                        ok = [
+                            idx - 1,
+                            idx + 1,
+                            idx - nx,
+                            idx + nx,
+                            idx - nx * ny,
+                            idx + nx * ny,
+                        ]
+                        .iter()
+                        .all(|&n| prev[n]);
+                    }
+                    deep[idx] = ok;
+                }
+            }
+        }
+    }
+    let (mut s2, mut n) = (0.0, 0usize);
+    for idx in 0..deep.len() - 1 {
+        if deep[idx] && deep[idx + 1] && (idx + 1) % nx != 0 {
+            let d = p.image.data[idx] as f64 - p.image.data[idx + 1] as f64;
+            s2 += d * d;
+            n += 1;
+        }
+    }
+    assert!(n > 500, "only {n} homogeneous voxel pairs");
+    (s2 / n as f64 / 2.0).sqrt()
+}
+
+const LR: usize = 1;
+const MR: usize = 2;
+const UR: usize = 3;
+const LL: usize = 4;
+const UL: usize = 5;
+
+#[test]
+fn lungs_have_five_lobes_with_fissures_and_stay_apart() {
+    for seed in 0..5 {
+        let p = make(Organ::Lungs, seed, &PhantomOptions::default());
+        let m = measure(&p);
+        let what = format!("lungs seed {seed}");
+        check_common(&p, &m, &what);
+        print_volumes(&p, &m, &what);
+        // Fissures: oblique (LR|MR, LR|UR), horizontal (MR|UR), left oblique (LL|UL).
+        for (a, b, min) in [
+            (LR, MR, 3000.0),
+            (LR, UR, 3000.0),
+            (MR, UR, 3000.0),
+            (LL, UL, 8000.0),
+        ] {
+            assert!(
+                m.area(a, b) > min,
+                "{what}: {}|{} {:.0} mm²",
+                p.parts[a - 1].1,
+                p.parts[b - 1].1,
+                m.area(a, b)
+            );
+        }
+        // The two lungs never touch, not even diagonally.
+        for r in [LR, MR, UR] {
+            for l in [LL, UL] {
+                assert!(
+                    !m.touch26(r, l),
+                    "{what}: {} touches {}",
+                    p.parts[r - 1].1,
+                    p.parts[l - 1].1
+                );
+            }
+        }
+        // The three right fissures meet along a line: 2×2×2 blocks holding LR, MR and UR.
+        let junction = triple_blocks(&p, [LR as u16, MR as u16, UR as u16]);
+        assert!(
+            junction >= 5,
+            "{what}: fissure junction has {junction} blocks"
+        );
+        // Volumes: right larger than left, middle lobe the smallest.
+        let right = m.ml(LR) + m.ml(MR) + m.ml(UR);
+        let left = m.ml(LL) + m.ml(UL);
+        println!(
+            "{what}: right {right:.0} mL, left {left:.0} mL, fissure junction {junction} blocks"
+        );
+        assert!(right > left, "{what}: right {right:.0} <= left {left:.0}");
+        assert!(
+            (3500.0..8500.0).contains(&(right + left)),
+            "{what}: total {:.0} mL",
+            right + left
+        );
+        for l in [LR, UR, LL, UL] {
+            assert!(m.ml(l) > m.ml(MR), "{what}: middle lobe not the smallest");
+            assert!(
+                (500.0..2600.0).contains(&m.ml(l)),
+                "{what}: {} {:.0} mL",
+                p.parts[l - 1].1,
+                m.ml(l)
+            );
+        }
+        assert!(
+            (150.0..800.0).contains(&m.ml(MR)),
+            "{what}: MR {:.0} mL",
+            m.ml(MR)
+        );
+        // RAS placement: right lobes at +x, lower lobes posterior-inferior, middle anterior.
+        let c = &m.centroid;
+        assert!(
+            c[LR].x > c[LL].x + 100.0 && c[UR].x > c[UL].x + 100.0,
+            "{what}: sides"
+        );
+        assert!(
+            c[UR].z > c[LR].z && c[UL].z > c[LL].z,
+            "{what}: upper lobes not above lower"
+        );
+        assert!(
+            c[LR].y < c[MR].y && c[LL].y < c[UL].y,
+            "{what}: lower lobes not posterior"
+        );
+        assert!(
+            c[MR].z < c[UR].z && c[MR].y > c[UR].y,
+            "{what}: middle lobe not anterior-inferior"
+        );
+    }
+}
+
+fn triple_blocks(p: &Phantom, want: [u16; 3]) -> usize {
+    let v = &p.labels;
+    let [nx, ny, nz] = v.dims;
+    let mut n = 0;
+    for k in 0..nz - 1 {
+        for j in 0..ny - 1 {
+            for i in 0..nx - 1 {
+                let mut has = [false; 3];
+                for c in 0..8 {
+                    let l = v.get(i + (c & 1), j + ((c >> 1) & 1), k + (c >> 2));
+                    for (h, w) in has.iter_mut().zip(want) {
+                        *h |= l == w;
+                    }
+                }
+                n += has.iter().all(|&h| h) as usize;
+            }
+        }
+    }
+    n
+}
+
+#[test]
+fn lung_ct_has_intended_hounsfield_units_and_noise() {
+    // No jitter, blur or noise: each tissue has exactly its nominal value.
+    let clean = PhantomOptions {
+        intensity_jitter: 0.0,
+        blur: 0.0,
+        noise: Some(0.0),
+        ..Default::default()
+    };
+    let p = make(Organ::Lungs, 4, &clean);
+    for i in 0..p.image.len() {
+        let t = Tissue::from_u8(p.tissue.data[i]).expect("valid tissue code");
+        assert_eq!(
+            p.image.data[i],
+            t.nominal(Modality::Ct) as f32,
+            "voxel {i} ({})",
+            t.name()
+        );
+    }
+    assert_eq!(Tissue::Lung.nominal(Modality::Ct), -850.0);
+    assert_eq!(Tissue::Bone.nominal(Modality::Ct), 700.0);
+    let lung = mean_where(&p, |l, _| l != 0);
+    let bg = mean_where(&p, |l, _| l == 0);
+    println!("lung labels {lung:.0} HU, background {bg:.0} HU");
+    assert!(
+        (-870.0..-700.0).contains(&lung),
+        "lung mean {lung:.0} HU (vessels and pleura included)"
+    );
+    for t in [
+        Tissue::Lung,
+        Tissue::Fat,
+        Tissue::Muscle,
+        Tissue::Bone,
+        Tissue::LungVessel,
+        Tissue::Pleura,
+        Tissue::Air,
+    ] {
+        assert!(
+            p.tissue.data.contains(&(t as u8)),
+            "no {} in the chest",
+            t.name()
+        );
+    }
+
+    // Noise: the same seed with and without noise differs by white noise of the requested σ.
+    let base = PhantomOptions {
+        noise: Some(0.0),
+        ..Default::default()
+    };
+    let noisy = PhantomOptions {
+        noise: Some(30.0),
+        ..Default::default()
+    };
+    let (a, b) = (
+        make(Organ::Lungs, 4, &base),
+        make(Organ::Lungs, 4, &noisy),
+    );
+    assert_eq!(a.labels, b.labels, "noise must not change the anatomy");
+    let d: Vec<f64> = a
+        .image
+        .data
+        .iter()
+        .zip(&b.image.data)
+        .filter(|(x, _)| **x > -990.0)
+        .map(|(x, y)| (*y - *x) as f64)
+        .collect();
+    let m = mean(&d);
+    let sd = (d.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / d.len() as f64).sqrt();
+    println!("noise: mean {m:.3}, sd {sd:.2} (requested 30)");
+    assert!(
+        m.abs() < 0.5 && (sd - 30.0).abs() < 0.6,
+        "noise mean {m:.3} sd {sd:.2}"
+    );
+}
+
+#[test]
+fn same_seed_same_bytes_and_seeds_differ() {
+    for organ in Organ::ALL {
+        let opts = PhantomOptions {
+            grid: Some([40, 40, 40]),
+            ..Default::default()
+        };
+        let a = make(organ, 42, &opts);
+        let b = make(organ, 42, &opts);
+        assert!(a == b, "{organ:?}: same seed gave different phantoms");
+        let c = make(organ, 43, &opts);
+        assert_ne!(
+            a.labels.data, c.labels.data,
+            "{organ:?}: seeds 42 and 43 give the same labels"
+        );
+        assert_ne!(a.image.data, c.image.data);
+        assert_ne!(
+            a.labels.affine, c.labels.affine,
+            "{organ:?}: spacing/pose did not vary"
+        );
+    }
+}
+
+/// FNV-1a over the label, image and affine bytes, so any change in output on any platform shows.
+fn digest(p: &Phantom) -> u64 {
+    let labels = p.labels.data.iter().flat_map(|v| v.to_le_bytes());
+    let image = p.image.data.iter().flat_map(|v| v.to_bits().to_le_bytes());
+    let affine = p
+        .labels
+        .affine
+        .to_cols_array()
+        .into_iter()
+        .flat_map(|v| v.to_bits().to_le_bytes());
+    labels
+        .chain(image)
+        .chain(affine)
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3)
+        })
+}
+
+/// Pinned outputs: the generator is specified to give these exact bytes on every platform
+/// (only IEEE-exact arithmetic). A deliberate change to the generator updates them.
+#[test]
+fn output_bytes_are_pinned() {
+    let opts = PhantomOptions {
+        grid: Some([32, 32, 32]),
+        ..Default::default()
+    };
+    let got: Vec<(Organ, u64)> = Organ::ALL
+        .iter()
+        .map(|&o| (o, digest(&make(o, 7, &opts))))
+        .collect();
+    for (o, d) in &got {
+        println!("{o:?} digest {d:#018x}");
+    }
+    let pinned = [
+        (Organ::Heart, 0x9101_4c6f_9f2f_8acfu64),
+        (Organ::Hippocampus, 0xeb4a_6c9c_a1ea_dc02),
+        (Organ::Lungs, 0x9c1e_d7f6_1ad9_4088),
+    ];
+    assert_eq!(got, pinned);
+}
+
+#[test]
+fn spacing_is_anisotropic_and_in_the_affine() {
+    let p = make(Organ::Heart, 5, &PhantomOptions::default());
+    let a = p.labels.affine;
+    let sp = p.labels.spacing();
+    // Diagonal affine (scanner axes = RAS axes), in-plane square pixels, thicker slices.
+    assert_eq!(a.x_axis.y, 0.0);
+    assert_eq!(a.y_axis.z, 0.0);
+    assert_eq!(a.z_axis.x, 0.0);
+    assert!(a.x_axis.x > 0.0 && a.y_axis.y > 0.0 && a.z_axis.z > 0.0);
+    assert_eq!(sp.x, sp.y);
+    assert!(
+        sp.z >= 1.2 * sp.x - 1e-12 && sp.z > sp.x,
+        "slice {:.2} vs in-plane {:.2}",
+        sp.z,
+        sp.x
+    );
+    assert_eq!(p.image.affine, a);
+    assert_eq!(p.tissue.affine, a);
+    assert_eq!(p.labels.orientation_code(), "RAS");
+
+    // Explicit spacing is used as given.
+    let opts = PhantomOptions {
+        spacing: Some([2.2, 2.2, 3.0]),
+        ..Default::default()
+    };
+    let q = make(Organ::Heart, 5, &opts);
+    assert_eq!(q.labels.spacing(), DVec3::new(2.2, 2.2, 3.0));
+    let mq = measure(&q);
+    check_common(&q, &mq, "heart with explicit spacing");
+}
+
+#[test]
+fn flipped_axes_mirror_voxels_but_not_anatomy() {
+    let base = make(
+        Organ::Heart,
+        9,
+        &PhantomOptions {
+            grid: Some([48, 48, 40]),
+            ..Default::default()
+        },
+    );
+    let flip = make(
+        Organ::Heart,
+        9,
+        &PhantomOptions {
+            grid: Some([48, 48, 40]),
+            flip_axes: [true, true, false],
+            ..Default::default()
+        },
+    );
+    assert_eq!(flip.labels.orientation_code(), "LPS");
+    assert!(!flip.labels.is_mirroring());
+    let [nx, ny, nz] = base.labels.dims;
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                assert_eq!(
+                    base.labels.get(i, j, k),
+                    flip.labels.get(nx - 1 - i, ny - 1 - j, k)
+                );
+            }
+        }
+    }
+    let mirror = make(
+        Organ::Heart,
+        9,
+        &PhantomOptions {
+            grid: Some([48, 48, 40]),
+            flip_axes: [true, false, false],
+            ..Default::default()
+        },
+    );
+    assert!(mirror.labels.is_mirroring());
+    let (mb, mm) = (measure(&base), measure(&mirror));
+    for l in 1..=4 {
+        assert!(
+            mb.centroid[l].distance(mm.centroid[l]) < 1e-9,
+            "world centroid of part {l} moved"
+        );
+    }
+}
+
+#[test]
+fn anatomy_does_not_depend_on_the_grid() {
+    // Same seed on two grids (one not cubic): the same organ in world space, sampled finer.
+    let coarse = make(
+        Organ::Heart,
+        2,
+        &PhantomOptions {
+            grid: Some([64, 64, 64]),
+            ..Default::default()
+        },
+    );
+    let fine = make(
+        Organ::Heart,
+        2,
+        &PhantomOptions {
+            grid: Some([120, 112, 100]),
+            ..Default::default()
+        },
+    );
+    let (a, b) = (measure(&coarse), measure(&fine));
+    for l in 1..=4 {
+        let d = a.centroid[l].distance(b.centroid[l]);
+        let r = a.ml(l) / b.ml(l);
+        assert!(
+            d < 2.0 && (r - 1.0).abs() < 0.1,
+            "part {l}: centroid moved {d:.2} mm, volume ratio {r:.3}"
+        );
+    }
+}
+
+#[test]
+fn bad_options_are_errors_with_messages() {
+    let bad: Vec<(PhantomOptions, &str)> = vec![
+        (
+            PhantomOptions {
+                grid: Some([0, 96, 96]),
+                ..Default::default()
+            },
+            "grid",
+        ),
+        (
+            PhantomOptions {
+                grid: Some([8, 96, 96]),
+                ..Default::default()
+            },
+            "grid",
+        ),
+        (
+            PhantomOptions {
+                grid: Some([4096, 96, 96]),
+                ..Default::default()
+            },
+            "grid",
+        ),
+        (
+            PhantomOptions {
+                grid: Some([1024, 1024, 1024]),
+                ..Default::default()
+            },
+            "exceed",
+        ),
+        (
+            PhantomOptions {
+                noise: Some(f64::NAN),
+                ..Default::default()
+            },
+            "noise",
+        ),
+        (
+            PhantomOptions {
+                noise: Some(-1.0),
+                ..Default::default()
+            },
+            "noise",
+        ),
+        (
+            PhantomOptions {
+                blur: f64::INFINITY,
+                ..Default::default()
+            },
+            "blur",
+        ),
+        (
+            PhantomOptions {
+                bias: Some(f64::NAN),
+                ..Default::default()
+            },
+            "bias",
+        ),
+        (
+            PhantomOptions {
+                deformation: -0.5,
+                ..Default::default()
+            },
+            "deformation",
+        ),
+        (
+            PhantomOptions {
+                intensity_jitter: 2.0,
+                ..Default::default()
+            },
+            "intensity_jitter",
+        ),
+        (
+            PhantomOptions {
+                max_rotation_deg: Some(f64::NEG_INFINITY),
+                ..Default::default()
+            },
+            "max_rotation_deg",
+        ),
+        (
+            PhantomOptions {
+                max_translation_mm: Some(1e9),
+                ..Default::default()
+            },
+            "max_translation_mm",
+        ),
+        (
+            PhantomOptions {
+                spacing: Some([1.0, f64::NAN, 1.0]),
+                ..Default::default()
+            },
+            "spacing",
+        ),
+        (
+            PhantomOptions {
+                spacing: Some([0.0, 1.0, 1.0]),
+                ..Default::default()
+            },
+            "spacing",
+        ),
+        (
+            PhantomOptions {
+                spacing: Some([0.5, 0.5, 0.5]),
+                ..Default::default()
+            },
+            "field of view",
+        ),
+    ];
+    for organ in Organ::ALL {
+        for (opts, needle) in &bad {
+            match generate(organ, 1, opts) {
+                Err(e) => {
+                    let msg = e.to_string();
+                    assert!(
+                        msg.contains(needle),
+                        "{organ:?}: message {msg:?} lacks {needle:?}"
+                    );
+                }
+                Ok(_) => panic!("{organ:?}: {opts:?} was accepted"),
+            }
+        }
+    }
+    assert!(matches!(
+        generate(
+            Organ::Heart,
+            1,
+            &PhantomOptions {
+                grid: Some([0, 1, 1]),
+                ..Default::default()
+            }
+        ),
+        Err(PhantomError::InvalidGrid { .. })
+    ));
+}
+
+#[test]
+fn extreme_but_valid_options_still_give_valid_phantoms() {
+    // Smallest grid, no deformation, maximal rotation, MRI heart, CT hippocampus, all flips.
+    let cases = [
+        (
+            Organ::Heart,
+            PhantomOptions {
+                grid: Some([24, 24, 24]),
+                modality: Some(Modality::Mri),
+                ..Default::default()
+            },
+        ),
+        (
+            Organ::Hippocampus,
+            PhantomOptions {
+                grid: Some([16, 16, 16]),
+                modality: Some(Modality::Ct),
+                deformation: 0.0,
+                ..Default::default()
+            },
+        ),
+        (
+            Organ::Lungs,
+            PhantomOptions {
+                grid: Some([20, 30, 16]),
+                max_rotation_deg: Some(180.0),
+                flip_axes: [true; 3],
+                ..Default::default()
+            },
+        ),
+    ];
+    for (organ, opts) in cases {
+        let p = make(organ, 3, &opts);
+        assert!(p.image.data.iter().all(|v| v.is_finite()));
+        let m = measure(&p);
+        assert_eq!(m.on_border, 0, "{organ:?}");
+        for l in 1..=m.parts {
+            assert!(m.components[l] <= 1, "{organ:?} part {l}");
+        }
+    }
+}
+
+#[test]
+fn options_round_trip_through_json() {
+    let opts = PhantomOptions {
+        grid: Some([64, 64, 32]),
+        modality: Some(Modality::Mri),
+        noise: Some(5.0),
+        flip_axes: [true, false, true],
+        ..Default::default()
+    };
+    let json = serde_json::to_string(&opts).unwrap();
+    let back: PhantomOptions = serde_json::from_str(&json).unwrap();
+    assert_eq!(back, opts);
+    let partial: PhantomOptions = serde_json::from_str(r#"{"noise": 12.0}"#).unwrap();
+    assert_eq!(
+        partial,
+        PhantomOptions {
+            noise: Some(12.0),
+            ..Default::default()
+        }
+    );
+}
+
+#[test]
+fn voxels_larger_than_the_organ_are_an_error() {
+    // A part that vanishes is reported, not returned as a silently incomplete phantom.
+    for organ in [Organ::Heart, Organ::Hippocampus] {
+        let coarse = PhantomOptions {
+            grid: Some([16, 16, 16]),
+            spacing: Some([100.0, 100.0, 100.0]),
+            ..Default::default()
+        };
+        let e = generate(organ, 1, &coarse).unwrap_err();
+        assert!(
+            matches!(e, PhantomError::TooCoarse { .. }),
+            "{organ:?}: {e}"
+        );
+        assert!(e.to_string().contains("too coarse"), "{e}");
+    }
+}
