@@ -10,7 +10,10 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn printmesh(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_printmesh")).args(args).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_printmesh"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
 }
 
 fn text(bytes: &[u8]) -> String {
@@ -27,13 +30,33 @@ fn template_writes_a_valid_glb_for_every_organ_and_level() {
     for organ in Organ::ALL {
         for levels in 0..=3u32 {
             let out = dir.path().join(format!("{}_{levels}.glb", organ.name()));
-            let run = printmesh(&["template", "--organ", organ.name(), "--subdivisions", &levels.to_string(), "-o", arg(&out)]);
+            let run = printmesh(&[
+                "template",
+                "--organ",
+                organ.name(),
+                "--subdivisions",
+                &levels.to_string(),
+                "-o",
+                arg(&out),
+            ]);
             let stdout = text(&run.stdout);
-            assert!(run.status.success(), "{} L{levels}: {}", organ.name(), text(&run.stderr));
+            assert!(
+                run.status.success(),
+                "{} L{levels}: {}",
+                organ.name(),
+                text(&run.stderr)
+            );
             assert!(stdout.contains("valid: ok"), "{stdout}");
             assert!(!stdout.contains("FAIL"), "{stdout}");
             let expected = Template::preset(organ, levels).unwrap().mesh;
-            assert!(stdout.contains(&format!("vertices {}   faces {}", expected.num_vertices(), expected.num_faces())), "{stdout}");
+            assert!(
+                stdout.contains(&format!(
+                    "vertices {}   faces {}",
+                    expected.num_vertices(),
+                    expected.num_faces()
+                )),
+                "{stdout}"
+            );
             for class in &expected.classes.classes {
                 assert!(stdout.contains(&class.name), "{stdout}");
             }
@@ -46,9 +69,19 @@ fn template_writes_a_valid_glb_for_every_organ_and_level() {
 fn json_report_and_per_part_stl() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("lungs.stl");
-    let run = printmesh(&["template", "--organ", "lungs", "--subdivisions", "1", "--json", "-o", arg(&out)]);
+    let run = printmesh(&[
+        "template",
+        "--organ",
+        "lungs",
+        "--subdivisions",
+        "1",
+        "--json",
+        "-o",
+        arg(&out),
+    ]);
     assert!(run.status.success(), "{}", text(&run.stderr));
-    let report: serde_json::Value = serde_json::from_slice(&run.stdout).expect("--json prints JSON");
+    let report: serde_json::Value =
+        serde_json::from_slice(&run.stdout).expect("--json prints JSON");
     assert_eq!(report["self_intersecting_pairs"], 0);
     assert_eq!(report["parts"].as_array().unwrap().len(), 5);
     for part in ["LR", "MR", "UR", "LL", "UL"] {
@@ -66,7 +99,11 @@ fn existing_output_is_kept_unless_forced() {
     std::fs::write(&out, b"precious").unwrap();
     let run = printmesh(&["template", "--organ", "heart", "-o", arg(&out)]);
     assert!(!run.status.success());
-    assert!(text(&run.stderr).contains("--force"), "{}", text(&run.stderr));
+    assert!(
+        text(&run.stderr).contains("--force"),
+        "{}",
+        text(&run.stderr)
+    );
     assert_eq!(std::fs::read(&out).unwrap(), b"precious");
     let run = printmesh(&["template", "--organ", "heart", "--force", "-o", arg(&out)]);
     assert!(run.status.success(), "{}", text(&run.stderr));
@@ -78,11 +115,34 @@ fn bad_arguments_fail_with_a_message() {
     let dir = tempfile::tempdir().unwrap();
     let glb = dir.path().join("t.glb");
     let cases: [(&[&str], &str); 5] = [
-        (&["template", "--organ", "liver", "-o", arg(&glb)], "unknown organ"),
+        (
+            &["template", "--organ", "liver", "-o", arg(&glb)],
+            "unknown organ",
+        ),
         (&["template", "--organ", "heart", "-o", "mesh.xyz"], ".glb"),
-        (&["template", "--organ", "heart", "--subdivisions", "9", "-o", arg(&glb)], "subdivisions"),
+        (
+            &[
+                "template",
+                "--organ",
+                "heart",
+                "--subdivisions",
+                "9",
+                "-o",
+                arg(&glb),
+            ],
+            "subdivisions",
+        ),
         (&["template", "-o", arg(&glb)], "--organ"),
-        (&["template", "--spec", "/nonexistent/spec.json", "-o", arg(&glb)], "cannot read"),
+        (
+            &[
+                "template",
+                "--spec",
+                "/nonexistent/spec.json",
+                "-o",
+                arg(&glb),
+            ],
+            "cannot read",
+        ),
     ];
     for (args, needle) in cases {
         let run = printmesh(args);
@@ -94,7 +154,11 @@ fn bad_arguments_fail_with_a_message() {
     std::fs::write(&spec, "{\"organ\": \"x\", \"parts\": []").unwrap();
     let run = printmesh(&["template", "--spec", arg(&spec), "-o", arg(&glb)]);
     assert!(!run.status.success());
-    assert!(text(&run.stderr).contains("not valid JSON"), "{}", text(&run.stderr));
+    assert!(
+        text(&run.stderr).contains("not valid JSON"),
+        "{}",
+        text(&run.stderr)
+    );
     assert!(!glb.exists(), "nothing is written on failure");
 }
 
@@ -112,20 +176,46 @@ fn help_is_available_everywhere() {
 #[test]
 fn phantom_info_and_surface() {
     let dir = tempfile::tempdir().unwrap();
-    let run = printmesh(&["phantom", "--organ", "hippocampus", "--seed", "5", "--count", "2", "-o", arg(dir.path())]);
+    let run = printmesh(&[
+        "phantom",
+        "--organ",
+        "hippocampus",
+        "--seed",
+        "5",
+        "--count",
+        "2",
+        "-o",
+        arg(dir.path()),
+    ]);
     assert!(run.status.success(), "{}", text(&run.stderr));
     let labels = dir.path().join("hippocampus_5_label.nii.gz");
-    for name in ["hippocampus_5_image.nii.gz", "hippocampus_6_image.nii.gz", "hippocampus_6_label.nii.gz", "hippocampus_labels.json"] {
+    for name in [
+        "hippocampus_5_image.nii.gz",
+        "hippocampus_6_image.nii.gz",
+        "hippocampus_6_label.nii.gz",
+        "hippocampus_labels.json",
+    ] {
         assert!(dir.path().join(name).is_file(), "{name} missing");
     }
     // Writing the same phantoms again is refused without --force.
-    let again = printmesh(&["phantom", "--organ", "hippocampus", "--seed", "5", "-o", arg(dir.path())]);
+    let again = printmesh(&[
+        "phantom",
+        "--organ",
+        "hippocampus",
+        "--seed",
+        "5",
+        "-o",
+        arg(dir.path()),
+    ]);
     assert!(!again.status.success() && text(&again.stderr).contains("--force"));
 
     let info = printmesh(&["info", arg(&labels)]);
     let out = text(&info.stdout);
     assert!(info.status.success(), "{}", text(&info.stderr));
-    assert!(out.contains("NIfTI-1") && out.contains("3 distinct values"), "{out}");
+    assert!(
+        out.contains("NIfTI-1") && out.contains("3 distinct values"),
+        "{out}"
+    );
     let json = printmesh(&["info", "--json", arg(&labels)]);
     let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
     assert_eq!(v["labels"].as_array().unwrap().len(), 3);
@@ -133,16 +223,34 @@ fn phantom_info_and_surface() {
 
     let mesh = dir.path().join("hippocampus.glb");
     let spec = dir.path().join("hippocampus_labels.json");
-    let surface = printmesh(&["surface", arg(&labels), "--labels", arg(&spec), "-o", arg(&mesh)]);
+    let surface = printmesh(&[
+        "surface",
+        arg(&labels),
+        "--labels",
+        arg(&spec),
+        "-o",
+        arg(&mesh),
+    ]);
     let out = text(&surface.stdout);
     assert!(surface.status.success(), "{}", text(&surface.stderr));
-    assert!(out.contains("anterior_posterior") && out.contains("valid: ok"), "{out}");
+    assert!(
+        out.contains("anterior_posterior") && out.contains("valid: ok"),
+        "{out}"
+    );
     let bytes = std::fs::read(&mesh).unwrap();
     assert_eq!(&bytes[..4], b"glTF");
 
     let bad = dir.path().join("broken.nii");
-    std::fs::write(&bad, &std::fs::read(dir.path().join("hippocampus_5_image.nii.gz")).unwrap()[..40]).unwrap();
+    std::fs::write(
+        &bad,
+        &std::fs::read(dir.path().join("hippocampus_5_image.nii.gz")).unwrap()[..40],
+    )
+    .unwrap();
     let run = printmesh(&["info", arg(&bad)]);
     assert!(!run.status.success());
-    assert!(text(&run.stderr).contains("broken.nii"), "{}", text(&run.stderr));
+    assert!(
+        text(&run.stderr).contains("broken.nii"),
+        "{}",
+        text(&run.stderr)
+    );
 }

@@ -6,9 +6,7 @@
 use std::time::Instant;
 
 use glam::DVec3;
-use printmesh::phantom::{
-    Modality, Phantom, PhantomError, PhantomOptions, Tissue, generate,
-};
+use printmesh::phantom::{Modality, Phantom, PhantomError, PhantomOptions, Tissue, generate};
 use printmesh::template::Organ;
 
 fn make(organ: Organ, seed: u64, opts: &PhantomOptions) -> Phantom {
@@ -717,10 +715,7 @@ fn lung_ct_has_intended_hounsfield_units_and_noise() {
         noise: Some(30.0),
         ..Default::default()
     };
-    let (a, b) = (
-        make(Organ::Lungs, 4, &base),
-        make(Organ::Lungs, 4, &noisy),
-    );
+    let (a, b) = (make(Organ::Lungs, 4, &base), make(Organ::Lungs, 4, &noisy));
     assert_eq!(a.labels, b.labels, "noise must not change the anatomy");
     let d: Vec<f64> = a
         .image

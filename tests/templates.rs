@@ -10,7 +10,8 @@ use std::collections::BTreeSet;
 fn each_template(check: impl Fn(Organ, u32, &LabeledMesh)) {
     for organ in Organ::ALL {
         for levels in 0..=3 {
-            let t = Template::preset(organ, levels).unwrap_or_else(|e| panic!("{} L{levels}: {e}", organ.name()));
+            let t = Template::preset(organ, levels)
+                .unwrap_or_else(|e| panic!("{} L{levels}: {e}", organ.name()));
             check(organ, levels, &t.mesh);
         }
     }
@@ -21,14 +22,46 @@ fn every_part_is_a_closed_oriented_sphere_with_positive_volume() {
     each_template(|organ, levels, mesh| {
         let report = mesh.quality();
         for p in &report.parts {
-            assert!(p.closed_and_oriented, "{} L{levels} {}: not closed/oriented", organ.name(), p.name);
-            assert!(p.vertex_manifold, "{} L{levels} {}: not manifold", organ.name(), p.name);
-            assert_eq!(p.euler_characteristic, 2, "{} L{levels} {}", organ.name(), p.name);
-            assert!(p.volume > 0.0, "{} L{levels} {}: volume {}", organ.name(), p.name, p.volume);
+            assert!(
+                p.closed_and_oriented,
+                "{} L{levels} {}: not closed/oriented",
+                organ.name(),
+                p.name
+            );
+            assert!(
+                p.vertex_manifold,
+                "{} L{levels} {}: not manifold",
+                organ.name(),
+                p.name
+            );
+            assert_eq!(
+                p.euler_characteristic,
+                2,
+                "{} L{levels} {}",
+                organ.name(),
+                p.name
+            );
+            assert!(
+                p.volume > 0.0,
+                "{} L{levels} {}: volume {}",
+                organ.name(),
+                p.name,
+                p.volume
+            );
         }
         assert_eq!(report.duplicate_vertices, 0, "{} L{levels}", organ.name());
-        assert_eq!(report.self_intersecting_pairs, 0, "{} L{levels}", organ.name());
-        assert!(report.is_valid(), "{} L{levels}: {:?}", organ.name(), report.problems());
+        assert_eq!(
+            report.self_intersecting_pairs,
+            0,
+            "{} L{levels}",
+            organ.name()
+        );
+        assert!(
+            report.is_valid(),
+            "{} L{levels}: {:?}",
+            organ.name(),
+            report.problems()
+        );
         println!(
             "{:12} L{levels}: {:6} vertices {:6} faces, edge CV {:.3}, min angle {:5.1}°",
             organ.name(),
@@ -49,9 +82,15 @@ fn walls_are_shared_by_exactly_their_two_parts() {
         let topo = Topology::new(mesh.num_vertices(), &mesh.triangles);
         let kind = |c: u32| mesh.classes.classes[c as usize].kind;
         for wall in mesh.classes.walls() {
-            let ClassKind::Wall { a, b } = kind(wall) else { unreachable!() };
+            let ClassKind::Wall { a, b } = kind(wall) else {
+                unreachable!()
+            };
             let faces = mesh.faces_of_class(wall);
-            assert!(!faces.is_empty(), "{} L{levels}: wall {wall} empty", organ.name());
+            assert!(
+                !faces.is_empty(),
+                "{} L{levels}: wall {wall} empty",
+                organ.name()
+            );
             let allowed = |c: u32| match kind(c) {
                 ClassKind::Part => c == a || c == b,
                 ClassKind::Wall { a: p, b: q } => [p, q].iter().any(|x| *x == a || *x == b),
@@ -59,18 +98,32 @@ fn walls_are_shared_by_exactly_their_two_parts() {
             for &f in &faces {
                 for &e in &topo.face_edges[f as usize] {
                     for &g in topo.edge_faces.row(e as usize) {
-                        assert!(allowed(mesh.face_class[g as usize]), "{} L{levels}: wall {wall} touches class {}", organ.name(), mesh.face_class[g as usize]);
+                        assert!(
+                            allowed(mesh.face_class[g as usize]),
+                            "{} L{levels}: wall {wall} touches class {}",
+                            organ.name(),
+                            mesh.face_class[g as usize]
+                        );
                     }
                 }
             }
             for part in mesh.classes.parts() {
-                let surface: BTreeSet<[u32; 3]> = mesh.closed_surface_triangles(part).into_iter().collect();
+                let surface: BTreeSet<[u32; 3]> =
+                    mesh.closed_surface_triangles(part).into_iter().collect();
                 for &f in &faces {
                     let t = mesh.triangles[f as usize];
-                    let expected = if part == a { Some(t) } else if part == b { Some([t[0], t[2], t[1]]) } else { None };
+                    let expected = if part == a {
+                        Some(t)
+                    } else if part == b {
+                        Some([t[0], t[2], t[1]])
+                    } else {
+                        None
+                    };
                     match expected {
                         Some(t) => assert!(surface.contains(&t)),
-                        None => assert!(!surface.contains(&t) && !surface.contains(&[t[0], t[2], t[1]])),
+                        None => {
+                            assert!(!surface.contains(&t) && !surface.contains(&[t[0], t[2], t[1]]))
+                        }
                     }
                 }
             }
@@ -87,8 +140,12 @@ fn organ_specific_structure() {
         match organ {
             Organ::Heart => {
                 assert_eq!(classes.parts().count(), 4);
-                let unsupervised: Vec<&str> =
-                    classes.classes.iter().filter(|c| !c.supervised).map(|c| c.name.as_str()).collect();
+                let unsupervised: Vec<&str> = classes
+                    .classes
+                    .iter()
+                    .filter(|c| !c.supervised)
+                    .map(|c| c.name.as_str())
+                    .collect();
                 assert_eq!(unsupervised, ["LA_RA"]);
                 assert_eq!(components, 1);
             }
@@ -97,17 +154,30 @@ fn organ_specific_structure() {
                 assert_eq!(components, 1);
             }
             Organ::Lungs => {
-                assert_eq!(components, 2, "L{levels}: left and right lungs are separate");
+                assert_eq!(
+                    components, 2,
+                    "L{levels}: left and right lungs are separate"
+                );
                 // LR, MR, UR pairwise adjacent, their three walls meeting along a line: edges
                 // whose faces belong to all three walls.
-                let walls: Vec<u32> = ["LR_MR", "LR_UR", "MR_UR"].map(|n| classes.id_of(n).unwrap()).to_vec();
+                let walls: Vec<u32> = ["LR_MR", "LR_UR", "MR_UR"]
+                    .map(|n| classes.id_of(n).unwrap())
+                    .to_vec();
                 let triple_edges = (0..topo.edges.len())
                     .filter(|&e| {
-                        let on: BTreeSet<u32> = topo.edge_faces.row(e).iter().map(|&f| mesh.face_class[f as usize]).collect();
+                        let on: BTreeSet<u32> = topo
+                            .edge_faces
+                            .row(e)
+                            .iter()
+                            .map(|&f| mesh.face_class[f as usize])
+                            .collect();
                         walls.iter().all(|w| on.contains(w))
                     })
                     .count();
-                assert!(triple_edges >= 1 << levels, "L{levels}: {triple_edges} triple-line edges");
+                assert!(
+                    triple_edges >= 1 << levels,
+                    "L{levels}: {triple_edges} triple-line edges"
+                );
                 assert!(classes.id_of("LL_UL").is_some());
             }
         }
@@ -130,18 +200,41 @@ fn parts_are_spherical_and_walls_are_flat() {
                 let s = t.part_spheres[class as usize];
                 for &v in tri {
                     let r = mesh.positions[v as usize].as_dvec3().distance(s.centre);
-                    assert!((r - s.radius).abs() < 1e-5 * s.radius, "{} L{levels}: vertex {v} at {r}, sphere {}", organ.name(), s.radius);
+                    assert!(
+                        (r - s.radius).abs() < 1e-5 * s.radius,
+                        "{} L{levels}: vertex {v} at {r}, sphere {}",
+                        organ.name(),
+                        s.radius
+                    );
                 }
             }
             for wall in mesh.classes.walls() {
                 let faces = mesh.faces_of_class(wall);
                 let normals = mesh.face_normals();
                 let areas = mesh.face_areas();
-                let n = faces.iter().map(|&f| normals[f as usize] * areas[f as usize]).sum::<glam::Vec3>().normalize();
-                let verts: BTreeSet<u32> = faces.iter().flat_map(|&f| mesh.triangles[f as usize]).collect();
-                let centroid = verts.iter().map(|&v| mesh.positions[v as usize]).sum::<glam::Vec3>() / verts.len() as f32;
-                let worst = verts.iter().map(|&v| (mesh.positions[v as usize] - centroid).dot(n).abs()).fold(0.0, f32::max);
-                assert!(worst < 1e-5, "{} L{levels} wall {wall}: {worst} off its plane", organ.name());
+                let n = faces
+                    .iter()
+                    .map(|&f| normals[f as usize] * areas[f as usize])
+                    .sum::<glam::Vec3>()
+                    .normalize();
+                let verts: BTreeSet<u32> = faces
+                    .iter()
+                    .flat_map(|&f| mesh.triangles[f as usize])
+                    .collect();
+                let centroid = verts
+                    .iter()
+                    .map(|&v| mesh.positions[v as usize])
+                    .sum::<glam::Vec3>()
+                    / verts.len() as f32;
+                let worst = verts
+                    .iter()
+                    .map(|&v| (mesh.positions[v as usize] - centroid).dot(n).abs())
+                    .fold(0.0, f32::max);
+                assert!(
+                    worst < 1e-5,
+                    "{} L{levels} wall {wall}: {worst} off its plane",
+                    organ.name()
+                );
             }
         }
     }

@@ -55,8 +55,15 @@ pub struct Case {
 
 #[derive(Clone, Debug, PartialEq)]
 pub enum CaseSource {
-    Files { image: PathBuf, labels: LabelSource },
-    Phantom { organ: Organ, seed: u64, options: PhantomOptions },
+    Files {
+        image: PathBuf,
+        labels: LabelSource,
+    },
+    Phantom {
+        organ: Organ,
+        seed: u64,
+        options: PhantomOptions,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -72,13 +79,25 @@ pub enum DatasetError {
     #[error("dataset folder {0} cannot be listed: {1}")]
     List(PathBuf, std::io::Error),
     #[error("no cases found under {root} for layout {layout}: expected {expected}")]
-    Empty { root: PathBuf, layout: &'static str, expected: &'static str },
+    Empty {
+        root: PathBuf,
+        layout: &'static str,
+        expected: &'static str,
+    },
     #[error("case {case}: {file} is missing")]
     MissingFile { case: String, file: PathBuf },
     #[error("case {case}: {file}: {source}")]
-    Read { case: String, file: PathBuf, source: VolumeError },
+    Read {
+        case: String,
+        file: PathBuf,
+        source: Box<VolumeError>,
+    },
     #[error("case {case}: {file} is on a different grid than the image ({detail})")]
-    GridMismatch { case: String, file: PathBuf, detail: String },
+    GridMismatch {
+        case: String,
+        file: PathBuf,
+        detail: String,
+    },
     #[error("dataset config is not valid: {0}")]
     Config(String),
     #[error("case {case}: {source}")]
@@ -105,21 +124,38 @@ impl DatasetConfig {
     /// Every case of the dataset, sorted by id, checking that each case's files exist.
     pub fn cases(&self) -> Result<Vec<Case>, DatasetError> {
         let root = &self.root;
-        let files = |id: String, image: PathBuf, labels: LabelSource| Case { id, source: CaseSource::Files { image, labels } };
+        let files = |id: String, image: PathBuf, labels: LabelSource| Case {
+            id,
+            source: CaseSource::Files { image, labels },
+        };
         let mut cases = match &self.layout {
-            Layout::Synthetic { organ, count, first_seed, options } => {
-                let last = first_seed.checked_add(*count).ok_or_else(|| DatasetError::Config("first_seed + count overflows".into()))?;
+            Layout::Synthetic {
+                organ,
+                count,
+                first_seed,
+                options,
+            } => {
+                let last = first_seed
+                    .checked_add(*count)
+                    .ok_or_else(|| DatasetError::Config("first_seed + count overflows".into()))?;
                 return Ok((*first_seed..last)
                     .map(|seed| Case {
                         id: format!("{}_{seed}", organ.name()),
-                        source: CaseSource::Phantom { organ: *organ, seed, options: options.clone() },
+                        source: CaseSource::Phantom {
+                            organ: *organ,
+                            seed,
+                            options: options.clone(),
+                        },
                     })
                     .collect());
             }
             Layout::MmWhs => files_ending(root, "_image.nii.gz")?
                 .into_iter()
                 .map(|(id, image)| {
-                    let labels = LabelSource::Multi { path: root.join(format!("{id}_label.nii.gz")), map: MM_WHS_MAP.to_vec() };
+                    let labels = LabelSource::Multi {
+                        path: root.join(format!("{id}_label.nii.gz")),
+                        map: MM_WHS_MAP.to_vec(),
+                    };
                     files(id, image, labels)
                 })
                 .collect::<Vec<_>>(),
@@ -128,7 +164,14 @@ impl DatasetConfig {
                 .filter(|(id, _)| !id.starts_with("._")) // macOS resource forks ship in the archive
                 .map(|(id, image)| {
                     let path = root.join("labelsTr").join(format!("{id}.nii.gz"));
-                    files(id, image, LabelSource::Multi { path, map: MSD_HIPPOCAMPUS_MAP.to_vec() })
+                    files(
+                        id,
+                        image,
+                        LabelSource::Multi {
+                            path,
+                            map: MSD_HIPPOCAMPUS_MAP.to_vec(),
+                        },
+                    )
                 })
                 .collect(),
             Layout::TotalSegmentatorLungs | Layout::TotalSegmentatorHeart => subjects(root)?
@@ -137,7 +180,10 @@ impl DatasetConfig {
                     let seg = dir.join("segmentations");
                     let labels = if matches!(self.layout, Layout::TotalSegmentatorLungs) {
                         LabelSource::Masks(
-                            TOTALSEG_LUNG_MASKS.iter().map(|(name, l)| (seg.join(format!("{name}.nii.gz")), *l)).collect(),
+                            TOTALSEG_LUNG_MASKS
+                                .iter()
+                                .map(|(name, l)| (seg.join(format!("{name}.nii.gz")), *l))
+                                .collect(),
                         )
                     } else {
                         LabelSource::Multi {
@@ -152,13 +198,22 @@ impl DatasetConfig {
         cases.sort_by(|a, b| a.id.cmp(&b.id));
         if cases.is_empty() {
             let (layout, expected) = self.layout.describe();
-            return Err(DatasetError::Empty { root: root.clone(), layout, expected });
+            return Err(DatasetError::Empty {
+                root: root.clone(),
+                layout,
+                expected,
+            });
         }
         for case in &cases {
-            let CaseSource::Files { image, labels } = &case.source else { continue };
+            let CaseSource::Files { image, labels } = &case.source else {
+                continue;
+            };
             for file in std::iter::once(image).chain(labels.files()) {
                 if !file.is_file() {
-                    return Err(DatasetError::MissingFile { case: case.id.clone(), file: file.clone() });
+                    return Err(DatasetError::MissingFile {
+                        case: case.id.clone(),
+                        file: file.clone(),
+                    });
                 }
             }
         }
@@ -169,12 +224,22 @@ impl DatasetConfig {
 impl Layout {
     fn describe(&self) -> (&'static str, &'static str) {
         match self {
-            Layout::MmWhs => ("mm_whs", "files like ct_train_1001_image.nii.gz + ct_train_1001_label.nii.gz"),
-            Layout::MsdHippocampus => ("msd_hippocampus", "imagesTr/hippocampus_XXX.nii.gz + labelsTr/hippocampus_XXX.nii.gz"),
-            Layout::TotalSegmentatorLungs => ("total_segmentator_lungs", "sXXXX/ct.nii.gz + sXXXX/segmentations/lung_*.nii.gz"),
-            Layout::TotalSegmentatorHeart => {
-                ("total_segmentator_heart", "sXXXX/ct.nii.gz + sXXXX/segmentations/heartchambers_highres.nii.gz")
-            }
+            Layout::MmWhs => (
+                "mm_whs",
+                "files like ct_train_1001_image.nii.gz + ct_train_1001_label.nii.gz",
+            ),
+            Layout::MsdHippocampus => (
+                "msd_hippocampus",
+                "imagesTr/hippocampus_XXX.nii.gz + labelsTr/hippocampus_XXX.nii.gz",
+            ),
+            Layout::TotalSegmentatorLungs => (
+                "total_segmentator_lungs",
+                "sXXXX/ct.nii.gz + sXXXX/segmentations/lung_*.nii.gz",
+            ),
+            Layout::TotalSegmentatorHeart => (
+                "total_segmentator_heart",
+                "sXXXX/ct.nii.gz + sXXXX/segmentations/heartchambers_highres.nii.gz",
+            ),
             Layout::Synthetic { .. } => ("synthetic", "count > 0"),
         }
     }
@@ -194,28 +259,50 @@ impl Case {
     pub fn load(&self, opts: &ReadOptions) -> Result<(ImageVolume, LabelVolume), DatasetError> {
         let (image, labels) = match &self.source {
             CaseSource::Files { image, labels } => (image, labels),
-            CaseSource::Phantom { organ, seed, options } => {
-                let p = generate(*organ, *seed, options).map_err(|source| DatasetError::Phantom { case: self.id.clone(), source })?;
+            CaseSource::Phantom {
+                organ,
+                seed,
+                options,
+            } => {
+                let p =
+                    generate(*organ, *seed, options).map_err(|source| DatasetError::Phantom {
+                        case: self.id.clone(),
+                        source,
+                    })?;
                 return Ok((p.image, p.labels));
             }
         };
         let read = |file: &Path| {
             read_volume_path(file, opts)
                 .map(|s| s.volume)
-                .map_err(|source| DatasetError::Read { case: self.id.clone(), file: file.to_path_buf(), source })
+                .map_err(|source| DatasetError::Read {
+                    case: self.id.clone(),
+                    file: file.to_path_buf(),
+                    source: Box::new(source),
+                })
         };
-        let image_path = image;
-        let image = read(image_path)?;
+        let image = read(image)?;
         let on_image_grid = |file: &Path, v: Volume<f32>| -> Result<LabelVolume, DatasetError> {
-            same_grid(&image, &v).map_err(|detail| DatasetError::GridMismatch { case: self.id.clone(), file: file.to_path_buf(), detail })?;
-            v.to_labels().map_err(|source| DatasetError::Read { case: self.id.clone(), file: file.to_path_buf(), source })
+            same_grid(&image, &v).map_err(|detail| DatasetError::GridMismatch {
+                case: self.id.clone(),
+                file: file.to_path_buf(),
+                detail,
+            })?;
+            v.to_labels().map_err(|source| DatasetError::Read {
+                case: self.id.clone(),
+                file: file.to_path_buf(),
+                source: Box::new(source),
+            })
         };
         let mut parts = vec![0u16; image.data.len()];
         match labels {
             LabelSource::Multi { path, map } => {
                 let raw = on_image_grid(path, read(path)?)?;
                 for (out, &value) in parts.iter_mut().zip(&raw.data) {
-                    *out = map.iter().find(|(from, _)| *from == value).map_or(0, |&(_, to)| to);
+                    *out = map
+                        .iter()
+                        .find(|(from, _)| *from == value)
+                        .map_or(0, |&(_, to)| to);
                 }
             }
             LabelSource::Masks(masks) => {

@@ -10,7 +10,10 @@ pub enum ClassKind {
     Part,
     /// The interface between two parts, given by their class ids (`a < b`).
     /// Wall faces are stored oriented outward of part `a` (pointing into `b`).
-    Wall { a: u32, b: u32 },
+    Wall {
+        a: u32,
+        b: u32,
+    },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -43,7 +46,10 @@ impl ClassTable {
     }
 
     pub fn id_of(&self, name: &str) -> Option<u32> {
-        self.classes.iter().position(|c| c.name == name).map(|i| i as u32)
+        self.classes
+            .iter()
+            .position(|c| c.name == name)
+            .map(|i| i as u32)
     }
 
     /// Ids of all part classes, in id order.
@@ -58,13 +64,16 @@ impl ClassTable {
 
     /// Ids of the walls that touch `part`.
     pub fn walls_of(&self, part: u32) -> impl Iterator<Item = u32> + '_ {
-        self.ids_where(move |c| matches!(c.kind, ClassKind::Wall { a, b } if a == part || b == part))
+        self.ids_where(
+            move |c| matches!(c.kind, ClassKind::Wall { a, b } if a == part || b == part),
+        )
     }
 
     /// The wall class between parts `p` and `q` (either order), if the table has one.
     pub fn wall_between(&self, p: u32, q: u32) -> Option<u32> {
         let (a, b) = (p.min(q), p.max(q));
-        self.ids_where(|c| c.kind == ClassKind::Wall { a, b }).next()
+        self.ids_where(|c| c.kind == ClassKind::Wall { a, b })
+            .next()
     }
 
     /// Names of the two parts of a wall class.
@@ -86,22 +95,39 @@ impl ClassTable {
     /// existing parts with `a < b`, at most one wall per pair.
     pub fn validate(&self) -> Result<(), String> {
         for (i, c) in self.classes.iter().enumerate() {
-            if c.name.is_empty() || !c.name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
-                return Err(format!("class {i}: name {:?} must be non-empty [A-Za-z0-9_]", c.name));
+            if c.name.is_empty()
+                || !c
+                    .name
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'_')
+            {
+                return Err(format!(
+                    "class {i}: name {:?} must be non-empty [A-Za-z0-9_]",
+                    c.name
+                ));
             }
             if self.classes[..i].iter().any(|o| o.name == c.name) {
                 return Err(format!("class name {:?} is used twice", c.name));
             }
             if c.colour.iter().any(|v| !(0.0..=1.0).contains(v)) {
-                return Err(format!("class {}: colour components must lie in [0, 1]", c.name));
+                return Err(format!(
+                    "class {}: colour components must lie in [0, 1]",
+                    c.name
+                ));
             }
             if let ClassKind::Wall { a, b } = c.kind {
                 let is_part = |p: u32| self.get(p).is_some_and(|x| x.kind == ClassKind::Part);
                 if a >= b || !is_part(a) || !is_part(b) {
-                    return Err(format!("wall {}: needs two distinct parts a < b, got {a}, {b}", c.name));
+                    return Err(format!(
+                        "wall {}: needs two distinct parts a < b, got {a}, {b}",
+                        c.name
+                    ));
                 }
                 if self.classes[..i].iter().any(|o| o.kind == c.kind) {
-                    return Err(format!("wall {}: a second wall between the same parts", c.name));
+                    return Err(format!(
+                        "wall {}: a second wall between the same parts",
+                        c.name
+                    ));
                 }
             }
         }

@@ -30,11 +30,19 @@ pub enum MeshError {
     #[error("mesh has {faces} triangles but {labels} face labels")]
     LabelCount { faces: usize, labels: usize },
     #[error("triangle {face} uses vertex {vertex}, but the mesh has only {count} vertices")]
-    VertexOutOfRange { face: usize, vertex: u32, count: usize },
+    VertexOutOfRange {
+        face: usize,
+        vertex: u32,
+        count: usize,
+    },
     #[error("triangle {face} repeats a vertex: {tri:?}")]
     DegenerateIndices { face: usize, tri: [u32; 3] },
     #[error("triangle {face} has class {class}, but the class table has {count} classes")]
-    ClassOutOfRange { face: usize, class: u32, count: usize },
+    ClassOutOfRange {
+        face: usize,
+        class: u32,
+        count: usize,
+    },
     #[error("vertex {vertex} has a non-finite coordinate")]
     NonFinite { vertex: usize },
     #[error("invalid class table: {0}")]
@@ -49,7 +57,12 @@ impl LabeledMesh {
         face_class: Vec<u32>,
         classes: ClassTable,
     ) -> Result<Self, MeshError> {
-        let mesh = Self { positions, triangles, face_class, classes };
+        let mesh = Self {
+            positions,
+            triangles,
+            face_class,
+            classes,
+        };
         mesh.validate()?;
         Ok(mesh)
     }
@@ -57,7 +70,10 @@ impl LabeledMesh {
     pub fn validate(&self) -> Result<(), MeshError> {
         self.classes.validate().map_err(MeshError::Classes)?;
         if self.face_class.len() != self.triangles.len() {
-            return Err(MeshError::LabelCount { faces: self.triangles.len(), labels: self.face_class.len() });
+            return Err(MeshError::LabelCount {
+                faces: self.triangles.len(),
+                labels: self.face_class.len(),
+            });
         }
         let count = self.positions.len();
         if let Some(vertex) = self.positions.iter().position(|p| !p.is_finite()) {
@@ -65,13 +81,21 @@ impl LabeledMesh {
         }
         for (face, (&tri, &class)) in self.triangles.iter().zip(&self.face_class).enumerate() {
             if let Some(&vertex) = tri.iter().find(|&&v| v as usize >= count) {
-                return Err(MeshError::VertexOutOfRange { face, vertex, count });
+                return Err(MeshError::VertexOutOfRange {
+                    face,
+                    vertex,
+                    count,
+                });
             }
             if tri[0] == tri[1] || tri[1] == tri[2] || tri[0] == tri[2] {
                 return Err(MeshError::DegenerateIndices { face, tri });
             }
             if class as usize >= self.classes.len() {
-                return Err(MeshError::ClassOutOfRange { face, class, count: self.classes.len() });
+                return Err(MeshError::ClassOutOfRange {
+                    face,
+                    class,
+                    count: self.classes.len(),
+                });
             }
         }
         Ok(())
@@ -138,9 +162,24 @@ pub(crate) mod test_meshes {
         ];
         let classes = ClassTable {
             classes: vec![
-                ClassInfo { name: "A".into(), colour: [1.0, 0.0, 0.0], kind: ClassKind::Part, supervised: true },
-                ClassInfo { name: "B".into(), colour: [0.0, 0.0, 1.0], kind: ClassKind::Part, supervised: true },
-                ClassInfo { name: "A_B".into(), colour: [1.0, 1.0, 0.0], kind: ClassKind::Wall { a: 0, b: 1 }, supervised: true },
+                ClassInfo {
+                    name: "A".into(),
+                    colour: [1.0, 0.0, 0.0],
+                    kind: ClassKind::Part,
+                    supervised: true,
+                },
+                ClassInfo {
+                    name: "B".into(),
+                    colour: [0.0, 0.0, 1.0],
+                    kind: ClassKind::Part,
+                    supervised: true,
+                },
+                ClassInfo {
+                    name: "A_B".into(),
+                    colour: [1.0, 1.0, 0.0],
+                    kind: ClassKind::Wall { a: 0, b: 1 },
+                    supervised: true,
+                },
             ],
         };
         // Part A lies below z=0, so its outward normal on the wall is +z: (0,1,2) is CCW from +z.
@@ -167,7 +206,14 @@ mod tests {
         let m = test_meshes::two_tets();
         let mut bad = m.clone();
         bad.triangles[3] = [0, 9, 1];
-        assert_eq!(bad.validate(), Err(MeshError::VertexOutOfRange { face: 3, vertex: 9, count: 5 }));
+        assert_eq!(
+            bad.validate(),
+            Err(MeshError::VertexOutOfRange {
+                face: 3,
+                vertex: 9,
+                count: 5
+            })
+        );
         let mut bad = m.clone();
         bad.face_class.pop();
         assert!(matches!(bad.validate(), Err(MeshError::LabelCount { .. })));
@@ -176,10 +222,16 @@ mod tests {
         assert_eq!(bad.validate(), Err(MeshError::NonFinite { vertex: 2 }));
         let mut bad = m.clone();
         bad.face_class[0] = 7;
-        assert!(matches!(bad.validate(), Err(MeshError::ClassOutOfRange { class: 7, .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MeshError::ClassOutOfRange { class: 7, .. })
+        ));
         let mut bad = m;
         bad.triangles[1] = [1, 1, 2];
-        assert!(matches!(bad.validate(), Err(MeshError::DegenerateIndices { .. })));
+        assert!(matches!(
+            bad.validate(),
+            Err(MeshError::DegenerateIndices { .. })
+        ));
     }
 
     #[test]

@@ -2,10 +2,10 @@
 //! what a simulation user needs to know (closed parts, shared walls, self-intersections,
 //! edge-length uniformity, triangle angles).
 
+use super::LabeledMesh;
 use super::geometry::{enclosed_volume, min_angle_deg};
 use super::intersect::self_intersections;
 use super::topology::Topology;
-use super::LabeledMesh;
 use glam::Vec3;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -28,7 +28,10 @@ pub struct PartCheck {
 impl PartCheck {
     /// A closed, consistently oriented 2-manifold sphere with positive volume.
     pub fn is_valid_sphere(&self) -> bool {
-        self.closed_and_oriented && self.vertex_manifold && self.euler_characteristic == 2 && self.volume > 0.0
+        self.closed_and_oriented
+            && self.vertex_manifold
+            && self.euler_characteristic == 2
+            && self.volume > 0.0
     }
 }
 
@@ -67,28 +70,46 @@ impl QualityReport {
         let mut out = Vec::new();
         for p in &self.parts {
             if !p.closed_and_oriented {
-                out.push(format!("part {}: closed surface is not closed and consistently oriented", p.name));
+                out.push(format!(
+                    "part {}: closed surface is not closed and consistently oriented",
+                    p.name
+                ));
             }
             if !p.vertex_manifold {
-                out.push(format!("part {}: closed surface is not vertex-manifold", p.name));
+                out.push(format!(
+                    "part {}: closed surface is not vertex-manifold",
+                    p.name
+                ));
             }
             if p.euler_characteristic != 2 {
-                out.push(format!("part {}: Euler characteristic {} (a sphere has 2)", p.name, p.euler_characteristic));
+                out.push(format!(
+                    "part {}: Euler characteristic {} (a sphere has 2)",
+                    p.name, p.euler_characteristic
+                ));
             }
             if p.volume <= 0.0 {
-                out.push(format!("part {}: volume {} is not positive", p.name, p.volume));
+                out.push(format!(
+                    "part {}: volume {} is not positive",
+                    p.name, p.volume
+                ));
             }
         }
         for w in &self.walls {
             if !w.shared {
-                out.push(format!("wall {}: not shared exactly by {} and {}", w.name, w.parts[0], w.parts[1]));
+                out.push(format!(
+                    "wall {}: not shared exactly by {} and {}",
+                    w.name, w.parts[0], w.parts[1]
+                ));
             }
         }
         if self.duplicate_vertices > 0 {
             out.push(format!("{} duplicated vertices", self.duplicate_vertices));
         }
         if self.self_intersecting_pairs > 0 {
-            out.push(format!("{} self-intersecting face pairs", self.self_intersecting_pairs));
+            out.push(format!(
+                "{} self-intersecting face pairs",
+                self.self_intersecting_pairs
+            ));
         }
         out
     }
@@ -137,7 +158,8 @@ impl LabeledMesh {
             .walls()
             .map(|w| {
                 let [a, b] = self.classes.wall_parts(w).unwrap_or(["?", "?"]);
-                let valid = |name: &str| parts.iter().any(|p| p.name == name && p.is_valid_sphere());
+                let valid =
+                    |name: &str| parts.iter().any(|p| p.name == name && p.is_valid_sphere());
                 WallCheck {
                     class: w,
                     name: self.classes.classes[w as usize].name.clone(),
@@ -187,8 +209,10 @@ pub fn surface_topology(triangles: &[[u32; 3]]) -> (bool, bool, i64) {
         .iter()
         .all(|(&(u, v), &n)| n == 1 && directed.get(&(v, u)) == Some(&1));
     let manifold = links.values().all(|link| is_single_cycle(link));
-    let undirected: std::collections::HashSet<(u32, u32)> =
-        directed.keys().map(|&(u, v)| (u.min(v), u.max(v))).collect();
+    let undirected: std::collections::HashSet<(u32, u32)> = directed
+        .keys()
+        .map(|&(u, v)| (u.min(v), u.max(v)))
+        .collect();
     let euler = links.len() as i64 - undirected.len() as i64 + triangles.len() as i64;
     (closed, manifold, euler)
 }
@@ -201,7 +225,9 @@ fn is_single_cycle(link: &[(u32, u32)]) -> bool {
             return false;
         }
     }
-    let Some(&(start, _)) = link.first() else { return false };
+    let Some(&(start, _)) = link.first() else {
+        return false;
+    };
     let mut at = start;
     for _ in 0..link.len() {
         match next.get(&at) {
@@ -228,7 +254,9 @@ pub fn count_duplicate_vertices(positions: &[Vec3]) -> usize {
     }
     let (lo, hi) = positions
         .iter()
-        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| {
+            (lo.min(p), hi.max(p))
+        });
     let eps = (1e-6 * lo.distance(hi)).max(f32::MIN_POSITIVE);
     let cell = |p: Vec3| ((p - lo) / eps).floor().as_ivec3();
     let mut grid: HashMap<glam::IVec3, Vec<u32>> = HashMap::new();
@@ -241,7 +269,9 @@ pub fn count_duplicate_vertices(positions: &[Vec3]) -> usize {
                 for dz in -1..=1 {
                     let key = c + glam::IVec3::new(dx, dy, dz);
                     if let Some(list) = grid.get(&key)
-                        && list.iter().any(|&j| positions[j as usize].distance(p) <= eps)
+                        && list
+                            .iter()
+                            .any(|&j| positions[j as usize].distance(p) <= eps)
                     {
                         found = true;
                         break 'search;
@@ -265,7 +295,11 @@ mod tests {
         let r = two_tets().quality();
         assert!(r.is_valid(), "{:?}", r.problems());
         assert_eq!(r.parts.len(), 2);
-        assert!(r.parts.iter().all(|p| p.euler_characteristic == 2 && p.faces == 4));
+        assert!(
+            r.parts
+                .iter()
+                .all(|p| p.euler_characteristic == 2 && p.faces == 4)
+        );
         assert_eq!(r.walls.len(), 1);
         assert!(r.walls[0].shared);
         assert_eq!(r.components, 1);
@@ -301,7 +335,16 @@ mod tests {
     #[test]
     fn two_cones_touching_at_a_vertex_are_not_vertex_manifold() {
         // Two tetrahedra sharing only vertex 0: closed and oriented, but 0's link is two cycles.
-        let tets = [[0, 1, 2], [0, 3, 1], [1, 3, 2], [2, 3, 0], [0, 4, 5], [0, 6, 4], [4, 6, 5], [5, 6, 0]];
+        let tets = [
+            [0, 1, 2],
+            [0, 3, 1],
+            [1, 3, 2],
+            [2, 3, 0],
+            [0, 4, 5],
+            [0, 6, 4],
+            [4, 6, 5],
+            [5, 6, 0],
+        ];
         let (closed, manifold, euler) = surface_topology(&tets);
         assert!(closed);
         assert!(!manifold);

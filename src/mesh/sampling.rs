@@ -29,14 +29,20 @@ impl LabeledMesh {
             total += 0.5 * triangle_cross(a, b, c).length() as f64;
             cumulative.push(total);
         }
-        let mut out = SurfaceSamples { points: Vec::new(), faces: Vec::new(), barycentric: Vec::new() };
+        let mut out = SurfaceSamples {
+            points: Vec::new(),
+            faces: Vec::new(),
+            barycentric: Vec::new(),
+        };
         if total.is_nan() || total <= 0.0 {
             return out;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         for _ in 0..count {
             let target = rng.random::<f64>() * total;
-            let k = cumulative.partition_point(|&c| c <= target).min(faces.len() - 1);
+            let k = cumulative
+                .partition_point(|&c| c <= target)
+                .min(faces.len() - 1);
             let f = faces[k];
             let su = rng.random::<f32>().sqrt();
             let v = rng.random::<f32>();
@@ -75,15 +81,24 @@ mod tests {
         for (f, &h) in hits.iter().enumerate() {
             let expected = 20_000.0 * areas[f] / total;
             // Binomial std ≤ √(n p) ≈ 50: 5 sigma.
-            assert!((h as f32 - expected).abs() < 5.0 * expected.sqrt() + 1.0, "face {f}: {h} vs {expected}");
+            assert!(
+                (h as f32 - expected).abs() < 5.0 * expected.sqrt() + 1.0,
+                "face {f}: {h} vs {expected}"
+            );
         }
     }
 
     #[test]
     fn seeded_and_empty_safe() {
         let m = two_tets();
-        assert_eq!(m.sample_points(&[0, 1], 50, 3), m.sample_points(&[0, 1], 50, 3));
-        assert_ne!(m.sample_points(&[0, 1], 50, 3), m.sample_points(&[0, 1], 50, 4));
+        assert_eq!(
+            m.sample_points(&[0, 1], 50, 3),
+            m.sample_points(&[0, 1], 50, 3)
+        );
+        assert_ne!(
+            m.sample_points(&[0, 1], 50, 3),
+            m.sample_points(&[0, 1], 50, 4)
+        );
         assert!(m.sample_points(&[], 50, 3).points.is_empty());
     }
 }

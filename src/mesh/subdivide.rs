@@ -26,7 +26,12 @@ impl LabeledMesh {
             triangles.extend([[a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca]]);
             face_class.extend([self.face_class[f]; 4]);
         }
-        LabeledMesh { positions, triangles, face_class, classes: self.classes.clone() }
+        LabeledMesh {
+            positions,
+            triangles,
+            face_class,
+            classes: self.classes.clone(),
+        }
     }
 
     /// `levels` successive subdivisions.
@@ -55,7 +60,9 @@ mod tests {
         // The junction edges still carry 3 faces each after two levels: 3 edges, each split 4x.
         let s2 = s.subdivide();
         let t = Topology::new(s2.num_vertices(), &s2.triangles);
-        let junctions = (0..t.edges.len()).filter(|&e| t.edge_faces.row(e).len() == 3).count();
+        let junctions = (0..t.edges.len())
+            .filter(|&e| t.edge_faces.row(e).len() == 3)
+            .count();
         assert_eq!(junctions, 12);
         assert!((0..t.edges.len()).all(|e| matches!(t.edge_faces.row(e).len(), 2 | 3)));
     }

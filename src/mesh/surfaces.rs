@@ -37,7 +37,11 @@ impl LabeledMesh {
 
     /// The faces of class `class` (part or wall) as a standalone surface.
     pub fn class_surface(&self, class: u32) -> Surface {
-        let tris = self.faces_of_class(class).iter().map(|&f| self.triangles[f as usize]).collect();
+        let tris = self
+            .faces_of_class(class)
+            .iter()
+            .map(|&f| self.triangles[f as usize])
+            .collect();
         compact(&self.positions, tris)
     }
 }
@@ -58,8 +62,15 @@ pub fn compact(positions: &[Vec3], triangles: Vec<[u32; 3]>) -> Surface {
             })
         })
         .collect();
-    let positions = source_vertex.iter().map(|&v| positions[v as usize]).collect();
-    Surface { positions, triangles, source_vertex }
+    let positions = source_vertex
+        .iter()
+        .map(|&v| positions[v as usize])
+        .collect();
+    Surface {
+        positions,
+        triangles,
+        source_vertex,
+    }
 }
 
 #[cfg(test)]
@@ -75,7 +86,10 @@ mod tests {
             assert_eq!(s.triangles.len(), 4);
             assert_eq!(s.positions.len(), 4);
             let v = enclosed_volume(&s.positions, &s.triangles);
-            assert!((v - 0.5 * apex_height / 3.0).abs() < 1e-7, "part {part}: volume {v}");
+            assert!(
+                (v - 0.5 * apex_height / 3.0).abs() < 1e-7,
+                "part {part}: volume {v}"
+            );
         }
         // The wall is shared: the same three vertex indices appear in both closed surfaces.
         let wall = m.triangles[0];

@@ -138,7 +138,9 @@ pub struct DisjointSets {
 
 impl DisjointSets {
     pub fn new(n: usize) -> Self {
-        Self { parent: (0..n as u32).collect() }
+        Self {
+            parent: (0..n as u32).collect(),
+        }
     }
 
     pub fn find(&mut self, mut x: u32) -> u32 {
@@ -183,7 +185,9 @@ mod tests {
         // 5 vertices: edges of two tets (6 + 6) minus the 3 shared ones.
         assert_eq!(t.edges.len(), 9);
         // The three wall edges are junctions with 3 faces; the rest have 2.
-        let mut counts: Vec<usize> = (0..t.edges.len()).map(|e| t.edge_faces.row(e).len()).collect();
+        let mut counts: Vec<usize> = (0..t.edges.len())
+            .map(|e| t.edge_faces.row(e).len())
+            .collect();
         counts.sort();
         assert_eq!(counts, vec![2, 2, 2, 2, 2, 2, 3, 3, 3]);
         // Pairs: 6 manifold edges give 1 each, 3 junction edges give 3 each.

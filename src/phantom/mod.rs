@@ -62,7 +62,6 @@ impl OrganPhantom for Organ {
     fn default_modality(self) -> Modality {
         organ_spec(self).modality
     }
-
 }
 
 fn organ_spec(organ: Organ) -> &'static Spec {
@@ -555,7 +554,9 @@ fn build<O: OrganModel>(
 /// layer by layer from the pocket's rim. Returns the voxels filled.
 pub(crate) fn fill_enclosed_background(grid: &Grid, labels: &mut [u16]) -> usize {
     let background: Vec<bool> = labels.iter().map(|&l| l == 0).collect();
-    let Ok(c) = crate::surface::components(grid.dims, &background, crate::surface::Connectivity::Six) else {
+    let Ok(c) =
+        crate::surface::components(grid.dims, &background, crate::surface::Connectivity::Six)
+    else {
         return 0;
     };
     let mut pending: Vec<usize> = (0..labels.len())
@@ -577,7 +578,10 @@ pub(crate) fn fill_enclosed_background(grid: &Grid, labels: &mut [u16]) -> usize
                     }
                 }
                 // Most neighbours; ties go to the lower label, so the result is deterministic.
-                counts.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|(l, _)| (i, l))
+                counts
+                    .into_iter()
+                    .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+                    .map(|(l, _)| (i, l))
             })
             .collect();
         if updates.is_empty() {
@@ -669,18 +673,12 @@ mod tests {
     #[test]
     fn parts_match_the_template_presets() {
         for (organ, json) in [
-            (
-                Organ::Heart,
-                include_str!("../template/presets/heart.json"),
-            ),
+            (Organ::Heart, include_str!("../template/presets/heart.json")),
             (
                 Organ::Hippocampus,
                 include_str!("../template/presets/hippocampus.json"),
             ),
-            (
-                Organ::Lungs,
-                include_str!("../template/presets/lungs.json"),
-            ),
+            (Organ::Lungs, include_str!("../template/presets/lungs.json")),
         ] {
             let v: serde_json::Value = serde_json::from_str(json).unwrap();
             assert_eq!(v["organ"], organ.name());

@@ -104,6 +104,19 @@ impl LabelSpec {
         serde_json::to_string_pretty(self).unwrap_or_default()
     }
 
+    /// One part per (label value, name), in the given order, palette colours.
+    pub fn from_named(parts: &[(u16, &str)]) -> Self {
+        let parts = parts
+            .iter()
+            .map(|&(label, name)| LabelPart {
+                label,
+                name: name.into(),
+                colour: None,
+            })
+            .collect();
+        Self { parts }
+    }
+
     /// One part per distinct value (sorted), named `label_<v>`, palette colours.
     pub fn from_labels(values: impl IntoIterator<Item = u16>) -> Self {
         let set: std::collections::BTreeSet<u16> = values.into_iter().collect();

@@ -4,8 +4,8 @@
 //! every other polygon is an outer face of its part.
 
 use super::TemplateError;
-use crate::mesh::{ClassTable, LabeledMesh};
 use super::cell::ConvexCell;
+use crate::mesh::{ClassTable, LabeledMesh};
 use glam::DVec3;
 use std::collections::BTreeMap;
 
@@ -64,7 +64,11 @@ pub fn assemble(cells: &[PlacedCell], classes: &ClassTable) -> Result<LabeledMes
                 let outward_of_a = if pi < pj { i } else { j };
                 faces.push((polygons[outward_of_a].0.clone(), wall));
             }
-            _ => return Err(TemplateError::Arrangement("more than two cells share one face".into())),
+            _ => {
+                return Err(TemplateError::Arrangement(
+                    "more than two cells share one face".into(),
+                ));
+            }
         }
     }
     let mut triangles = Vec::new();
@@ -119,7 +123,11 @@ fn insert_t_junction_vertices(points: &[DVec3], poly: &[u32]) -> Vec<u32> {
 fn triangulate(points: &mut Vec<DVec3>, poly: &[u32], fan: bool) -> Vec<[u32; 3]> {
     let p = |i: usize| points[poly[i] as usize];
     let collinear_corner = (0..poly.len()).any(|k| {
-        let (a, b, c) = (p((k + poly.len() - 1) % poly.len()), p(k), p((k + 1) % poly.len()));
+        let (a, b, c) = (
+            p((k + poly.len() - 1) % poly.len()),
+            p(k),
+            p((k + 1) % poly.len()),
+        );
         (b - a).cross(c - b).length() < 1e-9 * (b - a).length() * (c - b).length()
     });
     match poly.len() {

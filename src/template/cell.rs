@@ -35,8 +35,9 @@ impl ConvexCell {
             .chain(corner_normals())
             .map(|n| {
                 let best = vertices.iter().map(|v| v.dot(n)).fold(f64::MIN, f64::max);
-                let members: Vec<usize> =
-                    (0..vertices.len()).filter(|&i| vertices[i].dot(n) > best - 1e-9).collect();
+                let members: Vec<usize> = (0..vertices.len())
+                    .filter(|&i| vertices[i].dot(n) > best - 1e-9)
+                    .collect();
                 order_ccw(&vertices, members, n)
             })
             .collect();
@@ -61,7 +62,9 @@ impl ConvexCell {
     /// `None` when the plane misses the interior.
     pub fn split(&self, normal: DVec3, offset: f64) -> Option<(ConvexCell, ConvexCell)> {
         let side = |p: DVec3| p.dot(normal) - offset;
-        if self.vertices.iter().all(|&v| side(v) >= -EPS) || self.vertices.iter().all(|&v| side(v) <= EPS) {
+        if self.vertices.iter().all(|&v| side(v) >= -EPS)
+            || self.vertices.iter().all(|&v| side(v) <= EPS)
+        {
             return None;
         }
         let mut positive = CellBuilder::default();
@@ -86,7 +89,10 @@ impl ConvexCell {
 
     /// The faces as loops of points.
     pub fn face_loops(&self) -> Vec<Vec<DVec3>> {
-        self.faces.iter().map(|f| f.iter().map(|&i| self.vertices[i]).collect()).collect()
+        self.faces
+            .iter()
+            .map(|f| f.iter().map(|&i| self.vertices[i]).collect())
+            .collect()
     }
 
     /// Splits, by the plane `normal · x = offset`, every face of this cell that coincides with
@@ -171,7 +177,11 @@ fn corner_normals() -> Vec<DVec3> {
 /// computed from the lexicographically smaller end so both faces on the edge get the very
 /// same coordinates.
 fn edge_crossing(a: DVec3, sa: f64, b: DVec3, sb: f64) -> DVec3 {
-    let (p, sp, q, sq) = if a.to_array() < b.to_array() { (a, sa, b, sb) } else { (b, sb, a, sa) };
+    let (p, sp, q, sq) = if a.to_array() < b.to_array() {
+        (a, sa, b, sb)
+    } else {
+        (b, sb, a, sa)
+    };
     p + (q - p) * (sp / (sp - sq))
 }
 
@@ -214,13 +224,15 @@ impl CellBuilder {
     fn add_face(&mut self, loop_points: &[DVec3]) {
         let face = loop_points
             .iter()
-            .map(|&p| match self.cell.vertices.iter().position(|q| q.distance(p) < EPS) {
-                Some(i) => i,
-                None => {
-                    self.cell.vertices.push(p);
-                    self.cell.vertices.len() - 1
-                }
-            })
+            .map(
+                |&p| match self.cell.vertices.iter().position(|q| q.distance(p) < EPS) {
+                    Some(i) => i,
+                    None => {
+                        self.cell.vertices.push(p);
+                        self.cell.vertices.len() - 1
+                    }
+                },
+            )
             .collect();
         self.cell.faces.push(face);
     }
@@ -263,7 +275,12 @@ mod tests {
         for n in square_normals() {
             let n = n.normalize();
             let on_plane = |i: &usize| (r.vertices[*i].dot(n) - SQUARE_DISTANCE).abs() < 1e-9;
-            assert!(r.faces.iter().any(|f| f.len() == 4 && f.iter().all(on_plane)), "no square at {n}");
+            assert!(
+                r.faces
+                    .iter()
+                    .any(|f| f.len() == 4 && f.iter().all(on_plane)),
+                "no square at {n}"
+            );
             // ... and nothing of the cell lies beyond it.
             assert!(r.vertices.iter().all(|v| v.dot(n) < SQUARE_DISTANCE + 1e-9));
         }

@@ -31,7 +31,9 @@ pub enum TemplateError {
     Json(String),
     #[error("template spec: {0}")]
     Spec(String),
-    #[error("parts {0} and {1} touch, but the spec declares no wall between them: add one to \"walls\"")]
+    #[error(
+        "parts {0} and {1} touch, but the spec declares no wall between them: add one to \"walls\""
+    )]
     UndeclaredWall(String, String),
     #[error("wall {0} is declared, but its two parts do not touch")]
     MissingWall(String),
@@ -74,9 +76,17 @@ impl Template {
         let (centre, scale) = normalise(&mut mesh);
         let part_spheres = spheres
             .iter()
-            .map(|s| Sphere { centre: (s.centre - centre) * scale, radius: s.radius * scale })
+            .map(|s| Sphere {
+                centre: (s.centre - centre) * scale,
+                radius: s.radius * scale,
+            })
             .collect();
-        Ok(Self { spec, levels, mesh, part_spheres })
+        Ok(Self {
+            spec,
+            levels,
+            mesh,
+            part_spheres,
+        })
     }
 }
 
@@ -86,7 +96,9 @@ fn normalise(mesh: &mut LabeledMesh) -> (DVec3, f64) {
     let (lo, hi) = mesh
         .positions
         .iter()
-        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| {
+            (lo.min(p), hi.max(p))
+        });
     let centre = (lo + hi) / 2.0;
     let half = ((hi - lo) / 2.0).max_element().max(f32::MIN_POSITIVE);
     mesh.map_positions(|p| (p - centre) / half);
@@ -110,13 +122,28 @@ impl TemplateSpec {
         let mut classes: Vec<ClassInfo> = self
             .parts
             .iter()
-            .map(|p| ClassInfo { name: p.name.clone(), colour: p.colour, kind: ClassKind::Part, supervised: true })
+            .map(|p| ClassInfo {
+                name: p.name.clone(),
+                colour: p.colour,
+                kind: ClassKind::Part,
+                supervised: true,
+            })
             .collect();
         for w in &self.walls {
             let (p, q) = (part_id(&w.parts[0])?, part_id(&w.parts[1])?);
             let (a, b) = (p.min(q), p.max(q));
-            let name = w.name.clone().unwrap_or_else(|| format!("{}_{}", self.parts[a as usize].name, self.parts[b as usize].name));
-            classes.push(ClassInfo { name, colour: w.colour, kind: ClassKind::Wall { a, b }, supervised: w.supervised });
+            let name = w.name.clone().unwrap_or_else(|| {
+                format!(
+                    "{}_{}",
+                    self.parts[a as usize].name, self.parts[b as usize].name
+                )
+            });
+            classes.push(ClassInfo {
+                name,
+                colour: w.colour,
+                kind: ClassKind::Wall { a, b },
+                supervised: w.supervised,
+            });
         }
         let table = ClassTable { classes };
         table.validate().map_err(TemplateError::Spec)?;
@@ -125,9 +152,16 @@ impl TemplateSpec {
 
     /// Places and splits the cells; returns them with one sphere per part (its cell's or
     /// half-cell's vertex centroid and the radius reaching its farthest vertex).
-    fn place_cells(&self, classes: &ClassTable) -> Result<(Vec<PlacedCell>, Vec<Sphere>), TemplateError> {
+    fn place_cells(
+        &self,
+        classes: &ClassTable,
+    ) -> Result<(Vec<PlacedCell>, Vec<Sphere>), TemplateError> {
         let spec_err = |m: String| TemplateError::Spec(m);
-        let part_id = |name: &str| classes.id_of(name).ok_or_else(|| spec_err(format!("unknown part {name:?}")));
+        let part_id = |name: &str| {
+            classes
+                .id_of(name)
+                .ok_or_else(|| spec_err(format!("unknown part {name:?}")))
+        };
         let mut centres: Vec<(String, DVec3)> = Vec::new();
         let mut cells: Vec<PlacedCell> = Vec::new();
         let mut splits: Vec<(usize, DVec3, f64, DVec3)> = Vec::new();
@@ -137,10 +171,16 @@ impl TemplateSpec {
             let slot = &mut spheres[part as usize];
             if slot.is_some() {
                 let name = &classes.classes[part as usize].name;
-                return Err(spec_err(format!("part {name:?} is given more than one cell; one cell (or half cell) per part")));
+                return Err(spec_err(format!(
+                    "part {name:?} is given more than one cell; one cell (or half cell) per part"
+                )));
             }
             let centre = cell.vertex_centroid();
-            let radius = cell.vertices.iter().map(|v| v.distance(centre)).fold(0.0, f64::max);
+            let radius = cell
+                .vertices
+                .iter()
+                .map(|v| v.distance(centre))
+                .fold(0.0, f64::max);
             *slot = Some(Sphere { centre, radius });
             cells.push(PlacedCell { cell, part });
             Ok(())
@@ -156,7 +196,12 @@ impl TemplateSpec {
                     let base = centres
                         .iter()
                         .find(|(n, _)| *n == glue.cell)
-                        .ok_or_else(|| spec_err(format!("cell {:?} is glued to {:?}, which is not an earlier cell", c.name, glue.cell)))?
+                        .ok_or_else(|| {
+                            spec_err(format!(
+                                "cell {:?} is glued to {:?}, which is not an earlier cell",
+                                c.name, glue.cell
+                            ))
+                        })?
                         .1;
                     base + 2.0 * SQUARE_DISTANCE * square_direction(glue.direction).ok_or_else(|| {
                         spec_err(format!(
@@ -165,7 +210,12 @@ impl TemplateSpec {
                         ))
                     })?
                 }
-                (Some(_), Some(_)) => return Err(spec_err(format!("cell {:?}: give either \"at\" or \"glued_to\", not both", c.name))),
+                (Some(_), Some(_)) => {
+                    return Err(spec_err(format!(
+                        "cell {:?}: give either \"at\" or \"glued_to\", not both",
+                        c.name
+                    )));
+                }
             };
             if !centre.is_finite() {
                 return Err(spec_err(format!("cell {:?}: centre is not finite", c.name)));
@@ -177,16 +227,26 @@ impl TemplateSpec {
                 (None, Some(split)) => {
                     let normal = DVec3::from(split.normal);
                     if !normal.is_finite() || normal.length() <= 1e-9 {
-                        return Err(spec_err(format!("cell {:?}: split normal must be non-zero", c.name)));
+                        return Err(spec_err(format!(
+                            "cell {:?}: split normal must be non-zero",
+                            c.name
+                        )));
                     }
                     let normal = normal.normalize();
                     let offset = normal.dot(centre);
-                    let (pos, neg) = cell.split(normal, offset).ok_or_else(|| spec_err(format!("cell {:?}: split plane misses the cell", c.name)))?;
+                    let (pos, neg) = cell.split(normal, offset).ok_or_else(|| {
+                        spec_err(format!("cell {:?}: split plane misses the cell", c.name))
+                    })?;
                     splits.push((cells.len(), normal, offset, centre));
                     add(&mut cells, pos, part_id(&split.positive)?)?;
                     add(&mut cells, neg, part_id(&split.negative)?)?;
                 }
-                _ => return Err(spec_err(format!("cell {:?}: give exactly one of \"part\" or \"split\"", c.name))),
+                _ => {
+                    return Err(spec_err(format!(
+                        "cell {:?}: give exactly one of \"part\" or \"split\"",
+                        c.name
+                    )));
+                }
             }
         }
         // Neighbours glued to a split cell get the cut too, so the glued faces stay conforming.
@@ -212,7 +272,8 @@ impl TemplateSpec {
 fn square_direction(d: [i32; 3]) -> Option<DVec3> {
     let nonzero = d.iter().filter(|&&x| x != 0).count();
     let unit = d.iter().all(|&x| (-1..=1).contains(&x));
-    (unit && (nonzero == 1 || nonzero == 2)).then(|| DVec3::new(d[0] as f64, d[1] as f64, d[2] as f64).normalize())
+    (unit && (nonzero == 1 || nonzero == 2))
+        .then(|| DVec3::new(d[0] as f64, d[1] as f64, d[2] as f64).normalize())
 }
 
 #[cfg(test)]
@@ -227,26 +288,45 @@ mod tests {
     fn presets_parse_and_name_their_classes() {
         let t = heart_spec().class_table().unwrap();
         let names: Vec<&str> = t.classes.iter().map(|c| c.name.as_str()).collect();
-        assert_eq!(names, ["LV", "RV", "LA", "RA", "LV_RV", "LV_LA", "RV_RA", "LA_RA"]);
+        assert_eq!(
+            names,
+            ["LV", "RV", "LA", "RA", "LV_RV", "LV_LA", "RV_RA", "LA_RA"]
+        );
         let la_ra = t.id_of("LA_RA").unwrap();
         assert!(!t.classes[la_ra as usize].supervised);
         assert_eq!(t.wall_parts(la_ra), Some(["LA", "RA"]));
         assert_eq!("Lungs".parse::<Organ>(), Ok(Organ::Lungs));
-        assert!("liver".parse::<Organ>().unwrap_err().contains("heart, hippocampus or lungs"));
+        assert!(
+            "liver"
+                .parse::<Organ>()
+                .unwrap_err()
+                .contains("heart, hippocampus or lungs")
+        );
     }
 
     #[test]
     fn a_touching_pair_without_a_declared_wall_is_refused() {
         let mut spec = heart_spec();
         spec.walls.retain(|w| w.parts != ["LA", "RA"]);
-        assert_eq!(Template::build(spec, 0), Err(TemplateError::UndeclaredWall("LA".into(), "RA".into())));
+        assert_eq!(
+            Template::build(spec, 0),
+            Err(TemplateError::UndeclaredWall("LA".into(), "RA".into()))
+        );
     }
 
     #[test]
     fn a_declared_wall_between_parts_that_do_not_touch_is_refused() {
         let mut spec = heart_spec();
-        spec.walls.push(spec::WallSpec { parts: ["LV".into(), "RA".into()], supervised: true, name: None, colour: [0.5; 3] });
-        assert_eq!(Template::build(spec, 0), Err(TemplateError::MissingWall("LV_RA".into())));
+        spec.walls.push(spec::WallSpec {
+            parts: ["LV".into(), "RA".into()],
+            supervised: true,
+            name: None,
+            colour: [0.5; 3],
+        });
+        assert_eq!(
+            Template::build(spec, 0),
+            Err(TemplateError::MissingWall("LV_RA".into()))
+        );
     }
 
     #[test]
@@ -257,20 +337,46 @@ mod tests {
         assert!(err.contains("not a square's normal"), "{err}");
         let mut spec = heart_spec();
         spec.cells[2].part = Some("LX".into());
-        assert!(Template::build(spec, 0).unwrap_err().to_string().contains("unknown part \"LX\""));
+        assert!(
+            Template::build(spec, 0)
+                .unwrap_err()
+                .to_string()
+                .contains("unknown part \"LX\"")
+        );
         let mut spec = heart_spec();
         spec.cells[3].glued_to.as_mut().unwrap().cell = "nowhere".into();
-        assert!(Template::build(spec, 0).unwrap_err().to_string().contains("not an earlier cell"));
-        assert_eq!(Template::preset(Organ::Heart, 7), Err(TemplateError::TooManyLevels(7)));
-        assert!(matches!(TemplateSpec::from_json("{\"organ\": 3}"), Err(TemplateError::Json(_))));
-        let unknown_field = Organ::Heart.spec_json().replacen("\"walls\"", "\"wals\"", 1);
-        assert!(matches!(TemplateSpec::from_json(&unknown_field), Err(TemplateError::Json(_))));
+        assert!(
+            Template::build(spec, 0)
+                .unwrap_err()
+                .to_string()
+                .contains("not an earlier cell")
+        );
+        assert_eq!(
+            Template::preset(Organ::Heart, 7),
+            Err(TemplateError::TooManyLevels(7))
+        );
+        assert!(matches!(
+            TemplateSpec::from_json("{\"organ\": 3}"),
+            Err(TemplateError::Json(_))
+        ));
+        let unknown_field = Organ::Heart
+            .spec_json()
+            .replacen("\"walls\"", "\"wals\"", 1);
+        assert!(matches!(
+            TemplateSpec::from_json(&unknown_field),
+            Err(TemplateError::Json(_))
+        ));
     }
 
     #[test]
     fn template_is_centred_in_the_unit_box() {
         let m = Template::preset(Organ::Hippocampus, 1).unwrap().mesh;
-        let (lo, hi) = m.positions.iter().fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| (lo.min(p), hi.max(p)));
+        let (lo, hi) = m
+            .positions
+            .iter()
+            .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(lo, hi), &p| {
+                (lo.min(p), hi.max(p))
+            });
         assert!(((hi - lo) / 2.0).max_element() - 1.0 < 1e-6);
         assert!(((hi + lo) / 2.0).length() < 1e-6);
     }

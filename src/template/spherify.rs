@@ -8,8 +8,8 @@
 //! walls that touch it; it is projected exactly onto their intersection, then relaxed within
 //! it.
 
-use crate::mesh::{ClassKind, LabeledMesh};
 use crate::mesh::topology::Topology;
+use crate::mesh::{ClassKind, LabeledMesh};
 use glam::DVec3;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -31,7 +31,10 @@ fn power_plane(a: Sphere, b: Sphere) -> Plane {
         + a.radius * a.radius)
         / 2.0;
     let len = d.length();
-    Plane { normal: d / len, offset: offset / len }
+    Plane {
+        normal: d / len,
+        offset: offset / len,
+    }
 }
 
 /// What a vertex must lie on.
@@ -93,7 +96,12 @@ impl Constraint {
 /// their like-constrained neighbours, re-projecting each time: wall vertices for `iterations`
 /// rounds, vertices on spheres only for the first `sphere_iterations`. Junction vertices (on
 /// a sphere and a plane) stay where projection put them.
-pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, sphere_iterations: usize) {
+pub fn spherify(
+    mesh: &mut LabeledMesh,
+    spheres: &[Sphere],
+    iterations: usize,
+    sphere_iterations: usize,
+) {
     let n = mesh.num_vertices();
     let mut touching: Vec<Vec<u32>> = vec![Vec::new(); n];
     for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
@@ -106,14 +114,19 @@ pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, s
         .map(|mut classes| {
             classes.sort_unstable();
             classes.dedup();
-            let mut constraint = Constraint { classes, ..Default::default() };
+            let mut constraint = Constraint {
+                classes,
+                ..Default::default()
+            };
             for &c in &constraint.classes {
                 match mesh.classes.classes[c as usize].kind {
                     ClassKind::Part => {
                         constraint.sphere.get_or_insert(spheres[c as usize]);
                     }
                     ClassKind::Wall { a, b } => {
-                        constraint.planes.push(power_plane(spheres[a as usize], spheres[b as usize]));
+                        constraint
+                            .planes
+                            .push(power_plane(spheres[a as usize], spheres[b as usize]));
                     }
                 }
             }
@@ -135,12 +148,19 @@ pub fn spherify(mesh: &mut LabeledMesh, spheres: &[Sphere], iterations: usize, s
                 .row(v)
                 .iter()
                 .copied()
-                .filter(|&w| own.iter().all(|c| constraints[w as usize].classes.contains(c)))
+                .filter(|&w| {
+                    own.iter()
+                        .all(|c| constraints[w as usize].classes.contains(c))
+                })
                 .collect()
         })
         .collect();
-    let mut p: Vec<DVec3> =
-        mesh.positions.iter().enumerate().map(|(v, x)| constraints[v].project(x.as_dvec3())).collect();
+    let mut p: Vec<DVec3> = mesh
+        .positions
+        .iter()
+        .enumerate()
+        .map(|(v, x)| constraints[v].project(x.as_dvec3()))
+        .collect();
     for round in 0..iterations {
         let next: Vec<DVec3> = (0..n)
             .map(|v| {
@@ -164,8 +184,14 @@ mod tests {
 
     #[test]
     fn power_plane_of_equal_spheres_is_the_bisector() {
-        let a = Sphere { centre: DVec3::ZERO, radius: 2.0 };
-        let b = Sphere { centre: DVec3::new(4.0, 0.0, 0.0), radius: 2.0 };
+        let a = Sphere {
+            centre: DVec3::ZERO,
+            radius: 2.0,
+        };
+        let b = Sphere {
+            centre: DVec3::new(4.0, 0.0, 0.0),
+            radius: 2.0,
+        };
         let plane = power_plane(a, b);
         assert!((plane.normal - DVec3::X).length() < 1e-12);
         assert!((plane.offset - 2.0).abs() < 1e-12);
@@ -173,15 +199,35 @@ mod tests {
 
     #[test]
     fn projection_onto_circle_and_line_crossing() {
-        let a = Sphere { centre: DVec3::ZERO, radius: 2.0 };
-        let b = Sphere { centre: DVec3::new(2.0, 0.0, 0.0), radius: 2.0 };
-        let circle = Constraint { classes: vec![], sphere: Some(a), planes: vec![power_plane(a, b)] };
+        let a = Sphere {
+            centre: DVec3::ZERO,
+            radius: 2.0,
+        };
+        let b = Sphere {
+            centre: DVec3::new(2.0, 0.0, 0.0),
+            radius: 2.0,
+        };
+        let circle = Constraint {
+            classes: vec![],
+            sphere: Some(a),
+            planes: vec![power_plane(a, b)],
+        };
         let x = circle.project(DVec3::new(5.0, 3.0, 0.0));
         // Circle x = 1, radius √3, nearest point in the +y direction.
         assert!((x - DVec3::new(1.0, 3f64.sqrt(), 0.0)).length() < 1e-12);
-        let y_plane = Plane { normal: DVec3::Y, offset: 0.0 };
-        let point = Constraint { classes: vec![], sphere: Some(a), planes: vec![power_plane(a, b), y_plane] };
+        let y_plane = Plane {
+            normal: DVec3::Y,
+            offset: 0.0,
+        };
+        let point = Constraint {
+            classes: vec![],
+            sphere: Some(a),
+            planes: vec![power_plane(a, b), y_plane],
+        };
         let x = point.project(DVec3::new(0.0, 0.5, -4.0));
-        assert!((x - DVec3::new(1.0, 0.0, -(3f64.sqrt()))).length() < 1e-12, "{x}");
+        assert!(
+            (x - DVec3::new(1.0, 0.0, -(3f64.sqrt()))).length() < 1e-12,
+            "{x}"
+        );
     }
 }

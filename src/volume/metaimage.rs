@@ -8,8 +8,8 @@
 use super::error::VolumeError;
 use super::read::{
     ByteOrder, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, make_volume, parse_numbers, select_frame, show_bytes,
-    value_range, voxel_count,
+    check_budget, decode, decompressor, make_volume, parse_numbers, parse_shape, select_frame,
+    show_bytes, value_range, voxel_count,
 };
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
@@ -86,27 +86,12 @@ pub fn read_metaimage_with(
             feature: "ASCII voxel data (BinaryData = False)".into(),
         });
     }
-    let ndims = parse_one::<usize>("NDims", required("NDims")?)?;
-    if !(3..=4).contains(&ndims) {
-        return Err(VolumeError::BadDims {
-            format: FORMAT,
-            dims: format!("NDims = {ndims}"),
-            reason: "printmesh reads 3D volumes and 4D series (NDims 3 or 4)".into(),
-        });
-    }
-    let dim_text = required("DimSize")?;
-    let sizes: Vec<i64> = parse_numbers(FORMAT, "DimSize", dim_text)?;
-    if sizes.len() != ndims || sizes.iter().any(|&n| n < 1) {
-        return Err(VolumeError::BadDims {
-            format: FORMAT,
-            dims: format!("DimSize = {dim_text}"),
-            reason: format!("need {ndims} sizes, each at least 1"),
-        });
-    }
-    let sizes: Vec<usize> = sizes
-        .iter()
-        .map(|&n| usize::try_from(n).unwrap_or(usize::MAX))
-        .collect();
+    let sizes = parse_shape(
+        FORMAT,
+        ("NDims", required("NDims")?),
+        ("DimSize", required("DimSize")?),
+    )?;
+    let ndims = sizes.len();
     let dt = datatype(required("ElementType")?)?;
     let channels = match get("ElementNumberOfChannels") {
         Some(n) => parse_one::<usize>("ElementNumberOfChannels", n)?,

@@ -170,6 +170,29 @@ pub(crate) fn polar_orthogonal(m: DMat3) -> Option<DMat3> {
     Some(x)
 }
 
+impl Volume<f32> {
+    /// The distinct values and their voxel counts, ascending, when every voxel holds an
+    /// integer and there are at most `max_distinct` of them (i.e. it looks like a label map).
+    pub fn label_values(&self, max_distinct: usize) -> Option<Vec<(f32, usize)>> {
+        let mut counts: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
+        for &v in &self.data {
+            if v.fract() != 0.0 || !v.is_finite() {
+                return None;
+            }
+            *counts.entry(v as i64).or_default() += 1;
+            if counts.len() > max_distinct {
+                return None;
+            }
+        }
+        Some(counts.into_iter().map(|(v, n)| (v as f32, n)).collect())
+    }
+
+    /// Volume of one voxel in mm³.
+    pub fn voxel_volume_mm3(&self) -> f64 {
+        DMat3::from_mat4(self.affine).determinant().abs()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -207,28 +230,5 @@ mod tests {
         assert!(Volume::new([2, 0, 2], Vec::<u8>::new(), DMat4::IDENTITY).is_err());
         assert!(Volume::new([1, 1, 1], vec![0u8], DMat4::ZERO).is_err());
         assert!(Volume::new([usize::MAX, 2, 2], Vec::<u8>::new(), DMat4::IDENTITY).is_err());
-    }
-}
-
-impl Volume<f32> {
-    /// The distinct values and their voxel counts, ascending, when every voxel holds an
-    /// integer and there are at most `max_distinct` of them (i.e. it looks like a label map).
-    pub fn label_values(&self, max_distinct: usize) -> Option<Vec<(f32, usize)>> {
-        let mut counts: std::collections::BTreeMap<i64, usize> = std::collections::BTreeMap::new();
-        for &v in &self.data {
-            if v.fract() != 0.0 || !v.is_finite() {
-                return None;
-            }
-            *counts.entry(v as i64).or_default() += 1;
-            if counts.len() > max_distinct {
-                return None;
-            }
-        }
-        Some(counts.into_iter().map(|(v, n)| (v as f32, n)).collect())
-    }
-
-    /// Volume of one voxel in mm³.
-    pub fn voxel_volume_mm3(&self) -> f64 {
-        DMat3::from_mat4(self.affine).determinant().abs()
     }
 }

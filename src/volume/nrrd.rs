@@ -7,8 +7,8 @@
 use super::error::VolumeError;
 use super::read::{
     ByteOrder, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, make_volume, parse_numbers, select_frame, show_bytes,
-    value_range, voxel_count,
+    check_budget, decode, decompressor, make_volume, parse_numbers, parse_shape, select_frame,
+    show_bytes, value_range, voxel_count,
 };
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
@@ -37,27 +37,12 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
     }
     let type_name = required("type")?;
     let dt = datatype(type_name)?;
-    let dimension = parse_one::<usize>("dimension", required("dimension")?)?;
-    if !(3..=4).contains(&dimension) {
-        return Err(VolumeError::BadDims {
-            format: FORMAT,
-            dims: format!("dimension {dimension}"),
-            reason: "printmesh reads 3D volumes and 4D series (dimension 3 or 4)".into(),
-        });
-    }
-    let sizes_text = required("sizes")?;
-    let sizes: Vec<i64> = parse_numbers(FORMAT, "sizes", sizes_text)?;
-    if sizes.len() != dimension || sizes.iter().any(|&n| n < 1) {
-        return Err(VolumeError::BadDims {
-            format: FORMAT,
-            dims: format!("sizes: {sizes_text}"),
-            reason: format!("need {dimension} sizes, each at least 1"),
-        });
-    }
-    let sizes: Vec<usize> = sizes
-        .iter()
-        .map(|&n| usize::try_from(n).unwrap_or(usize::MAX))
-        .collect();
+    let sizes = parse_shape(
+        FORMAT,
+        ("dimension", required("dimension")?),
+        ("sizes", required("sizes")?),
+    )?;
+    let dimension = sizes.len();
 
     let encoding = required("encoding")?.to_ascii_lowercase();
     let compressed = match encoding.as_str() {

@@ -38,14 +38,12 @@ impl VoxelBox {
     /// Grown by `fraction` of its extent on every side (the paper uses 10%), clipped to the
     /// volume.
     pub fn with_margin(self, fraction: f64, dims: [usize; 3]) -> Self {
-        let mut out = self;
-        for a in 0..3 {
-            let extent = (self.hi[a] - self.lo[a] + 1) as f64;
-            let m = (extent * fraction.max(0.0)).ceil() as usize;
-            out.lo[a] = self.lo[a].saturating_sub(m);
-            out.hi[a] = (self.hi[a] + m).min(dims[a] - 1);
+        let margin =
+            |a: usize| ((self.hi[a] - self.lo[a] + 1) as f64 * fraction.max(0.0)).ceil() as usize;
+        Self {
+            lo: std::array::from_fn(|a| self.lo[a].saturating_sub(margin(a))),
+            hi: std::array::from_fn(|a| (self.hi[a] + margin(a)).min(dims[a] - 1)),
         }
-        out
     }
 }
 

@@ -73,4 +73,3 @@ pub fn check_gltf(name: &str, mesh: &LabeledMesh, glb: &Path) {
         report["numHints"]
     );
 }
-

@@ -20,8 +20,12 @@ pub struct InfoArgs {
 }
 
 pub fn run(args: InfoArgs) -> Result<(), String> {
-    let opts = ReadOptions { frame: args.frame, ..ReadOptions::default() };
-    let scan = read_volume_path(&args.scan, &opts).map_err(|e| format!("{}: {e}", args.scan.display()))?;
+    let opts = ReadOptions {
+        frame: args.frame,
+        ..ReadOptions::default()
+    };
+    let scan =
+        read_volume_path(&args.scan, &opts).map_err(|e| format!("{}: {e}", args.scan.display()))?;
     let info = scan.info();
     let labels = scan.volume.label_values(MAX_LABELS);
     let voxel_ml = scan.volume.voxel_volume_mm3() / 1000.0;
@@ -31,19 +35,30 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
             Some(l) => l.iter().map(|&(v, n)| serde_json::json!({"value": v, "voxels": n, "ml": n as f64 * voxel_ml})).collect(),
             None => serde_json::Value::Null,
         };
-        println!("{}", serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&value).map_err(|e| e.to_string())?
+        );
         return Ok(());
     }
     println!("{}", args.scan.display());
     println!("{info}");
     match labels {
         Some(labels) => {
-            println!("labels       {} distinct values (a label map):", labels.len());
+            println!(
+                "labels       {} distinct values (a label map):",
+                labels.len()
+            );
             for (value, voxels) in labels {
-                println!("  {value:>8}  {voxels:>10} voxels  {:>10.2} mL", voxels as f64 * voxel_ml);
+                println!(
+                    "  {value:>8}  {voxels:>10} voxels  {:>10.2} mL",
+                    voxels as f64 * voxel_ml
+                );
             }
         }
-        None => println!("labels       none (non-integer values or more than {MAX_LABELS} distinct values: an image)"),
+        None => println!(
+            "labels       none (non-integer values or more than {MAX_LABELS} distinct values: an image)"
+        ),
     }
     Ok(())
 }

@@ -11,7 +11,11 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "printmesh", version, about = "Multi-part organ surface meshes whose parts share their walls (PrIntMesh)")]
+#[command(
+    name = "printmesh",
+    version,
+    about = "Multi-part organ surface meshes whose parts share their walls (PrIntMesh)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

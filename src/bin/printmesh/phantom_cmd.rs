@@ -4,7 +4,7 @@ use crate::output::write_outputs;
 use clap::{Args, ValueEnum};
 use printmesh::mesh::export::ExportFile;
 use printmesh::phantom::{Modality, OrganPhantom, PhantomOptions, generate};
-use printmesh::surface::{LabelPart, LabelSpec};
+use printmesh::surface::LabelSpec;
 use printmesh::template::Organ;
 use printmesh::volume::{WriteOptions, write_nifti};
 use std::path::PathBuf;
@@ -42,7 +42,8 @@ enum ModalityArg {
 }
 
 pub fn run(args: PhantomArgs) -> Result<(), String> {
-    std::fs::create_dir_all(&args.output).map_err(|e| format!("cannot create {}: {e}", args.output.display()))?;
+    std::fs::create_dir_all(&args.output)
+        .map_err(|e| format!("cannot create {}: {e}", args.output.display()))?;
     let options = PhantomOptions {
         grid: args.grid.map(|n| [n; 3]),
         modality: args.modality.map(|m| match m {
@@ -52,17 +53,25 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         ..PhantomOptions::default()
     };
     let organ = args.organ;
-    let spec = LabelSpec {
-        parts: organ.parts().iter().map(|&(label, name)| LabelPart { label, name: name.into(), colour: None }).collect(),
-    };
+    let spec = LabelSpec::from_named(organ.parts());
     let spec_path = args.output.join(format!("{}_labels.json", organ.name()));
     let spec_bytes = spec.to_json().into_bytes();
     // The names file is the same for every run of an organ: rewrite it only if it differs.
     if std::fs::read(&spec_path).ok().as_deref() != Some(&spec_bytes[..]) {
-        write_outputs(&spec_path, vec![ExportFile { suffix: String::new(), bytes: spec_bytes }], args.force)?;
+        write_outputs(
+            &spec_path,
+            vec![ExportFile {
+                suffix: String::new(),
+                bytes: spec_bytes,
+            }],
+            args.force,
+        )?;
     }
     let started = Instant::now();
-    let last = args.seed.checked_add(args.count - 1).ok_or("seed + count overflows")?;
+    let last = args
+        .seed
+        .checked_add(args.count - 1)
+        .ok_or("seed + count overflows")?;
     for seed in args.seed..=last {
         let phantom = generate(organ, seed, &options).map_err(|e| e.to_string())?;
         let gz = WriteOptions { gzip: true };
@@ -72,9 +81,21 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         for (suffix, bytes) in [("_image.nii.gz", image), ("_label.nii.gz", labels)] {
             let mut path = stem.clone().into_os_string();
             path.push(suffix);
-            write_outputs(&PathBuf::from(path), vec![ExportFile { suffix: String::new(), bytes }], args.force)?;
+            write_outputs(
+                &PathBuf::from(path),
+                vec![ExportFile {
+                    suffix: String::new(),
+                    bytes,
+                }],
+                args.force,
+            )?;
         }
     }
-    eprintln!("{} {} phantom(s) in {:.1} s", args.count, organ.name(), started.elapsed().as_secs_f64());
+    eprintln!(
+        "{} {} phantom(s) in {:.1} s",
+        args.count,
+        organ.name(),
+        started.elapsed().as_secs_f64()
+    );
     Ok(())
 }

@@ -9,7 +9,7 @@ fn mark(ok: bool) -> &'static str {
 
 pub fn print_quality(mesh: &LabeledMesh, r: &QualityReport) {
     println!();
-    println!("  {:<4} {:<14} {:<18} {:>8}  {}", "id", "class", "kind", "faces", "supervised");
+    println!("  {:<4} {:<14} {:<18} {:>8}  supervised", "id", "class", "kind", "faces");
     for (id, c) in mesh.classes.classes.iter().enumerate() {
         let kind = match c.kind {
             ClassKind::Part => "part".to_string(),
@@ -19,16 +19,25 @@ pub fn print_quality(mesh: &LabeledMesh, r: &QualityReport) {
             }
         };
         let supervised = if c.supervised { "yes" } else { "no" };
-        println!("  {id:<4} {:<14} {kind:<18} {:>8}  {supervised}", c.name, r.faces_per_class[id]);
+        println!(
+            "  {id:<4} {:<14} {kind:<18} {:>8}  {supervised}",
+            c.name, r.faces_per_class[id]
+        );
     }
     println!();
-    println!("  vertices {}   faces {}   connected components {}", r.vertices, r.faces, r.components);
+    println!(
+        "  vertices {}   faces {}   connected components {}",
+        r.vertices, r.faces, r.components
+    );
     println!(
         "  edge length mean {:.4}, CV {:.3}   min angle {:.1}°, mean per-face min angle {:.1}°",
         r.edge_length_mean, r.edge_length_cv, r.min_angle_deg, r.mean_min_angle_deg
     );
     println!();
-    println!("  {:<14} {:>8} {:>16} {:>9} {:>6} {:>12}", "closed part", "faces", "closed+oriented", "manifold", "euler", "volume");
+    println!(
+        "  {:<14} {:>8} {:>16} {:>9} {:>6} {:>12}",
+        "closed part", "faces", "closed+oriented", "manifold", "euler", "volume"
+    );
     for p in &r.parts {
         println!(
             "  {:<14} {:>8} {:>16} {:>9} {:>6} {:>12.5}",
@@ -41,9 +50,23 @@ pub fn print_quality(mesh: &LabeledMesh, r: &QualityReport) {
         );
     }
     for w in &r.walls {
-        println!("  wall {:<14} shared by {} and {}: {}", w.name, w.parts[0], w.parts[1], mark(w.shared));
+        println!(
+            "  wall {:<14} shared by {} and {}: {}",
+            w.name,
+            w.parts[0],
+            w.parts[1],
+            mark(w.shared)
+        );
     }
-    println!("  duplicated vertices {}: {}", r.duplicate_vertices, mark(r.duplicate_vertices == 0));
-    println!("  self-intersecting face pairs {}: {}", r.self_intersecting_pairs, mark(r.self_intersecting_pairs == 0));
+    println!(
+        "  duplicated vertices {}: {}",
+        r.duplicate_vertices,
+        mark(r.duplicate_vertices == 0)
+    );
+    println!(
+        "  self-intersecting face pairs {}: {}",
+        r.self_intersecting_pairs,
+        mark(r.self_intersecting_pairs == 0)
+    );
     println!("  valid: {}", mark(r.is_valid()));
 }

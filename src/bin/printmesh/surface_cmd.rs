@@ -34,12 +34,20 @@ pub struct SurfaceArgs {
 
 pub fn run(args: SurfaceArgs) -> Result<(), String> {
     let format = MeshFormat::from_path(&args.output).map_err(|e| e.to_string())?;
-    let opts = ReadOptions { frame: args.frame, ..ReadOptions::default() };
-    let scan = read_volume_path(&args.label_volume, &opts).map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
-    let labels = scan.volume.to_labels().map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
+    let opts = ReadOptions {
+        frame: args.frame,
+        ..ReadOptions::default()
+    };
+    let scan = read_volume_path(&args.label_volume, &opts)
+        .map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
+    let labels = scan
+        .volume
+        .to_labels()
+        .map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
     let spec = match &args.labels_spec {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
             LabelSpec::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
         None => LabelSpec::from_volume(&labels),
@@ -49,13 +57,20 @@ pub fn run(args: SurfaceArgs) -> Result<(), String> {
     let extraction = extract_with(&labels, &spec, &options).map_err(|e| e.to_string())?;
     let mesh = extraction.mesh;
     let report = mesh.quality();
-    println!("surface of {} ({} parts)", args.label_volume.display(), mesh.classes.parts().count());
+    println!(
+        "surface of {} ({} parts)",
+        args.label_volume.display(),
+        mesh.classes.parts().count()
+    );
     print_quality(&mesh, &report);
     for absent in &extraction.stats.absent_parts {
         println!("  note: part {absent} is listed but has no voxels");
     }
     if extraction.stats.non_manifold_vertices > 0 {
-        println!("  note: {} vertices where 4+ labels pinch could not be made manifold", extraction.stats.non_manifold_vertices);
+        println!(
+            "  note: {} vertices where 4+ labels pinch could not be made manifold",
+            extraction.stats.non_manifold_vertices
+        );
     }
     let files = export(&mesh, format).map_err(|e| e.to_string())?;
     write_outputs(&args.output, files, args.force)

@@ -38,7 +38,8 @@ pub fn run(args: TemplateArgs) -> Result<(), String> {
     let template = match (&args.organ, &args.spec) {
         (Some(organ), _) => Template::preset(*organ, args.subdivisions),
         (None, Some(path)) => {
-            let text = std::fs::read_to_string(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
             TemplateSpec::from_json(&text).and_then(|spec| Template::build(spec, args.subdivisions))
         }
         (None, None) => unreachable!("clap requires --organ or --spec"),
@@ -46,9 +47,15 @@ pub fn run(args: TemplateArgs) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let report = template.mesh.quality();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?
+        );
     } else {
-        println!("template {} at {} subdivision level(s)", template.spec.organ, template.levels);
+        println!(
+            "template {} at {} subdivision level(s)",
+            template.spec.organ, template.levels
+        );
         print_quality(&template.mesh, &report);
     }
     if !report.is_valid() {
