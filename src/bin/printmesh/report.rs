@@ -9,7 +9,10 @@ fn mark(ok: bool) -> &'static str {
 
 pub fn print_quality(mesh: &LabeledMesh, r: &QualityReport) {
     println!();
-    println!("  {:<4} {:<14} {:<18} {:>8}  supervised", "id", "class", "kind", "faces");
+    println!(
+        "  {:<4} {:<14} {:<18} {:>8}  supervised",
+        "id", "class", "kind", "faces"
+    );
     for (id, c) in mesh.classes.classes.iter().enumerate() {
         let kind = match c.kind {
             ClassKind::Part => "part".to_string(),
