@@ -360,7 +360,7 @@ fn four_d_files_need_a_frame_in_range() {
         matches!(err, VolumeError::NeedsFrame { frames: 2, .. }),
         "{err}"
     );
-    assert!(err.to_string().contains("ReadOptions::frame"), "{err}");
+    assert!(err.to_string().contains("--frame N"), "{err}");
     let err = read_volume("example4d.nii.gz", &bytes, &ReadOptions::frame(2)).unwrap_err();
     assert!(
         matches!(

@@ -114,8 +114,8 @@ pub enum VolumeError {
     },
 
     #[error(
-        "{format}: the file holds {frames} volumes (4D); choose one with ReadOptions::frame \
-         (0..={})",
+        "{format}: the file holds {frames} volumes (4D); choose a frame 0..={} (printmesh: \
+         --frame N)",
         frames.saturating_sub(1)
     )]
     NeedsFrame { format: &'static str, frames: usize },

@@ -63,6 +63,12 @@ pub fn run(args: SurfaceArgs) -> Result<(), String> {
         mesh.classes.parts().count()
     );
     print_quality(&mesh, &report);
+    let volumes: Vec<String> = report
+        .parts
+        .iter()
+        .map(|p| format!("{} {:.2} mL", p.name, p.volume / 1000.0))
+        .collect();
+    println!("  part volumes (world mm³ → mL): {}", volumes.join(", "));
     for absent in &extraction.stats.absent_parts {
         println!("  note: part {absent} is listed but has no voxels");
     }
