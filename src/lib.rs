@@ -2,11 +2,13 @@
 //!
 //! Data flows top to bottom: templates are glued and spherified (`template`), giving a
 //! `LabeledMesh` (`mesh`) that is checked, subdivided, sampled and exported; scans are
-//! `Volume`s (`volume`).
+//! `Volume`s (`volume`); the networks (U-Net, trilinear sampling, graph convolutions, the mesh
+//! decoder) are burn modules (`model`).
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod dataset;
 pub mod mesh;
+pub mod model;
 pub mod phantom;
 pub mod surface;
 pub mod template;

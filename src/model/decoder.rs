@@ -1,0 +1,220 @@
+//! Mesh stream: deformation stages chained with label-keeping uniform subdivision.
+//!
+//! A stage samples the U-Net decoder features at the current vertices (trilinear, see
+//! `sample`), concatenates the vertex coordinates, runs graph convolutions (hidden width 32 by
+//! default, LeakyReLU between them) and returns a per-vertex displacement. Between stages
+//! every triangle is split into four (`LabeledMesh::subdivide`): old vertices keep their
+//! indices and edge `e`'s midpoint gets index `V + e`, computed from the CURRENT (deformed)
+//! positions with two `select`s. All topology (neighbour tables, edge endpoints, vertex
+//! counts) is precomputed on the CPU from the template, so shapes are static per stage.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::tensor::activation::leaky_relu;
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+use super::graph_conv::{GraphConv, GraphConvConfig, Neighbourhood};
+use super::sample::FlatVolume;
+use crate::mesh::LabeledMesh;
+use crate::mesh::topology::Topology;
+
+/// The static topology of one stage.
+#[derive(Clone, Debug)]
+pub struct StageTopology {
+    /// The template subdivided to this stage (positions are the CPU subdivision of the
+    /// template; triangles and labels are what losses and export use).
+    pub mesh: LabeledMesh,
+    pub neighbourhood: Neighbourhood,
+    /// Edge endpoints `[E]` each: the midpoints that the NEXT stage appends, in `Topology`
+    /// edge order (the same order `LabeledMesh::subdivide` numbers them).
+    pub edge_a: Tensor<1, Int>,
+    pub edge_b: Tensor<1, Int>,
+}
+
+impl StageTopology {
+    pub fn num_vertices(&self) -> usize {
+        self.mesh.num_vertices()
+    }
+
+    /// Subdivides positions `[B, V, 3]` of this stage to `[B, V + E, 3]` of the next.
+    pub fn subdivide_positions(&self, vertices: Tensor<3>) -> Tensor<3> {
+        let a = vertices.clone().select(1, self.edge_a.clone());
+        let b = vertices.clone().select(1, self.edge_b.clone());
+        Tensor::cat(vec![vertices, (a + b).mul_scalar(0.5)], 1)
+    }
+}
+
+/// Topology of every stage: stage `s` is the template subdivided `s` times.
+#[derive(Clone, Debug)]
+pub struct DecoderTopology {
+    pub stages: Vec<StageTopology>,
+}
+
+impl DecoderTopology {
+    pub fn new(template: &LabeledMesh, num_stages: usize, device: &Device) -> Self {
+        let mut stages = Vec::with_capacity(num_stages);
+        let mut mesh = template.clone();
+        for s in 0..num_stages {
+            let topo = Topology::new(mesh.num_vertices(), &mesh.triangles);
+            let ends = |k: usize| {
+                let v: Vec<i64> = topo.edges.iter().map(|e| e[k] as i64).collect();
+                let n = v.len();
+                Tensor::<1, Int>::from_data(TensorData::new(v, [n]), device)
+            };
+            let next = (s + 1 < num_stages).then(|| mesh.subdivide());
+            stages.push(StageTopology {
+                neighbourhood: Neighbourhood::from_topology(&topo, device),
+                edge_a: ends(0),
+                edge_b: ends(1),
+                mesh,
+            });
+            match next {
+                Some(m) => mesh = m,
+                None => break,
+            }
+        }
+        Self { stages }
+    }
+
+    /// The template's positions as a `[1, V0, 3]` tensor (the decoder's starting vertices
+    /// before alignment).
+    pub fn initial_vertices(&self, device: &Device) -> Tensor<3> {
+        let mesh = &self.stages[0].mesh;
+        let flat: Vec<f32> = mesh.positions.iter().flat_map(|p| p.to_array()).collect();
+        Tensor::from_data(TensorData::new(flat, [1, mesh.num_vertices(), 3]), device)
+    }
+}
+
+#[derive(Config, Debug)]
+pub struct DeformStageConfig {
+    /// Channels of every feature map sampled (summed over the maps).
+    pub feature_channels: usize,
+    #[config(default = 32)]
+    pub hidden: usize,
+    /// Graph convolutions in the stage (>= 2): in → hidden → … → hidden → 3.
+    #[config(default = 3)]
+    pub graph_convs: usize,
+}
+
+/// One deformation stage.
+#[derive(Module, Debug)]
+pub struct DeformStage {
+    pub convs: Vec<GraphConv>,
+}
+
+impl DeformStageConfig {
+    pub fn init(&self, device: &Device) -> DeformStage {
+        let n = self.graph_convs.max(2);
+        let convs = (0..n)
+            .map(|i| {
+                let input = if i == 0 {
+                    self.feature_channels + 3
+                } else {
+                    self.hidden
+                };
+                let output = if i + 1 == n { 3 } else { self.hidden };
+                GraphConvConfig::new(input, output).init(device)
+            })
+            .collect();
+        DeformStage { convs }
+    }
+}
+
+impl DeformStage {
+    /// Per-vertex displacement `[B, V, 3]` of `vertices` `[B, V, 3]`, sampling every map in
+    /// `features` (from `[B, C_k, D_k, H_k, W_k]` maps, channels summing to
+    /// `feature_channels`; see `FlatVolume::new`).
+    pub fn forward(
+        &self,
+        features: &[FlatVolume],
+        vertices: Tensor<3>,
+        neighbourhood: &Neighbourhood,
+    ) -> Tensor<3> {
+        let mut inputs: Vec<Tensor<3>> = features
+            .iter()
+            .map(|f| f.sample(vertices.clone()))
+            .collect();
+        inputs.push(vertices);
+        let mut x = Tensor::cat(inputs, 2);
+        let last = self.convs.len() - 1;
+        for (i, conv) in self.convs.iter().enumerate() {
+            x = conv.forward(x, neighbourhood);
+            if i < last {
+                x = leaky_relu(x, 0.01);
+            }
+        }
+        x
+    }
+}
+
+#[derive(Config, Debug)]
+pub struct MeshDecoderConfig {
+    pub feature_channels: usize,
+    /// Deformation stages; stage s works on the template subdivided s times.
+    #[config(default = 3)]
+    pub stages: usize,
+    #[config(default = 32)]
+    pub hidden: usize,
+    #[config(default = 3)]
+    pub graph_convs: usize,
+}
+
+impl MeshDecoderConfig {
+    pub fn init(&self, device: &Device) -> MeshDecoder {
+        let stage = DeformStageConfig::new(self.feature_channels)
+            .with_hidden(self.hidden)
+            .with_graph_convs(self.graph_convs);
+        MeshDecoder {
+            stages: (0..self.stages).map(|_| stage.init(device)).collect(),
+        }
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct MeshDecoder {
+    pub stages: Vec<DeformStage>,
+}
+
+/// Vertices and displacements after every stage.
+#[derive(Clone, Debug)]
+pub struct DecoderOutput {
+    /// Deformed vertices `[B, V_s, 3]` per stage.
+    pub vertices: Vec<Tensor<3>>,
+    /// Displacements `[B, V_s, 3]` per stage.
+    pub displacements: Vec<Tensor<3>>,
+}
+
+impl MeshDecoder {
+    /// Deforms `vertices` `[B, V_0, 3]` (template vertices, already aligned, in normalised
+    /// coordinates) through every stage; `topology` must have at least as many stages.
+    pub fn forward(
+        &self,
+        features: &[Tensor<5>],
+        vertices: Tensor<3>,
+        topology: &DecoderTopology,
+    ) -> DecoderOutput {
+        assert!(
+            topology.stages.len() >= self.stages.len(),
+            "topology has {} stages, decoder {}",
+            topology.stages.len(),
+            self.stages.len()
+        );
+        let mut out = DecoderOutput {
+            vertices: Vec::with_capacity(self.stages.len()),
+            displacements: Vec::with_capacity(self.stages.len()),
+        };
+        let flat: Vec<FlatVolume> = features.iter().cloned().map(FlatVolume::new).collect();
+        let mut v = vertices;
+        for (s, stage) in self.stages.iter().enumerate() {
+            let topo = &topology.stages[s];
+            if s > 0 {
+                v = topology.stages[s - 1].subdivide_positions(v);
+            }
+            let dv = stage.forward(&flat, v.clone(), &topo.neighbourhood);
+            v = v + dv.clone();
+            out.vertices.push(v.clone());
+            out.displacements.push(dv);
+        }
+        out
+    }
+}

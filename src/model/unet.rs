@@ -1,0 +1,169 @@
+//! 3D U-Net (voxel stream): per-voxel class logits plus the decoder feature maps of every
+//! level, which the mesh stream samples at the vertices.
+//!
+//! Level l has `base_channels * 2^l` channels and `1 / 2^l` of the input resolution. Each
+//! level is a block of two (conv 3³ → GroupNorm → LeakyReLU 0.01); going down is a strided
+//! conv (k = 2, s = 2), going up a transposed conv (k = 2, s = 2) whose output is concatenated
+//! with the encoder's skip features. Input sides must be divisible by `2^(levels-1)`.
+
+use burn::config::Config;
+use burn::module::Module;
+use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
+use burn::nn::{GroupNorm, GroupNormConfig, PaddingConfig3d};
+use burn::tensor::activation::leaky_relu;
+use burn::tensor::{Device, Tensor};
+
+#[derive(Config, Debug)]
+pub struct UNet3dConfig {
+    pub in_channels: usize,
+    pub classes: usize,
+    /// Resolution levels including the bottleneck (>= 1).
+    #[config(default = 4)]
+    pub levels: usize,
+    #[config(default = 16)]
+    pub base_channels: usize,
+}
+
+/// Largest of 8, 4, 2, 1 that divides `channels`.
+fn groups_for(channels: usize) -> usize {
+    [8, 4, 2, 1]
+        .into_iter()
+        .find(|g| channels.is_multiple_of(*g))
+        .unwrap_or(1)
+}
+
+/// conv 3³ → GroupNorm → LeakyReLU, twice.
+#[derive(Module, Debug)]
+pub struct ConvBlock {
+    pub conv1: Conv3d,
+    pub norm1: GroupNorm,
+    pub conv2: Conv3d,
+    pub norm2: GroupNorm,
+}
+
+impl ConvBlock {
+    pub fn new(in_channels: usize, out_channels: usize, device: &Device) -> Self {
+        let conv = |i, o| {
+            Conv3dConfig::new([i, o], [3, 3, 3])
+                .with_padding(PaddingConfig3d::Explicit(1, 1, 1))
+                .init(device)
+        };
+        let norm = |c| GroupNormConfig::new(groups_for(c), c).init(device);
+        Self {
+            conv1: conv(in_channels, out_channels),
+            norm1: norm(out_channels),
+            conv2: conv(out_channels, out_channels),
+            norm2: norm(out_channels),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
+        let x = leaky_relu(self.norm1.forward(self.conv1.forward(x)), 0.01);
+        leaky_relu(self.norm2.forward(self.conv2.forward(x)), 0.01)
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct UNet3d {
+    /// Encoder blocks, level 0 (full resolution) .. levels-1 (bottleneck).
+    pub encoder: Vec<ConvBlock>,
+    /// Strided convs from level l to l+1.
+    pub down: Vec<Conv3d>,
+    /// Transposed convs from level l+1 to l, listed coarse to fine.
+    pub up: Vec<ConvTranspose3d>,
+    /// Decoder blocks after each skip concatenation, listed coarse to fine.
+    pub decoder: Vec<ConvBlock>,
+    /// 1×1×1 conv to class logits.
+    pub head: Conv3d,
+}
+
+/// What the U-Net returns.
+#[derive(Clone, Debug)]
+pub struct UNetOutput {
+    /// `[B, classes, D, H, W]`.
+    pub logits: Tensor<5>,
+    /// Decoder features per level, coarse to fine: the bottleneck (`levels-1`), then the
+    /// output of every decoder block down to full resolution (level 0). Entry `k` has
+    /// `base * 2^(levels-1-k)` channels.
+    pub features: Vec<Tensor<5>>,
+}
+
+impl UNet3dConfig {
+    /// Channels at level l.
+    pub fn channels(&self, level: usize) -> usize {
+        self.base_channels << level
+    }
+
+    /// Channels of `UNetOutput::features`, coarse to fine.
+    pub fn feature_channels(&self) -> Vec<usize> {
+        (0..self.levels.max(1))
+            .rev()
+            .map(|l| self.channels(l))
+            .collect()
+    }
+
+    pub fn init(&self, device: &Device) -> UNet3d {
+        let levels = self.levels.max(1);
+        let ch = |l| self.channels(l);
+        let encoder = (0..levels)
+            .map(|l| {
+                let input = if l == 0 { self.in_channels } else { ch(l) };
+                ConvBlock::new(input, ch(l), device)
+            })
+            .collect();
+        let down = (0..levels - 1)
+            .map(|l| {
+                Conv3dConfig::new([ch(l), ch(l + 1)], [2, 2, 2])
+                    .with_stride([2, 2, 2])
+                    .init(device)
+            })
+            .collect();
+        let up = (0..levels - 1)
+            .rev()
+            .map(|l| {
+                ConvTranspose3dConfig::new([ch(l + 1), ch(l)], [2, 2, 2])
+                    .with_stride([2, 2, 2])
+                    .init(device)
+            })
+            .collect();
+        let decoder = (0..levels - 1)
+            .rev()
+            .map(|l| ConvBlock::new(2 * ch(l), ch(l), device))
+            .collect();
+        let head = Conv3dConfig::new([ch(0), self.classes], [1, 1, 1]).init(device);
+        UNet3d {
+            encoder,
+            down,
+            up,
+            decoder,
+            head,
+        }
+    }
+}
+
+impl UNet3d {
+    /// `x`: `[B, in_channels, D, H, W]` with sides divisible by `2^(levels-1)`.
+    pub fn forward(&self, x: Tensor<5>) -> UNetOutput {
+        let levels = self.encoder.len();
+        let mut skips = Vec::with_capacity(levels);
+        let mut h = x;
+        for l in 0..levels {
+            h = self.encoder[l].forward(h);
+            if l + 1 < levels {
+                skips.push(h.clone());
+                h = self.down[l].forward(h);
+            }
+        }
+        let mut features = Vec::with_capacity(levels);
+        features.push(h.clone());
+        for (k, (up, block)) in self.up.iter().zip(&self.decoder).enumerate() {
+            let skip = skips[levels - 2 - k].clone();
+            h = block.forward(Tensor::cat(vec![up.forward(h), skip], 1));
+            features.push(h.clone());
+        }
+        UNetOutput {
+            logits: self.head.forward(h),
+            features,
+        }
+    }
+}
