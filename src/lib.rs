@@ -3,10 +3,11 @@
 //! Data flows top to bottom: templates are glued and spherified (`template`), giving a
 //! `LabeledMesh` (`mesh`) that is checked, subdivided, sampled and exported; scans are
 //! `Volume`s (`volume`); the networks (U-Net, trilinear sampling, graph convolutions, the mesh
-//! decoder) are burn modules (`model`).
+//! decoder) are burn modules (`model`), trained with the losses of `loss`.
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod dataset;
+pub mod loss;
 pub mod mesh;
 pub mod model;
 pub mod phantom;
