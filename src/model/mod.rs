@@ -1,5 +1,6 @@
-//! burn modules of the two-stream network: the voxel stream (`unet`), trilinear feature
-//! sampling at mesh vertices (`sample`), Voxel2Mesh graph convolutions (`graph_conv`) and the
+//! burn modules of the two-stream network: the voxel stream (`unet`), the template's affine
+//! alignment from predicted class centroids and moments (`align`), trilinear feature sampling
+//! at mesh vertices (`sample`), Voxel2Mesh graph convolutions (`graph_conv`) and the
 //! mesh-deformation decoder (`decoder`).
 //!
 //! Everything is generic over the device: tensors name no backend in burn 0.22, so the same
@@ -7,6 +8,7 @@
 //! Shapes are static per decoder stage: vertex counts and neighbour indices come from the
 //! template's subdivision, precomputed on the CPU (`decoder::DecoderTopology`).
 
+pub mod align;
 pub mod decoder;
 pub mod graph_conv;
 pub mod sample;
