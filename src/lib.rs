@@ -3,7 +3,8 @@
 //! Data flows top to bottom: templates are glued and spherified (`template`), giving a
 //! `LabeledMesh` (`mesh`) that is checked, subdivided, sampled and exported; scans are
 //! `Volume`s (`volume`); the networks (U-Net, trilinear sampling, graph convolutions, the mesh
-//! decoder) are burn modules (`model`), trained with the losses of `loss`.
+//! decoder) are burn modules (`model`), trained with the losses of `loss`
+//! and stored in the weights format (`weights`, specified in weights_format/).
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod dataset;
@@ -14,3 +15,4 @@ pub mod phantom;
 pub mod surface;
 pub mod template;
 pub mod volume;
+pub mod weights;
