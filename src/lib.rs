@@ -14,5 +14,7 @@ pub mod model;
 pub mod phantom;
 pub mod surface;
 pub mod template;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod train;
 pub mod volume;
 pub mod weights;

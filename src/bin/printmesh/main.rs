@@ -6,6 +6,7 @@ mod phantom_cmd;
 mod report;
 mod surface_cmd;
 mod template_cmd;
+mod train_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -34,6 +35,8 @@ enum Command {
     Surface(surface_cmd::SurfaceArgs),
     /// Write synthetic phantoms (image + label NIfTI) with exact ground truth.
     Phantom(phantom_cmd::PhantomArgs),
+    /// Train the network on a dataset (native, CPU): logs, checkpoints, exact resume.
+    Train(train_cmd::TrainArgs),
 }
 
 fn main() -> ExitCode {
@@ -43,6 +46,7 @@ fn main() -> ExitCode {
         Command::Info(args) => info_cmd::run(args),
         Command::Surface(args) => surface_cmd::run(args),
         Command::Phantom(args) => phantom_cmd::run(args),
+        Command::Train(args) => train_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

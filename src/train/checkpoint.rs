@@ -1,0 +1,107 @@
+//! Checkpoints: one file, written atomically (temporary file in the output folder, synced,
+//! then renamed over the old one), holding the step, the data/sampling RNG state, the config,
+//! the network (burn's `ModuleRecord`, burnpack bytes) and the Adam state (burn's
+//! `OptimizerRecord`, burnpack bytes).
+//!
+//! Layout: `b"PMCK0001"`, then three sections, each a little-endian `u64` length followed by
+//! its bytes: the JSON header ([`CheckpointHeader`]), the model record, the optimiser record.
+
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::TrainError;
+use super::config::TrainConfig;
+
+const MAGIC: &[u8; 8] = b"PMCK0001";
+/// File name of the checkpoint inside the output folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.pmck";
+
+/// Where the run stands.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckpointHeader {
+    /// Steps completed: the next step to run.
+    pub step: usize,
+    /// ChaCha8 state of the step RNG: seed (hex), stream, word position (decimal string: u128).
+    pub rng_seed: String,
+    pub rng_stream: u64,
+    pub rng_word_pos: String,
+    pub config: TrainConfig,
+}
+
+/// A checkpoint in memory.
+pub struct Checkpoint {
+    pub header: CheckpointHeader,
+    pub model: Vec<u8>,
+    pub optimizer: Vec<u8>,
+}
+
+pub fn checkpoint_path(output_dir: &Path) -> PathBuf {
+    output_dir.join(CHECKPOINT_FILE)
+}
+
+impl Checkpoint {
+    /// Writes atomically to `output_dir/checkpoint.pmck`.
+    pub fn write(&self, output_dir: &Path) -> Result<PathBuf, TrainError> {
+        let path = checkpoint_path(output_dir);
+        let io = |e: std::io::Error| TrainError::Checkpoint {
+            path: path.clone(),
+            message: e.to_string(),
+        };
+        let header = serde_json::to_vec(&self.header).expect("header serialises");
+        let mut tmp = tempfile::NamedTempFile::new_in(output_dir).map_err(io)?;
+        {
+            let f = tmp.as_file_mut();
+            f.write_all(MAGIC).map_err(io)?;
+            for section in [&header[..], &self.model[..], &self.optimizer[..]] {
+                f.write_all(&(section.len() as u64).to_le_bytes())
+                    .map_err(io)?;
+                f.write_all(section).map_err(io)?;
+            }
+            f.sync_all().map_err(io)?;
+        }
+        tmp.persist(&path).map_err(|e| io(e.error))?;
+        if let Ok(dir) = File::open(output_dir) {
+            let _ = dir.sync_all();
+        }
+        Ok(path)
+    }
+
+    pub fn read(path: &Path) -> Result<Self, TrainError> {
+        let fail = |m: String| TrainError::Checkpoint {
+            path: path.to_path_buf(),
+            message: m,
+        };
+        let bytes = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+            return Err(fail("not a printmesh checkpoint (bad magic)".into()));
+        }
+        let mut at = 8usize;
+        let mut sections = Vec::with_capacity(3);
+        for name in ["header", "model", "optimizer"] {
+            let len_end = at + 8;
+            if len_end > bytes.len() {
+                return Err(fail(format!("truncated before the {name} section")));
+            }
+            let len = u64::from_le_bytes(bytes[at..len_end].try_into().expect("8 bytes")) as usize;
+            let end = len_end
+                .checked_add(len)
+                .filter(|&e| e <= bytes.len())
+                .ok_or_else(|| fail(format!("truncated {name} section")))?;
+            sections.push(bytes[len_end..end].to_vec());
+            at = end;
+        }
+        let optimizer = sections.pop().expect("3 sections");
+        let model = sections.pop().expect("3 sections");
+        let header: CheckpointHeader =
+            serde_json::from_slice(&sections[0]).map_err(|e| fail(format!("bad header: {e}")))?;
+        Ok(Self {
+            header,
+            model,
+            optimizer,
+        })
+    }
+}

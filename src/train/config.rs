@@ -1,0 +1,211 @@
+//! The training configuration (JSON, unknown fields refused).
+
+use crate::dataset::{DatasetConfig, Layout};
+use crate::loss::LossWeights;
+use crate::phantom::PhantomOptions;
+use crate::template::Organ;
+use crate::volume::preprocess::Normalisation;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+use super::TrainError;
+
+/// Everything a training run depends on. Two runs with the same config produce the same
+/// log, bit for bit (CPU `flex` backend), and a run resumed from a checkpoint continues it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// The organ: selects the template preset and the U-Net's classes (background + parts).
+    pub organ: Organ,
+    /// The cases; default: 16 synthetic phantoms of `organ` (seeds 0..16).
+    #[serde(default)]
+    pub dataset: Option<DatasetConfig>,
+    /// Network input grid `[x, y, z]` (each side divisible by `2^(unet_levels-1)`).
+    #[serde(default = "default_grid")]
+    pub grid: [usize; 3],
+    /// Fraction of the labels' bounding box added on every side before resampling.
+    #[serde(default = "default_margin")]
+    pub crop_margin: f64,
+    #[serde(default = "default_normalisation")]
+    pub normalisation: Normalisation,
+    /// Subdivision/spherification levels of the template preset (stage 0's mesh).
+    #[serde(default)]
+    pub template_level: u32,
+    /// Mesh-decoder stages (each after the first subdivides the mesh once).
+    #[serde(default = "default_stages")]
+    pub decoder_stages: usize,
+    #[serde(default = "default_hidden")]
+    pub decoder_hidden: usize,
+    #[serde(default = "default_graph_convs")]
+    pub graph_convs: usize,
+    #[serde(default = "default_unet_levels")]
+    pub unet_levels: usize,
+    #[serde(default = "default_base_channels")]
+    pub unet_base_channels: usize,
+    /// Points sampled per class on the predicted and on the ground-truth surface.
+    #[serde(default = "default_points")]
+    pub points_per_class: usize,
+    /// Whether the Dice loss counts the background class.
+    #[serde(default = "default_true")]
+    pub dice_background: bool,
+    #[serde(default)]
+    pub loss_weights: LossWeights,
+    /// Adam learning rate.
+    #[serde(default = "default_lr")]
+    pub lr: f64,
+    /// Total optimisation steps (one case per step).
+    pub steps: usize,
+    /// Validate every this many steps (0: never).
+    #[serde(default)]
+    pub validation_every: usize,
+    /// The last `validation_cases` cases of the dataset are held out for validation.
+    #[serde(default)]
+    pub validation_cases: usize,
+    /// Write a checkpoint every this many steps (0: only at the end).
+    #[serde(default)]
+    pub checkpoint_every: usize,
+    #[serde(default)]
+    pub seed: u64,
+    /// Where `train_log.csv`, `val_log.csv` and `checkpoint.pmck` go (created if missing).
+    pub output_dir: PathBuf,
+}
+
+fn default_grid() -> [usize; 3] {
+    [32, 32, 32]
+}
+fn default_margin() -> f64 {
+    0.1
+}
+fn default_normalisation() -> Normalisation {
+    Normalisation::PerInstance
+}
+fn default_stages() -> usize {
+    2
+}
+fn default_hidden() -> usize {
+    32
+}
+fn default_graph_convs() -> usize {
+    3
+}
+fn default_unet_levels() -> usize {
+    3
+}
+fn default_base_channels() -> usize {
+    8
+}
+fn default_points() -> usize {
+    500
+}
+fn default_true() -> bool {
+    true
+}
+fn default_lr() -> f64 {
+    1e-4
+}
+
+impl TrainConfig {
+    /// Parses and validates a JSON config.
+    pub fn from_json(text: &str) -> Result<Self, TrainError> {
+        let config: Self =
+            serde_json::from_str(text).map_err(|e| TrainError::Config(e.to_string()))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a TrainConfig always serialises")
+    }
+
+    /// The dataset, with the default filled in.
+    pub fn dataset(&self) -> DatasetConfig {
+        self.dataset.clone().unwrap_or(DatasetConfig {
+            layout: Layout::Synthetic {
+                organ: self.organ,
+                count: 16,
+                first_seed: 0,
+                options: PhantomOptions::default(),
+            },
+            root: PathBuf::new(),
+        })
+    }
+
+    /// Checks the values serde cannot: every message says which field and what is allowed.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |m: String| Err(TrainError::Config(m));
+        if self.unet_levels == 0 || self.unet_levels > 6 {
+            return bad(format!(
+                "unet_levels = {} must lie in 1..=6",
+                self.unet_levels
+            ));
+        }
+        let div = 1usize << (self.unet_levels - 1);
+        if self.grid.iter().any(|&n| n < 4 || !n.is_multiple_of(div)) {
+            return bad(format!(
+                "grid {:?}: every side must be >= 4 and divisible by 2^(unet_levels-1) = {div}",
+                self.grid
+            ));
+        }
+        if self.unet_base_channels == 0 {
+            return bad("unet_base_channels must be >= 1".into());
+        }
+        if self.decoder_stages == 0 || self.decoder_stages > 5 {
+            return bad(format!(
+                "decoder_stages = {} must lie in 1..=5",
+                self.decoder_stages
+            ));
+        }
+        if self.graph_convs < 2 || self.decoder_hidden == 0 {
+            return bad("graph_convs must be >= 2 and decoder_hidden >= 1".into());
+        }
+        if self.points_per_class == 0 {
+            return bad("points_per_class must be >= 1".into());
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return bad(format!("lr = {} must be a positive number", self.lr));
+        }
+        if self.steps == 0 {
+            return bad("steps must be >= 1".into());
+        }
+        if !(self.crop_margin.is_finite() && (0.0..=1.0).contains(&self.crop_margin)) {
+            return bad(format!(
+                "crop_margin = {} must lie in [0, 1]",
+                self.crop_margin
+            ));
+        }
+        let w = &self.loss_weights;
+        for (name, v) in [
+            ("chamfer", w.chamfer),
+            ("edge", w.edge),
+            ("uniformity", w.uniformity),
+            ("normal", w.normal),
+            ("laplacian", w.laplacian),
+            ("cross_entropy", w.cross_entropy),
+            ("dice", w.dice),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(format!("loss_weights.{name} = {v} must be finite and >= 0"));
+            }
+        }
+        if let Some(DatasetConfig {
+            layout: Layout::Synthetic { organ, count, .. },
+            ..
+        }) = &self.dataset
+        {
+            if *organ != self.organ {
+                return bad(format!(
+                    "dataset is synthetic {} but organ is {}",
+                    organ.name(),
+                    self.organ.name()
+                ));
+            }
+            if *count == 0 {
+                return bad("dataset.layout.count must be >= 1".into());
+            }
+        }
+        if self.output_dir.as_os_str().is_empty() {
+            return bad("output_dir must name a folder".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,542 @@
+//! The native training loop (not compiled for wasm).
+//!
+//! One optimisation step per case (batch 1): load → crop to the labels' box with a margin →
+//! resample to the network grid (image trilinear, labels nearest) → normalise → U-Net →
+//! template alignment ([`fit_affine`](crate::model::align::fit_affine) on detached class
+//! moments) → mesh-decoder stages → losses (CE + Dice on the voxels; per stage the per-class
+//! Chamfer over every supervised part AND wall, between points sampled on the stage's mesh
+//! ([`SurfaceSampler`](crate::loss::SurfaceSampler)) and on the case's ground-truth multi-label
+//! surface in normalised coordinates, plus the regularisers) → Adam step.
+//!
+//! Determinism: the network is initialised after `device.seed(config.seed)`; the data order
+//! (one permutation of the training cases per epoch) and every surface sample come from a
+//! ChaCha8 RNG seeded by `config.seed`, whose state is saved in the checkpoint, so a resumed
+//! run logs exactly the losses of an uninterrupted one. `device.seed` may be process-global on
+//! the backend: do not initialise two trainers concurrently in one process and expect equal
+//! weights.
+//!
+//! Outputs in `output_dir`: `train_log.csv` (one row per step), `val_log.csv` (one row per
+//! validation), `checkpoint.pmck` (see [`checkpoint`]), `config.json`.
+
+pub mod checkpoint;
+pub mod config;
+pub mod step;
+
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::store::ModuleRecord;
+use burn::tensor::{Bytes, Device};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::dataset::{Case, DatasetError};
+use crate::loss::{MeshIndex, supervised_classes};
+use crate::model::align::{AlignConfig, TemplateMoments};
+use crate::model::{DecoderTopology, MeshDecoder, MeshDecoderConfig, UNet3d, UNet3dConfig};
+use crate::template::Template;
+
+pub use checkpoint::{CHECKPOINT_FILE, Checkpoint, CheckpointHeader, checkpoint_path};
+pub use config::TrainConfig;
+pub use step::{LossValues, PreparedCase, StaticParts, forward_losses, prepare_case};
+
+/// Everything that can stop a training run, each saying what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("training config is not valid: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    #[error("case {case}: {message}")]
+    Case { case: String, message: String },
+    #[error("template: {0}")]
+    Template(String),
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint { path: PathBuf, message: String },
+    #[error("cannot resume: {0}")]
+    Resume(String),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("step {step} (case {case}): the loss is not finite ({values:?})")]
+    NonFinite {
+        step: usize,
+        case: String,
+        values: LossValues,
+    },
+}
+
+/// The two-stream network: voxel stream and mesh stream.
+#[derive(Module, Debug)]
+pub struct PrintMeshNet {
+    pub unet: UNet3d,
+    pub decoder: MeshDecoder,
+}
+
+/// One logged training step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepLog {
+    pub step: usize,
+    pub case: String,
+    pub losses: LossValues,
+    pub seconds: f64,
+}
+
+/// One validation pass: mean losses over the validation cases.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ValidationLog {
+    pub step: usize,
+    pub cases: usize,
+    pub losses: LossValues,
+}
+
+/// A training run in progress.
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub device: Device,
+    pub net: PrintMeshNet,
+    optimizer: ModuleOptimizer,
+    statics: StaticParts,
+    train_cases: Vec<Case>,
+    val_cases: Vec<Case>,
+    cache: HashMap<String, PreparedCase>,
+    rng: ChaCha8Rng,
+    /// Steps completed.
+    pub step: usize,
+    pub log: Vec<StepLog>,
+    pub validation: Vec<ValidationLog>,
+}
+
+const TRAIN_LOG: &str = "train_log.csv";
+const VAL_LOG: &str = "val_log.csv";
+
+impl Trainer {
+    /// A fresh run on the CPU autodiff device (`Device::flex().autodiff()`).
+    pub fn new(config: TrainConfig) -> Result<Self, TrainError> {
+        Self::new_on(config, Device::flex().autodiff())
+    }
+
+    /// A fresh run on `device` (an autodiff device).
+    pub fn new_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
+        config.validate()?;
+        let template = Template::preset(config.organ, config.template_level)
+            .map_err(|e| TrainError::Template(e.to_string()))?;
+        let classes = template.mesh.classes.clone();
+        let parts = classes.parts().count();
+        let mut cases = config.dataset().cases()?;
+        if config.validation_cases >= cases.len() {
+            return Err(TrainError::Config(format!(
+                "validation_cases = {} leaves no training case (the dataset has {})",
+                config.validation_cases,
+                cases.len()
+            )));
+        }
+        let val_cases = cases.split_off(cases.len() - config.validation_cases);
+        let topology = DecoderTopology::new(&template.mesh, config.decoder_stages, &device);
+        let supervised = supervised_classes(&classes);
+        let class_faces = topology
+            .stages
+            .iter()
+            .map(|s| {
+                supervised
+                    .iter()
+                    .map(|&c| s.mesh.faces_of_class(c))
+                    .collect()
+            })
+            .collect();
+        let indices = topology
+            .stages
+            .iter()
+            .map(|s| MeshIndex::from_mesh(&s.mesh, &device))
+            .collect();
+        let statics = StaticParts {
+            template_moments: TemplateMoments::from_template(&template),
+            align: AlignConfig::default(),
+            topology,
+            indices,
+            supervised,
+            class_faces,
+            classes: parts + 1,
+        };
+        device.seed(config.seed);
+        let ucfg = UNet3dConfig::new(1, parts + 1)
+            .with_levels(config.unet_levels)
+            .with_base_channels(config.unet_base_channels);
+        let fc: usize = ucfg.feature_channels().iter().sum();
+        let net = PrintMeshNet {
+            unet: ucfg.init(&device),
+            decoder: MeshDecoderConfig::new(fc)
+                .with_stages(config.decoder_stages)
+                .with_hidden(config.decoder_hidden)
+                .with_graph_convs(config.graph_convs)
+                .init(&device),
+        };
+        let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        Ok(Self {
+            optimizer: AdamConfig::new().init(),
+            net,
+            device,
+            statics,
+            train_cases: cases,
+            val_cases,
+            cache: HashMap::new(),
+            rng,
+            step: 0,
+            log: Vec::new(),
+            validation: Vec::new(),
+            config,
+        })
+    }
+
+    /// Continues the run whose checkpoint is in `config.output_dir`. The checkpoint's config
+    /// must equal `config` except for `steps`, `validation_every`, `checkpoint_every` and
+    /// `output_dir` (the folder may have moved).
+    /// The logs are truncated to the checkpoint's step.
+    pub fn resume(config: TrainConfig) -> Result<Self, TrainError> {
+        Self::resume_on(config, Device::flex().autodiff())
+    }
+
+    pub fn resume_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
+        let path = checkpoint_path(&config.output_dir);
+        let ck = Checkpoint::read(&path)?;
+        let mut saved = ck.header.config.clone();
+        saved.steps = config.steps;
+        saved.validation_every = config.validation_every;
+        saved.checkpoint_every = config.checkpoint_every;
+        saved.output_dir = config.output_dir.clone();
+        if saved != config {
+            return Err(TrainError::Resume(format!(
+                "{} was written with a different config (only steps, validation_every and \
+                 checkpoint_every may change); saved config:\n{}",
+                path.display(),
+                ck.header.config.to_json()
+            )));
+        }
+        let mut t = Self::new_on(config, device)?;
+        let ck_err = |m: String| TrainError::Checkpoint {
+            path: path.clone(),
+            message: m,
+        };
+        let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(ck.model))
+            .map_err(|e| ck_err(format!("model record: {e}")))?;
+        t.net = t
+            .net
+            .try_load_record(record)
+            .map_err(|e| ck_err(format!("model record does not fit the network: {e}")))?;
+        t.optimizer = AdamConfig::new()
+            .init()
+            .from_bytes(Bytes::from_bytes_vec(ck.optimizer))
+            .map_err(|e| ck_err(format!("optimizer record: {e}")))?;
+        let parse = |what: &str, s: &str, radix: u32| {
+            u128::from_str_radix(s, radix).map_err(|e| ck_err(format!("bad {what}: {e}")))
+        };
+        let hex = &ck.header.rng_seed;
+        if hex.len() != 64 || !hex.is_ascii() {
+            return Err(ck_err("rng_seed must be 64 hex digits".into()));
+        }
+        let mut seed_bytes = [0u8; 32];
+        seed_bytes[16..].copy_from_slice(&parse("rng_seed", &hex[..32], 16)?.to_le_bytes());
+        seed_bytes[..16].copy_from_slice(&parse("rng_seed", &hex[32..], 16)?.to_le_bytes());
+        let mut rng = ChaCha8Rng::from_seed(seed_bytes);
+        rng.set_stream(ck.header.rng_stream);
+        rng.set_word_pos(parse("rng_word_pos", &ck.header.rng_word_pos, 10)?);
+        t.rng = rng;
+        t.step = ck.header.step;
+        truncate_csv(&t.config.output_dir.join(TRAIN_LOG), t.step)?;
+        truncate_csv(&t.config.output_dir.join(VAL_LOG), t.step + 1)?;
+        Ok(t)
+    }
+
+    /// The training case of step `step`: epoch `e = step / n` visits the cases in a
+    /// permutation drawn from (seed, e) alone.
+    fn case_index(&self, step: usize) -> usize {
+        let n = self.train_cases.len();
+        let epoch = (step / n) as u64;
+        let mut order: Vec<usize> = (0..n).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(self.config.seed);
+        rng.set_stream(epoch.wrapping_add(1));
+        for i in (1..n).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            order.swap(i, j);
+        }
+        order[step % n]
+    }
+
+    fn prepared(&mut self, case: &Case) -> Result<PreparedCase, TrainError> {
+        if let Some(p) = self.cache.get(&case.id) {
+            return Ok(p.clone());
+        }
+        let template_classes = self.statics.topology.stages[0].mesh.classes.clone();
+        let p = prepare_case(
+            case,
+            self.config.organ,
+            self.config.grid,
+            self.config.crop_margin,
+            self.config.normalisation,
+            &template_classes,
+        )?;
+        self.cache.insert(case.id.clone(), p.clone());
+        Ok(p)
+    }
+
+    /// Runs one optimisation step and returns its log row.
+    pub fn train_step(&mut self) -> Result<StepLog, TrainError> {
+        let t0 = Instant::now();
+        let step = self.step;
+        let case = self.train_cases[self.case_index(step)].clone();
+        let prepared = self.prepared(&case)?;
+        let sample_seed = self.rng.next_u64();
+        let losses = forward_losses(
+            &self.net,
+            &self.statics,
+            &prepared,
+            &self.config,
+            sample_seed,
+            &self.device,
+        );
+        let values = losses.values();
+        if !values.total.is_finite() {
+            return Err(TrainError::NonFinite {
+                step,
+                case: case.id,
+                values,
+            });
+        }
+        let grads = losses.total.backward();
+        let grads = GradientsParams::from_grads(grads, &self.net);
+        self.net = self.optimizer.step(self.config.lr, self.net.clone(), grads);
+        self.step += 1;
+        let row = StepLog {
+            step,
+            case: case.id,
+            losses: values,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        self.log.push(row.clone());
+        Ok(row)
+    }
+
+    /// Mean losses over the validation cases (fixed sample seeds; no update, no RNG use).
+    pub fn validate(&mut self) -> Result<ValidationLog, TrainError> {
+        let cases = self.val_cases.clone();
+        let mut sum = [0f64; 8];
+        for (i, case) in cases.iter().enumerate() {
+            let prepared = self.prepared(case)?;
+            let v = forward_losses(
+                &self.net,
+                &self.statics,
+                &prepared,
+                &self.config,
+                0xC0FFEE ^ i as u64,
+                &self.device,
+            )
+            .values();
+            for (s, x) in sum.iter_mut().zip(v.as_array()) {
+                *s += x;
+            }
+        }
+        let n = cases.len().max(1) as f64;
+        let m = sum.map(|s| s / n);
+        let row = ValidationLog {
+            step: self.step,
+            cases: cases.len(),
+            losses: LossValues {
+                cross_entropy: m[0],
+                dice: m[1],
+                chamfer: m[2],
+                edge: m[3],
+                uniformity: m[4],
+                normal: m[5],
+                laplacian: m[6],
+                total: m[7],
+            },
+        };
+        self.validation.push(row.clone());
+        Ok(row)
+    }
+
+    /// The current state as a checkpoint.
+    pub fn checkpoint(&self) -> Result<Checkpoint, TrainError> {
+        let path = checkpoint_path(&self.config.output_dir);
+        let fail = |m: String| TrainError::Checkpoint {
+            path: path.clone(),
+            message: m,
+        };
+        let model = self
+            .net
+            .clone()
+            .into_record()
+            .into_bytes()
+            .map_err(|e| fail(format!("model record: {e}")))?;
+        let optimizer = self
+            .optimizer
+            .into_bytes()
+            .map_err(|e| fail(format!("optimizer record: {e}")))?;
+        let seed = self.rng.get_seed();
+        let lo = u128::from_le_bytes(seed[..16].try_into().expect("16 bytes"));
+        let hi = u128::from_le_bytes(seed[16..].try_into().expect("16 bytes"));
+        Ok(Checkpoint {
+            header: CheckpointHeader {
+                step: self.step,
+                rng_seed: format!("{hi:032x}{lo:032x}"),
+                rng_stream: self.rng.get_stream(),
+                rng_word_pos: self.rng.get_word_pos().to_string(),
+                config: self.config.clone(),
+            },
+            model: model.to_vec(),
+            optimizer: optimizer.to_vec(),
+        })
+    }
+
+    /// Writes the checkpoint atomically into the output folder.
+    pub fn save_checkpoint(&self) -> Result<PathBuf, TrainError> {
+        self.checkpoint()?.write(&self.config.output_dir)
+    }
+
+    /// Runs until `config.steps`, logging every step to `train_log.csv` and stdout (one line
+    /// with ETA), validating and checkpointing as configured, and checkpointing at the end.
+    pub fn run(&mut self, print: bool) -> Result<(), TrainError> {
+        let dir = self.config.output_dir.clone();
+        let io = |path: PathBuf| move |source| TrainError::Io { path, source };
+        std::fs::create_dir_all(&dir).map_err(io(dir.clone()))?;
+        let cfg_path = dir.join("config.json");
+        std::fs::write(&cfg_path, self.config.to_json()).map_err(io(cfg_path.clone()))?;
+        let log_path = dir.join(TRAIN_LOG);
+        let mut log = open_csv(&log_path, &format!("step,case,{},seconds", names()))?;
+        let val_path = dir.join(VAL_LOG);
+        let start = self.step;
+        let started = Instant::now();
+        while self.step < self.config.steps {
+            let row = self.train_step()?;
+            let l = &row.losses;
+            writeln!(
+                log,
+                "{},{},{},{:.4}",
+                row.step,
+                row.case,
+                l.as_array().map(|v| format!("{v:e}")).join(","),
+                row.seconds
+            )
+            .and_then(|_| log.flush())
+            .map_err(io(log_path.clone()))?;
+            if print {
+                let done = self.step - start;
+                let per = started.elapsed().as_secs_f64() / done as f64;
+                let eta = per * (self.config.steps - self.step) as f64;
+                println!(
+                    "step {}/{} {}: total {:.4} (ce {:.4} dice {:.4} cd {:.5} edge {:.5} \
+                     unif {:.5} nc {:.4} lap {:.5}) {:.2}s/step ETA {}",
+                    self.step,
+                    self.config.steps,
+                    row.case,
+                    l.total,
+                    l.cross_entropy,
+                    l.dice,
+                    l.chamfer,
+                    l.edge,
+                    l.uniformity,
+                    l.normal,
+                    l.laplacian,
+                    per,
+                    hms(eta)
+                );
+            }
+            let now = self.step;
+            let every = |n: usize| n > 0 && now.is_multiple_of(n);
+            if every(self.config.validation_every) && !self.val_cases.is_empty() {
+                let v = self.validate()?;
+                let mut f = open_csv(&val_path, &format!("step,cases,{}", names()))?;
+                writeln!(
+                    f,
+                    "{},{},{}",
+                    v.step,
+                    v.cases,
+                    v.losses.as_array().map(|x| format!("{x:e}")).join(",")
+                )
+                .map_err(io(val_path.clone()))?;
+                if print {
+                    println!(
+                        "validation at step {}: total {:.4} over {} cases",
+                        v.step, v.losses.total, v.cases
+                    );
+                }
+            }
+            if every(self.config.checkpoint_every) {
+                self.save_checkpoint()?;
+            }
+        }
+        self.save_checkpoint()?;
+        Ok(())
+    }
+}
+
+/// Runs (or, with `resume`, continues) the training described by `config`.
+pub fn train(config: TrainConfig, resume: bool, print: bool) -> Result<Trainer, TrainError> {
+    let mut t = if resume {
+        Trainer::resume(config)?
+    } else {
+        Trainer::new(config)?
+    };
+    t.run(print)?;
+    Ok(t)
+}
+
+fn names() -> String {
+    LossValues::NAMES.join(",")
+}
+
+fn hms(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// Opens a CSV for appending, writing `header` when it is new or empty.
+fn open_csv(path: &std::path::Path, header: &str) -> Result<std::fs::File, TrainError> {
+    let io = |source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let fresh = std::fs::metadata(path)
+        .map(|m| m.len() == 0)
+        .unwrap_or(true);
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    if fresh {
+        writeln!(f, "{header}").map_err(io)?;
+    }
+    Ok(f)
+}
+
+/// Keeps the header and the rows whose first column (a step) is below `keep_below`.
+fn truncate_csv(path: &std::path::Path, keep_below: usize) -> Result<(), TrainError> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let kept: Vec<&str> = text
+        .lines()
+        .enumerate()
+        .filter(|(i, l)| {
+            *i == 0
+                || l.split(',')
+                    .next()
+                    .and_then(|s| s.parse::<usize>().ok())
+                    .is_some_and(|s| s < keep_below)
+        })
+        .map(|(_, l)| l)
+        .collect();
+    let mut out = kept.join("\n");
+    out.push('\n');
+    std::fs::write(path, out).map_err(|source| TrainError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}

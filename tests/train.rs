@@ -1,0 +1,212 @@
+//! The training loop on tiny configs: finite losses, overfitting one case, exact resume, and
+//! config errors. Timings are printed (run with `--nocapture`), never asserted.
+//!
+//! The tests hold one lock: `Device::seed` may be process-global, and two trainers
+//! initialising at once would interleave their random draws.
+
+use std::path::Path;
+use std::sync::Mutex;
+use std::time::Instant;
+
+use printmesh::train::{StepLog, TrainConfig, TrainError, Trainer, train};
+
+static LOCK: Mutex<()> = Mutex::new(());
+
+/// Hippocampus phantoms on a 32³ grid, network grid 16³, one decoder stage, few points.
+fn tiny(out: &Path, count: u64, steps: usize) -> TrainConfig {
+    let json = format!(
+        r#"{{
+            "organ": "hippocampus",
+            "dataset": {{ "layout": {{ "kind": "synthetic", "organ": "hippocampus",
+                          "count": {count}, "options": {{ "grid": [32, 32, 32] }} }} }},
+            "grid": [16, 16, 16],
+            "template_level": 0,
+            "decoder_stages": 1,
+            "decoder_hidden": 16,
+            "unet_levels": 2,
+            "unet_base_channels": 4,
+            "points_per_class": 64,
+            "steps": {steps},
+            "seed": 7,
+            "output_dir": {out:?}
+        }}"#
+    );
+    TrainConfig::from_json(&json).expect("tiny config parses")
+}
+
+fn totals(log: &[StepLog]) -> Vec<f64> {
+    log.iter().map(|r| r.losses.total).collect()
+}
+
+fn csv_rows(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("train_log.csv")).unwrap();
+    text.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+#[test]
+fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
+    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 3, 4);
+    cfg.validation_cases = 1;
+    cfg.validation_every = 2;
+    let t0 = Instant::now();
+    let t = train(cfg, false, true).unwrap();
+    println!("4 steps in {:.1} s", t0.elapsed().as_secs_f64());
+    assert_eq!(t.log.len(), 4);
+    for r in &t.log {
+        println!("step {}: {:?} ({:.2} s)", r.step, r.losses, r.seconds);
+        assert!(
+            r.losses.as_array().iter().all(|v| v.is_finite()),
+            "step {}: {:?}",
+            r.step,
+            r.losses
+        );
+        assert!(r.losses.chamfer > 0.0, "Chamfer is supervised");
+    }
+    let rows = csv_rows(dir.path());
+    assert_eq!(rows.len(), 4);
+    let header = std::fs::read_to_string(dir.path().join("train_log.csv")).unwrap();
+    assert!(header.starts_with(
+        "step,case,cross_entropy,dice,chamfer,edge,uniformity,normal,laplacian,total,seconds"
+    ));
+    for row in &rows {
+        assert_eq!(row.len(), 11);
+        for v in &row[2..] {
+            assert!(v.parse::<f64>().unwrap().is_finite());
+        }
+    }
+    // The validation case is never trained on.
+    let val_id = "hippocampus_2";
+    assert!(t.log.iter().all(|r| r.case != val_id), "{:?}", t.log);
+    assert_eq!(t.validation.len(), 2);
+    assert!(t.validation.iter().all(|v| v.losses.total.is_finite()));
+    let val = std::fs::read_to_string(dir.path().join("val_log.csv")).unwrap();
+    assert_eq!(val.lines().count(), 3, "{val}");
+    assert!(dir.path().join("checkpoint.pmck").is_file());
+    assert!(dir.path().join("config.json").is_file());
+    // No temporary checkpoint left behind.
+    let names: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 4, "{names:?}");
+}
+
+#[test]
+fn overfits_one_repeated_case() {
+    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 1, 30);
+    cfg.lr = 3e-3;
+    let t0 = Instant::now();
+    let t = train(cfg, false, false).unwrap();
+    let secs = t0.elapsed().as_secs_f64();
+    let tot = totals(&t.log);
+    let first = &t.log[0].losses;
+    let last = &t.log.last().unwrap().losses;
+    println!("30 steps on one case in {secs:.1} s; totals {tot:.4?}");
+    println!("step 0: {first:?}\nstep 29: {last:?}");
+    assert!(t.log.iter().all(|r| r.case == t.log[0].case));
+    let tail = tot[tot.len() - 3..].iter().sum::<f64>() / 3.0;
+    assert!(
+        tail < 0.9 * tot[0],
+        "mean of the last 3 totals {tail} is not below 90% of step 0's {}",
+        tot[0]
+    );
+}
+
+#[test]
+fn resume_continues_exactly() {
+    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    // burn loads an optimiser state onto the default device first; keep it on the CPU.
+    // SAFETY: under LOCK no other test of this file touches burn; nothing reads the
+    // environment concurrently.
+    unsafe { std::env::set_var("BURN_DEVICE", "flex") };
+    let straight_dir = tempfile::tempdir().unwrap();
+    let split_dir = tempfile::tempdir().unwrap();
+    let straight = train(tiny(straight_dir.path(), 2, 4), false, false).unwrap();
+
+    let first = train(tiny(split_dir.path(), 2, 2), false, false).unwrap();
+    assert_eq!(first.step, 2);
+    drop(first);
+    let resumed = train(tiny(split_dir.path(), 2, 4), true, false).unwrap();
+    assert_eq!(
+        resumed.log.len(),
+        2,
+        "only steps 2 and 3 run after the resume"
+    );
+
+    let a = csv_rows(straight_dir.path());
+    let b = csv_rows(split_dir.path());
+    assert_eq!(a.len(), 4);
+    assert_eq!(b.len(), 4, "the resumed log continues the first one");
+    for (ra, rb) in a.iter().zip(&b) {
+        println!("straight {:?}\nresumed  {:?}", &ra[..10], &rb[..10]);
+        // step, case and every loss term; the seconds column differs.
+        assert_eq!(ra[..10], rb[..10]);
+    }
+    for (x, y) in straight.log[2..].iter().zip(&resumed.log) {
+        assert_eq!(x.step, y.step);
+        for (p, q) in x.losses.as_array().iter().zip(y.losses.as_array()) {
+            assert!((p - q).abs() <= 1e-6 * p.abs().max(1.0), "{x:?} vs {y:?}");
+        }
+    }
+    println!(
+        "resume: max |Δ| over steps 2-3 = {:e}",
+        straight.log[2..]
+            .iter()
+            .zip(&resumed.log)
+            .flat_map(|(x, y)| x
+                .losses
+                .as_array()
+                .into_iter()
+                .zip(y.losses.as_array())
+                .map(|(p, q)| (p - q).abs()))
+            .fold(0.0, f64::max)
+    );
+
+    // A changed network cannot resume from that checkpoint.
+    let mut other = tiny(split_dir.path(), 2, 6);
+    other.unet_base_channels = 8;
+    let err = Trainer::resume(other).err().expect("refused");
+    assert!(matches!(err, TrainError::Resume(_)), "{err}");
+}
+
+#[test]
+fn bad_configs_give_clear_errors() {
+    let msg = |json: &str| TrainConfig::from_json(json).unwrap_err().to_string();
+    let unknown = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "stpes": 3}"#);
+    assert!(unknown.contains("unknown field `stpes`"), "{unknown}");
+    let missing = msg(r#"{"organ": "heart", "output_dir": "x"}"#);
+    assert!(missing.contains("missing field `steps`"), "{missing}");
+    let organ = msg(r#"{"organ": "liver", "steps": 1, "output_dir": "x"}"#);
+    assert!(organ.contains("liver"), "{organ}");
+    let grid = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "grid": [30, 32, 32]}"#);
+    assert!(
+        grid.contains("divisible by 2^(unet_levels-1) = 4"),
+        "{grid}"
+    );
+    let lr = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "lr": -1}"#);
+    assert!(lr.contains("lr = -1"), "{lr}");
+    let mismatch = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x",
+            "dataset": {"layout": {"kind": "synthetic", "organ": "lungs", "count": 2}}}"#);
+    assert!(
+        mismatch.contains("synthetic lungs but organ is heart"),
+        "{mismatch}"
+    );
+    for m in [&unknown, &grid, &lr, &mismatch] {
+        assert!(m.starts_with("training config is not valid"), "{m}");
+    }
+    // Resuming with no checkpoint says where it looked.
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = tiny(dir.path(), 1, 1);
+    let err = Trainer::resume(cfg)
+        .err()
+        .expect("no checkpoint")
+        .to_string();
+    assert!(err.contains("checkpoint.pmck"), "{err}");
+}
