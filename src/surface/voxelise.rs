@@ -121,17 +121,27 @@ pub fn voxelise_part(
     if mesh.classes.get(part).map(|c| c.kind) != Some(ClassKind::Part) {
         return Err(SurfaceError::NotAPart(part));
     }
+    checked_inputs(mesh, dims, affine)?;
+    Ok(fill(
+        &voxel_points(mesh, affine),
+        &mesh.closed_surface_triangles(part),
+        dims,
+    ))
+}
+
+/// The voxel count of the grid, once grid, affine and mesh are checked.
+fn checked_inputs(
+    mesh: &LabeledMesh,
+    dims: [usize; 3],
+    affine: DMat4,
+) -> Result<usize, SurfaceError> {
     let len = dims
         .iter()
         .try_fold(1usize, |n, &d| n.checked_mul(d))
         .unwrap_or(0);
     check_grid(dims, len, affine)?;
     mesh.validate()?;
-    Ok(fill(
-        &voxel_points(mesh, affine),
-        &mesh.closed_surface_triangles(part),
-        dims,
-    ))
+    Ok(len)
 }
 
 /// Every part filled into one label volume on the grid `dims` + `affine`: the part's label
@@ -143,12 +153,7 @@ pub fn voxelise(
     affine: DMat4,
     spec: Option<&LabelSpec>,
 ) -> Result<LabelVolume, SurfaceError> {
-    let len = dims
-        .iter()
-        .try_fold(1usize, |n, &d| n.checked_mul(d))
-        .unwrap_or(0);
-    check_grid(dims, len, affine)?;
-    mesh.validate()?;
+    let len = checked_inputs(mesh, dims, affine)?;
     let points = voxel_points(mesh, affine);
     let mut data = vec![0u16; len];
     for part in mesh.classes.parts() {

@@ -8,8 +8,8 @@
 use super::error::VolumeError;
 use super::read::{
     ByteOrder, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, make_volume, parse_numbers, parse_shape, select_frame,
-    show_bytes, value_range, voxel_count,
+    check_budget, decode, decompressor, header_error, make_volume, parse_field, parse_numbers,
+    parse_shape, select_frame, show_bytes, value_range, voxel_count,
 };
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
@@ -327,19 +327,11 @@ pub fn read_metaimage_path(
 }
 
 fn bad(field: &str, value: &str, reason: &str) -> VolumeError {
-    VolumeError::BadHeader {
-        format: FORMAT,
-        field: field.to_string(),
-        value: format!("\"{value}\""),
-        reason: reason.to_string(),
-    }
+    header_error(FORMAT, field, value, reason)
 }
 
 fn parse_one<T: std::str::FromStr>(field: &str, value: &str) -> Result<T, VolumeError> {
-    value
-        .trim()
-        .parse()
-        .map_err(|_| bad(field, value, "not a number of the expected kind"))
+    parse_field(FORMAT, field, value)
 }
 
 fn truth(field: &str, value: &str) -> Result<bool, VolumeError> {

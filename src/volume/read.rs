@@ -841,6 +841,33 @@ pub(crate) fn make_volume(
     Volume::new(dims, data, affine).map_err(VolumeError::Invalid)
 }
 
+/// A malformed field of a text header (NRRD, MetaImage).
+pub(crate) fn header_error(
+    format: &'static str,
+    field: &str,
+    value: &str,
+    reason: &str,
+) -> VolumeError {
+    VolumeError::BadHeader {
+        format,
+        field: field.to_string(),
+        value: format!("\"{value}\""),
+        reason: reason.to_string(),
+    }
+}
+
+/// One number of a text header field.
+pub(crate) fn parse_field<T: std::str::FromStr>(
+    format: &'static str,
+    field: &str,
+    value: &str,
+) -> Result<T, VolumeError> {
+    value
+        .trim()
+        .parse()
+        .map_err(|_| header_error(format, field, value, "not a number of the expected kind"))
+}
+
 /// The per-axis sizes of a text header (NRRD `dimension` + `sizes`, MetaImage `NDims` +
 /// `DimSize`): 3D volumes or 4D series, every size at least 1.
 pub(crate) fn parse_shape(
