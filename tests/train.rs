@@ -8,7 +8,16 @@ use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
-use printmesh::train::{StepLog, TrainConfig, TrainError, Trainer, train};
+use burn::tensor::Device;
+use glam::DVec3;
+use printmesh::template::{Organ, Template};
+use printmesh::train::{
+    Augmentation, PreparedCase, StepLog, TrainConfig, TrainError, Trainer, WEIGHTS_FILE, load_case,
+    prepare_case, train,
+};
+use printmesh::weights;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 static LOCK: Mutex<()> = Mutex::new(());
 
@@ -93,7 +102,127 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert_eq!(names.len(), 4, "{names:?}");
+    assert_eq!(names.len(), 5, "{names:?}");
+    // The run's weights file holds exactly the trained parameters, bit for bit, and says what
+    // the network, template and preprocessing were.
+    let bytes = std::fs::read(dir.path().join(WEIGHTS_FILE)).unwrap();
+    let (meta, tensors) = weights::load(&bytes).unwrap();
+    assert_eq!(meta, t.weights_meta());
+    assert_eq!(meta.preprocessing.grid, [16, 16, 16]);
+    assert_eq!(
+        meta.model.unet.classes, 3,
+        "background + 2 hippocampus parts"
+    );
+    let trained = weights::module_tensors(&t.net).unwrap();
+    assert_eq!(tensors.len(), trained.len());
+    for (name, tensor) in &trained {
+        let loaded = &tensors[name];
+        assert_eq!(loaded.shape, tensor.shape, "{name}");
+        let same = loaded
+            .values
+            .iter()
+            .zip(&tensor.values)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{name} differs after the round trip");
+    }
+    let (_, net) = weights::load_network(&bytes, &Device::flex()).unwrap();
+    assert_eq!(weights::module_tensors(&net).unwrap(), trained);
+}
+
+/// Fraction of the ground-truth surface's vertices of part class `class` that lie on the
+/// boundary of the resampled label `label`: within one grid voxel there is a voxel of the part
+/// and one of something else.
+fn on_label_boundary(p: &PreparedCase, class: u32, label: i64) -> f64 {
+    let [nx, ny, nz] = p.grid.map(|n| n as i64);
+    let at = |i: i64, j: i64, k: i64| {
+        (i >= 0 && j >= 0 && k >= 0 && i < nx && j < ny && k < nz)
+            .then(|| p.labels[(i + nx * (j + ny * k)) as usize])
+    };
+    let faces = p.surface.faces_of_class(class);
+    let (mut hits, mut total) = (0usize, 0usize);
+    for &f in &faces {
+        let v = p.surface.corners(f as usize)[0];
+        let g = (v.as_dvec3() + DVec3::ONE)
+            * 0.5
+            * DVec3::new(nx as f64 - 1.0, ny as f64 - 1.0, nz as f64 - 1.0);
+        let c = g.round().as_i64vec3();
+        let mut near = Vec::new();
+        for dk in -1..=1 {
+            for dj in -1..=1 {
+                for di in -1..=1 {
+                    near.extend(at(c.x + di, c.y + dj, c.z + dk));
+                }
+            }
+        }
+        total += 1;
+        if near.contains(&label) && near.iter().any(|&l| l != label) {
+            hits += 1;
+        }
+    }
+    hits as f64 / total as f64
+}
+
+#[test]
+fn augmentation_moves_image_labels_and_surface_together() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 1, 1);
+    cfg.grid = [32, 32, 32];
+    let template = Template::preset(Organ::Hippocampus, 0).unwrap();
+    let case = cfg.dataset().cases().unwrap().remove(0);
+    let loaded = load_case(&case, &cfg, &template.mesh.classes).unwrap();
+    let strong = Augmentation {
+        rotation_deg: 40.0,
+        scale: 0.2,
+        intensity: 0.3,
+    };
+    let plain = prepare_case(&loaded, cfg.normalisation, &strong, None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let moved = prepare_case(&loaded, cfg.normalisation, &strong, Some(&mut rng)).unwrap();
+    assert_ne!(
+        plain.labels, moved.labels,
+        "the augmentation changed nothing"
+    );
+    for (label, class) in [(1i64, 0u32), (2, 1)] {
+        for p in [&plain, &moved] {
+            // The labels and the surface of a part describe the same solid however the grid
+            // moved: the surface runs along the resampled labels' boundary.
+            let fraction = on_label_boundary(p, class, label);
+            println!("part {label}: {fraction}");
+            assert!(
+                fraction > 0.9,
+                "part {label}: {fraction} of the surface on the boundary"
+            );
+        }
+    }
+    // The check has teeth: the unmoved surface does not fit the moved labels.
+    let mut mixed = moved.clone();
+    mixed.surface = plain.surface.clone();
+    assert!(on_label_boundary(&mixed, 0, 1) < 0.8 && on_label_boundary(&mixed, 1, 2) < 0.8);
+    // The parts did move on the grid.
+    let changed = plain
+        .labels
+        .iter()
+        .zip(&moved.labels)
+        .filter(|(a, b)| a != b)
+        .count();
+    assert!(
+        changed > plain.labels.len() / 50,
+        "{changed} voxels changed"
+    );
+    // A second draw from the same seed is the same augmentation (reproducible runs).
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let again = prepare_case(&loaded, cfg.normalisation, &strong, Some(&mut rng)).unwrap();
+    assert_eq!(again.image, moved.image);
+    assert!(
+        strong.validate().is_ok()
+            && Augmentation {
+                scale: 0.9,
+                ..strong
+            }
+            .validate()
+            .unwrap_err()
+            .contains("augmentation.scale")
+    );
 }
 
 #[test]

@@ -9,7 +9,7 @@ use std::process::Command;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use printmesh::template::{Organ, TemplateSpec};
-use printmesh::volume::preprocess::Normalisation;
+use printmesh::volume::preprocess::{Crop, Normalisation};
 use printmesh::weights::container::{self, f16_to_f32, f32_to_f16};
 use printmesh::weights::{
     DecoderMeta, Dtype, FORMAT_KEY, META_KEY, ModelMeta, PreprocessingMeta, TemplateMeta,
@@ -30,7 +30,7 @@ fn meta(base_channels: usize) -> WeightsMeta {
         model: ModelMeta {
             unet: UNetMeta {
                 in_channels: 1,
-                classes: classes.len() + 1,
+                classes: classes.parts().count() + 1,
                 levels: 2,
                 base_channels,
             },
@@ -53,6 +53,7 @@ fn meta(base_channels: usize) -> WeightsMeta {
                 std: 400.5,
             },
             crop_margin: 0.1,
+            crop: Crop::Full,
         },
     }
 }
@@ -457,6 +458,23 @@ fn metadata_errors_name_the_problem() {
         ),
         "{e}"
     );
+    // Parts of the metadata that disagree with each other are named.
+    let field_of = |m: &WeightsMeta| match m.validate() {
+        Err(MetadataOutOfRange { field, .. }) => field,
+        other => panic!("expected an inconsistency, got {other:?}"),
+    };
+    let mut m = meta(4);
+    m.model.unet.classes = 4;
+    assert_eq!(field_of(&m), "model.unet.classes");
+    let mut m = meta(4);
+    m.template.classes.classes[0].name = "LeftVentricle".into();
+    assert_eq!(field_of(&m), "template.classes");
+    let mut m = meta(4);
+    m.template.classes.classes.pop();
+    assert_eq!(field_of(&m), "template.classes");
+    let mut m = meta(4);
+    m.model.decoder.feature_channels += 1;
+    assert_eq!(field_of(&m), "model.decoder.feature_channels");
     let mut m = meta(4);
     m.preprocessing.grid = [16, 15, 16];
     assert!(matches!(
@@ -627,7 +645,9 @@ fn schema_matches_the_metadata() {
         let mut m = meta(4);
         m.template.spec = TemplateSpec::from_json(organ.spec_json()).unwrap();
         m.template.classes = m.template.spec.class_table().unwrap();
+        m.model.unet.classes = m.template.classes.parts().count() + 1;
         m.preprocessing.normalisation = norms[i];
+        m.preprocessing.crop = [Crop::Labels, Crop::Full][i % 2];
         m.validate().unwrap();
         write(
             &format!("{}.json", organ.name()),

@@ -4,11 +4,12 @@ use crate::dataset::{DatasetConfig, Layout};
 use crate::loss::LossWeights;
 use crate::phantom::PhantomOptions;
 use crate::template::Organ;
-use crate::volume::preprocess::Normalisation;
+use crate::volume::preprocess::{Crop, Normalisation};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 use super::TrainError;
+use super::step::Augmentation;
 
 /// Everything a training run depends on. Two runs with the same config produce the same
 /// log, bit for bit (CPU `flex` backend), and a run resumed from a checkpoint continues it.
@@ -23,6 +24,10 @@ pub struct TrainConfig {
     /// Network input grid `[x, y, z]` (each side divisible by `2^(unet_levels-1)`).
     #[serde(default = "default_grid")]
     pub grid: [usize; 3],
+    /// The region the network sees: the labels' box (`"labels"`, default) or the whole scan
+    /// (`"full"`).
+    #[serde(default)]
+    pub crop: Crop,
     /// Fraction of the labels' bounding box added on every side before resampling.
     #[serde(default = "default_margin")]
     pub crop_margin: f64,
@@ -50,6 +55,9 @@ pub struct TrainConfig {
     pub dice_background: bool,
     #[serde(default)]
     pub loss_weights: LossWeights,
+    /// Random rotation, scaling and intensity change per training step (off by default).
+    #[serde(default)]
+    pub augmentation: Augmentation,
     /// Adam learning rate.
     #[serde(default = "default_lr")]
     pub lr: f64,
@@ -173,6 +181,7 @@ impl TrainConfig {
                 self.crop_margin
             ));
         }
+        self.augmentation.validate().map_err(TrainError::Config)?;
         let w = &self.loss_weights;
         for (name, v) in [
             ("chamfer", w.chamfer),

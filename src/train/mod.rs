@@ -36,13 +36,21 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::{Case, DatasetError};
 use crate::loss::{MeshIndex, supervised_classes};
+use crate::mesh::export::{ExportFile, write_export};
 use crate::model::align::{AlignConfig, TemplateMoments};
-use crate::model::{DecoderTopology, MeshDecoder, MeshDecoderConfig, UNet3d, UNet3dConfig};
+use crate::model::{DecoderTopology, MeshDecoderConfig, UNet3dConfig};
 use crate::template::Template;
+use crate::weights::{
+    self, DecoderMeta, Dtype, ModelMeta, Network, PreprocessingMeta, TemplateMeta, UNetMeta,
+    WeightsMeta,
+};
 
 pub use checkpoint::{CHECKPOINT_FILE, Checkpoint, CheckpointHeader, checkpoint_path};
 pub use config::TrainConfig;
-pub use step::{LossValues, PreparedCase, StaticParts, forward_losses, prepare_case};
+pub use step::{
+    Augmentation, LoadedCase, LossValues, PreparedCase, StaticParts, forward_losses, load_case,
+    prepare_case,
+};
 
 /// Everything that can stop a training run, each saying what was wrong.
 #[derive(Debug, thiserror::Error)]
@@ -72,13 +80,6 @@ pub enum TrainError {
     },
 }
 
-/// The two-stream network: voxel stream and mesh stream.
-#[derive(Module, Debug)]
-pub struct PrintMeshNet {
-    pub unet: UNet3d,
-    pub decoder: MeshDecoder,
-}
-
 /// One logged training step.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepLog {
@@ -100,17 +101,35 @@ pub struct ValidationLog {
 pub struct Trainer {
     pub config: TrainConfig,
     pub device: Device,
-    pub net: PrintMeshNet,
+    pub net: Network,
     optimizer: ModuleOptimizer,
     statics: StaticParts,
+    template: Template,
     train_cases: Vec<Case>,
     val_cases: Vec<Case>,
-    cache: HashMap<String, PreparedCase>,
+    cache: HashMap<String, LoadedCase>,
     rng: ChaCha8Rng,
     /// Steps completed.
     pub step: usize,
     pub log: Vec<StepLog>,
     pub validation: Vec<ValidationLog>,
+}
+
+/// File name of the weights file a run writes next to its checkpoint.
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+
+fn unet_config(config: &TrainConfig, parts: usize) -> UNet3dConfig {
+    UNet3dConfig::new(1, parts + 1)
+        .with_levels(config.unet_levels)
+        .with_base_channels(config.unet_base_channels)
+}
+
+fn decoder_config(config: &TrainConfig, parts: usize) -> MeshDecoderConfig {
+    let fc: usize = unet_config(config, parts).feature_channels().iter().sum();
+    MeshDecoderConfig::new(fc)
+        .with_stages(config.decoder_stages)
+        .with_hidden(config.decoder_hidden)
+        .with_graph_convs(config.graph_convs)
 }
 
 const TRAIN_LOG: &str = "train_log.csv";
@@ -165,20 +184,13 @@ impl Trainer {
             classes: parts + 1,
         };
         device.seed(config.seed);
-        let ucfg = UNet3dConfig::new(1, parts + 1)
-            .with_levels(config.unet_levels)
-            .with_base_channels(config.unet_base_channels);
-        let fc: usize = ucfg.feature_channels().iter().sum();
-        let net = PrintMeshNet {
-            unet: ucfg.init(&device),
-            decoder: MeshDecoderConfig::new(fc)
-                .with_stages(config.decoder_stages)
-                .with_hidden(config.decoder_hidden)
-                .with_graph_convs(config.graph_convs)
-                .init(&device),
+        let net = Network {
+            unet: unet_config(&config, parts).init(&device),
+            decoder: decoder_config(&config, parts).init(&device),
         };
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
+            template,
             optimizer: AdamConfig::new().init(),
             net,
             device,
@@ -268,19 +280,12 @@ impl Trainer {
         order[step % n]
     }
 
-    fn prepared(&mut self, case: &Case) -> Result<PreparedCase, TrainError> {
+    fn loaded(&mut self, case: &Case) -> Result<LoadedCase, TrainError> {
         if let Some(p) = self.cache.get(&case.id) {
             return Ok(p.clone());
         }
-        let template_classes = self.statics.topology.stages[0].mesh.classes.clone();
-        let p = prepare_case(
-            case,
-            self.config.organ,
-            self.config.grid,
-            self.config.crop_margin,
-            self.config.normalisation,
-            &template_classes,
-        )?;
+        let template_classes = &self.statics.topology.stages[0].mesh.classes;
+        let p = load_case(case, &self.config, template_classes)?;
         self.cache.insert(case.id.clone(), p.clone());
         Ok(p)
     }
@@ -290,8 +295,14 @@ impl Trainer {
         let t0 = Instant::now();
         let step = self.step;
         let case = self.train_cases[self.case_index(step)].clone();
-        let prepared = self.prepared(&case)?;
+        let loaded = self.loaded(&case)?;
         let sample_seed = self.rng.next_u64();
+        let prepared = prepare_case(
+            &loaded,
+            self.config.normalisation,
+            &self.config.augmentation,
+            Some(&mut self.rng),
+        )?;
         let losses = forward_losses(
             &self.net,
             &self.statics,
@@ -322,12 +333,30 @@ impl Trainer {
         Ok(row)
     }
 
+    fn parts(&self) -> usize {
+        self.template.mesh.classes.parts().count()
+    }
+
+    fn unet_config(&self) -> UNet3dConfig {
+        unet_config(&self.config, self.parts())
+    }
+
+    fn decoder_config(&self) -> MeshDecoderConfig {
+        decoder_config(&self.config, self.parts())
+    }
+
     /// Mean losses over the validation cases (fixed sample seeds; no update, no RNG use).
     pub fn validate(&mut self) -> Result<ValidationLog, TrainError> {
         let cases = self.val_cases.clone();
         let mut sum = [0f64; 8];
         for (i, case) in cases.iter().enumerate() {
-            let prepared = self.prepared(case)?;
+            let loaded = self.loaded(case)?;
+            let prepared = prepare_case(
+                &loaded,
+                self.config.normalisation,
+                &Augmentation::default(),
+                None,
+            )?;
             let v = forward_losses(
                 &self.net,
                 &self.statics,
@@ -394,9 +423,46 @@ impl Trainer {
         })
     }
 
-    /// Writes the checkpoint atomically into the output folder.
+    /// Writes the checkpoint, and the network as a weights file ([`WEIGHTS_FILE`]), atomically
+    /// into the output folder.
     pub fn save_checkpoint(&self) -> Result<PathBuf, TrainError> {
+        let path = self.config.output_dir.join(WEIGHTS_FILE);
+        let bytes = weights::save(&self.net, &self.weights_meta(), Dtype::F32).map_err(|e| {
+            TrainError::Checkpoint {
+                path: path.clone(),
+                message: e.to_string(),
+            }
+        })?;
+        write_export(&path, &[ExportFile::whole(bytes)], true).map_err(|e| {
+            TrainError::Checkpoint {
+                path: path.clone(),
+                message: e.to_string(),
+            }
+        })?;
         self.checkpoint()?.write(&self.config.output_dir)
+    }
+
+    /// What a weights file of this run says about the network, template and preprocessing.
+    pub fn weights_meta(&self) -> WeightsMeta {
+        let c = &self.config;
+        let template = &self.template;
+        WeightsMeta {
+            model: ModelMeta {
+                unet: UNetMeta::from(&self.unet_config()),
+                decoder: DecoderMeta::from(&self.decoder_config()),
+            },
+            template: TemplateMeta {
+                spec: template.spec.clone(),
+                classes: template.mesh.classes.clone(),
+                subdivision_level: c.template_level,
+            },
+            preprocessing: PreprocessingMeta {
+                grid: c.grid,
+                normalisation: c.normalisation,
+                crop_margin: c.crop_margin,
+                crop: c.crop,
+            },
+        }
     }
 
     /// Runs until `config.steps`, logging every step to `train_log.csv` and stdout (one line

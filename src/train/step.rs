@@ -15,15 +15,34 @@ use crate::model::DecoderTopology;
 use crate::model::align::{AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine};
 use crate::phantom::OrganPhantom;
 use crate::surface::{LabelSpec, extract};
-use crate::template::Organ;
-use crate::volume::ReadOptions;
 use crate::volume::preprocess::{
-    GridMapping, Normalisation, VoxelBox, normalise, resample_image, resample_labels,
+    Crop, GridMapping, Normalisation, VoxelBox, normalise, resample_image, resample_labels,
 };
+use crate::volume::{ImageVolume, LabelVolume, ReadOptions};
+use crate::weights::Network;
+use glam::{DMat3, DVec3};
+use rand::RngCore;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 
-use super::{PrintMeshNet, TrainConfig, TrainError};
+use super::{TrainConfig, TrainError};
 
-/// A case ready for the network (CPU side; cached per case, it never changes).
+/// A case as read from disk (or generated), with its ground-truth surface in world
+/// coordinates: cached per case, it never changes.
+#[derive(Clone, Debug)]
+pub struct LoadedCase {
+    pub id: String,
+    pub image: ImageVolume,
+    pub labels: LabelVolume,
+    /// Ground-truth multi-label surface, world (RAS mm) positions.
+    pub surface: LabeledMesh,
+    /// For every template class id: the ground-truth class id of the same part or wall.
+    pub class_map: Vec<Option<u32>>,
+    /// The network grid's place in the scan before augmentation.
+    pub mapping: GridMapping,
+}
+
+/// A case ready for the network (CPU side), possibly augmented.
 #[derive(Clone, Debug)]
 pub struct PreparedCase {
     pub id: String,
@@ -39,48 +58,133 @@ pub struct PreparedCase {
     pub class_map: Vec<Option<u32>>,
 }
 
-/// Loads `case`, crops, resamples, normalises, and extracts its ground-truth surface.
-pub fn prepare_case(
+/// Loads `case`, places the network grid (the whole scan, or the labels' box with a margin)
+/// and extracts its ground-truth surface.
+pub fn load_case(
     case: &Case,
-    organ: Organ,
-    grid: [usize; 3],
-    margin: f64,
-    how: Normalisation,
+    config: &TrainConfig,
     template_classes: &ClassTable,
-) -> Result<PreparedCase, TrainError> {
+) -> Result<LoadedCase, TrainError> {
     let err = |m: String| TrainError::Case {
         case: case.id.clone(),
         message: m,
     };
     let (image, labels) = case.load(&ReadOptions::default())?;
-    let region = VoxelBox::of_labels(&labels)
-        .ok_or_else(|| err("every voxel is background: nothing to train on".into()))?
-        .with_margin(margin, labels.dims);
-    let map = GridMapping::new(&labels, region, grid).map_err(err)?;
-    let mut img = resample_image(&image, &map).map_err(err)?;
-    normalise(&mut img, how);
-    let lab = resample_labels(&labels, &map).map_err(err)?;
-    let parts = organ.parts();
+    let labelled = VoxelBox::of_labels(&labels)
+        .ok_or_else(|| err("every voxel is background: nothing to train on".into()))?;
+    let region = match config.crop {
+        Crop::Labels => labelled.with_margin(config.crop_margin, labels.dims),
+        Crop::Full => VoxelBox::all(labels.dims),
+    };
+    let mapping = GridMapping::new(&labels, region, config.grid).map_err(err)?;
+    let parts = config.organ.parts();
     let max_label = parts.len() as u16;
-    if let Some(v) = lab.data.iter().find(|&&v| v > max_label) {
+    if let Some(v) = labels.data.iter().find(|&&v| v > max_label) {
         return Err(err(format!(
             "label value {v} is not a part of {} (1..={max_label})",
-            organ.name()
+            config.organ.name()
         )));
     }
-    let spec = LabelSpec::from_named(parts);
-    let mut surface = extract(&labels, &spec).map_err(|e| err(e.to_string()))?;
-    for p in &mut surface.positions {
-        *p = map.world_to_normalised(p.as_dvec3()).as_vec3();
-    }
+    let surface =
+        extract(&labels, &LabelSpec::from_named(parts)).map_err(|e| err(e.to_string()))?;
     let class_map = match_classes(template_classes, &surface.classes);
+    Ok(LoadedCase {
+        id: case.id.clone(),
+        image,
+        labels,
+        surface,
+        class_map,
+        mapping,
+    })
+}
+
+/// Random rotation, scaling and intensity change of one training step (all off by default).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Augmentation {
+    /// Rotation about a uniformly random axis by an angle uniform in ±this (degrees).
+    #[serde(default)]
+    pub rotation_deg: f64,
+    /// Isotropic scaling by a factor uniform in [1 − s, 1 + s].
+    #[serde(default)]
+    pub scale: f64,
+    /// After normalisation, x ↦ x·(1 + a·u) + a·v with u, v uniform in [−1, 1].
+    #[serde(default)]
+    pub intensity: f64,
+}
+
+impl Augmentation {
+    pub fn is_off(&self) -> bool {
+        *self == Self::default()
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v, max) in [
+            ("rotation_deg", self.rotation_deg, 180.0),
+            ("scale", self.scale, 0.5),
+            ("intensity", self.intensity, 1.0),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(format!("augmentation.{name} = {v} must lie in [0, {max}]"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Draws one step's parameters: (world-space linear map, intensity gain, offset).
+    fn draw(&self, rng: &mut impl RngCore) -> (DMat3, f32, f32) {
+        let mut uniform = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+        let axis = DVec3::new(uniform(), uniform(), uniform());
+        let angle = (self.rotation_deg * uniform()).to_radians();
+        let scale = 1.0 + self.scale * uniform();
+        let gain = 1.0 + self.intensity * uniform();
+        let offset = self.intensity * uniform();
+        let rotation = match axis.try_normalize() {
+            Some(axis) => DMat3::from_axis_angle(axis, angle),
+            None => DMat3::IDENTITY,
+        };
+        (rotation * scale, gain as f32, offset as f32)
+    }
+}
+
+/// Resamples a loaded case onto the network grid (augmented when `augment` is on and an RNG
+/// is given), normalises it and maps its surface into normalised network coordinates.
+pub fn prepare_case(
+    case: &LoadedCase,
+    how: Normalisation,
+    augment: &Augmentation,
+    rng: Option<&mut ChaCha8Rng>,
+) -> Result<PreparedCase, TrainError> {
+    let err = |m: String| TrainError::Case {
+        case: case.id.clone(),
+        message: m,
+    };
+    let (mapping, gain, offset) = match rng {
+        Some(rng) if !augment.is_off() => {
+            let (linear, gain, offset) = augment.draw(rng);
+            (case.mapping.transformed(&case.labels, linear), gain, offset)
+        }
+        _ => (case.mapping, 1.0, 0.0),
+    };
+    let mut img = resample_image(&case.image, &mapping).map_err(err)?;
+    normalise(&mut img, how);
+    if gain != 1.0 || offset != 0.0 {
+        for x in &mut img.data {
+            *x = *x * gain + offset;
+        }
+    }
+    let lab = resample_labels(&case.labels, &mapping).map_err(err)?;
+    let mut surface = case.surface.clone();
+    for p in &mut surface.positions {
+        *p = mapping.world_to_normalised(p.as_dvec3()).as_vec3();
+    }
     Ok(PreparedCase {
         id: case.id.clone(),
-        grid,
+        grid: mapping.grid,
         image: img.data,
         labels: lab.data.iter().map(|&v| v as i64).collect(),
         surface,
-        class_map,
+        class_map: case.class_map.clone(),
     })
 }
 
@@ -190,7 +294,7 @@ impl Losses {
 /// background flag from `config`). `sample_seed` draws the surface samples (predicted
 /// and ground truth) of this step.
 pub fn forward_losses(
-    net: &PrintMeshNet,
+    net: &Network,
     st: &StaticParts,
     case: &PreparedCase,
     config: &TrainConfig,

@@ -88,6 +88,23 @@ impl GridMapping {
         })
     }
 
+    /// The same grid moved in the world by `world_map` about the grid's centre (rotation and
+    /// scaling for training augmentation): the grid then samples the scan along the moved
+    /// axes, and meshes predicted on it map back through the moved `grid_to_world`.
+    pub fn transformed<T: Copy>(&self, scan: &Volume<T>, world_map: glam::DMat3) -> Self {
+        let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
+        let centre = self.grid_to_world.transform_point3(n * 0.5);
+        let about = DMat4::from_translation(centre)
+            * DMat4::from_mat3(world_map)
+            * DMat4::from_translation(-centre);
+        let grid_to_world = about * self.grid_to_world;
+        Self {
+            grid: self.grid,
+            grid_to_scan_voxel: scan.affine.inverse() * grid_to_world,
+            grid_to_world,
+        }
+    }
+
     /// Network coordinates ([-1, 1] per axis, align_corners) → grid voxel coordinates.
     pub fn normalised_to_grid(&self, p: DVec3) -> DVec3 {
         let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
@@ -171,6 +188,18 @@ fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
         }
     }
     sum as f32
+}
+
+/// Which region of the scan the network sees.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Crop {
+    /// The labels' bounding box grown by `crop_margin` (the paper's training crop; at
+    /// inference the box comes from a first pass on the whole scan).
+    #[default]
+    Labels,
+    /// The whole scan (phantoms and scans already framed on the organ).
+    Full,
 }
 
 /// How intensities are normalised before the network.

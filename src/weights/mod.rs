@@ -24,7 +24,7 @@ pub use error::WeightsError;
 use crate::mesh::ClassTable;
 use crate::model::{MeshDecoder, MeshDecoderConfig, UNet3d, UNet3dConfig};
 use crate::template::TemplateSpec;
-use crate::volume::preprocess::Normalisation;
+use crate::volume::preprocess::{Crop, Normalisation};
 
 /// `__metadata__` key holding the format version.
 pub const FORMAT_KEY: &str = "printmesh_format";
@@ -86,6 +86,10 @@ pub struct PreprocessingMeta {
     pub normalisation: Normalisation,
     /// Crop margin as a fraction of the crop box extent per axis (`VoxelBox::with_margin`).
     pub crop_margin: f64,
+    /// The region the network was trained on: `"labels"` (the labels' box with the margin;
+    /// at inference a first pass on the whole scan finds it) or `"full"` (the whole scan).
+    #[serde(default)]
+    pub crop: Crop,
 }
 
 impl From<&UNet3dConfig> for UNetMeta {
@@ -209,12 +213,59 @@ impl WeightsMeta {
                 reason: format!("{m} is outside [0, 1]"),
             });
         }
+        self.check_consistency()?;
         if let Normalisation::Dataset { mean, std } = self.preprocessing.normalisation
             && !(mean.is_finite() && std.is_finite() && std > 0.0)
         {
             return Err(WeightsError::MetadataOutOfRange {
                 field: "preprocessing.normalisation",
                 reason: format!("dataset mean {mean} / std {std} must be finite, std > 0"),
+            });
+        }
+        Ok(())
+    }
+
+    /// The parts of the file must agree with each other: the class table is the spec's, the
+    /// U-Net predicts background + one class per part, and the decoder reads every U-Net
+    /// feature channel. A file that breaks these would load and then mislabel or crash.
+    fn check_consistency(&self) -> Result<(), WeightsError> {
+        let table =
+            self.template
+                .spec
+                .class_table()
+                .map_err(|e| WeightsError::MetadataOutOfRange {
+                    field: "template.spec",
+                    reason: e.to_string(),
+                })?;
+        if table != self.template.classes {
+            return Err(WeightsError::MetadataOutOfRange {
+                field: "template.classes",
+                reason: format!(
+                    "does not match the class table of template.spec (expected {:?})",
+                    table.classes.iter().map(|c| &c.name).collect::<Vec<_>>()
+                ),
+            });
+        }
+        let parts = table.parts().count();
+        let u = &self.model.unet;
+        if u.classes != parts + 1 {
+            return Err(WeightsError::MetadataOutOfRange {
+                field: "model.unet.classes",
+                reason: format!(
+                    "{} but the template has {parts} parts (+ background = {})",
+                    u.classes,
+                    parts + 1
+                ),
+            });
+        }
+        let features: usize = u.config().feature_channels().iter().sum();
+        if self.model.decoder.feature_channels != features {
+            return Err(WeightsError::MetadataOutOfRange {
+                field: "model.decoder.feature_channels",
+                reason: format!(
+                    "{} but the U-Net gives {features} feature channels",
+                    self.model.decoder.feature_channels
+                ),
             });
         }
         Ok(())

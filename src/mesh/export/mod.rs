@@ -93,7 +93,8 @@ pub struct ExportFile {
 }
 
 impl ExportFile {
-    fn main(bytes: Vec<u8>) -> Self {
+    /// A single file written under the given path itself (no suffix).
+    pub fn whole(bytes: Vec<u8>) -> Self {
         Self {
             suffix: String::new(),
             bytes,
@@ -142,10 +143,10 @@ fn describe_extension(extension: &str) -> String {
 pub fn export(mesh: &LabeledMesh, format: MeshFormat) -> Result<Vec<ExportFile>, ExportError> {
     mesh.validate()?;
     match format {
-        MeshFormat::Glb => glb::write(mesh).map(|b| vec![ExportFile::main(b)]),
-        MeshFormat::Obj => obj::write(mesh).map(|b| vec![ExportFile::main(b)]),
-        MeshFormat::Ply => ply::write(mesh).map(|b| vec![ExportFile::main(b)]),
-        MeshFormat::Vtk => vtk::write(mesh).map(|b| vec![ExportFile::main(b)]),
+        MeshFormat::Glb => glb::write(mesh).map(|b| vec![ExportFile::whole(b)]),
+        MeshFormat::Obj => obj::write(mesh).map(|b| vec![ExportFile::whole(b)]),
+        MeshFormat::Ply => ply::write(mesh).map(|b| vec![ExportFile::whole(b)]),
+        MeshFormat::Vtk => vtk::write(mesh).map(|b| vec![ExportFile::whole(b)]),
         MeshFormat::Stl => stl::write(mesh),
     }
 }
