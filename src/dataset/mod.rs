@@ -222,6 +222,11 @@ impl DatasetConfig {
 }
 
 impl Layout {
+    /// The layout's name as configs spell it.
+    pub fn name(&self) -> &'static str {
+        self.describe().0
+    }
+
     fn describe(&self) -> (&'static str, &'static str) {
         match self {
             Layout::MmWhs => (

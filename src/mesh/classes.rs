@@ -52,6 +52,20 @@ impl ClassTable {
             .map(|i| i as u32)
     }
 
+    /// For every class of `self`: the class of `other` that is the same part (by name) or
+    /// the same wall (between the parts of the same names), if `other` has it.
+    pub fn matching(&self, other: &ClassTable) -> Vec<Option<u32>> {
+        (0..self.classes.len() as u32)
+            .map(|i| match self.classes[i as usize].kind {
+                ClassKind::Part => other.id_of(&self.classes[i as usize].name),
+                ClassKind::Wall { .. } => {
+                    let [a, b] = self.wall_parts(i)?;
+                    other.wall_between(other.id_of(a)?, other.id_of(b)?)
+                }
+            })
+            .collect()
+    }
+
     /// Ids of all part classes, in id order.
     pub fn parts(&self) -> impl Iterator<Item = u32> + '_ {
         self.ids_where(|c| c.kind == ClassKind::Part)

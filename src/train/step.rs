@@ -10,7 +10,7 @@ use crate::loss::{
     MeshIndex, StageLosses, SurfaceSampler, VoxelLosses, cross_entropy, edge_length,
     edge_uniformity, laplacian, normal_consistency, one_hot_channels, per_class_chamfer, soft_dice,
 };
-use crate::mesh::{ClassKind, ClassTable, LabeledMesh};
+use crate::mesh::{ClassTable, LabeledMesh};
 use crate::model::DecoderTopology;
 use crate::model::align::{AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine};
 use crate::phantom::OrganPhantom;
@@ -87,7 +87,7 @@ pub fn load_case(
     }
     let surface =
         extract(&labels, &LabelSpec::from_named(parts)).map_err(|e| err(e.to_string()))?;
-    let class_map = match_classes(template_classes, &surface.classes);
+    let class_map = template_classes.matching(&surface.classes);
     Ok(LoadedCase {
         id: case.id.clone(),
         image,
@@ -186,22 +186,6 @@ pub fn prepare_case(
         surface,
         class_map: case.class_map.clone(),
     })
-}
-
-/// Template class → ground-truth class: parts by name, walls by the names of their two parts.
-fn match_classes(template: &ClassTable, truth: &ClassTable) -> Vec<Option<u32>> {
-    template
-        .classes
-        .iter()
-        .enumerate()
-        .map(|(i, c)| match c.kind {
-            ClassKind::Part => truth.id_of(&c.name),
-            ClassKind::Wall { .. } => {
-                let [a, b] = template.wall_parts(i as u32)?;
-                truth.wall_between(truth.id_of(a)?, truth.id_of(b)?)
-            }
-        })
-        .collect()
 }
 
 /// What the network and the losses need that does not change between steps.

@@ -166,6 +166,35 @@ pub fn resample_labels(labels: &LabelVolume, map: &GridMapping) -> Result<LabelV
     map.volume(data)
 }
 
+/// Grid labels back onto a scan's voxel grid (`dims`, `affine`): each scan voxel takes the
+/// label of the nearest grid voxel; voxels outside the grid are background.
+pub fn labels_to_scan(
+    grid_labels: &LabelVolume,
+    map: &GridMapping,
+    dims: [usize; 3],
+    affine: DMat4,
+) -> LabelVolume {
+    let scan_to_grid = map.grid_to_world.inverse() * affine;
+    let [nx, ny, nz] = dims;
+    let n = grid_labels.dims;
+    let mut data = Vec::with_capacity(nx * ny * nz);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let g = scan_to_grid.transform_point3(DVec3::new(i as f64, j as f64, k as f64));
+                let inside = (0..3).all(|a| g[a] > -0.5 && g[a] < n[a] as f64 - 0.5);
+                data.push(if inside {
+                    let r = g.round();
+                    grid_labels.get(r.x as usize, r.y as usize, r.z as usize)
+                } else {
+                    0
+                });
+            }
+        }
+    }
+    Volume { dims, data, affine }
+}
+
 fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
     let mut base = [0usize; 3];
     let mut frac = [0f64; 3];

@@ -1,8 +1,10 @@
 //! The printmesh command line.
 
+mod eval_cmd;
 mod info_cmd;
 mod output;
 mod phantom_cmd;
+mod reconstruct_cmd;
 mod report;
 mod surface_cmd;
 mod template_cmd;
@@ -35,6 +37,12 @@ enum Command {
     Surface(surface_cmd::SurfaceArgs),
     /// Write synthetic phantoms (image + label NIfTI) with exact ground truth.
     Phantom(phantom_cmd::PhantomArgs),
+    /// Reconstruct a labelled mesh from a scan (or a built-in phantom) with a trained model:
+    /// U-Net, template alignment, mesh decoder; the mesh in the scan's world coordinates.
+    Reconstruct(reconstruct_cmd::ReconstructArgs),
+    /// Evaluate printmesh and the voxel baseline on held-out cases: the paper's tables
+    /// (per-class Chamfer and normal consistency, Dice, topology) as markdown and CSV.
+    Eval(eval_cmd::EvalArgs),
     /// Train the network on a dataset (native, CPU): logs, checkpoints, exact resume.
     Train(train_cmd::TrainArgs),
 }
@@ -46,7 +54,9 @@ fn main() -> ExitCode {
         Command::Info(args) => info_cmd::run(args),
         Command::Surface(args) => surface_cmd::run(args),
         Command::Phantom(args) => phantom_cmd::run(args),
+        Command::Reconstruct(args) => reconstruct_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
+        Command::Eval(args) => eval_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,86 @@
+//! `printmesh eval`: every method on the same held-out cases, the paper's tables.
+
+use crate::output::write_outputs;
+use burn::tensor::Device;
+use clap::Args;
+use printmesh::evaluation::{EvalConfig, evaluate, report};
+use printmesh::mesh::export::ExportFile;
+use printmesh::reconstruct::{Model, defaults::default_weights};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Evaluation config (JSON: organ, dataset, weights, methods, points_per_class, seed,
+    /// output_dir). Writes tables.md, classes.csv and cases.csv into output_dir.
+    #[arg(long, value_name = "EVAL.json")]
+    config: PathBuf,
+    /// Replace existing tables.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(args: EvalArgs) -> Result<(), String> {
+    let text = std::fs::read_to_string(&args.config)
+        .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
+    let config =
+        EvalConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
+    let device = Device::flex();
+    let (bytes, source) = match &config.weights {
+        Some(path) => (
+            std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?,
+            path.display().to_string(),
+        ),
+        None => (
+            default_weights(config.organ)
+                .ok_or_else(|| {
+                    format!("no shipped {} model: set \"weights\"", config.organ.name())
+                })?
+                .to_vec(),
+            format!("shipped {} model", config.organ.name()),
+        ),
+    };
+    let model = Model::from_bytes(&bytes, &device).map_err(|e| format!("{source}: {e}"))?;
+    let start = Instant::now();
+    let clock = || start.elapsed().as_secs_f64();
+    let rows = evaluate(&config, &model, &device, &clock, &mut |row| {
+        let cd: Vec<f64> = row
+            .metrics
+            .classes
+            .iter()
+            .filter_map(|c| c.agreement)
+            .map(|a| a.chamfer)
+            .collect();
+        let mean_cd = cd.iter().sum::<f64>() / cd.len().max(1) as f64;
+        println!(
+            "{} {:<22} mean CD×1e-3 {:>8.3}  self-intersections {:>6}  {:.1} s",
+            row.case,
+            row.method.name(),
+            mean_cd * 1e3,
+            row.metrics.self_intersections,
+            row.seconds
+        );
+    })?;
+    let title = format!(
+        "{} — {} ({source})",
+        config.organ.name(),
+        config.dataset().layout.name()
+    );
+    let tables = report::markdown(&rows, &title);
+    println!("\n{tables}");
+    let (classes, cases) = report::csv(&rows);
+    std::fs::create_dir_all(&config.output_dir)
+        .map_err(|e| format!("cannot create {}: {e}", config.output_dir.display()))?;
+    for (name, text) in [
+        ("tables.md", tables),
+        ("classes.csv", classes),
+        ("cases.csv", cases),
+    ] {
+        write_outputs(
+            &config.output_dir.join(name),
+            vec![ExportFile::whole(text.into_bytes())],
+            args.force,
+        )?;
+    }
+    Ok(())
+}

@@ -1,0 +1,226 @@
+//! `printmesh reconstruct`: a scan (or a built-in phantom) through the network to a labelled
+//! mesh in the scan's world coordinates, with timings per step.
+
+use crate::output::write_outputs;
+use crate::report::print_quality;
+use burn::tensor::Device;
+use clap::Args;
+use printmesh::mesh::export::{ExportFile, MeshFormat, export};
+use printmesh::metrics::dice_per_label;
+use printmesh::phantom::{PhantomOptions, generate};
+use printmesh::reconstruct::{Model, defaults::default_weights, reconstruct};
+use printmesh::template::Organ;
+use printmesh::volume::{
+    ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
+};
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct ReconstructArgs {
+    /// The scan (NIfTI, NRRD or MetaImage). Omit it with --phantom.
+    #[arg(value_name = "SCAN", required_unless_present = "phantom")]
+    scan: Option<PathBuf>,
+    /// Reconstruct a built-in synthetic phantom instead of a file: ORGAN or ORGAN:SEED
+    /// (default seed 1000, never used in training). Its ground truth gives Dice per part.
+    #[arg(long, value_name = "ORGAN[:SEED]", conflicts_with = "scan")]
+    phantom: Option<String>,
+    /// Weights file (see weights_format/). Default: the shipped model of --organ.
+    #[arg(long, value_name = "W.safetensors")]
+    weights: Option<PathBuf>,
+    /// Organ of the shipped model to use when --weights is not given (default: the phantom's
+    /// organ, else heart).
+    #[arg(long, value_parser = |s: &str| s.parse::<Organ>())]
+    organ: Option<Organ>,
+    /// Output mesh; the format follows the extension: .glb .obj .ply .vtk .stl (one file per part).
+    #[arg(short, long, value_name = "MESH")]
+    output: PathBuf,
+    /// Also write the predicted segmentation, on the scan's voxel grid, as NIfTI (.nii or .nii.gz).
+    #[arg(long, value_name = "SEG.nii.gz")]
+    segmentation: Option<PathBuf>,
+    /// Ground-truth labels on the scan's grid (label values 1..=P in the model's part order):
+    /// prints Dice per part.
+    #[arg(long, value_name = "LABELS")]
+    truth: Option<PathBuf>,
+    /// Frame to read from a 4D file.
+    #[arg(long)]
+    frame: Option<usize>,
+    /// Replace existing output files.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(args: ReconstructArgs) -> Result<(), String> {
+    let format = MeshFormat::from_path(&args.output).map_err(|e| e.to_string())?;
+    if let Some(seg) = &args.segmentation {
+        let name = seg.to_string_lossy();
+        if !(name.ends_with(".nii") || name.ends_with(".nii.gz")) {
+            return Err(format!(
+                "--segmentation {name}: the segmentation is written as NIfTI; name it .nii or .nii.gz"
+            ));
+        }
+    }
+    let t0 = Instant::now();
+    let (scan, truth, phantom_organ) = load_input(&args)?;
+    let read_s = t0.elapsed().as_secs_f64();
+
+    let device = Device::flex();
+    let t1 = Instant::now();
+    let (bytes, source) = match &args.weights {
+        Some(path) => (
+            std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?,
+            path.display().to_string(),
+        ),
+        None => {
+            let organ = args.organ.or(phantom_organ).unwrap_or(Organ::Heart);
+            let bytes = default_weights(organ).ok_or_else(|| {
+                format!(
+                    "no shipped model for {} in this build: pass --weights W.safetensors",
+                    organ.name()
+                )
+            })?;
+            (bytes.to_vec(), format!("shipped {} model", organ.name()))
+        }
+    };
+    let model = Model::from_bytes(&bytes, &device).map_err(|e| format!("{source}: {e}"))?;
+    let load_s = t1.elapsed().as_secs_f64();
+    if let Some(organ) = args.organ.or(phantom_organ)
+        && args.weights.is_some()
+        && model.name() != organ.name()
+    {
+        eprintln!(
+            "note: {source} is a {} model, not {}",
+            model.name(),
+            organ.name()
+        );
+    }
+    let pre = &model.meta.preprocessing;
+    println!(
+        "model: {source} ({}; grid {:?}, {} decoder stages, template level {})",
+        model.name(),
+        pre.grid,
+        model.meta.model.decoder.stages,
+        model.meta.template.subdivision_level
+    );
+    println!(
+        "scan: {:?} voxels, spacing {:.3?} mm",
+        scan.dims,
+        scan.spacing()
+    );
+
+    let rec = reconstruct(&model, &scan, &device).map_err(|e| e.to_string())?;
+    let fit = &rec.alignment;
+    println!(
+        "alignment: {:?} from {} parts, scale {:.3} (1 = the template fills the grid)",
+        fit.method,
+        fit.parts_used,
+        fit.linear.determinant().abs().cbrt()
+    );
+    let mesh = &rec.mesh;
+    let report = mesh.quality();
+    print_quality(mesh, &report);
+    let volumes: Vec<String> = report
+        .parts
+        .iter()
+        .map(|p| format!("{} {:.2} mL", p.name, p.volume / 1000.0))
+        .collect();
+    println!("  part volumes (world mm³ → mL): {}", volumes.join(", "));
+
+    let seg_on_scan =
+        (args.segmentation.is_some() || truth.is_some()).then(|| rec.segmentation_on_scan(&scan));
+    if let (Some(truth), Some(pred)) = (&truth, &seg_on_scan) {
+        let classes = &model.template.mesh.classes;
+        let parts: Vec<&str> = classes
+            .parts()
+            .map(|c| classes.classes[c as usize].name.as_str())
+            .collect();
+        let labels: Vec<u16> = (1..=parts.len() as u16).collect();
+        let dice = dice_per_label(&pred.data, &truth.data, &labels)?;
+        let cells: Vec<String> = dice
+            .iter()
+            .zip(&parts)
+            .map(|(d, name)| match d.dice {
+                Some(v) => format!("{name} {v:.3}"),
+                None => format!("{name} -"),
+            })
+            .collect();
+        println!("  Dice per part (scan grid): {}", cells.join(", "));
+    }
+
+    println!();
+    println!("  {:<22} {:>9}", "step", "seconds");
+    println!("  {:<22} {:>9.3}", "read scan", read_s);
+    println!("  {:<22} {:>9.3}", "load model", load_s);
+    for t in &rec.timings {
+        println!("  {:<22} {:>9.3}", t.step, t.seconds);
+    }
+    println!("  {:<22} {:>9.3}", "total", t0.elapsed().as_secs_f64());
+
+    let mut files = vec![(
+        args.output.clone(),
+        export(mesh, format).map_err(|e| e.to_string())?,
+    )];
+    if let (Some(path), Some(seg)) = (&args.segmentation, seg_on_scan) {
+        let bytes = write_nifti(
+            &seg,
+            &WriteOptions {
+                gzip: path.to_string_lossy().ends_with(".gz"),
+            },
+        )
+        .map_err(|e| e.to_string())?;
+        files.push((path.clone(), vec![ExportFile::whole(bytes)]));
+    }
+    for (path, files) in files {
+        write_outputs(&path, files, args.force)?;
+    }
+    Ok(())
+}
+
+/// The scan, its ground truth if known, and the phantom's organ.
+fn load_input(
+    args: &ReconstructArgs,
+) -> Result<(ImageVolume, Option<LabelVolume>, Option<Organ>), String> {
+    let read_labels = |path: &PathBuf| -> Result<LabelVolume, String> {
+        read_volume_path(path, &ReadOptions::default())
+            .and_then(|s| s.volume.to_labels())
+            .map_err(|e| format!("{}: {e}", path.display()))
+    };
+    let (scan, mut truth, organ) = if let Some(spec) = &args.phantom {
+        let (name, seed) = match spec.split_once(':') {
+            Some((name, seed)) => (
+                name,
+                seed.parse::<u64>()
+                    .map_err(|e| format!("--phantom {spec}: bad seed {seed:?}: {e}"))?,
+            ),
+            None => (spec.as_str(), 1000),
+        };
+        let organ: Organ = name.parse().map_err(|e| format!("--phantom {spec}: {e}"))?;
+        let p = generate(organ, seed, &PhantomOptions::default()).map_err(|e| e.to_string())?;
+        println!("phantom: {} seed {seed}", organ.name());
+        (p.image, Some(p.labels), Some(organ))
+    } else {
+        let path = args
+            .scan
+            .as_ref()
+            .expect("clap requires SCAN without --phantom");
+        let opts = ReadOptions {
+            frame: args.frame,
+            ..ReadOptions::default()
+        };
+        let scan = read_volume_path(path, &opts).map_err(|e| format!("{}: {e}", path.display()))?;
+        (scan.volume, None, None)
+    };
+    if let Some(path) = &args.truth {
+        let t = read_labels(path)?;
+        if t.dims != scan.dims {
+            return Err(format!(
+                "--truth {}: {:?} voxels, but the scan has {:?}",
+                path.display(),
+                t.dims,
+                scan.dims
+            ));
+        }
+        truth = Some(t);
+    }
+    Ok((scan, truth, organ))
+}

@@ -1,0 +1,190 @@
+//! The evaluation's tables: markdown shaped like the paper's (Tab. 1/4/5 surface agreement per
+//! wall and part, Tab. 2 Dice per part, Tab. 3 topology) and CSV with every number.
+
+use super::{Method, Row};
+use std::fmt::Write;
+
+fn mean_std(values: &[f64]) -> Option<(f64, f64)> {
+    if values.is_empty() {
+        return None;
+    }
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+    Some((mean, var.sqrt()))
+}
+
+fn cell(values: &[f64], scale: f64, digits: usize) -> String {
+    match mean_std(values) {
+        Some((m, s)) => format!("{:.digits$} ± {:.digits$}", m * scale, s * scale),
+        None => "–".into(),
+    }
+}
+
+fn methods(rows: &[Row]) -> Vec<Method> {
+    let mut out: Vec<Method> = Vec::new();
+    for r in rows {
+        if !out.contains(&r.method) {
+            out.push(r.method);
+        }
+    }
+    out
+}
+
+/// Markdown tables over all rows (mean ± std over cases).
+pub fn markdown(rows: &[Row], title: &str) -> String {
+    let methods = methods(rows);
+    let of = |m: Method| rows.iter().filter(move |r| r.method == m);
+    let cases = rows.iter().filter(|r| r.method == methods[0]).count();
+    let mut s = String::new();
+    let _ = writeln!(s, "# {title}\n\n{cases} cases; mean ± std over cases.\n");
+    let Some(first) = rows.first() else {
+        return s;
+    };
+    let classes = &first.metrics.classes;
+
+    let _ = writeln!(
+        s,
+        "## Surface agreement per class (paper Tab. 1/4/5)\n\nChamfer ×1e-3 (squared distances, \
+         coordinates normalised to [-1, 1]; lower is better) and normal consistency (higher is \
+         better). A dash: the method has no such class.\n"
+    );
+    let mut header = "| class | kind |".to_string();
+    let mut rule = "|---|---|".to_string();
+    for m in &methods {
+        let _ = write!(header, " {} CD×1e-3 | {} NC |", m.name(), m.name());
+        rule.push_str("---|---|");
+    }
+    let _ = writeln!(s, "{header}\n{rule}");
+    for is_wall in [true, false] {
+        for (c, info) in classes
+            .iter()
+            .enumerate()
+            .filter(|(_, i)| i.is_wall == is_wall)
+        {
+            let _ = write!(
+                s,
+                "| {} | {} |",
+                info.name,
+                if is_wall { "wall" } else { "part" }
+            );
+            for &m in &methods {
+                let ag: Vec<_> = of(m)
+                    .filter_map(|r| r.metrics.classes[c].agreement)
+                    .collect();
+                let cd: Vec<f64> = ag.iter().map(|a| a.chamfer).collect();
+                let nc: Vec<f64> = ag.iter().map(|a| a.normal_consistency).collect();
+                let _ = write!(s, " {} | {} |", cell(&cd, 1e3, 2), cell(&nc, 1.0, 3));
+            }
+            s.push('\n');
+        }
+    }
+
+    let _ = writeln!(s, "\n## Dice per part (paper Tab. 2)\n");
+    let parts: Vec<&str> = classes
+        .iter()
+        .filter(|c| !c.is_wall)
+        .map(|c| c.name.as_str())
+        .collect();
+    let _ = writeln!(s, "| method | {} |", parts.join(" | "));
+    let _ = writeln!(s, "|---|{}", "---|".repeat(parts.len()));
+    for &m in &methods {
+        let _ = write!(s, "| {} |", m.name());
+        for k in 0..parts.len() {
+            let d: Vec<f64> = of(m).filter_map(|r| r.metrics.dice[k]).collect();
+            let _ = write!(s, " {} |", cell(&d, 1.0, 3));
+        }
+        s.push('\n');
+    }
+
+    let _ = writeln!(
+        s,
+        "\n## Topology (paper Tab. 3)\n\nIntersection volume: voxels inside two or more parts, % \
+         of the voxels inside any part. Gaps: enclosed background cavities. Watertight: parts \
+         whose closed surface is closed, oriented and manifold. Floaters: part pieces beyond \
+         each part's largest.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| method | intersection % | gaps | self-intersecting face pairs | cases with none | watertight parts | floaters | seconds |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    for &m in &methods {
+        let r: Vec<&Row> = of(m).collect();
+        let f = |g: &dyn Fn(&Row) -> f64| r.iter().map(|x| g(x)).collect::<Vec<f64>>();
+        let watertight: usize = r.iter().map(|x| x.metrics.watertight_parts).sum();
+        let parts: usize = r.iter().map(|x| x.metrics.parts).sum();
+        let clean = r
+            .iter()
+            .filter(|x| x.metrics.self_intersections == 0)
+            .count();
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {clean}/{} | {watertight}/{parts} | {} | {} |",
+            m.name(),
+            cell(&f(&|x| x.metrics.intersection_percent), 1.0, 3),
+            cell(&f(&|x| x.metrics.gaps as f64), 1.0, 2),
+            cell(&f(&|x| x.metrics.self_intersections as f64), 1.0, 1),
+            r.len(),
+            cell(&f(&|x| x.metrics.floaters as f64), 1.0, 2),
+            cell(&f(&|x| x.seconds), 1.0, 2),
+        );
+    }
+    s
+}
+
+/// One CSV row per case, method and class (surface agreement), then per case and method
+/// (Dice and topology) in a second table.
+pub fn csv(rows: &[Row]) -> (String, String) {
+    let mut classes = String::from("case,method,class,kind,chamfer,normal_consistency\n");
+    let mut cases = String::new();
+    if let Some(first) = rows.first() {
+        let parts: Vec<String> = first
+            .metrics
+            .classes
+            .iter()
+            .filter(|c| !c.is_wall)
+            .map(|c| format!("dice_{}", c.name))
+            .collect();
+        let _ = writeln!(
+            cases,
+            "case,method,{},intersection_percent,gaps,self_intersections,watertight_parts,parts,floaters,seconds",
+            parts.join(",")
+        );
+    }
+    for r in rows {
+        let m = r.method.name();
+        for c in &r.metrics.classes {
+            let (cd, nc) = match c.agreement {
+                Some(a) => (
+                    format!("{:e}", a.chamfer),
+                    format!("{}", a.normal_consistency),
+                ),
+                None => (String::new(), String::new()),
+            };
+            let kind = if c.is_wall { "wall" } else { "part" };
+            let _ = writeln!(classes, "{},{m},{},{kind},{cd},{nc}", r.case, c.name);
+        }
+        let dice: Vec<String> = r
+            .metrics
+            .dice
+            .iter()
+            .map(|d| d.map(|v| v.to_string()).unwrap_or_default())
+            .collect();
+        let x = &r.metrics;
+        let _ = writeln!(
+            cases,
+            "{},{m},{},{},{},{},{},{},{},{:.3}",
+            r.case,
+            dice.join(","),
+            x.intersection_percent,
+            x.gaps,
+            x.self_intersections,
+            x.watertight_parts,
+            x.parts,
+            x.floaters,
+            r.seconds
+        );
+    }
+    (classes, cases)
+}

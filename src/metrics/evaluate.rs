@@ -1,0 +1,132 @@
+//! One predicted labelled mesh against one case's ground truth: the numbers of the paper's
+//! tables. Classes are matched by name (walls by the names of their two parts), so any
+//! method's mesh — ours, the voxel baseline's extracted surface, independent templates with
+//! walls found by proximity — is measured by the same code.
+
+use super::distance::{OrientedPoints, SurfaceAgreement, compare};
+use crate::mesh::{ClassKind, LabeledMesh};
+use crate::surface::components::{Connectivity, components, gaps};
+use crate::surface::voxelise_part;
+use crate::volume::LabelVolume;
+use glam::{DMat4, Vec3};
+
+/// A case's ground truth.
+pub struct EvalCase<'a> {
+    /// Part labels on the scan grid: value `k + 1` is part class `k` of `surface`.
+    pub labels: &'a LabelVolume,
+    /// The true multi-label surface (parts and walls), world coordinates.
+    pub surface: &'a LabeledMesh,
+    /// World → the evaluation frame (the scan's extent mapped onto [-1, 1]³).
+    pub normalise: DMat4,
+}
+
+/// Surface agreement of one ground-truth class.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClassMetrics {
+    pub name: String,
+    pub is_wall: bool,
+    /// `None` when the predicted mesh lacks the class.
+    pub agreement: Option<SurfaceAgreement>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct CaseMetrics {
+    /// Every class of the ground-truth surface, in its order.
+    pub classes: Vec<ClassMetrics>,
+    /// Dice per ground-truth part (the predicted part's closed surface filled on the scan grid).
+    pub dice: Vec<Option<f64>>,
+    /// Voxels inside two or more parts, as a percentage of the voxels inside any part.
+    pub intersection_percent: f64,
+    /// Background cavities enclosed by the parts (6-connected components not touching the
+    /// border): unwanted gaps.
+    pub gaps: usize,
+    pub self_intersections: usize,
+    /// Parts whose closed surface is a closed, oriented, vertex-manifold surface.
+    pub watertight_parts: usize,
+    pub parts: usize,
+    /// Pieces of parts beyond each part's largest (6-connected, on the scan grid).
+    pub floaters: usize,
+}
+
+/// Measures `predicted` (world coordinates) against `case`, sampling `points` per class.
+pub fn evaluate_mesh(
+    predicted: &LabeledMesh,
+    case: &EvalCase,
+    points: usize,
+    seed: u64,
+) -> Result<CaseMetrics, String> {
+    let truth = case.surface;
+    let normalise = |p: Vec3| case.normalise.transform_point3(p.as_dvec3()).as_vec3();
+    let matched = truth.classes.matching(&predicted.classes);
+    let mut classes = Vec::with_capacity(truth.classes.len());
+    for (t, info) in truth.classes.classes.iter().enumerate() {
+        let seed = seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let agreement = matched[t].and_then(|p| {
+            let pred = OrientedPoints::of_class(predicted, p, points, seed, normalise);
+            let gt = OrientedPoints::of_class(truth, t as u32, points, seed ^ 1, normalise);
+            compare(&pred, &gt)
+        });
+        classes.push(ClassMetrics {
+            name: info.name.clone(),
+            is_wall: matches!(info.kind, ClassKind::Wall { .. }),
+            agreement,
+        });
+    }
+
+    let labels = case.labels;
+    let n = labels.data.len();
+    let truth_parts: Vec<u32> = truth.classes.parts().collect();
+    let mut inside_count = vec![0u8; n];
+    let mut filled = vec![0u16; n];
+    let mut dice = Vec::with_capacity(truth_parts.len());
+    let mut floaters = 0;
+    for (k, &t) in truth_parts.iter().enumerate() {
+        let label = k as u16 + 1;
+        let Some(p) = matched[t as usize] else {
+            dice.push(None);
+            continue;
+        };
+        let mask =
+            voxelise_part(predicted, p, labels.dims, labels.affine).map_err(|e| e.to_string())?;
+        let (mut both, mut ours, mut theirs) = (0usize, 0usize, 0usize);
+        for (i, &m) in mask.iter().enumerate() {
+            let t = labels.data[i] == label;
+            both += (m && t) as usize;
+            ours += m as usize;
+            theirs += t as usize;
+            if m {
+                inside_count[i] = inside_count[i].saturating_add(1);
+                if filled[i] == 0 {
+                    filled[i] = label;
+                }
+            }
+        }
+        dice.push((ours + theirs > 0).then(|| 2.0 * both as f64 / (ours + theirs) as f64));
+        let pieces =
+            components(labels.dims, &mask, Connectivity::Six).map_err(|e| e.to_string())?;
+        floaters += pieces.sizes.len().saturating_sub(1);
+    }
+    let any = inside_count.iter().filter(|&&c| c >= 1).count();
+    let several = inside_count.iter().filter(|&&c| c >= 2).count();
+    let union = LabelVolume::new(labels.dims, filled, labels.affine)?;
+    let cavities = gaps(&union, |v| v == 0, Connectivity::Six).map_err(|e| e.to_string())?;
+    let quality = predicted.quality();
+    Ok(CaseMetrics {
+        classes,
+        dice,
+        intersection_percent: if any > 0 {
+            100.0 * several as f64 / any as f64
+        } else {
+            0.0
+        },
+        gaps: cavities.count,
+        self_intersections: quality.self_intersecting_pairs,
+        watertight_parts: quality
+            .parts
+            .iter()
+            .filter(|p| p.faces > 0 && p.closed_and_oriented && p.vertex_manifold)
+            .count(),
+        parts: quality.parts.len(),
+        floaters,
+    })
+}

@@ -1,0 +1,61 @@
+//! Voxel overlap: Dice = 2|A∩B| / (|A| + |B|) per label, on one voxel grid.
+
+/// Dice of one label; `None` when the label is absent from both volumes (undefined).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DiceScore {
+    pub label: u16,
+    pub dice: Option<f64>,
+    pub predicted_voxels: usize,
+    pub true_voxels: usize,
+}
+
+/// Dice of every label in `labels` between `predicted` and `truth` (same length: the same
+/// grid), or an error naming the mismatch.
+pub fn dice_per_label(
+    predicted: &[u16],
+    truth: &[u16],
+    labels: &[u16],
+) -> Result<Vec<DiceScore>, String> {
+    if predicted.len() != truth.len() {
+        return Err(format!(
+            "the volumes have {} and {} voxels: Dice needs one grid",
+            predicted.len(),
+            truth.len()
+        ));
+    }
+    Ok(labels
+        .iter()
+        .map(|&label| {
+            let (mut p, mut t, mut both) = (0usize, 0usize, 0usize);
+            for (&a, &b) in predicted.iter().zip(truth) {
+                let (ia, ib) = (a == label, b == label);
+                p += ia as usize;
+                t += ib as usize;
+                both += (ia && ib) as usize;
+            }
+            DiceScore {
+                label,
+                dice: (p + t > 0).then(|| 2.0 * both as f64 / (p + t) as f64),
+                predicted_voxels: p,
+                true_voxels: t,
+            }
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dice_counts_overlap() {
+        // label 1: predicted {0,1,2}, truth {1,2,3} → 2·2/(3+3); label 2 absent in truth.
+        let p = [1, 1, 1, 0, 2];
+        let t = [0, 1, 1, 1, 0];
+        let d = dice_per_label(&p, &t, &[1, 2, 3]).unwrap();
+        assert_eq!(d[0].dice, Some(4.0 / 6.0));
+        assert_eq!(d[1].dice, Some(0.0));
+        assert_eq!(d[2].dice, None);
+        assert!(dice_per_label(&p, &t[..4], &[1]).is_err());
+    }
+}

@@ -1,0 +1,351 @@
+//! Inference: a scan in, a labelled mesh in the scan's world out.
+//!
+//! [`Model`] is a loaded weights file with everything rebuilt from its metadata (network,
+//! template at its subdivision level, decoder topology, template moments). [`reconstruct`]
+//! runs the pipeline step by step: place the network grid (the whole scan, or — for a model
+//! trained on label crops — the foreground box found by a first pass on the whole scan, grown
+//! by the training margin), resample and normalise, U-Net, argmax segmentation, affine
+//! alignment of the template from the predicted class moments, the decoder stages, and the
+//! mapping of every stage's mesh from network coordinates to world millimetres.
+//!
+//! The clock is passed in (`std::time::Instant` does not exist on wasm32-unknown-unknown), so
+//! the same code reports per-step timings natively and in the browser.
+
+pub mod defaults;
+
+use burn::tensor::{Device, Tensor, TensorData};
+use glam::{DMat4, DVec3, Vec3};
+
+use crate::mesh::LabeledMesh;
+use crate::model::DecoderTopology;
+use crate::model::align::{
+    AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine,
+};
+use crate::template::{Template, TemplateError};
+use crate::volume::preprocess::{
+    Crop, GridMapping, VoxelBox, labels_to_scan, normalise, resample_image,
+};
+use crate::volume::{ImageVolume, LabelVolume};
+use crate::weights::{self, Network, WeightsError, WeightsMeta};
+
+/// Everything that can stop a reconstruction, each saying what was wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconstructError {
+    #[error("weights: {0}")]
+    Weights(#[from] WeightsError),
+    #[error("the weights' template does not build: {0}")]
+    Template(#[from] TemplateError),
+    #[error("the scan cannot be used: {0}")]
+    Scan(String),
+    #[error("the network found no {0} in the scan: nothing to reconstruct")]
+    NothingFound(String),
+    #[error("the network produced non-finite values in step {0}")]
+    NonFinite(&'static str),
+}
+
+/// A loaded model, ready to reconstruct.
+pub struct Model {
+    pub meta: WeightsMeta,
+    pub net: Network,
+    pub template: Template,
+    pub topology: DecoderTopology,
+    pub moments: TemplateMoments,
+    pub align: AlignConfig,
+}
+
+impl Model {
+    /// Parses a weights file and builds the network and template it describes on `device`.
+    pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self, ReconstructError> {
+        let (meta, net) = weights::load_network(bytes, device)?;
+        let template =
+            Template::build(meta.template.spec.clone(), meta.template.subdivision_level)?;
+        let topology = DecoderTopology::new(&template.mesh, meta.model.decoder.stages, device);
+        Ok(Self {
+            moments: TemplateMoments::from_template(&template),
+            align: AlignConfig::default(),
+            meta,
+            net,
+            template,
+            topology,
+        })
+    }
+
+    /// Name of the template (the organ), as its spec says.
+    pub fn name(&self) -> &str {
+        &self.template.spec.organ
+    }
+}
+
+/// One named step of the pipeline and how long it took.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timing {
+    pub step: &'static str,
+    pub seconds: f64,
+}
+
+/// A mesh of the teaching view: the template, the aligned template, each decoder stage.
+#[derive(Clone, Debug)]
+pub struct StageMesh {
+    pub name: String,
+    /// World (RAS mm) positions; the bare template sits at the scan's grid centre, scaled to
+    /// the grid.
+    pub mesh: LabeledMesh,
+}
+
+/// What a reconstruction gives.
+#[derive(Clone, Debug)]
+pub struct Reconstruction {
+    /// The final labelled mesh, world (RAS mm) positions of the scan.
+    pub mesh: LabeledMesh,
+    /// Template, aligned template, then every decoder stage (the last is `mesh`).
+    pub stages: Vec<StageMesh>,
+    /// The predicted segmentation on the network grid (its affine places it in the world).
+    pub segmentation: LabelVolume,
+    /// Where the network grid sat in the scan.
+    pub mapping: GridMapping,
+    /// The template's alignment (network coordinates), as fitted from the class moments.
+    pub alignment: AffineFit,
+    pub timings: Vec<Timing>,
+}
+
+impl Reconstruction {
+    /// The predicted segmentation on the scan's own voxel grid (nearest neighbour), ready to
+    /// overlay on the scan or to save as NIfTI next to it.
+    pub fn segmentation_on_scan(&self, scan: &ImageVolume) -> LabelVolume {
+        labels_to_scan(&self.segmentation, &self.mapping, scan.dims, scan.affine)
+    }
+}
+
+/// Progress reports: a step is about to start.
+pub trait Progress {
+    fn step(&mut self, _name: &'static str) {}
+}
+
+impl Progress for () {}
+
+/// [`reconstruct_with`] with the native clock and no progress reports.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn reconstruct(
+    model: &Model,
+    scan: &ImageVolume,
+    device: &Device,
+) -> Result<Reconstruction, ReconstructError> {
+    let start = std::time::Instant::now();
+    reconstruct_with(
+        model,
+        scan,
+        device,
+        &|| start.elapsed().as_secs_f64(),
+        &mut (),
+    )
+}
+
+/// Runs the whole pipeline on `scan`. `clock` gives seconds since any fixed instant.
+pub fn reconstruct_with(
+    model: &Model,
+    scan: &ImageVolume,
+    device: &Device,
+    clock: &dyn Fn() -> f64,
+    progress: &mut dyn Progress,
+) -> Result<Reconstruction, ReconstructError> {
+    if scan.dims.iter().any(|&n| n < 2) {
+        return Err(ReconstructError::Scan(format!(
+            "dimensions {:?}: a volume needs at least 2 voxels along every axis",
+            scan.dims
+        )));
+    }
+    if let Some(i) = scan.data.iter().position(|v| !v.is_finite()) {
+        return Err(ReconstructError::Scan(format!(
+            "voxel {i} is {} (NaN or infinite)",
+            scan.data[i]
+        )));
+    }
+    let mut timer = Timer::new(clock);
+    let pre = &model.meta.preprocessing;
+    let whole = GridMapping::new(scan, VoxelBox::all(scan.dims), pre.grid)
+        .map_err(ReconstructError::Scan)?;
+    let mapping = match pre.crop {
+        Crop::Full => whole,
+        Crop::Labels => {
+            progress.step("find region");
+            let (seg, _) = segment(model, scan, &whole, device)?;
+            let region = foreground_box(&seg, &whole, scan.dims)
+                .ok_or_else(|| ReconstructError::NothingFound(model.name().to_string()))?
+                .with_margin(pre.crop_margin, scan.dims);
+            timer.lap("find region");
+            GridMapping::new(scan, region, pre.grid).map_err(ReconstructError::Scan)?
+        }
+    };
+    progress.step("u-net");
+    let (segmentation, logits_features) = segment(model, scan, &mapping, device)?;
+    timer.lap("preprocess + u-net");
+    if segmentation.data.iter().all(|&l| l == 0) {
+        return Err(ReconstructError::NothingFound(model.name().to_string()));
+    }
+    let (logits, features) = logits_features;
+
+    progress.step("alignment");
+    let moments = class_moments(logits);
+    let affine = fit_affine(&moments, &model.moments, &model.align);
+    let v0 = apply_affine(
+        affine.linear.clone(),
+        affine.translation.clone(),
+        model.topology.initial_vertices(device),
+    );
+    timer.lap("alignment");
+
+    progress.step("decoder");
+    let out = model
+        .net
+        .decoder
+        .forward(&features, v0.clone(), &model.topology);
+    let mut host = Vec::with_capacity(out.vertices.len() + 1);
+    for v in std::iter::once(&v0).chain(&out.vertices) {
+        host.push(read_positions(v.clone())?);
+    }
+    timer.lap("decoder");
+
+    progress.step("mesh");
+    let to_world = mapping.normalised_to_world_matrix();
+    let linear_det = affine.fits.first().map_or(1.0, |f| f.linear.determinant());
+    // A mirroring map turns outward normals inward: restore the winding.
+    let mirrored = (to_world.determinant() * linear_det) < 0.0;
+    let place = |base: &LabeledMesh, positions: &[Vec3], map: DMat4, mirror: bool| {
+        let mut mesh = base.clone();
+        mesh.positions = positions
+            .iter()
+            .map(|p| map.transform_point3(p.as_dvec3()).as_vec3())
+            .collect();
+        if mirror {
+            mesh.flip_orientation();
+        }
+        mesh
+    };
+    let template_mesh = &model.topology.stages[0].mesh;
+    let mut stages = vec![StageMesh {
+        name: "template".into(),
+        mesh: place(
+            template_mesh,
+            &template_mesh.positions,
+            to_world,
+            to_world.determinant() < 0.0,
+        ),
+    }];
+    stages.push(StageMesh {
+        name: "aligned template".into(),
+        mesh: place(template_mesh, &host[0], to_world, mirrored),
+    });
+    for (s, positions) in host[1..].iter().enumerate() {
+        stages.push(StageMesh {
+            name: format!("stage {}", s + 1),
+            mesh: place(
+                &model.topology.stages[s].mesh,
+                positions,
+                to_world,
+                mirrored,
+            ),
+        });
+    }
+    let mesh = stages.last().expect("at least one stage").mesh.clone();
+    timer.lap("mesh");
+    Ok(Reconstruction {
+        mesh,
+        stages,
+        segmentation,
+        mapping,
+        alignment: affine
+            .fits
+            .first()
+            .copied()
+            .unwrap_or_else(AffineFit::identity),
+        timings: timer.laps,
+    })
+}
+
+type LogitsAndFeatures = (Tensor<5>, Vec<Tensor<5>>);
+
+/// Resamples and normalises the scan onto `mapping`'s grid and runs the U-Net: the argmax
+/// labels on the grid, the logits and the decoder features.
+fn segment(
+    model: &Model,
+    scan: &ImageVolume,
+    mapping: &GridMapping,
+    device: &Device,
+) -> Result<(LabelVolume, LogitsAndFeatures), ReconstructError> {
+    let mut image = resample_image(scan, mapping).map_err(ReconstructError::Scan)?;
+    normalise(&mut image, model.meta.preprocessing.normalisation);
+    let [nx, ny, nz] = mapping.grid;
+    let input: Tensor<5> =
+        Tensor::from_data(TensorData::new(image.data, [1, 1, nz, ny, nx]), device);
+    let out = model.net.unet.forward(input);
+    let labels = out.logits.clone().argmax(1).into_data();
+    let labels: Vec<u16> = labels
+        .iter::<i64>()
+        .map(|l| l.clamp(0, u16::MAX as i64) as u16)
+        .collect();
+    if labels.len() != nx * ny * nz {
+        return Err(ReconstructError::NonFinite("u-net"));
+    }
+    let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
+        .map_err(ReconstructError::Scan)?;
+    Ok((seg, (out.logits, out.features)))
+}
+
+/// The scan-voxel box covering every foreground voxel of a grid segmentation.
+fn foreground_box(seg: &LabelVolume, map: &GridMapping, dims: [usize; 3]) -> Option<VoxelBox> {
+    let grid_box = VoxelBox::of_labels(seg)?;
+    let mut lo = DVec3::splat(f64::INFINITY);
+    let mut hi = DVec3::splat(f64::NEG_INFINITY);
+    for corner in 0..8 {
+        let g = DVec3::from_array(std::array::from_fn(|a| {
+            if corner >> a & 1 == 1 {
+                grid_box.hi[a] as f64 + 0.5
+            } else {
+                grid_box.lo[a] as f64 - 0.5
+            }
+        }));
+        let v = map.grid_to_scan_voxel.transform_point3(g);
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    let clip = |x: f64, a: usize| (x.round().max(0.0) as usize).min(dims[a] - 1);
+    Some(VoxelBox {
+        lo: std::array::from_fn(|a| clip(lo[a], a)),
+        hi: std::array::from_fn(|a| clip(hi[a], a)),
+    })
+}
+
+/// `[1, V, 3]` tensor → host positions, refusing non-finite values.
+fn read_positions(t: Tensor<3>) -> Result<Vec<Vec3>, ReconstructError> {
+    let data = t.into_data();
+    let flat: Vec<f32> = data.iter::<f32>().collect();
+    if flat.iter().any(|v| !v.is_finite()) {
+        return Err(ReconstructError::NonFinite("decoder"));
+    }
+    Ok(flat.chunks_exact(3).map(Vec3::from_slice).collect())
+}
+
+struct Timer<'a> {
+    clock: &'a dyn Fn() -> f64,
+    last: f64,
+    laps: Vec<Timing>,
+}
+
+impl<'a> Timer<'a> {
+    fn new(clock: &'a dyn Fn() -> f64) -> Self {
+        Self {
+            last: clock(),
+            clock,
+            laps: Vec::new(),
+        }
+    }
+
+    fn lap(&mut self, step: &'static str) {
+        let now = (self.clock)();
+        self.laps.push(Timing {
+            step,
+            seconds: now - self.last,
+        });
+        self.last = now;
+    }
+}
