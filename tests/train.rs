@@ -4,6 +4,8 @@
 //! The tests hold one lock: `Device::seed` may be process-global, and two trainers
 //! initialising at once would interleave their random draws.
 
+mod common;
+
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -12,8 +14,8 @@ use burn::tensor::Device;
 use glam::DVec3;
 use printmesh::template::{Organ, Template};
 use printmesh::train::{
-    Augmentation, PreparedCase, StepLog, TrainConfig, TrainError, Trainer, WEIGHTS_FILE, load_case,
-    prepare_case, train,
+    Augmentation, LEARNING_CURVE, PreparedCase, StepLog, TrainConfig, TrainError, Trainer,
+    WEIGHTS_FILE, load_case, prepare_case, train,
 };
 use printmesh::weights;
 use rand::SeedableRng;
@@ -102,7 +104,27 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
         .collect();
-    assert_eq!(names.len(), 5, "{names:?}");
+    assert_eq!(names.len(), 6, "{names:?}");
+    // The learning curve reads as a PNG (CRCs, zlib) with the training (blue) and
+    // validation (orange) curves drawn.
+    let png = dir.path().join(LEARNING_CURVE);
+    let report = common::run_json(
+        "python3",
+        &[
+            "tests/tools/read_png.py",
+            common::path_str(&png),
+            "31,90,200",
+            "235,120,20",
+        ],
+        "python3 (standard library only)",
+    );
+    assert_eq!(
+        (report["width"].as_u64(), report["height"].as_u64()),
+        (Some(800), Some(480))
+    );
+    for colour in ["31,90,200", "235,120,20"] {
+        assert!(report["counts"][colour].as_u64().unwrap() > 20, "{report}");
+    }
     // The run's weights file holds exactly the trained parameters, bit for bit, and says what
     // the network, template and preprocessing were.
     let bytes = std::fs::read(dir.path().join(WEIGHTS_FILE)).unwrap();

@@ -16,10 +16,12 @@
 //! weights.
 //!
 //! Outputs in `output_dir`: `train_log.csv` (one row per step), `val_log.csv` (one row per
-//! validation), `checkpoint.pmck` (see [`checkpoint`]), `config.json`.
+//! validation), `checkpoint.pmck` (see [`checkpoint`]), `model.safetensors` (the weights
+//! format), `learning_curve.png` ([`plot`]), `config.json`.
 
 pub mod checkpoint;
 pub mod config;
+pub mod plot;
 pub mod step;
 
 use std::collections::HashMap;
@@ -131,6 +133,9 @@ fn decoder_config(config: &TrainConfig, parts: usize) -> MeshDecoderConfig {
         .with_hidden(config.decoder_hidden)
         .with_graph_convs(config.graph_convs)
 }
+
+/// The learning curve (PNG) a run keeps up to date next to its logs.
+pub const LEARNING_CURVE: &str = "learning_curve.png";
 
 const TRAIN_LOG: &str = "train_log.csv";
 const VAL_LOG: &str = "val_log.csv";
@@ -535,10 +540,45 @@ impl Trainer {
             }
             if every(self.config.checkpoint_every) {
                 self.save_checkpoint()?;
+                self.write_learning_curve()?;
             }
         }
         self.save_checkpoint()?;
+        self.write_learning_curve()?;
         Ok(())
+    }
+
+    /// Writes [`LEARNING_CURVE`] from the CSV logs (so a resumed run plots its whole history).
+    pub fn write_learning_curve(&self) -> Result<PathBuf, TrainError> {
+        let dir = &self.config.output_dir;
+        let totals = |name: &str| -> Vec<(usize, f64)> {
+            let Ok(text) = std::fs::read_to_string(dir.join(name)) else {
+                return Vec::new();
+            };
+            let mut lines = text.lines();
+            let column = lines
+                .next()
+                .and_then(|h| h.split(',').position(|c| c == "total"));
+            let Some(column) = column else {
+                return Vec::new();
+            };
+            lines
+                .filter_map(|l| {
+                    let cells: Vec<&str> = l.split(',').collect();
+                    Some((
+                        cells.first()?.parse().ok()?,
+                        cells.get(column)?.parse().ok()?,
+                    ))
+                })
+                .collect()
+        };
+        let png = plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
+        let path = dir.join(LEARNING_CURVE);
+        write_export(&path, &[ExportFile::whole(png)], true).map_err(|e| TrainError::Io {
+            path: path.clone(),
+            source: std::io::Error::other(e.to_string()),
+        })?;
+        Ok(path)
     }
 }
 

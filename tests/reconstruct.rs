@@ -1,0 +1,303 @@
+//! Reconstruction, library and CLI: a small untrained model checks the plumbing (topology,
+//! classes, world placement, mirrored scans, bad input, the written files read by independent
+//! tools); the shipped heart model checks the result on held-out phantoms.
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use burn::tensor::Device;
+use glam::DMat4;
+use printmesh::mesh::export::{MeshFormat, export};
+use printmesh::metrics::dice_per_label;
+use printmesh::phantom::{PhantomOptions, generate};
+use printmesh::reconstruct::{Model, ReconstructError, defaults::default_weights, reconstruct};
+use printmesh::template::{Organ, TemplateSpec};
+use printmesh::volume::preprocess::{Crop, Normalisation};
+use printmesh::volume::{ImageVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti};
+use printmesh::weights::{
+    self, DecoderMeta, Dtype, ModelMeta, PreprocessingMeta, TemplateMeta, UNetMeta, WeightsMeta,
+};
+
+/// An untrained hippocampus model: 16³ grid, 2-level U-Net, 2 decoder stages on level 1.
+fn tiny_model_bytes(crop: Crop) -> Vec<u8> {
+    let spec = TemplateSpec::from_json(Organ::Hippocampus.spec_json()).unwrap();
+    let classes = spec.class_table().unwrap();
+    let unet = UNetMeta {
+        in_channels: 1,
+        classes: classes.parts().count() + 1,
+        levels: 2,
+        base_channels: 4,
+    };
+    let meta = WeightsMeta {
+        model: ModelMeta {
+            unet,
+            decoder: DecoderMeta {
+                feature_channels: unet.config().feature_channels().iter().sum(),
+                stages: 2,
+                hidden: 8,
+                graph_convs: 2,
+            },
+        },
+        template: TemplateMeta {
+            spec,
+            classes,
+            subdivision_level: 1,
+        },
+        preprocessing: PreprocessingMeta {
+            grid: [16, 16, 16],
+            normalisation: Normalisation::PerInstance,
+            crop_margin: 0.1,
+            crop,
+        },
+    };
+    let device = Device::flex();
+    device.seed(11);
+    weights::save(&meta.model.init(&device), &meta, Dtype::F32).unwrap()
+}
+
+fn hippocampus(seed: u64) -> (ImageVolume, printmesh::volume::LabelVolume) {
+    let p = generate(
+        Organ::Hippocampus,
+        seed,
+        &PhantomOptions {
+            grid: Some([32, 32, 32]),
+            ..PhantomOptions::default()
+        },
+    )
+    .unwrap();
+    (p.image, p.labels)
+}
+
+#[test]
+fn untrained_model_gives_the_template_topology_in_the_scan_world() {
+    let device = Device::flex();
+    for crop in [Crop::Full, Crop::Labels] {
+        let model = Model::from_bytes(&tiny_model_bytes(crop), &device).unwrap();
+        let (scan, _) = hippocampus(4);
+        let rec = match reconstruct(&model, &scan, &device) {
+            Ok(r) => r,
+            // An untrained net may see no foreground at all: the error must say so.
+            Err(ReconstructError::NothingFound(what)) => {
+                assert_eq!(what, "hippocampus");
+                continue;
+            }
+            Err(e) => panic!("{e}"),
+        };
+        // Topology and classes are the template's, subdivided once per later stage.
+        let last = &model.topology.stages[1].mesh;
+        assert_eq!(rec.mesh.triangles, last.triangles);
+        assert_eq!(rec.mesh.face_class, last.face_class);
+        assert_eq!(rec.mesh.classes, model.template.mesh.classes);
+        let names: Vec<&str> = rec.stages.iter().map(|s| s.name.as_str()).collect();
+        assert_eq!(
+            names,
+            ["template", "aligned template", "stage 1", "stage 2"]
+        );
+        // The grid sits in the scan's world: its corners are the scan's (whole scan) or inside.
+        let corner = |m: DMat4, v: [f64; 3]| m.transform_point3(v.into());
+        let scan_hi = corner(scan.affine, [31.0; 3]);
+        let grid_hi = corner(rec.mapping.grid_to_world, [15.0; 3]);
+        if crop == Crop::Full {
+            assert!(scan_hi.distance(grid_hi) < 1e-6, "{scan_hi} vs {grid_hi}");
+        }
+        assert!(rec.mesh.positions.iter().all(|p| p.is_finite()));
+        let steps: Vec<&str> = rec.timings.iter().map(|t| t.step).collect();
+        assert!(
+            steps.contains(&"decoder") && steps.contains(&"alignment"),
+            "{steps:?}"
+        );
+        let seg = rec.segmentation_on_scan(&scan);
+        assert_eq!(seg.dims, scan.dims);
+        assert_eq!(seg.affine, scan.affine);
+        assert!(seg.data.iter().all(|&l| l <= 2));
+    }
+}
+
+#[test]
+fn mirrored_scans_keep_parts_outward() {
+    // The same voxels under an affine that mirrors x (as a file stored left-to-right would):
+    // the template's parts must still enclose positive volume in the world.
+    let device = Device::flex();
+    let model = Model::from_bytes(&tiny_model_bytes(Crop::Full), &device).unwrap();
+    let (scan, _) = hippocampus(2);
+    let mut mirrored = scan.clone();
+    mirrored.affine = DMat4::from_scale([-1.0, 1.0, 1.0].into()) * scan.affine;
+    for s in [&scan, &mirrored] {
+        let rec = reconstruct(&model, s, &device).unwrap();
+        for stage in &rec.stages[..2] {
+            for part in stage.mesh.quality().parts {
+                assert!(
+                    part.volume > 0.0,
+                    "{}: {} has volume {}",
+                    stage.name,
+                    part.name,
+                    part.volume
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_scans_are_refused_with_the_reason() {
+    let device = Device::flex();
+    let model = Model::from_bytes(&tiny_model_bytes(Crop::Full), &device).unwrap();
+    let (mut scan, _) = hippocampus(1);
+    scan.data[100] = f32::NAN;
+    let e = reconstruct(&model, &scan, &device).unwrap_err().to_string();
+    assert!(e.contains("voxel 100") && e.contains("NaN"), "{e}");
+    let flat = ImageVolume::new([32, 32, 1], vec![0.0; 1024], DMat4::IDENTITY).unwrap();
+    let e = reconstruct(&model, &flat, &device).unwrap_err().to_string();
+    assert!(e.contains("at least 2 voxels"), "{e}");
+    // Weights that are not a printmesh file, and a truncated one.
+    let e = Model::from_bytes(b"not weights", &device)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.starts_with("weights:"), "{e}");
+    let bytes = tiny_model_bytes(Crop::Full);
+    let e = Model::from_bytes(&bytes[..bytes.len() - 7], &device)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.starts_with("weights:"), "{e}");
+}
+
+fn printmesh(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_printmesh"))
+        .args(args)
+        .output()
+        .expect("runs printmesh")
+}
+
+fn write(path: &Path, bytes: &[u8]) {
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name);
+    write(&d("tiny.safetensors"), &tiny_model_bytes(Crop::Full));
+    let (scan, _) = hippocampus(6);
+    write(
+        &d("scan.nii.gz"),
+        &write_nifti(&scan, &WriteOptions { gzip: true }).unwrap(),
+    );
+    let s = |p: &Path| common::path_str(p).to_string();
+    let args = [
+        "reconstruct".to_string(),
+        s(&d("scan.nii.gz")),
+        "--weights".into(),
+        s(&d("tiny.safetensors")),
+        "-o".into(),
+        s(&d("mesh.glb")),
+        "--segmentation".into(),
+        s(&d("seg.nii.gz")),
+    ];
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = printmesh(&args);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}\n{stdout}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for step in ["read scan", "load model", "decoder", "total"] {
+        assert!(stdout.contains(step), "no timing for {step}:\n{stdout}");
+    }
+    // The GLB passes the Khronos validator with one draw call per non-empty class.
+    let device = Device::flex();
+    let model = Model::from_bytes(&tiny_model_bytes(Crop::Full), &device).unwrap();
+    // (The file stores the affine in float32: reconstruct what the CLI read.)
+    let read = read_volume_path(d("scan.nii.gz"), &ReadOptions::default()).unwrap();
+    let rec = reconstruct(&model, &read.volume, &device).unwrap();
+    common::check_gltf("reconstruction", &rec.mesh, &d("mesh.glb"));
+    assert!(
+        std::fs::read(d("mesh.glb")).unwrap()
+            == export(&rec.mesh, MeshFormat::Glb).unwrap()[0].bytes,
+        "the CLI wrote something else than the library reconstructs"
+    );
+    // nibabel reads the segmentation on the scan's grid and affine, labels within 0..=2.
+    let seg = common::run_json(
+        "python3",
+        &[
+            "tests/tools/nibabel_report.py",
+            "nifti",
+            common::path_str(&d("seg.nii.gz")),
+        ],
+        "python3 -m pip install nibabel==5.5.0",
+    );
+    assert_eq!(seg["shape"], serde_json::json!([32, 32, 32]));
+    let affine: Vec<f64> = seg["affine"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+        .collect();
+    let expected = scan.affine.transpose().to_cols_array(); // row-major
+    for (a, b) in affine.iter().zip(expected) {
+        assert!((a - b).abs() < 1e-4, "{affine:?} vs {expected:?}");
+    }
+    assert!(seg["max"].as_f64().unwrap() <= 2.0 && seg["min"].as_f64().unwrap() >= 0.0);
+
+    // Nothing is overwritten without --force.
+    let again = printmesh(&args);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("exists"));
+    // A corrupt weights file is named in the error.
+    write(&d("bad.safetensors"), &[7u8; 40]);
+    let out = printmesh(&[
+        "reconstruct",
+        common::path_str(&d("scan.nii.gz")),
+        "--weights",
+        common::path_str(&d("bad.safetensors")),
+        "-o",
+        common::path_str(&d("other.glb")),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("bad.safetensors") && err.contains("weights"),
+        "{err}"
+    );
+    assert!(!d("other.glb").exists());
+}
+
+/// The shipped heart model on held-out phantoms (seeds never used in training).
+#[test]
+fn shipped_heart_model_on_held_out_phantoms() {
+    let device = Device::flex();
+    let bytes = default_weights(Organ::Heart).expect("a heart model ships");
+    let model = Model::from_bytes(bytes, &device).unwrap();
+    let mut clean = 0;
+    let seeds = 1000..1004u64;
+    for seed in seeds.clone() {
+        let p = generate(Organ::Heart, seed, &PhantomOptions::default()).unwrap();
+        let rec = reconstruct(&model, &p.image, &device).unwrap();
+        let q = rec.mesh.quality();
+        // Walls are shared by construction; every part's closed surface stays watertight.
+        for part in &q.parts {
+            assert!(
+                part.closed_and_oriented && part.vertex_manifold,
+                "seed {seed}: {part:?}"
+            );
+        }
+        let seg = rec.segmentation_on_scan(&p.image);
+        let dice = dice_per_label(&seg.data, &p.labels.data, &[1, 2, 3, 4]).unwrap();
+        let d: Vec<f64> = dice.iter().map(|d| d.dice.unwrap_or(0.0)).collect();
+        println!(
+            "seed {seed}: Dice LV/RV/LA/RA {d:.3?}, self-intersecting pairs {}",
+            q.self_intersecting_pairs
+        );
+        for (k, v) in d.iter().enumerate() {
+            assert!(*v > 0.5, "seed {seed}: chamber {} Dice {v}", k + 1);
+        }
+        clean += (q.self_intersecting_pairs == 0) as usize;
+    }
+    println!(
+        "{clean}/{} held-out cases without self-intersections",
+        seeds.count()
+    );
+}
