@@ -3,6 +3,7 @@
 
 use glam::{DMat4, DVec3, Vec3};
 use printmesh::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh};
+use printmesh::metrics::evaluate::proximity_wall;
 use printmesh::metrics::{EvalCase, evaluate_mesh};
 use printmesh::phantom::{OrganPhantom, PhantomOptions, generate};
 use printmesh::surface::{LabelSpec, extract};
@@ -93,6 +94,7 @@ fn overlapping_spheres_give_the_lens_volume() {
         labels: &labels,
         surface: &truth,
         normalise: DMat4::IDENTITY,
+        wall_tolerance: 1.0,
     };
     let m = evaluate_mesh(&mesh, &case, 2000, 1).unwrap();
     let (r, d) = (r as f64, d as f64);
@@ -125,6 +127,7 @@ fn ground_truth_against_itself_is_perfect() {
         labels: &p.labels,
         surface: &truth,
         normalise,
+        wall_tolerance: 1.0,
     };
     let m = evaluate_mesh(&truth, &case, 3000, 9).unwrap();
     for c in &m.classes {
@@ -144,6 +147,7 @@ fn ground_truth_against_itself_is_perfect() {
         println!("part {k}: Dice {d:?}");
         assert!(d.unwrap() > 0.9);
     }
+    println!("gaps {} ({:.4}%)", m.gaps, m.gap_percent);
     assert_eq!(m.self_intersections, 0);
     assert_eq!(m.watertight_parts, 4);
     assert!(m.intersection_percent < 0.5, "{}", m.intersection_percent);
@@ -157,5 +161,46 @@ fn ground_truth_against_itself_is_perfect() {
             "{}",
             a.name
         );
+    }
+}
+
+#[test]
+fn proximity_finds_the_wall_between_separately_meshed_parts() {
+    // Two radius-10 spheres 0.5 apart: faces within 2 of the other sphere lie around the
+    // contact point, on both spheres; the same spheres 10 apart have no wall.
+    let classes = ClassTable {
+        classes: vec![part("A"), part("B")],
+    };
+    for (gap, expect_wall) in [(0.5f32, true), (10.0, false)] {
+        let (mut p, mut t, mut c) = (Vec::new(), Vec::new(), Vec::new());
+        sphere(Vec3::ZERO, 10.0, 0, &mut p, &mut t, &mut c);
+        sphere(
+            Vec3::new(20.0 + gap, 0.0, 0.0),
+            10.0,
+            1,
+            &mut p,
+            &mut t,
+            &mut c,
+        );
+        let mesh = LabeledMesh::new(p, t, c, classes.clone()).unwrap();
+        let wall = proximity_wall(&mesh, 0, 1, 2.0);
+        assert_eq!(
+            !wall.is_empty(),
+            expect_wall,
+            "gap {gap}: {} faces",
+            wall.len()
+        );
+        for &f in &wall {
+            let centre = mesh.corners(f as usize).iter().sum::<Vec3>() / 3.0;
+            // Only faces near the contact point (10 + gap/2, 0, 0) qualify.
+            assert!(
+                (centre - Vec3::new(10.0 + gap / 2.0, 0.0, 0.0)).length() < 7.0,
+                "{centre}"
+            );
+        }
+        if expect_wall {
+            let sides: Vec<u32> = wall.iter().map(|&f| mesh.face_class[f as usize]).collect();
+            assert!(sides.contains(&0) && sides.contains(&1));
+        }
     }
 }

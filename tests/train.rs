@@ -330,6 +330,27 @@ fn resume_continues_exactly() {
 #[test]
 fn bad_configs_give_clear_errors() {
     let msg = |json: &str| TrainConfig::from_json(json).unwrap_err().to_string();
+    // Every committed config parses; a template whose parts are not the organ's is refused.
+    let root = env!("CARGO_MANIFEST_DIR");
+    for path in [
+        "models/heart.json",
+        "models/hippocampus.json",
+        "models/lungs.json",
+        "results/heart/independent.train.json",
+        "results/heart/no_walls.train.json",
+    ] {
+        let text = std::fs::read_to_string(Path::new(root).join(path)).unwrap();
+        TrainConfig::from_json(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
+    }
+    let text =
+        std::fs::read_to_string(Path::new(root).join("results/heart/independent.train.json"))
+            .unwrap()
+            .replace("\"RA\"", "\"RightAtrium\"");
+    let e = msg(&text);
+    assert!(
+        e.contains("template parts") && e.contains("RightAtrium"),
+        "{e}"
+    );
     let unknown = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "stpes": 3}"#);
     assert!(unknown.contains("unknown field `stpes`"), "{unknown}");
     let missing = msg(r#"{"organ": "heart", "output_dir": "x"}"#);

@@ -1,8 +1,11 @@
 //! `printmesh eval` (native): every method on the same held-out cases, measured by
 //! [`metrics::evaluate_mesh`](crate::metrics::evaluate_mesh), written as the paper's tables.
 //!
-//! Methods: `printmesh` (the unified template deformed by the decoder) and `voxel` (the same
-//! U-Net's argmax segmentation → multi-label surface, as nnU-Net users mesh their labels).
+//! Methods: every mesh model of the config (printmesh's unified template by default; the
+//! independent-spheres baseline and the ablations are models too, trained by the configs in
+//! `results/`), and the voxel baseline: the first model's U-Net argmax segmentation → the
+//! multi-label surface, as nnU-Net users mesh their labels. A model whose mesh has no wall
+//! classes (independent spheres) gets its walls by proximity, as the paper does for baselines.
 
 pub mod report;
 
@@ -12,9 +15,10 @@ use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::{DatasetConfig, Layout};
+use crate::mesh::LabeledMesh;
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
-use crate::reconstruct::{Model, reconstruct};
+use crate::reconstruct::{Model, defaults::default_weights, reconstruct};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
@@ -28,38 +32,39 @@ pub struct EvalConfig {
     /// The cases; default: 10 synthetic phantoms with seeds 1000.. (never used in training).
     #[serde(default)]
     pub dataset: Option<DatasetConfig>,
-    /// Weights file; default: the shipped model of `organ`.
+    /// The mesh models; default: the shipped model of `organ`, named "printmesh".
     #[serde(default)]
-    pub weights: Option<PathBuf>,
-    #[serde(default = "default_methods")]
-    pub methods: Vec<Method>,
+    pub models: Vec<ModelEntry>,
+    /// Also the voxel baseline (from the first model's U-Net).
+    #[serde(default = "default_true")]
+    pub voxel_baseline: bool,
     /// Points sampled per class and surface for Chamfer and normal consistency.
     #[serde(default = "default_points")]
     pub points_per_class: usize,
+    /// Faces of a part within this distance (mm) of another part form their wall, for models
+    /// without wall classes; default 1.5 × the scan's smallest voxel spacing.
+    #[serde(default)]
+    pub wall_tolerance_mm: Option<f64>,
     #[serde(default)]
     pub seed: u64,
-    /// Where `tables.md` and `metrics.csv` go (created if missing).
+    /// Where `tables.md`, `classes.csv` and `cases.csv` go (created if missing).
     pub output_dir: PathBuf,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Method {
-    Printmesh,
-    Voxel,
+/// A named mesh model: a weights file, or the shipped model when `weights` is absent.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelEntry {
+    pub name: String,
+    #[serde(default)]
+    pub weights: Option<PathBuf>,
 }
 
-impl Method {
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Printmesh => "printmesh",
-            Method::Voxel => "voxel (U-Net argmax)",
-        }
-    }
-}
+/// The voxel baseline's name in the tables.
+pub const VOXEL_BASELINE: &str = "voxel (U-Net argmax)";
 
-fn default_methods() -> Vec<Method> {
-    vec![Method::Printmesh, Method::Voxel]
+fn default_true() -> bool {
+    true
 }
 
 fn default_points() -> usize {
@@ -75,8 +80,10 @@ impl EvalConfig {
                 c.points_per_class
             ));
         }
-        if c.methods.is_empty() {
-            return Err("methods must name at least one method".into());
+        if let Some(t) = c.wall_tolerance_mm
+            && !(t.is_finite() && t > 0.0)
+        {
+            return Err(format!("wall_tolerance_mm = {t} must be a positive number"));
         }
         Ok(c)
     }
@@ -92,13 +99,46 @@ impl EvalConfig {
             root: PathBuf::new(),
         })
     }
+
+    /// The models, with the default filled in.
+    pub fn models(&self) -> Vec<ModelEntry> {
+        if self.models.is_empty() {
+            vec![ModelEntry {
+                name: "printmesh".into(),
+                weights: None,
+            }]
+        } else {
+            self.models.clone()
+        }
+    }
+
+    /// Loads every model (shipped or from its file).
+    pub fn load_models(&self, device: &Device) -> Result<Vec<(String, Model)>, String> {
+        self.models()
+            .into_iter()
+            .map(|entry| {
+                let bytes = match &entry.weights {
+                    Some(path) => std::fs::read(path)
+                        .map_err(|e| format!("cannot read {}: {e}", path.display()))?,
+                    None => default_weights(self.organ)
+                        .ok_or_else(|| {
+                            format!("no shipped {} model: give \"weights\"", self.organ.name())
+                        })?
+                        .to_vec(),
+                };
+                let model = Model::from_bytes(&bytes, device)
+                    .map_err(|e| format!("model {:?}: {e}", entry.name))?;
+                Ok((entry.name, model))
+            })
+            .collect()
+    }
 }
 
 /// One method on one case.
 #[derive(Clone, Debug)]
 pub struct Row {
     pub case: String,
-    pub method: Method,
+    pub method: String,
     pub metrics: CaseMetrics,
     pub seconds: f64,
 }
@@ -106,7 +146,7 @@ pub struct Row {
 /// Runs every method on every case; `progress` hears about each finished row.
 pub fn evaluate(
     config: &EvalConfig,
-    model: &Model,
+    models: &[(String, Model)],
     device: &Device,
     clock: &dyn Fn() -> f64,
     progress: &mut dyn FnMut(&Row),
@@ -124,32 +164,39 @@ pub fn evaluate(
             .map_err(fail)?
             .normalised_to_world_matrix()
             .inverse();
+        let tolerance = config
+            .wall_tolerance_mm
+            .unwrap_or(1.5 * labels.spacing().min_element());
         let eval_case = EvalCase {
             labels: &labels,
             surface: &truth,
             normalise,
+            wall_tolerance: tolerance as f32,
         };
-        let t0 = clock();
-        let rec = reconstruct(model, &image, device).map_err(|e| fail(e.to_string()))?;
-        let shared = clock() - t0;
-        for &method in &config.methods {
-            let t = clock();
-            let mesh = match method {
-                Method::Printmesh => rec.mesh.clone(),
-                Method::Voxel => extract(&rec.segmentation_on_scan(&image), &spec)
-                    .map_err(|e| fail(e.to_string()))?,
-            };
-            let seconds = shared + clock() - t;
-            let metrics = evaluate_mesh(&mesh, &eval_case, config.points_per_class, config.seed)
+        let mut push = |method: &str, mesh: &LabeledMesh, seconds| -> Result<(), String> {
+            let metrics = evaluate_mesh(mesh, &eval_case, config.points_per_class, config.seed)
                 .map_err(fail)?;
             let row = Row {
                 case: case.id.clone(),
-                method,
+                method: method.to_string(),
                 metrics,
                 seconds,
             };
             progress(&row);
             rows.push(row);
+            Ok(())
+        };
+        for (k, (name, model)) in models.iter().enumerate() {
+            let t0 = clock();
+            let rec = reconstruct(model, &image, device).map_err(|e| fail(e.to_string()))?;
+            let seconds = clock() - t0;
+            push(name, &rec.mesh, seconds)?;
+            if k == 0 && config.voxel_baseline {
+                let t1 = clock();
+                let mesh = extract(&rec.segmentation_on_scan(&image), &spec)
+                    .map_err(|e| fail(e.to_string()))?;
+                push(VOXEL_BASELINE, &mesh, seconds + clock() - t1)?;
+            }
         }
     }
     Ok(rows)

@@ -1,7 +1,7 @@
 //! The evaluation's tables: markdown shaped like the paper's (Tab. 1/4/5 surface agreement per
 //! wall and part, Tab. 2 Dice per part, Tab. 3 topology) and CSV with every number.
 
-use super::{Method, Row};
+use super::Row;
 use std::fmt::Write;
 
 fn mean_std(values: &[f64]) -> Option<(f64, f64)> {
@@ -21,11 +21,11 @@ fn cell(values: &[f64], scale: f64, digits: usize) -> String {
     }
 }
 
-fn methods(rows: &[Row]) -> Vec<Method> {
-    let mut out: Vec<Method> = Vec::new();
+fn methods(rows: &[Row]) -> Vec<&str> {
+    let mut out: Vec<&str> = Vec::new();
     for r in rows {
-        if !out.contains(&r.method) {
-            out.push(r.method);
+        if !out.contains(&r.method.as_str()) {
+            out.push(&r.method);
         }
     }
     out
@@ -34,7 +34,9 @@ fn methods(rows: &[Row]) -> Vec<Method> {
 /// Markdown tables over all rows (mean ± std over cases).
 pub fn markdown(rows: &[Row], title: &str) -> String {
     let methods = methods(rows);
-    let of = |m: Method| rows.iter().filter(move |r| r.method == m);
+    fn of<'a>(rows: &'a [Row], m: &'a str) -> impl Iterator<Item = &'a Row> + 'a {
+        rows.iter().filter(move |r| r.method == m)
+    }
     let cases = rows.iter().filter(|r| r.method == methods[0]).count();
     let mut s = String::new();
     let _ = writeln!(s, "# {title}\n\n{cases} cases; mean ± std over cases.\n");
@@ -52,7 +54,7 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
     let mut header = "| class | kind |".to_string();
     let mut rule = "|---|---|".to_string();
     for m in &methods {
-        let _ = write!(header, " {} CD×1e-3 | {} NC |", m.name(), m.name());
+        let _ = write!(header, " {m} CD×1e-3 | {m} NC |");
         rule.push_str("---|---|");
     }
     let _ = writeln!(s, "{header}\n{rule}");
@@ -69,7 +71,7 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
                 if is_wall { "wall" } else { "part" }
             );
             for &m in &methods {
-                let ag: Vec<_> = of(m)
+                let ag: Vec<_> = of(rows, m)
                     .filter_map(|r| r.metrics.classes[c].agreement)
                     .collect();
                 let cd: Vec<f64> = ag.iter().map(|a| a.chamfer).collect();
@@ -89,9 +91,9 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
     let _ = writeln!(s, "| method | {} |", parts.join(" | "));
     let _ = writeln!(s, "|---|{}", "---|".repeat(parts.len()));
     for &m in &methods {
-        let _ = write!(s, "| {} |", m.name());
+        let _ = write!(s, "| {m} |");
         for k in 0..parts.len() {
-            let d: Vec<f64> = of(m).filter_map(|r| r.metrics.dice[k]).collect();
+            let d: Vec<f64> = of(rows, m).filter_map(|r| r.metrics.dice[k]).collect();
             let _ = write!(s, " {} |", cell(&d, 1.0, 3));
         }
         s.push('\n');
@@ -100,17 +102,17 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
     let _ = writeln!(
         s,
         "\n## Topology (paper Tab. 3)\n\nIntersection volume: voxels inside two or more parts, % \
-         of the voxels inside any part. Gaps: enclosed background cavities. Watertight: parts \
+         of the voxels inside any part. Gaps: enclosed background cavities (count, and their volume as % of the parts' volume). Watertight: parts \
          whose closed surface is closed, oriented and manifold. Floaters: part pieces beyond \
          each part's largest.\n"
     );
     let _ = writeln!(
         s,
-        "| method | intersection % | gaps | self-intersecting face pairs | cases with none | watertight parts | floaters | seconds |"
+        "| method | intersection % | gaps | gap volume % | self-intersecting face pairs | cases with none | watertight parts | floaters | seconds |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
     for &m in &methods {
-        let r: Vec<&Row> = of(m).collect();
+        let r: Vec<&Row> = of(rows, m).collect();
         let f = |g: &dyn Fn(&Row) -> f64| r.iter().map(|x| g(x)).collect::<Vec<f64>>();
         let watertight: usize = r.iter().map(|x| x.metrics.watertight_parts).sum();
         let parts: usize = r.iter().map(|x| x.metrics.parts).sum();
@@ -120,10 +122,10 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
             .count();
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {clean}/{} | {watertight}/{parts} | {} | {} |",
-            m.name(),
+            "| {m} | {} | {} | {} | {} | {clean}/{} | {watertight}/{parts} | {} | {} |",
             cell(&f(&|x| x.metrics.intersection_percent), 1.0, 3),
             cell(&f(&|x| x.metrics.gaps as f64), 1.0, 2),
+            cell(&f(&|x| x.metrics.gap_percent), 1.0, 4),
             cell(&f(&|x| x.metrics.self_intersections as f64), 1.0, 1),
             r.len(),
             cell(&f(&|x| x.metrics.floaters as f64), 1.0, 2),
@@ -148,12 +150,12 @@ pub fn csv(rows: &[Row]) -> (String, String) {
             .collect();
         let _ = writeln!(
             cases,
-            "case,method,{},intersection_percent,gaps,self_intersections,watertight_parts,parts,floaters,seconds",
+            "case,method,{},intersection_percent,gaps,gap_percent,self_intersections,watertight_parts,parts,floaters,seconds",
             parts.join(",")
         );
     }
     for r in rows {
-        let m = r.method.name();
+        let m = &r.method;
         for c in &r.metrics.classes {
             let (cd, nc) = match c.agreement {
                 Some(a) => (
@@ -174,11 +176,12 @@ pub fn csv(rows: &[Row]) -> (String, String) {
         let x = &r.metrics;
         let _ = writeln!(
             cases,
-            "{},{m},{},{},{},{},{},{},{},{:.3}",
+            "{},{m},{},{},{},{},{},{},{},{},{:.3}",
             r.case,
             dice.join(","),
             x.intersection_percent,
             x.gaps,
+            x.gap_percent,
             x.self_intersections,
             x.watertight_parts,
             x.parts,

@@ -26,10 +26,20 @@ impl OrientedPoints {
         seed: u64,
         map: impl Fn(Vec3) -> Vec3,
     ) -> Self {
+        Self::of_faces(mesh, &mesh.faces_of_class(class), count, seed, map)
+    }
+
+    /// [`of_class`](Self::of_class) for any set of face indices.
+    pub fn of_faces(
+        mesh: &LabeledMesh,
+        faces: &[u32],
+        count: usize,
+        seed: u64,
+        map: impl Fn(Vec3) -> Vec3,
+    ) -> Self {
         let mut mapped = mesh.clone();
         mapped.map_positions(map);
-        let faces = mapped.faces_of_class(class);
-        let samples = mapped.sample_points(&faces, count, seed);
+        let samples = mapped.sample_points(faces, count, seed);
         let normals = samples
             .faces
             .iter()

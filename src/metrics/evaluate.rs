@@ -1,9 +1,11 @@
 //! One predicted labelled mesh against one case's ground truth: the numbers of the paper's
 //! tables. Classes are matched by name (walls by the names of their two parts), so any
-//! method's mesh — ours, the voxel baseline's extracted surface, independent templates with
-//! walls found by proximity — is measured by the same code.
+//! method's mesh — ours, the voxel baseline's extracted surface, independent templates — is
+//! measured by the same code. A mesh without a wall class gets it by proximity
+//! ([`proximity_wall`]), as the paper does for its baselines.
 
 use super::distance::{OrientedPoints, SurfaceAgreement, compare};
+use super::nearest::NearestIndex;
 use crate::mesh::{ClassKind, LabeledMesh};
 use crate::surface::components::{Connectivity, components, gaps};
 use crate::surface::voxelise_part;
@@ -18,6 +20,9 @@ pub struct EvalCase<'a> {
     pub surface: &'a LabeledMesh,
     /// World → the evaluation frame (the scan's extent mapped onto [-1, 1]³).
     pub normalise: DMat4,
+    /// For meshes without wall classes: faces of a part whose centre lies within this
+    /// distance (world mm) of another part's faces form the wall between them.
+    pub wall_tolerance: f32,
 }
 
 /// Surface agreement of one ground-truth class.
@@ -40,12 +45,42 @@ pub struct CaseMetrics {
     /// Background cavities enclosed by the parts (6-connected components not touching the
     /// border): unwanted gaps.
     pub gaps: usize,
+    /// Voxels in those cavities, as a percentage of the voxels inside any part.
+    pub gap_percent: f64,
     pub self_intersections: usize,
     /// Parts whose closed surface is a closed, oriented, vertex-manifold surface.
     pub watertight_parts: usize,
     pub parts: usize,
     /// Pieces of parts beyond each part's largest (6-connected, on the scan grid).
     pub floaters: usize,
+}
+
+/// The faces of parts `a` and `b` (their own faces) whose centre lies within `tolerance` of
+/// a face centre of the other part: the wall between two parts that were meshed apart.
+pub fn proximity_wall(mesh: &LabeledMesh, a: u32, b: u32, tolerance: f32) -> Vec<u32> {
+    let centre = |f: u32| {
+        let [p, q, r] = mesh.corners(f as usize);
+        (p + q + r) / 3.0
+    };
+    let (fa, fb) = (mesh.faces_of_class(a), mesh.faces_of_class(b));
+    if fa.is_empty() || fb.is_empty() {
+        return Vec::new();
+    }
+    let ca: Vec<Vec3> = fa.iter().map(|&f| centre(f)).collect();
+    let cb: Vec<Vec3> = fb.iter().map(|&f| centre(f)).collect();
+    let (ia, ib) = (NearestIndex::new(&ca), NearestIndex::new(&cb));
+    let t2 = tolerance * tolerance;
+    let near = |faces: &[u32], centres: &[Vec3], other: &NearestIndex| -> Vec<u32> {
+        faces
+            .iter()
+            .zip(centres)
+            .filter(|(_, c)| other.nearest(**c).1 <= t2)
+            .map(|(f, _)| *f)
+            .collect()
+    };
+    let mut wall = near(&fa, &ca, &ib);
+    wall.extend(near(&fb, &cb, &ia));
+    wall
 }
 
 /// Measures `predicted` (world coordinates) against `case`, sampling `points` per class.
@@ -61,8 +96,17 @@ pub fn evaluate_mesh(
     let mut classes = Vec::with_capacity(truth.classes.len());
     for (t, info) in truth.classes.classes.iter().enumerate() {
         let seed = seed ^ (t as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let agreement = matched[t].and_then(|p| {
-            let pred = OrientedPoints::of_class(predicted, p, points, seed, normalise);
+        let faces = match (matched[t], truth.classes.wall_parts(t as u32)) {
+            (Some(p), _) => Some(predicted.faces_of_class(p)),
+            (None, Some([a, b])) => {
+                let (a, b) = (predicted.classes.id_of(a), predicted.classes.id_of(b));
+                a.zip(b)
+                    .map(|(a, b)| proximity_wall(predicted, a, b, case.wall_tolerance))
+            }
+            (None, None) => None,
+        };
+        let agreement = faces.and_then(|faces| {
+            let pred = OrientedPoints::of_faces(predicted, &faces, points, seed, normalise);
             let gt = OrientedPoints::of_class(truth, t as u32, points, seed ^ 1, normalise);
             compare(&pred, &gt)
         });
@@ -120,6 +164,11 @@ pub fn evaluate_mesh(
             0.0
         },
         gaps: cavities.count,
+        gap_percent: if any > 0 {
+            100.0 * cavities.sizes.iter().sum::<usize>() as f64 / any as f64
+        } else {
+            0.0
+        },
         self_intersections: quality.self_intersecting_pairs,
         watertight_parts: quality
             .parts

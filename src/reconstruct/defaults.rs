@@ -1,11 +1,15 @@
 //! The models that ship with printmesh (trained by `models/train.sh` from the configs in
-//! `models/`), embedded in the binary so that reconstruction works out of the box.
+//! `models/`, see models/README.md), embedded in the binary so that reconstruction works out
+//! of the box. Each is about 0.6 MB (f32).
 
 use crate::template::Organ;
+
+static HEART: &[u8] = include_bytes!("../../models/heart.safetensors");
 
 /// The shipped weights file of `organ`, if one ships.
 pub fn default_weights(organ: Organ) -> Option<&'static [u8]> {
     match organ {
-        Organ::Heart | Organ::Hippocampus | Organ::Lungs => None,
+        Organ::Heart => Some(HEART),
+        Organ::Hippocampus | Organ::Lungs => None,
     }
 }

@@ -2,8 +2,8 @@
 
 use crate::dataset::{DatasetConfig, Layout};
 use crate::loss::LossWeights;
-use crate::phantom::PhantomOptions;
-use crate::template::Organ;
+use crate::phantom::{OrganPhantom, PhantomOptions};
+use crate::template::{Organ, TemplateSpec};
 use crate::volume::preprocess::{Crop, Normalisation};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -33,7 +33,11 @@ pub struct TrainConfig {
     pub crop_margin: f64,
     #[serde(default = "default_normalisation")]
     pub normalisation: Normalisation,
-    /// Subdivision/spherification levels of the template preset (stage 0's mesh).
+    /// The template; default: the organ's preset. Its parts must be the organ's parts (the
+    /// label values of the data); e.g. the independent-spheres baseline of `models/`.
+    #[serde(default)]
+    pub template: Option<TemplateSpec>,
+    /// Subdivision/spherification levels of the template (stage 0's mesh).
     #[serde(default)]
     pub template_level: u32,
     /// Mesh-decoder stages (each after the first subdivides the mesh once).
@@ -138,6 +142,15 @@ impl TrainConfig {
         })
     }
 
+    /// The template spec: `template`, or the organ's preset.
+    pub fn template_spec(&self) -> Result<TemplateSpec, TrainError> {
+        match &self.template {
+            Some(spec) => Ok(spec.clone()),
+            None => TemplateSpec::from_json(self.organ.spec_json())
+                .map_err(|e| TrainError::Template(e.to_string())),
+        }
+    }
+
     /// Checks the values serde cannot: every message says which field and what is allowed.
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |m: String| Err(TrainError::Config(m));
@@ -182,6 +195,16 @@ impl TrainConfig {
             ));
         }
         self.augmentation.validate().map_err(TrainError::Config)?;
+        if let Some(spec) = &self.template {
+            let names: Vec<&str> = spec.parts.iter().map(|p| p.name.as_str()).collect();
+            let organ: Vec<&str> = self.organ.parts().iter().map(|p| p.1).collect();
+            if names != organ {
+                return bad(format!(
+                    "template parts {names:?} must be the {} parts {organ:?}, in that order",
+                    self.organ.name()
+                ));
+            }
+        }
         let w = &self.loss_weights;
         for (name, v) in [
             ("chamfer", w.chamfer),

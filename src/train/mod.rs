@@ -149,7 +149,7 @@ impl Trainer {
     /// A fresh run on `device` (an autodiff device).
     pub fn new_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
         config.validate()?;
-        let template = Template::preset(config.organ, config.template_level)
+        let template = Template::build(config.template_spec()?, config.template_level)
             .map_err(|e| TrainError::Template(e.to_string()))?;
         let classes = template.mesh.classes.clone();
         let parts = classes.parts().count();

@@ -5,14 +5,13 @@ use burn::tensor::Device;
 use clap::Args;
 use printmesh::evaluation::{EvalConfig, evaluate, report};
 use printmesh::mesh::export::ExportFile;
-use printmesh::reconstruct::{Model, defaults::default_weights};
 use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Evaluation config (JSON: organ, dataset, weights, methods, points_per_class, seed,
-    /// output_dir). Writes tables.md, classes.csv and cases.csv into output_dir.
+    /// Evaluation config (JSON: organ, dataset, models [{name, weights}], voxel_baseline,
+    /// points_per_class, wall_tolerance_mm, seed, output_dir). Writes tables.md, classes.csv and cases.csv into output_dir.
     #[arg(long, value_name = "EVAL.json")]
     config: PathBuf,
     /// Replace existing tables.
@@ -26,24 +25,10 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
     let config =
         EvalConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
     let device = Device::flex();
-    let (bytes, source) = match &config.weights {
-        Some(path) => (
-            std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?,
-            path.display().to_string(),
-        ),
-        None => (
-            default_weights(config.organ)
-                .ok_or_else(|| {
-                    format!("no shipped {} model: set \"weights\"", config.organ.name())
-                })?
-                .to_vec(),
-            format!("shipped {} model", config.organ.name()),
-        ),
-    };
-    let model = Model::from_bytes(&bytes, &device).map_err(|e| format!("{source}: {e}"))?;
+    let models = config.load_models(&device)?;
     let start = Instant::now();
     let clock = || start.elapsed().as_secs_f64();
-    let rows = evaluate(&config, &model, &device, &clock, &mut |row| {
+    let rows = evaluate(&config, &models, &device, &clock, &mut |row| {
         let cd: Vec<f64> = row
             .metrics
             .classes
@@ -55,16 +40,17 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
         println!(
             "{} {:<22} mean CD×1e-3 {:>8.3}  self-intersections {:>6}  {:.1} s",
             row.case,
-            row.method.name(),
+            row.method,
             mean_cd * 1e3,
             row.metrics.self_intersections,
             row.seconds
         );
     })?;
     let title = format!(
-        "{} — {} ({source})",
+        "{} — {} cases (`printmesh eval --config {}`)",
         config.organ.name(),
-        config.dataset().layout.name()
+        config.dataset().layout.name(),
+        args.config.display()
     );
     let tables = report::markdown(&rows, &title);
     println!("\n{tables}");
