@@ -94,6 +94,32 @@ impl UNet3dConfig {
         self.base_channels << level
     }
 
+    /// Floating-point operations of one forward pass per input voxel (a multiply-add counts
+    /// 2), convolutions only (GroupNorm, activations and concatenation are a few per element).
+    /// Level l holds `8^-l` of the voxels; down convs (2³, stride 2) run at level l+1,
+    /// transposed convs (2³, stride 2: one tap per output voxel) at level l.
+    pub fn flops_per_voxel(&self) -> f64 {
+        let levels = self.levels.max(1);
+        let c = |l: usize| self.channels(l) as f64;
+        let frac = |l: usize| 0.125f64.powi(l as i32);
+        let conv3 = |i: f64, o: f64| 2.0 * 27.0 * i * o;
+        let mut f = 0.0;
+        for l in 0..levels {
+            let input = if l == 0 {
+                self.in_channels as f64
+            } else {
+                c(l)
+            };
+            f += frac(l) * (conv3(input, c(l)) + conv3(c(l), c(l)));
+            if l + 1 < levels {
+                f += frac(l + 1) * 2.0 * 8.0 * c(l) * c(l + 1); // down
+                f += frac(l) * 2.0 * c(l + 1) * c(l); // up
+                f += frac(l) * (conv3(2.0 * c(l), c(l)) + conv3(c(l), c(l))); // decoder
+            }
+        }
+        f + 2.0 * c(0) * self.classes as f64
+    }
+
     /// Channels of `UNetOutput::features`, coarse to fine.
     pub fn feature_channels(&self) -> Vec<usize> {
         (0..self.levels.max(1))
@@ -165,5 +191,24 @@ impl UNet3d {
             logits: self.head.forward(h),
             features,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flops_by_hand() {
+        // levels 1: conv 1→4 (2·27·4) + conv 4→4 (2·27·16) + head 4→3 (2·12).
+        let one = UNet3dConfig::new(1, 3).with_levels(1).with_base_channels(4);
+        assert_eq!(one.flops_per_voxel(), 216.0 + 864.0 + 24.0);
+        // levels 2 adds: level-1 block 8→8 twice at 1/8 (2·3456/8), down 4→8 (2·8·32/8),
+        // up 8→4 (2·32), decoder 8→4 then 4→4 (1728 + 864).
+        let two = one.clone().with_levels(2);
+        assert_eq!(
+            two.flops_per_voxel(),
+            1080.0 + 864.0 + 64.0 + 64.0 + 2592.0 + 24.0
+        );
     }
 }

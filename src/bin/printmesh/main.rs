@@ -1,5 +1,6 @@
 //! The printmesh command line.
 
+mod bench_cmd;
 mod eval_cmd;
 mod info_cmd;
 mod output;
@@ -43,6 +44,9 @@ enum Command {
     /// Evaluate printmesh and the voxel baseline on held-out cases: the paper's tables
     /// (per-class Chamfer and normal consistency, Dice, topology) as markdown and CSV.
     Eval(eval_cmd::EvalArgs),
+    /// Benchmark the pipeline's parts: U-Net forward, decoder stages, a training step,
+    /// Chamfer, subdivision, surface extraction, self-intersection check.
+    Bench(bench_cmd::BenchArgs),
     /// Train the network on a dataset (native, CPU): logs, checkpoints, exact resume.
     Train(train_cmd::TrainArgs),
 }
@@ -57,6 +61,7 @@ fn main() -> ExitCode {
         Command::Reconstruct(args) => reconstruct_cmd::run(args),
         Command::Train(args) => train_cmd::run(args),
         Command::Eval(args) => eval_cmd::run(args),
+        Command::Bench(args) => bench_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
