@@ -16,6 +16,7 @@ pub mod mesh;
 pub mod metrics;
 pub mod model;
 pub mod phantom;
+pub mod plot;
 pub mod reconstruct;
 pub mod surface;
 pub mod template;

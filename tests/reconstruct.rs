@@ -292,7 +292,7 @@ fn shipped_heart_model_on_held_out_phantoms() {
             q.self_intersecting_pairs
         );
         for (k, v) in d.iter().enumerate() {
-            assert!(*v > 0.5, "seed {seed}: chamber {} Dice {v}", k + 1);
+            assert!(*v > 0.75, "seed {seed}: chamber {} Dice {v}", k + 1);
         }
         clean += (q.self_intersecting_pairs == 0) as usize;
     }
@@ -300,4 +300,35 @@ fn shipped_heart_model_on_held_out_phantoms() {
         "{clean}/{} held-out cases without self-intersections",
         seeds.count()
     );
+}
+
+/// The other shipped models: watertight parts, shared walls, and a segmentation that finds
+/// the organ (mean Dice over parts; the lungs model, trained for 600 steps, misses the small
+/// middle lobe — see models/README.md).
+#[test]
+fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
+    let device = Device::flex();
+    for (organ, min_mean_dice) in [(Organ::Hippocampus, 0.7), (Organ::Lungs, 0.6)] {
+        let model = Model::from_bytes(default_weights(organ).unwrap(), &device).unwrap();
+        let p = generate(organ, 1001, &PhantomOptions::default()).unwrap();
+        let rec = reconstruct(&model, &p.image, &device).unwrap();
+        let q = rec.mesh.quality();
+        assert!(
+            q.parts
+                .iter()
+                .all(|p| p.closed_and_oriented && p.vertex_manifold),
+            "{organ:?}"
+        );
+        assert!(q.walls.iter().all(|w| w.shared), "{organ:?}: {:?}", q.walls);
+        let labels: Vec<u16> = (1..=q.parts.len() as u16).collect();
+        let seg = rec.segmentation_on_scan(&p.image);
+        let dice = dice_per_label(&seg.data, &p.labels.data, &labels).unwrap();
+        let d: Vec<f64> = dice.iter().map(|d| d.dice.unwrap_or(0.0)).collect();
+        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        println!(
+            "{organ:?}: Dice {d:.3?}, self-intersecting pairs {}",
+            q.self_intersecting_pairs
+        );
+        assert!(mean > min_mean_dice, "{organ:?}: mean Dice {mean}");
+    }
 }

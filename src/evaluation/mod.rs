@@ -7,6 +7,7 @@
 //! multi-label surface, as nnU-Net users mesh their labels. A model whose mesh has no wall
 //! classes (independent spheres) gets its walls by proximity, as the paper does for baselines.
 
+pub mod low_data;
 pub mod report;
 
 use std::path::PathBuf;

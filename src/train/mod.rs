@@ -17,11 +17,10 @@
 //!
 //! Outputs in `output_dir`: `train_log.csv` (one row per step), `val_log.csv` (one row per
 //! validation), `checkpoint.pmck` (see [`checkpoint`]), `model.safetensors` (the weights
-//! format), `learning_curve.png` ([`plot`]), `config.json`.
+//! format), `learning_curve.png` ([`crate::plot`]), `config.json`.
 
 pub mod checkpoint;
 pub mod config;
-pub mod plot;
 pub mod step;
 
 use std::collections::HashMap;
@@ -572,7 +571,7 @@ impl Trainer {
                 })
                 .collect()
         };
-        let png = plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
+        let png = crate::plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
         let path = dir.join(LEARNING_CURVE);
         write_export(&path, &[ExportFile::whole(png)], true).map_err(|e| TrainError::Io {
             path: path.clone(),

@@ -3,6 +3,7 @@
 mod bench_cmd;
 mod eval_cmd;
 mod info_cmd;
+mod low_data_cmd;
 mod output;
 mod phantom_cmd;
 mod reconstruct_cmd;
@@ -44,6 +45,9 @@ enum Command {
     /// Evaluate printmesh and the voxel baseline on held-out cases: the paper's tables
     /// (per-class Chamfer and normal consistency, Dice, topology) as markdown and CSV.
     Eval(eval_cmd::EvalArgs),
+    /// The low-data experiment: train on fractions of the training set, evaluate each
+    /// against the voxel baseline, plot Chamfer and normal consistency against training size.
+    LowData(low_data_cmd::LowDataArgs),
     /// Benchmark the pipeline's parts: U-Net forward, decoder stages, a training step,
     /// Chamfer, subdivision, surface extraction, self-intersection check.
     Bench(bench_cmd::BenchArgs),
@@ -62,6 +66,7 @@ fn main() -> ExitCode {
         Command::Train(args) => train_cmd::run(args),
         Command::Eval(args) => eval_cmd::run(args),
         Command::Bench(args) => bench_cmd::run(args),
+        Command::LowData(args) => low_data_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,47 @@
+//! `printmesh low-data`: train on fractions of the training set, evaluate each against the
+//! voxel baseline, and plot Chamfer and normal consistency against the training size.
+
+use crate::output::write_outputs;
+use burn::tensor::Device;
+use clap::Args;
+use printmesh::evaluation::low_data::{LowDataConfig, outputs, run as run_experiment};
+use printmesh::mesh::export::ExportFile;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args)]
+pub struct LowDataArgs {
+    /// Experiment config (JSON: train, fractions, steps, dataset, points_per_class, runs_dir,
+    /// output_dir). Finished runs in runs_dir are reused, interrupted ones resumed.
+    #[arg(long, value_name = "LOW_DATA.json")]
+    config: PathBuf,
+    /// Replace existing tables and plots.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(args: LowDataArgs) -> Result<(), String> {
+    let text = std::fs::read_to_string(&args.config)
+        .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
+    let config =
+        LowDataConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
+    if std::env::var_os("BURN_DEVICE").is_none() {
+        // As in `printmesh train`: a resumed optimiser state lands on the CPU backend.
+        // SAFETY: no other thread exists yet.
+        unsafe { std::env::set_var("BURN_DEVICE", "flex") };
+    }
+    let start = Instant::now();
+    let clock = || start.elapsed().as_secs_f64();
+    let points = run_experiment(&config, &Device::flex(), &clock)?;
+    let command = format!("printmesh low-data --config {}", args.config.display());
+    std::fs::create_dir_all(&config.output_dir)
+        .map_err(|e| format!("cannot create {}: {e}", config.output_dir.display()))?;
+    for (name, bytes) in outputs(&points, &command) {
+        write_outputs(
+            &config.output_dir.join(name),
+            vec![ExportFile::whole(bytes)],
+            args.force,
+        )?;
+    }
+    Ok(())
+}
