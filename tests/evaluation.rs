@@ -1,0 +1,156 @@
+//! `printmesh eval` and the low-data experiment's outputs: the shipped heart model and the
+//! voxel baseline on a held-out phantom through the real CLI, the tables and CSV it writes,
+//! and the paper's headline claims on that case.
+
+mod common;
+
+use std::process::Command;
+
+use printmesh::evaluation::low_data::{LowDataConfig, Point, outputs};
+use printmesh::evaluation::{EvalConfig, VOXEL_BASELINE};
+
+#[test]
+fn eval_cli_writes_the_papers_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("tables");
+    let config = dir.path().join("eval.json");
+    std::fs::write(
+        &config,
+        format!(
+            r#"{{"organ": "heart",
+                "dataset": {{"layout": {{"kind": "synthetic", "organ": "heart", "count": 1, "first_seed": 1005}}}},
+                "points_per_class": 3000, "output_dir": {out:?}}}"#
+        ),
+    )
+    .unwrap();
+    let run = Command::new(env!("CARGO_BIN_EXE_printmesh"))
+        .args(["eval", "--config", common::path_str(&config)])
+        .output()
+        .unwrap();
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let tables = std::fs::read_to_string(out.join("tables.md")).unwrap();
+    for heading in [
+        "Tab. 1/4/5",
+        "Tab. 2",
+        "Tab. 3",
+        "| LV_RV | wall |",
+        "| RA | part |",
+    ] {
+        assert!(tables.contains(heading), "no {heading:?} in\n{tables}");
+    }
+    // classes.csv: one row per method and ground-truth class (4 parts + 4 walls).
+    let classes = std::fs::read_to_string(out.join("classes.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = classes
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2 * 8, "{classes}");
+    let value = |method: &str, class: &str, col: usize| -> Option<f64> {
+        let row = rows.iter().find(|r| r[1] == method && r[2] == class)?;
+        row[col].parse().ok()
+    };
+    // The voxel baseline's surface has walls too (where its labels touch); printmesh's mesh
+    // has every class. The paper's claim on normal consistency holds on this case.
+    for class in ["LV", "RV", "LA", "RA", "LV_RV", "LV_LA", "RV_RA"] {
+        let ours = value("printmesh", class, 5).expect("printmesh has every class");
+        let voxel = value(VOXEL_BASELINE, class, 5).expect("the voxel surface has the class");
+        assert!(ours > voxel, "{class}: NC {ours} vs voxel {voxel}");
+    }
+    let cases = std::fs::read_to_string(out.join("cases.csv")).unwrap();
+    let header: Vec<&str> = cases.lines().next().unwrap().split(',').collect();
+    let ours: Vec<&str> = cases
+        .lines()
+        .find(|l| l.contains(",printmesh,"))
+        .unwrap()
+        .split(',')
+        .collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    // Shared walls: no voxel lies inside two chambers.
+    assert_eq!(
+        ours[col("intersection_percent")].parse::<f64>().unwrap(),
+        0.0
+    );
+    assert_eq!(ours[col("watertight_parts")], "4");
+    // Nothing is overwritten without --force.
+    let again = Command::new(env!("CARGO_BIN_EXE_printmesh"))
+        .args(["eval", "--config", common::path_str(&config)])
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+}
+
+#[test]
+fn configs_parse_and_bad_ones_are_named() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    for organ in ["heart", "hippocampus", "lungs"] {
+        let text = std::fs::read_to_string(format!("{root}/results/{organ}/eval.json")).unwrap();
+        EvalConfig::from_json(&text).unwrap_or_else(|e| panic!("{organ}: {e}"));
+    }
+    let text = std::fs::read_to_string(format!("{root}/results/heart/low_data.json")).unwrap();
+    LowDataConfig::from_json(&text).unwrap();
+    let e = LowDataConfig::from_json(&text.replace("0.25", "1.5")).unwrap_err();
+    assert!(e.contains("fractions"), "{e}");
+    let e =
+        EvalConfig::from_json(r#"{"organ": "heart", "output_dir": "x", "points_per_class": 0}"#)
+            .unwrap_err();
+    assert!(e.contains("points_per_class"), "{e}");
+    let e = EvalConfig::from_json(r#"{"organ": "heart", "output_dir": "x", "modles": []}"#)
+        .unwrap_err();
+    assert!(e.contains("modles"), "{e}");
+}
+
+#[test]
+fn low_data_outputs_are_a_table_csv_and_readable_plots() {
+    let points: Vec<Point> = [(0.1, 6u64), (0.5, 30), (1.0, 60)]
+        .into_iter()
+        .flat_map(|(f, n)| {
+            [("printmesh", 2.0), (VOXEL_BASELINE, 1.0)].map(|(m, k)| Point {
+                fraction: f,
+                cases: n,
+                method: m.into(),
+                chamfer: k * 1e-3 / f,
+                normal_consistency: 0.9 - 0.1 * k / (n as f64),
+                dice: 0.8,
+            })
+        })
+        .collect();
+    let files = outputs(&points, "printmesh low-data --config x.json");
+    let names: Vec<&str> = files.iter().map(|f| f.0).collect();
+    assert_eq!(
+        names,
+        [
+            "low_data.csv",
+            "low_data.md",
+            "chamfer.png",
+            "normal_consistency.png"
+        ]
+    );
+    let csv = String::from_utf8(files[0].1.clone()).unwrap();
+    assert_eq!(csv.lines().count(), 1 + points.len());
+    let dir = tempfile::tempdir().unwrap();
+    for (name, bytes) in &files[2..] {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        let report = common::run_json(
+            "python3",
+            &[
+                "tests/tools/read_png.py",
+                common::path_str(&path),
+                "31,90,200",
+                "235,120,20",
+            ],
+            "python3 (standard library only)",
+        );
+        for colour in ["31,90,200", "235,120,20"] {
+            assert!(
+                report["counts"][colour].as_u64().unwrap() > 20,
+                "{name}: {report}"
+            );
+        }
+    }
+}
