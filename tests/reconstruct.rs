@@ -196,6 +196,7 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
         s(&d("mesh.glb")),
         "--segmentation".into(),
         s(&d("seg.nii.gz")),
+        "--stages".into(),
     ];
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let out = printmesh(&args);
@@ -220,6 +221,11 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
             == export(&rec.mesh, MeshFormat::Glb).unwrap()[0].bytes,
         "the CLI wrote something else than the library reconstructs"
     );
+    // The teaching stages: template, aligned template, each decoder stage, all valid glTF.
+    for (k, stage) in rec.stages.iter().enumerate() {
+        let file = d(&format!("mesh_{k}_{}.glb", stage.name.replace(' ', "_")));
+        common::check_gltf(&stage.name, &stage.mesh, &file);
+    }
     // nibabel reads the segmentation on the scan's grid and affine, labels within 0..=2.
     let seg = common::run_json(
         "python3",

@@ -42,6 +42,10 @@ pub struct ReconstructArgs {
     /// prints Dice per part.
     #[arg(long, value_name = "LABELS")]
     truth: Option<PathBuf>,
+    /// Also write every stage of the teaching view next to the mesh: the template, the
+    /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
+    #[arg(long)]
+    stages: bool,
     /// Frame to read from a 4D file.
     #[arg(long)]
     frame: Option<usize>,
@@ -156,10 +160,17 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     }
     println!("  {:<22} {:>9.3}", "total", t0.elapsed().as_secs_f64());
 
-    let mut files = vec![(
-        args.output.clone(),
-        export(mesh, format).map_err(|e| e.to_string())?,
-    )];
+    let mut main = export(mesh, format).map_err(|e| e.to_string())?;
+    if args.stages {
+        for (k, stage) in rec.stages.iter().enumerate() {
+            let tag = format!("_{k}_{}", stage.name.replace(' ', "_"));
+            for mut file in export(&stage.mesh, format).map_err(|e| e.to_string())? {
+                file.suffix = format!("{tag}{}", file.suffix);
+                main.push(file);
+            }
+        }
+    }
+    let mut files = vec![(args.output.clone(), main)];
     if let (Some(path), Some(seg)) = (&args.segmentation, seg_on_scan) {
         let bytes = write_nifti(
             &seg,
