@@ -66,14 +66,18 @@ impl<'a> NearestIndex<'a> {
 
     /// Index of and squared distance to the nearest point of the set.
     pub fn nearest(&self, q: Vec3) -> (u32, f32) {
+        // A query outside the grid's box searches around its projection q' onto the box:
+        // for every point p inside, |p − q|² ≥ |p − q'|² + |q − q'|² (the box is convex).
+        let hi = self.origin + Vec3::from_array(self.dims.map(|d| d as f32)) * self.cell;
+        let outside2 = q.distance_squared(q.clamp(self.origin, hi));
         let c = self.coords(q).map(|v| v as i64);
         let (mut best, mut best_d2) = (0u32, f32::INFINITY);
         let max_shell = *self.dims.iter().max().expect("3 axes") as i64;
         for shell in 0..=max_shell {
-            // Every point in shell r or beyond is at least (r - 1)·cell away from q (q may
-            // sit anywhere inside its own cell, and clamped queries only get farther).
+            // Every point in shell r or beyond is at least (r - 1)·cell away from q' (q' may
+            // sit anywhere inside its own cell).
             let reach = (shell - 1).max(0) as f32 * self.cell;
-            if best_d2 < reach * reach {
+            if best_d2 < reach * reach + outside2 {
                 break;
             }
             for z in c[2] - shell..=c[2] + shell {
