@@ -490,3 +490,49 @@ fn wgpu_matches_flex() {
     );
     assert!(dl < 1e-3 && dv < 1e-4);
 }
+
+/// Learned neighbourhood sampling (Voxel2Mesh): the offsets are parameters that the loss
+/// reaches through the trilinear sampling, and a stage without it has no such parameter.
+#[test]
+fn learned_neighbourhood_sampling_is_trained_through_the_sampling() {
+    let device = Device::flex().autodiff();
+    let template = Template::preset(Organ::Hippocampus, 0).unwrap();
+    let topology = DecoderTopology::new(&template.mesh, 1, &device);
+    let ucfg = UNet3dConfig::new(1, 3).with_levels(2).with_base_channels(4);
+    let unet = ucfg.init(&device);
+    let fc: usize = ucfg.feature_channels().iter().sum();
+    let plain = MeshDecoderConfig::new(fc).with_stages(1).init(&device);
+    assert!(plain.stages[0].neighbourhood.is_none());
+    let decoder = MeshDecoderConfig::new(fc)
+        .with_stages(1)
+        .with_neighbourhood_points(6)
+        .init(&device);
+    let lns = decoder.stages[0].neighbourhood.as_ref().expect("enabled");
+    assert_eq!(lns.weight.dims(), [fc + 3, 18]);
+    assert_eq!(
+        decoder.stages[0].convs[0].self_weight.weight.dims()[0],
+        2 * fc + 3
+    );
+    let x: Tensor<5> = Tensor::random(
+        [1, 1, 8, 8, 8],
+        burn::tensor::Distribution::Normal(0.0, 1.0),
+        &device,
+    );
+    let out = unet.forward(x);
+    let mesh = decoder.forward(&out.features, topology.initial_vertices(&device), &topology);
+    let nv = topology.stages[0].num_vertices();
+    assert_eq!(mesh.vertices[0].dims(), [1, nv, 3]);
+    let loss = mesh.vertices[0].clone().powf_scalar(2.0).mean();
+    let grads = loss.backward();
+    let g: Vec<f32> = lns
+        .weight
+        .val()
+        .grad(&grads)
+        .expect("a gradient")
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    let norm = g.iter().map(|v| v * v).sum::<f32>().sqrt();
+    println!("|grad neighbourhood offsets| = {norm:.3e}");
+    assert!(norm.is_finite() && norm > 0.0);
+}

@@ -38,6 +38,7 @@ fn tiny_model_bytes(crop: Crop) -> Vec<u8> {
                 stages: 2,
                 hidden: 8,
                 graph_convs: 2,
+                neighbourhood_points: 0,
             },
         },
         template: TemplateMeta {

@@ -39,6 +39,7 @@ fn meta(base_channels: usize) -> WeightsMeta {
                 stages: 2,
                 hidden: 8,
                 graph_convs: 2,
+                neighbourhood_points: 0,
             },
         },
         template: TemplateMeta {
@@ -123,6 +124,28 @@ fn network_round_trips_bit_exactly() {
 
     // Saving again gives the same bytes.
     assert_eq!(save(&net, &meta, Dtype::F32).unwrap(), bytes);
+
+    // With learned neighbourhood sampling the offsets layer travels too, and a file without
+    // it does not fit that network.
+    let mut lns = meta.clone();
+    lns.model.decoder.neighbourhood_points = 4;
+    let net = lns.model.init(&device());
+    let with = save(&net, &lns, Dtype::F32).unwrap();
+    let (_, tensors) = load(&with).unwrap();
+    let f = lns.model.decoder.feature_channels;
+    assert_eq!(
+        tensors["decoder.stages.0.neighbourhood.weight"].shape,
+        [f + 3, 12]
+    );
+    let (_, back) = load_network(&with, &device()).unwrap();
+    assert_eq!(
+        bits(&module_tensors(&back).unwrap()),
+        bits(&module_tensors(&net).unwrap())
+    );
+    let e = apply(lns.model.init(&device()), original.clone())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("decoder.stages.0."), "{e}");
 }
 
 #[test]

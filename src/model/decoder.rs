@@ -7,9 +7,14 @@
 //! indices and edge `e`'s midpoint gets index `V + e`, computed from the CURRENT (deformed)
 //! positions with two `select`s. All topology (neighbour tables, edge endpoints, vertex
 //! counts) is precomputed on the CPU from the template, so shapes are static per stage.
+//!
+//! Optionally a stage uses Voxel2Mesh's learned neighbourhood sampling: a linear layer reads
+//! the features at each vertex and predicts `K` offsets; the features at the `K` offset points
+//! are averaged and appended to the vertex's own, so the stage sees where to look.
 
 use burn::config::Config;
 use burn::module::Module;
+use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
@@ -94,12 +99,17 @@ pub struct DeformStageConfig {
     /// Graph convolutions in the stage (>= 2): in → hidden → … → hidden → 3.
     #[config(default = 3)]
     pub graph_convs: usize,
+    /// Points of the learned neighbourhood sampling (0: sample at the vertex only).
+    #[config(default = 0)]
+    pub neighbourhood_points: usize,
 }
 
 /// One deformation stage.
 #[derive(Module, Debug)]
 pub struct DeformStage {
     pub convs: Vec<GraphConv>,
+    /// Offsets of the learned neighbourhood sampling: features + position → `3 K`.
+    pub neighbourhood: Option<Linear>,
 }
 
 impl DeformStageConfig {
@@ -107,8 +117,9 @@ impl DeformStageConfig {
         let n = self.graph_convs.max(2);
         let convs = (0..n)
             .map(|i| {
+                let sampled = if self.neighbourhood_points > 0 { 2 } else { 1 };
                 let input = if i == 0 {
-                    self.feature_channels + 3
+                    sampled * self.feature_channels + 3
                 } else {
                     self.hidden
                 };
@@ -116,7 +127,20 @@ impl DeformStageConfig {
                 GraphConvConfig::new(input, output).init(device)
             })
             .collect();
-        DeformStage { convs }
+        // Small random offsets: identical initial offsets would get identical gradients
+        // and never separate.
+        let neighbourhood = (self.neighbourhood_points > 0).then(|| {
+            LinearConfig::new(self.feature_channels + 3, 3 * self.neighbourhood_points)
+                .with_initializer(Initializer::Uniform {
+                    min: -0.01,
+                    max: 0.01,
+                })
+                .init(device)
+        });
+        DeformStage {
+            convs,
+            neighbourhood,
+        }
     }
 }
 
@@ -130,12 +154,27 @@ impl DeformStage {
         vertices: Tensor<3>,
         neighbourhood: &Neighbourhood,
     ) -> Tensor<3> {
-        let mut inputs: Vec<Tensor<3>> = features
-            .iter()
-            .map(|f| f.sample(vertices.clone()))
-            .collect();
-        inputs.push(vertices);
-        let mut x = Tensor::cat(inputs, 2);
+        let sample = |points: &Tensor<3>| -> Tensor<3> {
+            let maps: Vec<Tensor<3>> = features.iter().map(|f| f.sample(points.clone())).collect();
+            Tensor::cat(maps, 2)
+        };
+        let own = Tensor::cat(vec![sample(&vertices), vertices.clone()], 2);
+        let mut x = match &self.neighbourhood {
+            None => own,
+            Some(offsets) => {
+                let [b, n, _] = vertices.dims();
+                let k = offsets.weight.dims()[1] / 3;
+                let around = vertices
+                    .unsqueeze_dim::<4>(2)
+                    .expand([b, n, k, 3])
+                    .reshape([b, n * k, 3])
+                    + offsets.forward(own.clone()).reshape([b, n * k, 3]);
+                let feats = sample(&around);
+                let c = feats.dims()[2];
+                let mean = feats.reshape([b, n, k, c]).mean_dim(2).reshape([b, n, c]);
+                Tensor::cat(vec![own, mean], 2)
+            }
+        };
         let last = self.convs.len() - 1;
         for (i, conv) in self.convs.iter().enumerate() {
             x = conv.forward(x, neighbourhood);
@@ -157,13 +196,17 @@ pub struct MeshDecoderConfig {
     pub hidden: usize,
     #[config(default = 3)]
     pub graph_convs: usize,
+    /// Learned neighbourhood sampling points per vertex (0: off).
+    #[config(default = 0)]
+    pub neighbourhood_points: usize,
 }
 
 impl MeshDecoderConfig {
     pub fn init(&self, device: &Device) -> MeshDecoder {
         let stage = DeformStageConfig::new(self.feature_channels)
             .with_hidden(self.hidden)
-            .with_graph_convs(self.graph_convs);
+            .with_graph_convs(self.graph_convs)
+            .with_neighbourhood_points(self.neighbourhood_points);
         MeshDecoder {
             stages: (0..self.stages).map(|_| stage.init(device)).collect(),
         }

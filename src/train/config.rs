@@ -47,6 +47,9 @@ pub struct TrainConfig {
     pub decoder_hidden: usize,
     #[serde(default = "default_graph_convs")]
     pub graph_convs: usize,
+    /// Voxel2Mesh learned neighbourhood sampling: offset points per vertex (0: off).
+    #[serde(default)]
+    pub neighbourhood_points: usize,
     #[serde(default = "default_unet_levels")]
     pub unet_levels: usize,
     #[serde(default = "default_base_channels")]
@@ -178,6 +181,12 @@ impl TrainConfig {
         }
         if self.graph_convs < 2 || self.decoder_hidden == 0 {
             return bad("graph_convs must be >= 2 and decoder_hidden >= 1".into());
+        }
+        if self.neighbourhood_points > 64 {
+            return bad(format!(
+                "neighbourhood_points = {} must lie in 0..=64",
+                self.neighbourhood_points
+            ));
         }
         if self.points_per_class == 0 {
             return bad("points_per_class must be >= 1".into());

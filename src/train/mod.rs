@@ -131,6 +131,7 @@ fn decoder_config(config: &TrainConfig, parts: usize) -> MeshDecoderConfig {
         .with_stages(config.decoder_stages)
         .with_hidden(config.decoder_hidden)
         .with_graph_convs(config.graph_convs)
+        .with_neighbourhood_points(config.neighbourhood_points)
 }
 
 /// The learning curve (PNG) a run keeps up to date next to its logs.

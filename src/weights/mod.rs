@@ -67,6 +67,9 @@ pub struct DecoderMeta {
     pub stages: usize,
     pub hidden: usize,
     pub graph_convs: usize,
+    /// Learned neighbourhood sampling points per vertex (0, the default: off).
+    #[serde(default)]
+    pub neighbourhood_points: usize,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -110,6 +113,7 @@ impl From<&MeshDecoderConfig> for DecoderMeta {
             stages: c.stages,
             hidden: c.hidden,
             graph_convs: c.graph_convs,
+            neighbourhood_points: c.neighbourhood_points,
         }
     }
 }
@@ -128,6 +132,7 @@ impl DecoderMeta {
             .with_stages(self.stages)
             .with_hidden(self.hidden)
             .with_graph_convs(self.graph_convs)
+            .with_neighbourhood_points(self.neighbourhood_points)
     }
 }
 
@@ -142,6 +147,7 @@ pub mod limits {
     pub const STAGES: usize = 8;
     pub const HIDDEN: usize = 1024;
     pub const GRAPH_CONVS: usize = 16;
+    pub const NEIGHBOURHOOD_POINTS: usize = 64;
     pub const GRID: usize = 1024;
 }
 
@@ -188,6 +194,12 @@ impl WeightsMeta {
             d.graph_convs,
             2,
             limits::GRAPH_CONVS,
+        )?;
+        range(
+            "model.decoder.neighbourhood_points",
+            d.neighbourhood_points,
+            0,
+            limits::NEIGHBOURHOOD_POINTS,
         )?;
         let max_level = crate::template::MAX_LEVELS;
         if self.template.subdivision_level > max_level {
