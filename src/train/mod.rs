@@ -582,12 +582,22 @@ impl Trainer {
     }
 }
 
-/// Runs (or, with `resume`, continues) the training described by `config`.
+/// Runs (or, with `resume`, continues) the training described by `config` on the CPU.
 pub fn train(config: TrainConfig, resume: bool, print: bool) -> Result<Trainer, TrainError> {
+    train_on(config, resume, print, Device::flex().autodiff())
+}
+
+/// [`train`] on any autodiff device (e.g. `Device::wgpu(..).autodiff()` on a GPU).
+pub fn train_on(
+    config: TrainConfig,
+    resume: bool,
+    print: bool,
+    device: Device,
+) -> Result<Trainer, TrainError> {
     let mut t = if resume {
-        Trainer::resume(config)?
+        Trainer::resume_on(config, device)?
     } else {
-        Trainer::new(config)?
+        Trainer::new_on(config, device)?
     };
     t.run(print)?;
     Ok(t)

@@ -55,6 +55,24 @@ enum Command {
     Train(train_cmd::TrainArgs),
 }
 
+/// Where the networks run.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DeviceArg {
+    /// burn's flex backend on the CPU.
+    Cpu,
+    /// burn's wgpu backend on the default GPU adapter.
+    Wgpu,
+}
+
+impl DeviceArg {
+    pub fn device(self) -> burn::tensor::Device {
+        match self {
+            DeviceArg::Cpu => burn::tensor::Device::flex(),
+            DeviceArg::Wgpu => burn::tensor::Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+        }
+    }
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {

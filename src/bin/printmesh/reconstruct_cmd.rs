@@ -3,7 +3,6 @@
 
 use crate::output::write_outputs;
 use crate::report::print_quality;
-use burn::tensor::Device;
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::metrics::dice_per_label;
@@ -46,6 +45,9 @@ pub struct ReconstructArgs {
     /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
     #[arg(long)]
     stages: bool,
+    /// Where the network runs (wgpu: the default GPU adapter).
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: crate::DeviceArg,
     /// Frame to read from a 4D file.
     #[arg(long)]
     frame: Option<usize>,
@@ -68,7 +70,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let (scan, truth, phantom_organ) = load_input(&args)?;
     let read_s = t0.elapsed().as_secs_f64();
 
-    let device = Device::flex();
+    let device = args.device.device();
     let t1 = Instant::now();
     let (bytes, source) = match &args.weights {
         Some(path) => (

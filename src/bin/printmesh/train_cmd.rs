@@ -1,7 +1,7 @@
 //! `printmesh train`: the native training loop (CPU, burn's flex backend with autodiff).
 
 use clap::Args;
-use printmesh::train::{TrainConfig, checkpoint_path, train};
+use printmesh::train::{TrainConfig, checkpoint_path, train_on};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -15,6 +15,10 @@ pub struct TrainArgs {
     /// `validation_every` and `checkpoint_every`).
     #[arg(long)]
     resume: bool,
+    /// Where the network runs: the CPU (burn's flex backend) or a GPU through wgpu (Vulkan,
+    /// Metal, DX12). wgpu runs are not bit-reproducible across machines.
+    #[arg(long, value_enum, default_value = "cpu")]
+    device: crate::DeviceArg,
 }
 
 pub fn run(args: TrainArgs) -> Result<(), String> {
@@ -28,14 +32,15 @@ pub fn run(args: TrainArgs) -> Result<(), String> {
             checkpoint_path(&config.output_dir).display()
         ));
     }
-    if std::env::var_os("BURN_DEVICE").is_none() {
+    if std::env::var_os("BURN_DEVICE").is_none() && args.device == crate::DeviceArg::Cpu {
         // burn materialises a loaded optimiser state on the default device before moving it
         // to the parameters' device; keep it on the CPU backend the training runs on.
         // SAFETY: no other thread exists yet (nothing has touched burn or spawned threads).
         unsafe { std::env::set_var("BURN_DEVICE", "flex") };
     }
     let t0 = Instant::now();
-    let trainer = train(config, args.resume, true).map_err(|e| e.to_string())?;
+    let trainer = train_on(config, args.resume, true, args.device.device().autodiff())
+        .map_err(|e| e.to_string())?;
     println!(
         "trained to step {} in {:.1} s; checkpoint {}",
         trainer.step,
