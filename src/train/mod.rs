@@ -550,36 +550,40 @@ impl Trainer {
 
     /// Writes [`LEARNING_CURVE`] from the CSV logs (so a resumed run plots its whole history).
     pub fn write_learning_curve(&self) -> Result<PathBuf, TrainError> {
-        let dir = &self.config.output_dir;
-        let totals = |name: &str| -> Vec<(usize, f64)> {
-            let Ok(text) = std::fs::read_to_string(dir.join(name)) else {
-                return Vec::new();
-            };
-            let mut lines = text.lines();
-            let column = lines
-                .next()
-                .and_then(|h| h.split(',').position(|c| c == "total"));
-            let Some(column) = column else {
-                return Vec::new();
-            };
-            lines
-                .filter_map(|l| {
-                    let cells: Vec<&str> = l.split(',').collect();
-                    Some((
-                        cells.first()?.parse().ok()?,
-                        cells.get(column)?.parse().ok()?,
-                    ))
-                })
-                .collect()
-        };
-        let png = crate::plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
-        let path = dir.join(LEARNING_CURVE);
-        write_export(&path, &[ExportFile::whole(png)], true).map_err(|e| TrainError::Io {
-            path: path.clone(),
-            source: std::io::Error::other(e.to_string()),
-        })?;
-        Ok(path)
+        write_learning_curve(&self.config.output_dir)
     }
+}
+
+/// Writes `dir/`[`LEARNING_CURVE`] from the run's CSV logs in `dir`.
+pub fn write_learning_curve(dir: &std::path::Path) -> Result<PathBuf, TrainError> {
+    let totals = |name: &str| -> Vec<(usize, f64)> {
+        let Ok(text) = std::fs::read_to_string(dir.join(name)) else {
+            return Vec::new();
+        };
+        let mut lines = text.lines();
+        let column = lines
+            .next()
+            .and_then(|h| h.split(',').position(|c| c == "total"));
+        let Some(column) = column else {
+            return Vec::new();
+        };
+        lines
+            .filter_map(|l| {
+                let cells: Vec<&str> = l.split(',').collect();
+                Some((
+                    cells.first()?.parse().ok()?,
+                    cells.get(column)?.parse().ok()?,
+                ))
+            })
+            .collect()
+    };
+    let png = crate::plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
+    let path = dir.join(LEARNING_CURVE);
+    write_export(&path, &[ExportFile::whole(png)], true).map_err(|e| TrainError::Io {
+        path: path.clone(),
+        source: std::io::Error::other(e.to_string()),
+    })?;
+    Ok(path)
 }
 
 /// Runs (or, with `resume`, continues) the training described by `config` on the CPU.

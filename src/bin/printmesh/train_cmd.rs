@@ -1,7 +1,7 @@
 //! `printmesh train`: the native training loop (CPU, burn's flex backend with autodiff).
 
 use clap::Args;
-use printmesh::train::{TrainConfig, checkpoint_path, train_on};
+use printmesh::train::{TrainConfig, checkpoint_path, train_on, write_learning_curve};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -15,6 +15,9 @@ pub struct TrainArgs {
     /// `validation_every` and `checkpoint_every`).
     #[arg(long)]
     resume: bool,
+    /// Only redraw output_dir/learning_curve.png from the run's CSV logs.
+    #[arg(long, conflicts_with = "resume")]
+    plot: bool,
     /// Where the network runs: the CPU (burn's flex backend) or a GPU through wgpu (Vulkan,
     /// Metal, DX12). wgpu runs are not bit-reproducible across machines.
     #[arg(long, value_enum, default_value = "cpu")]
@@ -26,6 +29,11 @@ pub fn run(args: TrainArgs) -> Result<(), String> {
         .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
     let config =
         TrainConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
+    if args.plot {
+        let path = write_learning_curve(&config.output_dir).map_err(|e| e.to_string())?;
+        eprintln!("wrote {}", path.display());
+        return Ok(());
+    }
     if args.resume && !checkpoint_path(&config.output_dir).is_file() {
         return Err(format!(
             "--resume: no checkpoint at {} (run without --resume to start)",
