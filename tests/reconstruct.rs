@@ -212,8 +212,10 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
     }
     // The GLB passes the Khronos validator with one draw call per non-empty class.
     let device = Device::flex();
-    let model = Model::from_bytes(&tiny_model_bytes(Crop::Full), &device).unwrap();
-    // (The file stores the affine in float32: reconstruct what the CLI read.)
+    // The same weights file (a fresh tiny model could differ: `Device::seed` is shared by the
+    // tests running in parallel), and the scan as the CLI read it (the file stores the affine
+    // in float32).
+    let model = Model::from_bytes(&std::fs::read(d("tiny.safetensors")).unwrap(), &device).unwrap();
     let read = read_volume_path(d("scan.nii.gz"), &ReadOptions::default()).unwrap();
     let rec = reconstruct(&model, &read.volume, &device).unwrap();
     common::check_gltf("reconstruction", &rec.mesh, &d("mesh.glb"));
