@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{EvalConfig, ModelEntry, Row, VOXEL_BASELINE, evaluate};
 use crate::dataset::{DatasetConfig, Layout};
+use crate::metrics::SurfaceAgreement;
 use crate::plot::{BLUE, ORANGE, Series, line_chart_png};
 use crate::reconstruct::Model;
 use crate::train::{Checkpoint, TrainConfig, WEIGHTS_FILE, checkpoint_path, train};
@@ -92,31 +93,26 @@ fn mean(values: impl Iterator<Item = f64>) -> f64 {
     if n == 0 { f64::NAN } else { s / n as f64 }
 }
 
+/// Means over `method`'s cases of the mean over its classes of Chamfer and NC, and of Dice.
 fn summarise(rows: &[Row], method: &str) -> (f64, f64, f64) {
-    let of: Vec<&Row> = rows.iter().filter(|r| r.method == method).collect();
-    let cd = mean(of.iter().map(|r| {
-        mean(
-            r.metrics
-                .classes
-                .iter()
-                .filter_map(|c| c.agreement)
-                .map(|a| a.chamfer),
-        )
-    }));
-    let nc = mean(of.iter().map(|r| {
-        mean(
-            r.metrics
-                .classes
-                .iter()
-                .filter_map(|c| c.agreement)
-                .map(|a| a.normal_consistency),
-        )
-    }));
-    let dice = mean(
-        of.iter()
-            .map(|r| mean(r.metrics.dice.iter().map(|d| d.unwrap_or(0.0)))),
-    );
-    (cd, nc, dice)
+    let of = || rows.iter().filter(|r| r.method == method);
+    let over_classes = |f: fn(&SurfaceAgreement) -> f64| {
+        mean(of().map(|r| {
+            mean(
+                r.metrics
+                    .classes
+                    .iter()
+                    .filter_map(|c| c.agreement.as_ref())
+                    .map(f),
+            )
+        }))
+    };
+    let dice = mean(of().map(|r| mean(r.metrics.dice.iter().map(|d| d.unwrap_or(0.0)))));
+    (
+        over_classes(|a| a.chamfer),
+        over_classes(|a| a.normal_consistency),
+        dice,
+    )
 }
 
 /// Trains (or resumes, or reuses a finished run) and evaluates every fraction.

@@ -19,7 +19,7 @@ use crate::dataset::{DatasetConfig, Layout};
 use crate::mesh::LabeledMesh;
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
-use crate::reconstruct::{Model, defaults::default_weights, reconstruct};
+use crate::reconstruct::{Model, defaults::weights_or_default, reconstruct};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
@@ -118,15 +118,7 @@ impl EvalConfig {
         self.models()
             .into_iter()
             .map(|entry| {
-                let bytes = match &entry.weights {
-                    Some(path) => std::fs::read(path)
-                        .map_err(|e| format!("cannot read {}: {e}", path.display()))?,
-                    None => default_weights(self.organ)
-                        .ok_or_else(|| {
-                            format!("no shipped {} model: give \"weights\"", self.organ.name())
-                        })?
-                        .to_vec(),
-                };
+                let (bytes, _) = weights_or_default(entry.weights.as_deref(), self.organ)?;
                 let model = Model::from_bytes(&bytes, device)
                     .map_err(|e| format!("model {:?}: {e}", entry.name))?;
                 Ok((entry.name, model))

@@ -17,34 +17,20 @@ pub struct OrientedPoints {
 }
 
 impl OrientedPoints {
-    /// `count` area-weighted samples of the faces of `class`, after mapping every vertex by
-    /// `map` (e.g. world → the normalised [-1, 1] frame of the evaluation).
-    pub fn of_class(
-        mesh: &LabeledMesh,
-        class: u32,
-        count: usize,
-        seed: u64,
-        map: impl Fn(Vec3) -> Vec3,
-    ) -> Self {
-        Self::of_faces(mesh, &mesh.faces_of_class(class), count, seed, map)
+    /// `count` area-weighted samples of the faces of `class` (positions as the mesh has
+    /// them: map the mesh into the evaluation frame first).
+    pub fn of_class(mesh: &LabeledMesh, class: u32, count: usize, seed: u64) -> Self {
+        Self::of_faces(mesh, &mesh.faces_of_class(class), count, seed)
     }
 
     /// [`of_class`](Self::of_class) for any set of face indices.
-    pub fn of_faces(
-        mesh: &LabeledMesh,
-        faces: &[u32],
-        count: usize,
-        seed: u64,
-        map: impl Fn(Vec3) -> Vec3,
-    ) -> Self {
-        let mut mapped = mesh.clone();
-        mapped.map_positions(map);
-        let samples = mapped.sample_points(faces, count, seed);
+    pub fn of_faces(mesh: &LabeledMesh, faces: &[u32], count: usize, seed: u64) -> Self {
+        let samples = mesh.sample_points(faces, count, seed);
         let normals = samples
             .faces
             .iter()
             .map(|&f| {
-                let [a, b, c] = mapped.corners(f as usize);
+                let [a, b, c] = mesh.corners(f as usize);
                 triangle_cross(a, b, c).normalize_or_zero()
             })
             .collect();

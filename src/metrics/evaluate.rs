@@ -91,7 +91,13 @@ pub fn evaluate_mesh(
     seed: u64,
 ) -> Result<CaseMetrics, String> {
     let truth = case.surface;
-    let normalise = |p: Vec3| case.normalise.transform_point3(p.as_dvec3()).as_vec3();
+    // Both surfaces in the evaluation frame once; walls by proximity use world distances.
+    let frame = |mesh: &LabeledMesh| {
+        let mut m = mesh.clone();
+        m.map_positions(|p| case.normalise.transform_point3(p.as_dvec3()).as_vec3());
+        m
+    };
+    let (predicted_n, truth_n) = (frame(predicted), frame(truth));
     let matched = truth.classes.matching(&predicted.classes);
     let mut classes = Vec::with_capacity(truth.classes.len());
     for (t, info) in truth.classes.classes.iter().enumerate() {
@@ -106,8 +112,8 @@ pub fn evaluate_mesh(
             (None, None) => None,
         };
         let agreement = faces.and_then(|faces| {
-            let pred = OrientedPoints::of_faces(predicted, &faces, points, seed, normalise);
-            let gt = OrientedPoints::of_class(truth, t as u32, points, seed ^ 1, normalise);
+            let pred = OrientedPoints::of_faces(&predicted_n, &faces, points, seed);
+            let gt = OrientedPoints::of_class(&truth_n, t as u32, points, seed ^ 1);
             compare(&pred, &gt)
         });
         classes.push(ClassMetrics {

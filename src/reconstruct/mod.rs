@@ -207,7 +207,12 @@ pub fn reconstruct_with(
 
     progress.step("mesh");
     let to_world = mapping.normalised_to_world_matrix();
-    let linear_det = affine.fits.first().map_or(1.0, |f| f.linear.determinant());
+    let alignment = affine
+        .fits
+        .first()
+        .copied()
+        .unwrap_or_else(AffineFit::identity);
+    let linear_det = alignment.linear.determinant();
     // A mirroring map turns outward normals inward: restore the winding.
     let mirrored = (to_world.determinant() * linear_det) < 0.0;
     let place = |base: &LabeledMesh, positions: &[Vec3], map: DMat4, mirror: bool| {
@@ -283,9 +288,6 @@ fn segment(
         .iter::<i64>()
         .map(|l| l.clamp(0, u16::MAX as i64) as u16)
         .collect();
-    if labels.len() != nx * ny * nz {
-        return Err(ReconstructError::NonFinite("u-net"));
-    }
     let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
         .map_err(ReconstructError::Scan)?;
     Ok((seg, (out.logits, out.features)))

@@ -186,8 +186,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
             format!("{:.0} Mpairs/s", 1e8 / s / 1e6),
         );
         let template = Template::preset(Organ::Heart, 4).map_err(|e| e.to_string())?;
-        let p = OrientedPoints::of_class(&template.mesh, 0, 10_000, 1, |v| v);
-        let q = OrientedPoints::of_class(&template.mesh, 0, 10_000, 2, |v| v);
+        let p = OrientedPoints::of_class(&template.mesh, 0, 10_000, 1);
+        let q = OrientedPoints::of_class(&template.mesh, 0, 10_000, 2);
         let s = time(args.reps, || {
             let _ = compare(&p, &q);
         });

@@ -2,12 +2,12 @@
 //! mesh in the scan's world coordinates, with timings per step.
 
 use crate::output::write_outputs;
-use crate::report::print_quality;
+use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::metrics::dice_per_label;
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{Model, defaults::default_weights, reconstruct};
+use printmesh::reconstruct::{Model, defaults::weights_or_default, reconstruct};
 use printmesh::template::Organ;
 use printmesh::volume::{
     ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
@@ -72,22 +72,8 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
 
     let device = args.device.device();
     let t1 = Instant::now();
-    let (bytes, source) = match &args.weights {
-        Some(path) => (
-            std::fs::read(path).map_err(|e| format!("cannot read {}: {e}", path.display()))?,
-            path.display().to_string(),
-        ),
-        None => {
-            let organ = args.organ.or(phantom_organ).unwrap_or(Organ::Heart);
-            let bytes = default_weights(organ).ok_or_else(|| {
-                format!(
-                    "no shipped model for {} in this build: pass --weights W.safetensors",
-                    organ.name()
-                )
-            })?;
-            (bytes.to_vec(), format!("shipped {} model", organ.name()))
-        }
-    };
+    let organ = args.organ.or(phantom_organ).unwrap_or(Organ::Heart);
+    let (bytes, source) = weights_or_default(args.weights.as_deref(), organ)?;
     let model = Model::from_bytes(&bytes, &device).map_err(|e| format!("{source}: {e}"))?;
     let load_s = t1.elapsed().as_secs_f64();
     if let Some(organ) = args.organ.or(phantom_organ)
@@ -125,12 +111,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let mesh = &rec.mesh;
     let report = mesh.quality();
     print_quality(mesh, &report);
-    let volumes: Vec<String> = report
-        .parts
-        .iter()
-        .map(|p| format!("{} {:.2} mL", p.name, p.volume / 1000.0))
-        .collect();
-    println!("  part volumes (world mm³ → mL): {}", volumes.join(", "));
+    print_part_volumes(&report);
 
     let seg_on_scan =
         (args.segmentation.is_some() || truth.is_some()).then(|| rec.segmentation_on_scan(&scan));

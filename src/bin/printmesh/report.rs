@@ -73,3 +73,13 @@ pub fn print_quality(mesh: &LabeledMesh, r: &QualityReport) {
     );
     println!("  valid: {}", mark(r.is_valid()));
 }
+
+/// One line: each closed part's enclosed volume in mL (positions in world mm).
+pub fn print_part_volumes(r: &QualityReport) {
+    let volumes: Vec<String> = r
+        .parts
+        .iter()
+        .map(|p| format!("{} {:.2} mL", p.name, p.volume / 1000.0))
+        .collect();
+    println!("  part volumes (world mm³ → mL): {}", volumes.join(", "));
+}

@@ -2,7 +2,7 @@
 //! parts share their walls, in the scan's world coordinates.
 
 use crate::output::write_outputs;
-use crate::report::print_quality;
+use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::surface::{ExtractOptions, LabelSpec, extract_with};
@@ -63,12 +63,7 @@ pub fn run(args: SurfaceArgs) -> Result<(), String> {
         mesh.classes.parts().count()
     );
     print_quality(&mesh, &report);
-    let volumes: Vec<String> = report
-        .parts
-        .iter()
-        .map(|p| format!("{} {:.2} mL", p.name, p.volume / 1000.0))
-        .collect();
-    println!("  part volumes (world mm³ → mL): {}", volumes.join(", "));
+    print_part_volumes(&report);
     for absent in &extraction.stats.absent_parts {
         println!("  note: part {absent} is listed but has no voxels");
     }
