@@ -22,5 +22,8 @@ pub mod surface;
 pub mod template;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod train;
+pub mod view;
 pub mod volume;
+#[cfg(target_arch = "wasm32")]
+pub mod web;
 pub mod weights;

@@ -261,6 +261,40 @@ pub struct Affine {
     pub fits: Vec<AffineFit>,
 }
 
+/// Class moments read back to the host in f64: what the fit works on.
+#[derive(Clone, Debug)]
+pub struct HostMoments {
+    /// Batch size and number of classes.
+    pub batch: usize,
+    pub classes: usize,
+    /// `B·C` masses, `B·C·3` centroids, `B·C·9` row-major covariances.
+    pub mass: Vec<f64>,
+    pub centroid: Vec<f64>,
+    pub covariance: Vec<f64>,
+    pub grid: [usize; 3],
+}
+
+impl ClassMoments {
+    /// Reads the moments back, blocking (native, or a CPU backend in the browser). Panics
+    /// where the device fails, as burn's own `into_data` does.
+    pub fn to_host(&self) -> HostMoments {
+        burn::tensor::read_sync(self.to_host_async()).expect("reading class moments back")
+    }
+
+    /// Reads the moments back without blocking, as the browser's WebGPU backend requires.
+    pub async fn to_host_async(&self) -> Result<HostMoments, String> {
+        let [batch, classes] = self.mass.dims();
+        Ok(HostMoments {
+            batch,
+            classes,
+            mass: to_f64_async(self.mass.clone()).await?,
+            centroid: to_f64_async(self.centroid.clone()).await?,
+            covariance: to_f64_async(self.covariance.clone()).await?,
+            grid: self.grid,
+        })
+    }
+}
+
 /// Fits one affine per batch element (detached; CPU, f64). Class `k + 1` ↔ template part `k`;
 /// classes beyond the template's parts (e.g. walls) are ignored.
 pub fn fit_affine(
@@ -268,11 +302,26 @@ pub fn fit_affine(
     template: &TemplateMoments,
     config: &AlignConfig,
 ) -> Affine {
-    let [b, c] = moments.mass.dims();
-    let device = moments.mass.device();
-    let mass = to_f64(moments.mass.clone());
-    let mu = to_f64(moments.centroid.clone());
-    let cov = to_f64(moments.covariance.clone());
+    let host = moments.to_host();
+    fit_affine_host(
+        &host,
+        template,
+        config,
+        &moments.mass.device(),
+        moments.mass.dtype(),
+    )
+}
+
+/// [`fit_affine`] on moments already read back; the transforms are made on `device`.
+pub fn fit_affine_host(
+    moments: &HostMoments,
+    template: &TemplateMoments,
+    config: &AlignConfig,
+    device: &burn::tensor::Device,
+    dtype: burn::tensor::DType,
+) -> Affine {
+    let (b, c) = (moments.batch, moments.classes);
+    let (mass, mu, cov) = (&moments.mass, &moments.centroid, &moments.covariance);
     let [d, h, w] = moments.grid;
     let spacing = |n: usize| if n > 1 { 2.0 / (n - 1) as f64 } else { 2.0 };
     let voxel_var = [spacing(w), spacing(h), spacing(d)]
@@ -311,10 +360,9 @@ pub fn fit_affine(
         lin.extend(rows.iter().map(|&v| v as f32));
         tr.extend(f.translation.to_array().iter().map(|&v| v as f32));
     }
-    let dtype = moments.mass.dtype();
     Affine {
-        linear: Tensor::from_data(TensorData::new(lin, [b, 3, 3]), (&device, dtype)),
-        translation: Tensor::from_data(TensorData::new(tr, [b, 3]), (&device, dtype)),
+        linear: Tensor::from_data(TensorData::new(lin, [b, 3, 3]), (device, dtype)),
+        translation: Tensor::from_data(TensorData::new(tr, [b, 3]), (device, dtype)),
         fits,
     }
 }
@@ -333,8 +381,9 @@ pub fn apply_affine(linear: Tensor<3>, translation: Tensor<2>, vertices: Tensor<
     vertices.matmul(linear.swap_dims(1, 2)) + translation.unsqueeze_dim::<3>(1)
 }
 
-fn to_f64<const D: usize>(t: Tensor<D>) -> Vec<f64> {
-    t.detach().into_data().iter::<f64>().collect()
+async fn to_f64_async<const D: usize>(t: Tensor<D>) -> Result<Vec<f64>, String> {
+    let data = t.detach().into_data_async().await;
+    Ok(data.map_err(|e| e.to_string())?.iter::<f64>().collect())
 }
 
 struct Observation {

@@ -8,8 +8,10 @@
 //! alignment of the template from the predicted class moments, the decoder stages, and the
 //! mapping of every stage's mesh from network coordinates to world millimetres.
 //!
-//! The clock is passed in (`std::time::Instant` does not exist on wasm32-unknown-unknown), so
-//! the same code reports per-step timings natively and in the browser.
+//! The pipeline is one async function, [`reconstruct_async`]: in the browser every read back
+//! from WebGPU must be awaited. Natively, [`reconstruct`] blocks on it. The clock is passed in
+//! (`std::time::Instant` does not exist on wasm32-unknown-unknown), so the same code reports
+//! per-step timings natively and in the browser.
 
 pub mod defaults;
 
@@ -19,7 +21,7 @@ use glam::{DMat4, DVec3, Vec3};
 use crate::mesh::LabeledMesh;
 use crate::model::DecoderTopology;
 use crate::model::align::{
-    AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine,
+    AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine_host,
 };
 use crate::template::{Template, TemplateError};
 use crate::volume::preprocess::{
@@ -41,6 +43,8 @@ pub enum ReconstructError {
     NothingFound(String),
     #[error("the network produced non-finite values in step {0}")]
     NonFinite(&'static str),
+    #[error("reading results back from the device failed: {0}")]
+    Device(String),
 }
 
 /// A loaded model, ready to reconstruct.
@@ -116,14 +120,17 @@ impl Reconstruction {
     }
 }
 
-/// Progress reports: a step is about to start.
+/// Progress reports: a step is about to start. The step waits for the returned future, which
+/// lets a browser page repaint its progress display before a long step blocks it.
 pub trait Progress {
-    fn step(&mut self, _name: &'static str) {}
+    fn step(&mut self, _name: &'static str) -> impl Future<Output = ()> {
+        std::future::ready(())
+    }
 }
 
 impl Progress for () {}
 
-/// [`reconstruct_with`] with the native clock and no progress reports.
+/// [`reconstruct_async`], blocking, with the native clock and no progress reports.
 #[cfg(not(target_arch = "wasm32"))]
 pub fn reconstruct(
     model: &Model,
@@ -131,22 +138,17 @@ pub fn reconstruct(
     device: &Device,
 ) -> Result<Reconstruction, ReconstructError> {
     let start = std::time::Instant::now();
-    reconstruct_with(
-        model,
-        scan,
-        device,
-        &|| start.elapsed().as_secs_f64(),
-        &mut (),
-    )
+    let clock = || start.elapsed().as_secs_f64();
+    burn::tensor::read_sync(reconstruct_async(model, scan, device, &clock, &mut ()))
 }
 
 /// Runs the whole pipeline on `scan`. `clock` gives seconds since any fixed instant.
-pub fn reconstruct_with(
+pub async fn reconstruct_async(
     model: &Model,
     scan: &ImageVolume,
     device: &Device,
     clock: &dyn Fn() -> f64,
-    progress: &mut dyn Progress,
+    progress: &mut impl Progress,
 ) -> Result<Reconstruction, ReconstructError> {
     if scan.dims.iter().any(|&n| n < 2) {
         return Err(ReconstructError::Scan(format!(
@@ -167,8 +169,8 @@ pub fn reconstruct_with(
     let mapping = match pre.crop {
         Crop::Full => whole,
         Crop::Labels => {
-            progress.step("find region");
-            let (seg, _) = segment(model, scan, &whole, device)?;
+            progress.step("find region").await;
+            let (seg, _) = segment(model, scan, &whole, device).await?;
             let region = foreground_box(&seg, &whole, scan.dims)
                 .ok_or_else(|| ReconstructError::NothingFound(model.name().to_string()))?
                 .with_margin(pre.crop_margin, scan.dims);
@@ -176,17 +178,27 @@ pub fn reconstruct_with(
             GridMapping::new(scan, region, pre.grid).map_err(ReconstructError::Scan)?
         }
     };
-    progress.step("u-net");
-    let (segmentation, logits_features) = segment(model, scan, &mapping, device)?;
+    progress.step("u-net").await;
+    let (segmentation, logits_features) = segment(model, scan, &mapping, device).await?;
     timer.lap("preprocess + u-net");
     if segmentation.data.iter().all(|&l| l == 0) {
         return Err(ReconstructError::NothingFound(model.name().to_string()));
     }
     let (logits, features) = logits_features;
 
-    progress.step("alignment");
+    progress.step("alignment").await;
     let moments = class_moments(logits);
-    let affine = fit_affine(&moments, &model.moments, &model.align);
+    let moments_on_host = moments
+        .to_host_async()
+        .await
+        .map_err(ReconstructError::Device)?;
+    let affine = fit_affine_host(
+        &moments_on_host,
+        &model.moments,
+        &model.align,
+        device,
+        moments.mass.dtype(),
+    );
     let v0 = apply_affine(
         affine.linear.clone(),
         affine.translation.clone(),
@@ -194,18 +206,18 @@ pub fn reconstruct_with(
     );
     timer.lap("alignment");
 
-    progress.step("decoder");
+    progress.step("decoder").await;
     let out = model
         .net
         .decoder
         .forward(&features, v0.clone(), &model.topology);
     let mut host = Vec::with_capacity(out.vertices.len() + 1);
     for v in std::iter::once(&v0).chain(&out.vertices) {
-        host.push(read_positions(v.clone())?);
+        host.push(read_positions(v.clone()).await?);
     }
     timer.lap("decoder");
 
-    progress.step("mesh");
+    progress.step("mesh").await;
     let to_world = mapping.normalised_to_world_matrix();
     let alignment = affine
         .fits
@@ -271,7 +283,7 @@ type LogitsAndFeatures = (Tensor<5>, Vec<Tensor<5>>);
 
 /// Resamples and normalises the scan onto `mapping`'s grid and runs the U-Net: the argmax
 /// labels on the grid, the logits and the decoder features.
-fn segment(
+async fn segment(
     model: &Model,
     scan: &ImageVolume,
     mapping: &GridMapping,
@@ -283,7 +295,13 @@ fn segment(
     let input: Tensor<5> =
         Tensor::from_data(TensorData::new(image.data, [1, 1, nz, ny, nx]), device);
     let out = model.net.unet.forward(input);
-    let labels = out.logits.clone().argmax(1).into_data();
+    let labels = out
+        .logits
+        .clone()
+        .argmax(1)
+        .into_data_async()
+        .await
+        .map_err(|e| ReconstructError::Device(e.to_string()))?;
     let labels: Vec<u16> = labels
         .iter::<i64>()
         .map(|l| l.clamp(0, u16::MAX as i64) as u16)
@@ -318,8 +336,11 @@ fn foreground_box(seg: &LabelVolume, map: &GridMapping, dims: [usize; 3]) -> Opt
 }
 
 /// `[1, V, 3]` tensor → host positions, refusing non-finite values.
-fn read_positions(t: Tensor<3>) -> Result<Vec<Vec3>, ReconstructError> {
-    let data = t.into_data();
+async fn read_positions(t: Tensor<3>) -> Result<Vec<Vec3>, ReconstructError> {
+    let data = t
+        .into_data_async()
+        .await
+        .map_err(|e| ReconstructError::Device(e.to_string()))?;
     let flat: Vec<f32> = data.iter::<f32>().collect();
     if flat.iter().any(|v| !v.is_finite()) {
         return Err(ReconstructError::NonFinite("decoder"));

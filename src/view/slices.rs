@@ -1,0 +1,339 @@
+//! The three orthogonal slices of a scan as RGBA images: the scan in grey (a robust window),
+//! the segmentation overlaid in the class colours, and the mesh's cross-section outline.
+//!
+//! Slices follow the scan's voxel axes (no resampling, so every pixel is a voxel): axis 0 fixes
+//! i (columns j, rows k), axis 1 fixes j (columns i, rows k), axis 2 fixes k (columns i, rows
+//! j); the row axis points up (row 0 is its last index), so a RAS-stored scan shows superior up
+//! and anterior up in the axial view.
+
+use crate::mesh::LabeledMesh;
+use crate::volume::{ImageVolume, LabelVolume};
+use glam::DVec3;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SliceImage {
+    pub width: usize,
+    pub height: usize,
+    /// Row-major RGBA, row 0 at the top.
+    pub rgba: Vec<u8>,
+    /// Height / width of one pixel on screen (the voxel spacing of the two axes).
+    pub pixel_aspect: f64,
+}
+
+/// The grey window: intensities from the 1st to the 99th percentile map to black..white, so a
+/// few extreme voxels (metal, air) do not wash the image out.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Window {
+    pub lo: f32,
+    pub hi: f32,
+}
+
+impl Window {
+    pub fn of(scan: &ImageVolume) -> Self {
+        const SAMPLES: usize = 1 << 18;
+        let stride = scan.data.len().div_ceil(SAMPLES).max(1);
+        let mut v: Vec<f32> = scan
+            .data
+            .iter()
+            .step_by(stride)
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            return Self { lo: 0.0, hi: 1.0 };
+        }
+        v.sort_by(f32::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        let (lo, hi) = (at(0.01), at(0.99));
+        if hi > lo {
+            Self { lo, hi }
+        } else {
+            Self { lo, hi: lo + 1.0 }
+        }
+    }
+
+    fn grey(&self, x: f32) -> u8 {
+        (((x - self.lo) / (self.hi - self.lo)).clamp(0.0, 1.0) * 255.0).round() as u8
+    }
+}
+
+/// The segmentation overlay: labels on the scan's grid and the sRGB colour of each label value
+/// (index = label; 0, the background, is never drawn).
+pub struct Overlay<'a> {
+    pub labels: &'a LabelVolume,
+    pub colours: &'a [[u8; 3]],
+    pub opacity: f32,
+}
+
+/// The mesh outline: a mesh in the scan's world and the sRGB colour of each class.
+pub struct Outline<'a> {
+    pub mesh: &'a LabeledMesh,
+    pub colours: &'a [[u8; 3]],
+}
+
+/// (columns axis, rows axis) of a slice along `axis`.
+fn plane_axes(axis: usize) -> (usize, usize) {
+    match axis {
+        0 => (1, 2),
+        1 => (0, 2),
+        _ => (0, 1),
+    }
+}
+
+pub fn render_slice(
+    scan: &ImageVolume,
+    window: Window,
+    axis: usize,
+    index: usize,
+    overlay: Option<&Overlay>,
+    outline: Option<&Outline>,
+) -> Result<SliceImage, String> {
+    if axis > 2 {
+        return Err(format!("slice axis {axis}: use 0 (i), 1 (j) or 2 (k)"));
+    }
+    if index >= scan.dims[axis] {
+        return Err(format!(
+            "slice {index} along axis {axis}: the scan has {} slices there",
+            scan.dims[axis]
+        ));
+    }
+    if let Some(o) = overlay
+        && o.labels.dims != scan.dims
+    {
+        return Err(format!(
+            "segmentation grid {:?} differs from the scan's {:?}",
+            o.labels.dims, scan.dims
+        ));
+    }
+    let (cu, cv) = plane_axes(axis);
+    let (width, height) = (scan.dims[cu], scan.dims[cv]);
+    let voxel = |u: usize, row: usize| {
+        let mut ijk = [0; 3];
+        ijk[axis] = index;
+        ijk[cu] = u;
+        ijk[cv] = height - 1 - row;
+        scan.index(ijk[0], ijk[1], ijk[2])
+    };
+    let mut rgba = vec![255u8; width * height * 4];
+    for row in 0..height {
+        for u in 0..width {
+            let at = voxel(u, row);
+            let g = window.grey(scan.data[at]) as f32;
+            let mut px = [g, g, g];
+            if let Some(o) = overlay {
+                let label = o.labels.data[at] as usize;
+                if label > 0
+                    && let Some(c) = o.colours.get(label)
+                {
+                    for ch in 0..3 {
+                        px[ch] += (c[ch] as f32 - px[ch]) * o.opacity;
+                    }
+                }
+            }
+            let p = (row * width + u) * 4;
+            for ch in 0..3 {
+                rgba[p + ch] = px[ch].round() as u8;
+            }
+        }
+    }
+    let mut image = SliceImage {
+        width,
+        height,
+        rgba,
+        pixel_aspect: spacing(scan, cv) / spacing(scan, cu),
+    };
+    if let Some(outline) = outline {
+        draw_outline(&mut image, scan, axis, index, outline);
+    }
+    Ok(image)
+}
+
+fn spacing(scan: &ImageVolume, axis: usize) -> f64 {
+    let s = scan.spacing()[axis];
+    if s.is_finite() && s > 0.0 { s } else { 1.0 }
+}
+
+/// Where the mesh's triangles cross the slice's plane, as line segments in the image.
+fn draw_outline(
+    image: &mut SliceImage,
+    scan: &ImageVolume,
+    axis: usize,
+    index: usize,
+    outline: &Outline,
+) {
+    let to_voxel = scan.affine.inverse();
+    let voxels: Vec<DVec3> = outline
+        .mesh
+        .positions
+        .iter()
+        .map(|p| to_voxel.transform_point3(p.as_dvec3()))
+        .collect();
+    let (cu, cv) = plane_axes(axis);
+    let plane = index as f64;
+    let top = (image.height - 1) as f64;
+    for (f, tri) in outline.mesh.triangles.iter().enumerate() {
+        let p = tri.map(|v| voxels[v as usize]);
+        let d = p.map(|q| q[axis] - plane);
+        let mut crossings = Vec::with_capacity(2);
+        for e in 0..3 {
+            let (a, b) = (e, (e + 1) % 3);
+            if (d[a] < 0.0) != (d[b] < 0.0) {
+                let t = d[a] / (d[a] - d[b]);
+                let q = p[a] + (p[b] - p[a]) * t;
+                crossings.push((q[cu], top - q[cv]));
+            }
+        }
+        if let [a, b] = crossings[..] {
+            let class = outline.mesh.face_class[f] as usize;
+            let colour = outline.colours.get(class).copied().unwrap_or([255; 3]);
+            draw_line(image, a, b, colour);
+        }
+    }
+}
+
+/// A one-pixel line (DDA), clipped to the image.
+fn draw_line(image: &mut SliceImage, a: (f64, f64), b: (f64, f64), colour: [u8; 3]) {
+    let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as usize;
+    for s in 0..=steps {
+        let t = s as f64 / steps as f64;
+        let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
+        let (x, y) = (x.round(), y.round());
+        if x >= 0.0 && y >= 0.0 && (x as usize) < image.width && (y as usize) < image.height {
+            let p = (y as usize * image.width + x as usize) * 4;
+            image.rgba[p..p + 3].copy_from_slice(&colour);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{ClassInfo, ClassKind, ClassTable};
+    use glam::{DMat4, Vec3};
+
+    /// A 20×16×12 scan with anisotropic spacing whose intensity is 10·i + j, and a label box.
+    fn scan_and_labels() -> (ImageVolume, LabelVolume) {
+        let dims = [20, 16, 12];
+        let affine = DMat4::from_scale(DVec3::new(1.0, 2.0, 3.0));
+        let mut data = Vec::new();
+        let mut labels = Vec::new();
+        for k in 0..dims[2] {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    data.push((10 * i + j) as f32);
+                    let inside = (5..10).contains(&i) && (4..8).contains(&j) && (3..6).contains(&k);
+                    labels.push(u16::from(inside));
+                }
+            }
+        }
+        (
+            ImageVolume::new(dims, data, affine).unwrap(),
+            LabelVolume::new(dims, labels, affine).unwrap(),
+        )
+    }
+
+    #[test]
+    fn axial_slice_shows_the_voxels_with_the_row_axis_up() {
+        let (scan, _) = scan_and_labels();
+        let w = Window { lo: 0.0, hi: 255.0 };
+        let img = render_slice(&scan, w, 2, 4, None, None).unwrap();
+        assert_eq!((img.width, img.height), (20, 16));
+        assert!((img.pixel_aspect - 2.0).abs() < 1e-12);
+        // Row 0 is j = 15; pixel (u = i) has intensity 10 i + j.
+        for (u, row) in [(0, 0), (7, 3), (19, 15)] {
+            let expect = (10 * u + (15 - row)) as u8;
+            assert_eq!(img.rgba[(row * 20 + u) * 4], expect, "({u}, {row})");
+        }
+        let sag = render_slice(&scan, w, 0, 3, None, None).unwrap();
+        assert_eq!((sag.width, sag.height), (16, 12));
+        assert!((sag.pixel_aspect - 1.5).abs() < 1e-12);
+        assert_eq!(sag.rgba[(11 * 16 + 5) * 4], 35); // row 11 = k 0, u = j 5, i 3
+    }
+
+    #[test]
+    fn overlay_tints_exactly_the_labelled_voxels() {
+        let (scan, labels) = scan_and_labels();
+        let w = Window { lo: 0.0, hi: 1e9 }; // all black
+        let colours = [[0, 0, 0], [200, 100, 0]];
+        let o = Overlay {
+            labels: &labels,
+            colours: &colours,
+            opacity: 0.5,
+        };
+        let img = render_slice(&scan, w, 2, 4, Some(&o), None).unwrap();
+        let mut tinted = 0;
+        for row in 0..img.height {
+            for u in 0..img.width {
+                let p = (row * img.width + u) * 4;
+                let j = 15 - row;
+                let inside = (5..10).contains(&u) && (4..8).contains(&j);
+                assert_eq!(img.rgba[p] == 100, inside, "({u}, {row})");
+                tinted += usize::from(inside);
+            }
+        }
+        assert_eq!(tinted, 5 * 4);
+        let wrong = LabelVolume::new([2, 2, 2], vec![0; 8], DMat4::IDENTITY).unwrap();
+        let bad = Overlay {
+            labels: &wrong,
+            colours: &colours,
+            opacity: 0.5,
+        };
+        assert!(render_slice(&scan, w, 2, 4, Some(&bad), None).is_err());
+        assert!(render_slice(&scan, w, 3, 0, None, None).is_err());
+        assert!(render_slice(&scan, w, 2, 12, None, None).is_err());
+    }
+
+    #[test]
+    fn outline_of_a_triangle_crossing_the_plane_lands_where_it_crosses() {
+        let (scan, _) = scan_and_labels();
+        // World mm → voxel: x/1, y/2, z/3. A triangle spanning k = 2..8 in the plane j = 5.
+        let positions = vec![
+            Vec3::new(4.0, 10.0, 6.0),
+            Vec3::new(14.0, 10.0, 6.0),
+            Vec3::new(9.0, 10.0, 24.0),
+        ];
+        let classes = ClassTable {
+            classes: vec![ClassInfo {
+                name: "A".into(),
+                colour: [1.0, 0.0, 0.0],
+                kind: ClassKind::Part,
+                supervised: true,
+            }],
+        };
+        let mesh = LabeledMesh::new(positions, vec![[0, 1, 2]], vec![0], classes).unwrap();
+        let colours = [[255, 0, 0]];
+        let outline = Outline {
+            mesh: &mesh,
+            colours: &colours,
+        };
+        let w = Window { lo: 0.0, hi: 1e9 };
+        // Axial slice k = 5 (z = 15 mm, halfway up): the triangle is cut at x in [6.5, 11.5].
+        let img = render_slice(&scan, w, 2, 5, None, Some(&outline)).unwrap();
+        let row = 15 - 5; // j = 5
+        let red: Vec<usize> = (0..img.width)
+            .filter(|&u| img.rgba[(row * img.width + u) * 4] == 255)
+            .collect();
+        assert!(!red.is_empty());
+        assert!(red[0] == 6 || red[0] == 7, "{red:?}");
+        assert!(
+            *red.last().unwrap() == 11 || *red.last().unwrap() == 12,
+            "{red:?}"
+        );
+        let elsewhere = img.rgba.chunks(4).filter(|p| p[0] == 255).count();
+        assert_eq!(elsewhere, red.len(), "only row j = 5 is drawn");
+        // A slice the triangle does not reach has no outline.
+        let none = render_slice(&scan, w, 2, 10, None, Some(&outline)).unwrap();
+        assert!(none.rgba.chunks(4).all(|p| p[0] == 0));
+    }
+
+    #[test]
+    fn window_ignores_outliers() {
+        let dims = [100, 10, 10];
+        let mut data: Vec<f32> = (0..10_000).map(|i| (i % 100) as f32).collect();
+        data[0] = 1e9;
+        data[1] = f32::NAN;
+        let scan = ImageVolume::new(dims, data, DMat4::IDENTITY).unwrap();
+        let w = Window::of(&scan);
+        assert!(w.lo <= 2.0 && (97.0..=99.0).contains(&w.hi), "{w:?}");
+    }
+}

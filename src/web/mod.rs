@@ -1,0 +1,96 @@
+//! The browser build's JavaScript API (wasm-bindgen); www/API.md documents it for the page.
+//!
+//! - [`engine`]: the compute device: burn's WebGPU backend, or its CPU backend when the browser
+//!   has no WebGPU adapter.
+//! - [`input`]: volumes from dropped files or built-in phantoms.
+//! - [`session`]: a reconstruction and what the page reads from it (statistics, exports,
+//!   slices).
+//! - [`viewer`]: the wgpu renderer of the labelled mesh, WGSL from shaders/.
+//!
+//! Every error reaches JS as an `Error` whose `name` is one of [`ErrorKind`]'s names.
+
+pub mod engine;
+pub mod input;
+pub mod session;
+pub mod viewer;
+
+use wasm_bindgen::prelude::*;
+
+/// Largest scan file the page reads (bytes); the decoded volume has its own limit below.
+pub const MAX_FILE_BYTES: u64 = 1 << 30;
+/// Largest decoded volume (f32 bytes plus the stored voxels), within wasm32's 4 GiB.
+pub const MAX_VOLUME_BYTES: u64 = 768 << 20;
+/// Largest weights file (the shipped models are ~2 MB).
+pub const MAX_WEIGHTS_BYTES: usize = 512 << 20;
+
+/// What went wrong, as the page tells it (`err.name`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ErrorKind {
+    Volume,
+    InputTooLarge,
+    Weights,
+    Reconstruct,
+    Backend,
+    Viewer,
+    Export,
+    Argument,
+}
+
+impl ErrorKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Volume => "VolumeError",
+            Self::InputTooLarge => "InputTooLarge",
+            Self::Weights => "WeightsError",
+            Self::Reconstruct => "ReconstructError",
+            Self::Backend => "BackendError",
+            Self::Viewer => "ViewerError",
+            Self::Export => "ExportError",
+            Self::Argument => "ArgumentError",
+        }
+    }
+}
+
+/// A JS `Error` with `name` = the kind and a readable message.
+pub fn js_error(kind: ErrorKind, message: impl std::fmt::Display) -> JsValue {
+    let e = js_sys::Error::new(&message.to_string());
+    e.set_name(kind.name());
+    e.into()
+}
+
+#[wasm_bindgen(start)]
+pub fn start() {
+    console_error_panic_hook::set_once();
+}
+
+#[wasm_bindgen]
+pub fn version() -> String {
+    env!("CARGO_PKG_VERSION").to_string()
+}
+
+/// The organs with a shipped model and a phantom.
+#[wasm_bindgen]
+pub fn organs() -> Vec<String> {
+    crate::template::Organ::ALL
+        .iter()
+        .map(|o| o.name().to_string())
+        .collect()
+}
+
+/// `{ max_voxels, max_file_bytes }`: what the page accepts.
+#[wasm_bindgen]
+pub fn limits() -> JsValue {
+    let o = js_sys::Object::new();
+    let set = |k: &str, v: f64| js_sys::Reflect::set(&o, &k.into(), &v.into());
+    let _ = set("max_voxels", (MAX_VOLUME_BYTES / 4) as f64);
+    let _ = set("max_file_bytes", MAX_FILE_BYTES as f64);
+    o.into()
+}
+
+/// Seconds since the page started (`performance.now()`), for per-step timings.
+pub fn now_seconds() -> f64 {
+    web_sys::window()
+        .and_then(|w| w.performance())
+        .map(|p| p.now() / 1000.0)
+        .unwrap_or_else(|| js_sys::Date::now() / 1000.0)
+}

@@ -1,0 +1,382 @@
+//! One reconstruction in the page: runs the pipeline and keeps what the page reads from it.
+
+use super::engine::{Engine, backend_error};
+use super::input::{Volume, VolumeData};
+use super::{ErrorKind, MAX_WEIGHTS_BYTES, js_error, now_seconds};
+use crate::mesh::LabeledMesh;
+use crate::mesh::export::{MeshFormat, export};
+use crate::metrics::dice_per_label;
+use crate::reconstruct::defaults::default_weights;
+use crate::reconstruct::{self, Model, Progress, ReconstructError, reconstruct_async};
+use crate::template::Organ;
+use crate::view::colour::srgb8;
+use crate::view::slices::{Outline, Overlay, Window, render_slice};
+use crate::view::summary::{MeshSummary, summarise};
+use crate::volume::{LabelVolume, WriteOptions, write_nifti};
+use serde::Serialize;
+use std::rc::Rc;
+use wasm_bindgen::prelude::*;
+use wasm_bindgen_futures::JsFuture;
+
+pub(crate) struct SessionData {
+    pub result: reconstruct::Reconstruction,
+    pub volume: Rc<VolumeData>,
+    pub segmentation: LabelVolume,
+    pub window: Window,
+    pub stats_json: String,
+}
+
+#[wasm_bindgen]
+pub struct Reconstruction {
+    pub(crate) data: Rc<SessionData>,
+}
+
+#[derive(Serialize)]
+struct ScanSummary<'a> {
+    name: &'a str,
+    dims: [usize; 3],
+    spacing: [f64; 3],
+}
+
+#[derive(Serialize)]
+struct PartDice {
+    name: String,
+    dice: Option<f64>,
+}
+
+#[derive(Serialize)]
+struct StepTime {
+    step: &'static str,
+    seconds: f64,
+}
+
+#[derive(Serialize)]
+struct Stats<'a> {
+    organ: &'a str,
+    backend: &'a str,
+    scan: ScanSummary<'a>,
+    #[serde(flatten)]
+    mesh: MeshSummary,
+    dice: Option<Vec<PartDice>>,
+    timings: Vec<StepTime>,
+    total_seconds: f64,
+}
+
+/// Calls the page's progress callback and waits for the promise it returns, if any.
+struct JsProgress(Option<js_sys::Function>);
+
+impl JsProgress {
+    async fn report(&self, step: &'static str) {
+        let Some(f) = &self.0 else { return };
+        if let Ok(ret) = f.call1(&JsValue::NULL, &JsValue::from_str(step))
+            && let Ok(promise) = ret.dyn_into::<js_sys::Promise>()
+        {
+            let _ = JsFuture::from(promise).await;
+        }
+    }
+}
+
+impl Progress for JsProgress {
+    fn step(&mut self, name: &'static str) -> impl Future<Output = ()> {
+        self.report(name)
+    }
+}
+
+/// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`.
+/// Resolves to a [`Reconstruction`]; rejects with a typed error.
+#[wasm_bindgen]
+pub fn reconstruct(
+    engine: &Engine,
+    volume: &Volume,
+    organ: &str,
+    weights: Option<Vec<u8>>,
+    on_progress: Option<js_sys::Function>,
+) -> js_sys::Promise {
+    let device = engine.device.clone();
+    let backend = engine.backend();
+    let volume = volume.data.clone();
+    let organ = organ.to_string();
+    wasm_bindgen_futures::future_to_promise(async move {
+        run(
+            &device,
+            &backend,
+            volume,
+            &organ,
+            weights,
+            JsProgress(on_progress),
+        )
+        .await
+        .map(|data| {
+            Reconstruction {
+                data: Rc::new(data),
+            }
+            .into()
+        })
+    })
+}
+
+async fn run(
+    device: &burn::tensor::Device,
+    backend: &str,
+    volume: Rc<VolumeData>,
+    organ: &str,
+    weights: Option<Vec<u8>>,
+    mut progress: JsProgress,
+) -> Result<SessionData, JsValue> {
+    let start = now_seconds();
+    let organ: Organ = organ
+        .parse()
+        .map_err(|e: String| js_error(ErrorKind::Argument, e))?;
+    progress.report("load model").await;
+    let t_load = now_seconds();
+    let (bytes, source): (std::borrow::Cow<[u8]>, String) = match weights {
+        Some(w) if w.len() > MAX_WEIGHTS_BYTES => {
+            return Err(js_error(
+                ErrorKind::InputTooLarge,
+                format!(
+                    "the weights file is {} MB; printmesh models are a few MB",
+                    w.len() >> 20
+                ),
+            ));
+        }
+        Some(w) => (w.into(), "the weights file".to_string()),
+        None => (
+            default_weights(organ)
+                .ok_or_else(|| {
+                    js_error(
+                        ErrorKind::Weights,
+                        format!("no shipped {} model", organ.name()),
+                    )
+                })?
+                .into(),
+            format!("the shipped {} model", organ.name()),
+        ),
+    };
+    let model = Model::from_bytes(&bytes, device)
+        .map_err(|e| js_error(ErrorKind::Weights, format!("{source}: {e}")))?;
+    if model.name() != organ.name() {
+        return Err(js_error(
+            ErrorKind::Weights,
+            format!(
+                "{source} is a {} model, but {} is selected: choose the organ it was trained for",
+                model.name(),
+                organ.name()
+            ),
+        ));
+    }
+    let load_seconds = now_seconds() - t_load;
+    let result = reconstruct_async(&model, &volume.image, device, &now_seconds, &mut progress)
+        .await
+        .map_err(|e| match e {
+            ReconstructError::Device(_) => backend_error(e),
+            ReconstructError::Weights(_) | ReconstructError::Template(_) => {
+                js_error(ErrorKind::Weights, e)
+            }
+            _ => js_error(ErrorKind::Reconstruct, e),
+        })?;
+
+    progress.report("checks").await;
+    let t_checks = now_seconds();
+    let segmentation = result.segmentation_on_scan(&volume.image);
+    let report = result.mesh.quality();
+    let dice = match &volume.truth {
+        Some(truth) => Some(part_dice(&model, &segmentation, truth)?),
+        None => None,
+    };
+    let mut timings = vec![StepTime {
+        step: "load model",
+        seconds: load_seconds,
+    }];
+    timings.extend(result.timings.iter().map(|t| StepTime {
+        step: t.step,
+        seconds: t.seconds,
+    }));
+    timings.push(StepTime {
+        step: "checks",
+        seconds: now_seconds() - t_checks,
+    });
+    let stats = Stats {
+        organ: organ.name(),
+        backend,
+        scan: ScanSummary {
+            name: &volume.name,
+            dims: volume.image.dims,
+            spacing: volume.image.spacing().to_array(),
+        },
+        mesh: summarise(&result.mesh, &report),
+        dice,
+        timings,
+        total_seconds: now_seconds() - start,
+    };
+    let stats_json = serde_json::to_string(&stats)
+        .map_err(|e| js_error(ErrorKind::Reconstruct, format!("statistics: {e}")))?;
+    Ok(SessionData {
+        window: Window::of(&volume.image),
+        result,
+        volume,
+        segmentation,
+        stats_json,
+    })
+}
+
+fn part_dice(
+    model: &Model,
+    pred: &LabelVolume,
+    truth: &LabelVolume,
+) -> Result<Vec<PartDice>, JsValue> {
+    let classes = &model.template.mesh.classes;
+    let names: Vec<String> = classes
+        .parts()
+        .map(|c| classes.classes[c as usize].name.clone())
+        .collect();
+    let labels: Vec<u16> = (1..=names.len() as u16).collect();
+    let dice = dice_per_label(&pred.data, &truth.data, &labels)
+        .map_err(|e| js_error(ErrorKind::Reconstruct, e))?;
+    Ok(names
+        .into_iter()
+        .zip(dice)
+        .map(|(name, d)| PartDice { name, dice: d.dice })
+        .collect())
+}
+
+#[wasm_bindgen]
+pub struct SliceImage {
+    #[wasm_bindgen(readonly)]
+    pub width: u32,
+    #[wasm_bindgen(readonly)]
+    pub height: u32,
+    #[wasm_bindgen(readonly)]
+    pub pixel_aspect: f64,
+    rgba: Vec<u8>,
+}
+
+#[wasm_bindgen]
+impl SliceImage {
+    /// RGBA, row 0 at the top.
+    pub fn rgba(&self) -> js_sys::Uint8ClampedArray {
+        js_sys::Uint8ClampedArray::from(&self.rgba[..])
+    }
+}
+
+#[wasm_bindgen]
+impl Reconstruction {
+    pub fn stats_json(&self) -> String {
+        self.data.stats_json.clone()
+    }
+
+    pub fn stage_count(&self) -> usize {
+        self.data.result.stages.len()
+    }
+
+    pub fn stage_name(&self, stage: usize) -> Result<String, JsValue> {
+        Ok(self.stage(stage)?.name.clone())
+    }
+
+    /// The files of an export: `[suffix, bytes]` each (one per part for STL).
+    pub fn export_mesh(&self, format: &str, stage: usize) -> Result<js_sys::Array, JsValue> {
+        let format = match format.to_ascii_lowercase().as_str() {
+            "glb" => MeshFormat::Glb,
+            "obj" => MeshFormat::Obj,
+            "ply" => MeshFormat::Ply,
+            "vtk" => MeshFormat::Vtk,
+            "stl" => MeshFormat::Stl,
+            other => {
+                return Err(js_error(
+                    ErrorKind::Argument,
+                    format!("unknown mesh format {other:?}: use glb, obj, ply, vtk or stl"),
+                ));
+            }
+        };
+        let files =
+            export(&self.stage(stage)?.mesh, format).map_err(|e| js_error(ErrorKind::Export, e))?;
+        let out = js_sys::Array::new();
+        for f in files {
+            let pair = js_sys::Array::new();
+            pair.push(&JsValue::from_str(&f.suffix));
+            pair.push(&js_sys::Uint8Array::from(&f.bytes[..]));
+            out.push(&pair);
+        }
+        Ok(out)
+    }
+
+    /// The predicted segmentation on the scan's grid, as .nii.gz bytes.
+    pub fn segmentation_nifti(&self) -> Result<Vec<u8>, JsValue> {
+        write_nifti(&self.data.segmentation, &WriteOptions { gzip: true })
+            .map_err(|e| js_error(ErrorKind::Export, e))
+    }
+
+    pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
+        self.data
+            .volume
+            .image
+            .dims
+            .get(axis)
+            .copied()
+            .ok_or_else(|| {
+                js_error(
+                    ErrorKind::Argument,
+                    format!("slice axis {axis}: use 0, 1 or 2"),
+                )
+            })
+    }
+
+    pub fn slice(
+        &self,
+        axis: usize,
+        index: usize,
+        show_segmentation: bool,
+        show_outline: bool,
+    ) -> Result<SliceImage, JsValue> {
+        let d = &self.data;
+        let mesh = &d.result.mesh;
+        let class_colours: Vec<[u8; 3]> = mesh
+            .classes
+            .classes
+            .iter()
+            .map(|c| srgb8(c.colour))
+            .collect();
+        // Label k (1-based) is the k-th part class.
+        let mut label_colours = vec![[0u8; 3]];
+        label_colours.extend(mesh.classes.parts().map(|c| class_colours[c as usize]));
+        let overlay = Overlay {
+            labels: &d.segmentation,
+            colours: &label_colours,
+            opacity: 0.45,
+        };
+        let outline = Outline {
+            mesh,
+            colours: &class_colours,
+        };
+        let img = render_slice(
+            &d.volume.image,
+            d.window,
+            axis,
+            index,
+            show_segmentation.then_some(&overlay),
+            show_outline.then_some(&outline),
+        )
+        .map_err(|e| js_error(ErrorKind::Argument, e))?;
+        Ok(SliceImage {
+            width: img.width as u32,
+            height: img.height as u32,
+            pixel_aspect: img.pixel_aspect,
+            rgba: img.rgba,
+        })
+    }
+}
+
+impl Reconstruction {
+    pub(crate) fn stage(&self, stage: usize) -> Result<&reconstruct::StageMesh, JsValue> {
+        let stages = &self.data.result.stages;
+        stages.get(stage).ok_or_else(|| {
+            js_error(
+                ErrorKind::Argument,
+                format!("stage {stage}: there are {} stages", stages.len()),
+            )
+        })
+    }
+
+    pub(crate) fn stage_mesh(&self, stage: usize) -> Result<&LabeledMesh, JsValue> {
+        Ok(&self.stage(stage)?.mesh)
+    }
+}

@@ -1,0 +1,785 @@
+// End-to-end browser tests of the printmesh page (index.html + www/app.js + the wasm in www/pkg).
+//
+//   node tests/browser/e2e.mjs            (from the repository root)
+//
+// Environment:
+//   PRINTMESH_BIN  the native CLI (default ${CARGO_TARGET_DIR:-target}/debug/printmesh)
+//   E2E_OUT        folder for screenshots and downloads (default: a fresh temp dir, printed)
+//   E2E_MODES      comma list of "webgpu" and/or "cpu" (default "webgpu,cpu")
+//   E2E_FULL=1     run the recovery and real-file reconstructions in every mode, not only
+//                  in the cpu mode (they also run in the webgpu mode when it proves fast)
+//   E2E_TIMEOUT_S  global timeout in seconds (default 1500 = 25 min)
+//
+// Uses Debian's Chromium (/usr/bin/chromium) through playwright-core; never downloads a
+// browser. Exit code 0 only if every check passes. One line per check, then a summary.
+
+import { chromium } from 'playwright-core';
+import validator from 'gltf-validator';
+import { execFile } from 'node:child_process';
+import { mkdtemp, mkdir, readFile, rm, writeFile, readdir } from 'node:fs/promises';
+import { existsSync } from 'node:fs';
+import { tmpdir } from 'node:os';
+import { join, resolve, dirname } from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { randomBytes } from 'node:crypto';
+import { startServer } from '../../www/serve.mjs';
+import { parseGlb } from './glb.mjs';
+
+const REPO = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
+const BIN =
+  process.env.PRINTMESH_BIN ||
+  join(process.env.CARGO_TARGET_DIR || join(REPO, 'target'), 'debug', 'printmesh');
+const MODES = (process.env.E2E_MODES || 'webgpu,cpu')
+  .split(',')
+  .map((s) => s.trim())
+  .filter(Boolean);
+const FULL = process.env.E2E_FULL === '1';
+const GLOBAL_TIMEOUT_MS = Number(process.env.E2E_TIMEOUT_S || 1500) * 1000;
+const STEP_TIMEOUT_MS = 10 * 60 * 1000; // one reconstruction on SwiftShader WebGPU, 2 cores
+const STARTUP_TIMEOUT_MS = 3 * 60 * 1000;
+// A mode whose heart reconstruction took less than this also runs the recovery and
+// real-file reconstructions (otherwise only the cpu mode does, to keep CI time bounded).
+const FAST_ENOUGH_S = 90;
+
+// Vertex-position tolerance between the page's GLB and the native CLI's GLB of the same input.
+// The pipeline is deterministic; the only differences come from float arithmetic: the wasm CPU
+// backend (flex) vs native flex differ only in SIMD / reduction order (~1e-6 relative), and
+// WebGPU (SwiftShader) vs native CPU in the order of the convolution sums and in fused
+// multiply-adds (~1e-5 relative on the logits). Positions are in world mm on a ~100-200 mm
+// object, so float noise alone is ~1e-4 mm. What can be larger: the alignment step fits the
+// template to the argmax of the U-Net's probabilities, and a voxel whose two top classes are
+// within that noise can flip its label; that moves the alignment (and then every vertex) by a
+// small fraction of a voxel spread over thousands of voxels. Measured (see the report): the
+// cpu mode is bit-identical or ~1e-5 mm; WebGPU ~1e-4..1e-3 mm. The bounds below leave room
+// for a few such flips (one voxel is ~1.5-2 mm; a single flip among ~thousands moves the fit by
+// well under 0.1 mm) while still failing on any real error (a wrong affine, axis order, a
+// different model or a broken stage moves vertices by millimetres).
+const TOL_MAX_MM = 0.5;
+const TOL_MEAN_MM = 0.01;
+const TOL_FRACTION_WITHIN_005 = 0.99;
+
+// --------------------------------------------------------------------------------------------
+// Checks and printing
+
+const results = [];
+function check(mode, name, ok, detail = '') {
+  results.push({ mode, name, ok: !!ok, detail });
+  const tag = ok ? 'PASS' : 'FAIL';
+  console.log(`${tag} [${mode}] ${name}${detail ? ' — ' + detail : ''}`);
+  return !!ok;
+}
+function info(mode, text) {
+  console.log(`     [${mode}] ${text}`);
+}
+const fmt = (x, d = 3) => (typeof x === 'number' ? x.toFixed(d) : String(x));
+
+// --------------------------------------------------------------------------------------------
+// Native CLI
+
+function run(cmd, args, { timeout = 5 * 60 * 1000 } = {}) {
+  return new Promise((ok) => {
+    const t0 = performance.now();
+    execFile(cmd, args, { timeout, maxBuffer: 64 << 20 }, (err, stdout, stderr) => {
+      ok({
+        code: err ? (err.code ?? 1) : 0,
+        error: err,
+        stdout,
+        stderr,
+        seconds: (performance.now() - t0) / 1000,
+      });
+    });
+  });
+}
+
+// --------------------------------------------------------------------------------------------
+// GLB comparison
+
+function canonical(v) {
+  if (Array.isArray(v)) return `[${v.map(canonical).join(',')}]`;
+  if (v && typeof v === 'object') {
+    return `{${Object.keys(v)
+      .sort()
+      .map((k) => `${JSON.stringify(k)}:${canonical(v[k])}`)
+      .join(',')}}`;
+  }
+  return JSON.stringify(v);
+}
+
+/** Compares two parsed GLBs: structure exactly, positions within tolerance. */
+function compareGlbs(a, b) {
+  const problems = [];
+  const namesA = a.nodes.map((n) => n.name);
+  const namesB = b.nodes.map((n) => n.name);
+  if (canonical(namesA) !== canonical(namesB)) {
+    problems.push(`node names differ: ${namesA.join(',')} vs ${namesB.join(',')}`);
+  }
+  const pick = (e) => ({ class_id: e?.class_id, kind: e?.kind, parts: e?.parts ?? null, name: e?.name, supervised: e?.supervised });
+  let extrasDiffer = 0;
+  let indexCountsDiffer = 0;
+  let indexValuesDiffer = 0;
+  const n = Math.min(a.nodes.length, b.nodes.length);
+  for (let i = 0; i < n; i++) {
+    const na = a.nodes[i];
+    const nb = b.nodes[i];
+    if (canonical(pick(na.extras)) !== canonical(pick(nb.extras))) {
+      extrasDiffer++;
+      problems.push(`node ${na.name} extras ${canonical(na.extras)} vs ${canonical(nb.extras)}`);
+    }
+    if (na.primitives.length !== nb.primitives.length) {
+      problems.push(`node ${na.name}: ${na.primitives.length} vs ${nb.primitives.length} primitives`);
+      continue;
+    }
+    na.primitives.forEach((pa, j) => {
+      const pb = nb.primitives[j];
+      if (pa.mode !== pb.mode) problems.push(`node ${na.name}: mode ${pa.mode} vs ${pb.mode}`);
+      const ia = pa.indices ?? new Uint32Array();
+      const ib = pb.indices ?? new Uint32Array();
+      if (ia.length !== ib.length) {
+        indexCountsDiffer++;
+        problems.push(`node ${na.name}: ${ia.length} vs ${ib.length} indices`);
+        return;
+      }
+      let bad = 0;
+      for (let k = 0; k < ia.length; k++) if (ia[k] !== ib[k]) bad++;
+      if (bad) {
+        indexValuesDiffer += bad;
+        problems.push(`node ${na.name}: ${bad} of ${ia.length} indices differ`);
+      }
+    });
+  }
+  if (canonical(a.sceneExtras ?? null) !== canonical(b.sceneExtras ?? null)) {
+    problems.push('scene extras (printmesh_classes) differ');
+  }
+  // Positions: printmesh writes one shared POSITION accessor; compare every distinct one.
+  const posA = a.nodes.flatMap((nd) => nd.primitives.map((p) => p.positions)).filter(Boolean);
+  const posB = b.nodes.flatMap((nd) => nd.primitives.map((p) => p.positions)).filter(Boolean);
+  let maxD = 0;
+  let sumD = 0;
+  let maxComp = 0;
+  let within = 0;
+  let count = 0;
+  const seen = new Set();
+  for (let i = 0; i < Math.min(posA.length, posB.length); i++) {
+    const pa = posA[i];
+    const pb = posB[i];
+    if (seen.has(pa)) continue; // the shared accessor, already compared
+    seen.add(pa);
+    if (pa.length !== pb.length) {
+      problems.push(`vertex count ${pa.length / 3} vs ${pb.length / 3}`);
+      continue;
+    }
+    for (let v = 0; v < pa.length; v += 3) {
+      const dx = pa[v] - pb[v];
+      const dy = pa[v + 1] - pb[v + 1];
+      const dz = pa[v + 2] - pb[v + 2];
+      const d = Math.hypot(dx, dy, dz);
+      if (!Number.isFinite(d)) {
+        problems.push(`non-finite position at vertex ${v / 3}`);
+        maxD = Infinity;
+        continue;
+      }
+      maxComp = Math.max(maxComp, Math.abs(dx), Math.abs(dy), Math.abs(dz));
+      maxD = Math.max(maxD, d);
+      sumD += d;
+      if (d <= 0.05) within++;
+      count++;
+    }
+  }
+  return {
+    problems,
+    structureOk: problems.length === 0 && a.nodes.length > 0,
+    extrasDiffer,
+    indexCountsDiffer,
+    indexValuesDiffer,
+    vertices: count,
+    maxD,
+    meanD: count ? sumD / count : NaN,
+    maxComp,
+    fractionWithin: count ? within / count : 0,
+  };
+}
+
+/** faces per class id from a parsed GLB's nodes (index count / 3). */
+function facesByClass(glb) {
+  const m = new Map();
+  for (const nd of glb.nodes) {
+    const id = nd.extras?.class_id;
+    const idx = nd.primitives.reduce((s, p) => s + (p.indices?.length ?? 0), 0);
+    m.set(id, { name: nd.name, faces: idx / 3 });
+  }
+  return m;
+}
+
+/** Checks stats.classes[].faces against a GLB's nodes; returns [ok, detail]. */
+function classFacesMatch(stats, glb) {
+  const byId = facesByClass(glb);
+  const bad = [];
+  const parts = [];
+  for (const c of stats?.classes ?? []) {
+    const g = byId.get(c.id);
+    const want = g ? g.faces : 0;
+    parts.push(`${c.name} ${c.faces}/${want}`);
+    if (c.faces !== want || (g && g.name !== c.name)) bad.push(`${c.name}: page ${c.faces}, glb ${want}`);
+  }
+  for (const [id, g] of byId) {
+    if (!(stats?.classes ?? []).some((c) => c.id === id)) bad.push(`glb class ${id} ${g.name} not in stats`);
+  }
+  const ok = bad.length === 0 && (stats?.classes?.length ?? 0) > 0;
+  return [ok, ok ? parts.join(', ') : bad.join('; ') + ` (all: ${parts.join(', ')})`];
+}
+
+async function validateGlb(bytes) {
+  const report = await validator.validateBytes(new Uint8Array(bytes), {
+    maxIssues: 50,
+    externalResourceFunction: () => Promise.reject(new Error('no external resources')),
+  });
+  return report.issues;
+}
+
+// --------------------------------------------------------------------------------------------
+// Page helpers
+
+// Records every change of body[data-state] (MutationObserver, attributeOldValue), so an
+// action's transitions are seen even when they are quicker than any polling.
+const INIT_SCRIPT = `
+(() => {
+  window.__e2eStates = [];
+  const push = (s) => window.__e2eStates.push({ s, t: performance.now() });
+  const obs = new MutationObserver((records) => {
+    const recs = records.filter((r) => r.target === document.body);
+    for (let i = 0; i < recs.length; i++) {
+      push(i + 1 < recs.length ? recs[i + 1].oldValue : recs[i].target.getAttribute('data-state'));
+    }
+  });
+  obs.observe(document, { subtree: true, attributes: true, attributeFilter: ['data-state'], attributeOldValue: true });
+})();
+`;
+
+const BUSY = ['starting', 'loading', 'reconstructing'];
+
+async function stateCount(page) {
+  return page.evaluate(() => window.__e2eStates.length);
+}
+async function currentState(page) {
+  return page.evaluate(() => document.body?.dataset.state);
+}
+
+/**
+ * Waits for the first state in `terminal` recorded after index k (the count before the action).
+ * Returns { state, seconds (from the first state after k), sequence }.
+ */
+async function waitTerminal(page, k, terminal, timeout) {
+  const t0 = Date.now();
+  try {
+    await page.waitForFunction(
+      ({ k, terminal }) => window.__e2eStates.slice(k).some((x) => terminal.includes(x.s)),
+      { k, terminal },
+      { timeout, polling: 200 },
+    );
+  } catch (e) {
+    const seq = await page.evaluate((k) => window.__e2eStates.slice(k).map((x) => x.s), k).catch(() => []);
+    const cur = await currentState(page).catch(() => '?');
+    throw new Error(
+      `no state in [${terminal}] within ${Math.round((Date.now() - t0) / 1000)} s (states since: ${seq.join(' → ') || 'none'}; now ${cur})`,
+    );
+  }
+  return page.evaluate(
+    ({ k, terminal }) => {
+      const seq = window.__e2eStates.slice(k);
+      const end = seq.findIndex((x) => terminal.includes(x.s));
+      return {
+        state: seq[end].s,
+        seconds: (seq[end].t - seq[0].t) / 1000,
+        sequence: seq.slice(0, end + 1).map((x) => x.s),
+      };
+    },
+    { k, terminal },
+  );
+}
+
+async function errorText(page) {
+  const el = page.locator('#error');
+  const visible = await el.isVisible().catch(() => false);
+  const text = ((await el.textContent().catch(() => '')) || '').trim();
+  return { visible, text };
+}
+
+async function appSnapshot(page) {
+  return page.evaluate(() => {
+    const a = window.printmeshApp;
+    return a
+      ? { stats: a.stats ?? null, backend: a.backend, graphicsApi: a.graphicsApi, hasVolume: !!a.volume, hasRec: !!a.reconstruction }
+      : null;
+  });
+}
+
+async function loadPhantom(page, organ, seed) {
+  await page.selectOption('#phantom-select', organ);
+  await page.fill('#phantom-seed', String(seed));
+  const k = await stateCount(page);
+  await page.click('#load-phantom');
+  return waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+}
+
+async function reconstruct(page) {
+  const k = await stateCount(page);
+  await page.click('#reconstruct');
+  return waitTerminal(page, k, ['done', 'error'], STEP_TIMEOUT_MS);
+}
+
+async function download(page, selector, outPath) {
+  const [dl] = await Promise.all([page.waitForEvent('download', { timeout: 60_000 }), page.click(selector)]);
+  const failure = await dl.failure();
+  if (failure) throw new Error(`download ${selector} failed: ${failure}`);
+  await dl.saveAs(outPath);
+  return { name: dl.suggestedFilename(), bytes: await readFile(outPath), url: dl.url() };
+}
+
+/** All downloads a click starts within `windowMs` (STL exports one file per part). */
+async function downloadsOf(page, selector, outDir, windowMs = 4000) {
+  const got = [];
+  const onDl = (dl) => got.push(dl);
+  page.on('download', onDl);
+  try {
+    await page.click(selector);
+    const t0 = Date.now();
+    while (Date.now() - t0 < windowMs) await page.waitForTimeout(250);
+  } finally {
+    page.off('download', onDl);
+  }
+  const files = [];
+  for (const dl of got) {
+    const p = join(outDir, dl.suggestedFilename());
+    await dl.saveAs(p);
+    files.push({ name: dl.suggestedFilename(), bytes: await readFile(p) });
+  }
+  return files;
+}
+
+// Decodes a PNG in the page (Image + 2D canvas) and classifies its pixels by the class colours.
+// Lit shading scales brightness (and specular adds white), so pixels are compared by
+// chromaticity: rgb / max(rgb), which is invariant to scaling for the sRGB transfer curve's
+// power-law part. Dark and grey pixels are not classified.
+async function analyseScreenshot(page, png, classes) {
+  return page.evaluate(
+    async ({ b64, classes }) => {
+      const img = new Image();
+      img.src = 'data:image/png;base64,' + b64;
+      await img.decode();
+      const w = img.naturalWidth;
+      const h = img.naturalHeight;
+      const c = document.createElement('canvas');
+      c.width = w;
+      c.height = h;
+      const g = c.getContext('2d', { willReadFrequently: true });
+      g.drawImage(img, 0, 0);
+      const d = g.getImageData(0, 0, w, h).data;
+      const px = (x, y) => {
+        const o = 4 * (y * w + x);
+        return [d[o], d[o + 1], d[o + 2]];
+      };
+      const corners = [px(0, 0), px(w - 1, 0), px(0, h - 1), px(w - 1, h - 1)];
+      // Background: the corner colour shared by most corners.
+      let bg = corners[0];
+      let best = -1;
+      for (const a of corners) {
+        const n = corners.filter((b) => Math.abs(a[0] - b[0]) + Math.abs(a[1] - b[1]) + Math.abs(a[2] - b[2]) <= 12).length;
+        if (n > best) {
+          best = n;
+          bg = a;
+        }
+      }
+      const norm = ([r, g, b]) => {
+        const m = Math.max(r, g, b) || 1;
+        return [r / m, g / m, b / m];
+      };
+      const targets = classes.map((cl) => ({ id: cl.id, name: cl.name, kind: cl.kind, v: norm(cl.colour) }));
+      const counts = Object.fromEntries(classes.map((cl) => [cl.name, 0]));
+      let differ = 0;
+      let coloured = 0;
+      let unmatched = 0;
+      const total = w * h;
+      for (let o = 0; o < d.length; o += 4) {
+        const r = d[o], gg = d[o + 1], b = d[o + 2];
+        if (Math.abs(r - bg[0]) + Math.abs(gg - bg[1]) + Math.abs(b - bg[2]) > 30) differ++;
+        const max = Math.max(r, gg, b);
+        const min = Math.min(r, gg, b);
+        if (max < 40 || (max - min) / max < 0.2) continue; // too dark or grey
+        coloured++;
+        const v = [r / max, gg / max, b / max];
+        let bestT = null;
+        let bestD = Infinity;
+        for (const t of targets) {
+          const dd = Math.hypot(v[0] - t.v[0], v[1] - t.v[1], v[2] - t.v[2]);
+          if (dd < bestD) {
+            bestD = dd;
+            bestT = t;
+          }
+        }
+        if (bestT && bestD < 0.2) counts[bestT.name]++;
+        else unmatched++;
+      }
+      return { w, h, total, bg, differ, coloured, unmatched, counts };
+    },
+    { b64: png.toString('base64'), classes },
+  );
+}
+
+// --------------------------------------------------------------------------------------------
+// One mode: a fresh browser, one page, the whole session.
+
+async function runMode(mode, ctx) {
+  const { url, out, native } = ctx;
+  const userDir = await mkdtemp(join(tmpdir(), `printmesh-e2e-profile-${mode}-`));
+  const args = [
+    '--headless=new',
+    '--no-sandbox',
+    '--no-first-run',
+    '--disable-background-networking',
+    '--disable-component-update',
+    '--disable-sync',
+    '--disable-quic',
+  ];
+  if (mode === 'webgpu') args.push('--enable-unsafe-webgpu');
+  let context = null;
+  const modeOut = join(out, mode);
+  await mkdir(modeOut, { recursive: true });
+  const summary = { mode };
+  try {
+    context = await chromium.launchPersistentContext(userDir, {
+      executablePath: '/usr/bin/chromium',
+      headless: true,
+      args,
+      acceptDownloads: true,
+      viewport: { width: 1280, height: 900 },
+      timeout: 120_000,
+    });
+    ctx.closers.push(() => context.close());
+    info(mode, `Chromium ${context.browser()?.version() ?? ''} (profile ${userDir})`);
+
+    // Privacy: route everything; anything not on 127.0.0.1 is aborted and is a failure.
+    const foreign = [];
+    const startup = [];
+    const session = [];
+    let phase = 'startup';
+    const serverHost = new URL(url).host;
+    await context.route('**/*', (route) => {
+      const u = new URL(route.request().url());
+      if (u.hostname !== '127.0.0.1' || u.host !== serverHost) {
+        foreign.push(route.request().url());
+        return route.abort('blockedbyclient');
+      }
+      return route.continue();
+    });
+    context.on('request', (req) => {
+      const u = req.url();
+      if (u.startsWith('blob:') || u.startsWith('data:')) return;
+      (phase === 'startup' ? startup : session).push(`${req.method()} ${u}`);
+    });
+    const pageErrors = [];
+    const consoleErrors = [];
+    await context.addInitScript(INIT_SCRIPT);
+    const page = context.pages()[0] ?? (await context.newPage());
+    page.on('pageerror', (e) => pageErrors.push(`${e.name}: ${e.message}`));
+    page.on('console', (m) => {
+      if (m.type() === 'error') consoleErrors.push(m.text());
+    });
+    page.on('websocket', (ws) => foreign.push(`websocket ${ws.url()}`));
+    page.setDefaultTimeout(60_000);
+
+    // ---- start
+    const target = url + (mode === 'cpu' ? '?backend=cpu' : '');
+    const t0 = performance.now();
+    await page.goto(target, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
+    await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, {
+      timeout: STARTUP_TIMEOUT_MS,
+      polling: 200,
+    });
+    const startState = await currentState(page);
+    phase = 'session';
+    const startS = (performance.now() - t0) / 1000;
+    const startErr = await errorText(page);
+    if (!check(mode, 'page starts (state "ready")', startState === 'ready', `state ${startState} after ${fmt(startS, 1)} s, ${startup.length} startup requests${startErr.visible ? `, error: ${startErr.text}` : ''}`)) {
+      return summary;
+    }
+
+    // ---- backend
+    const adapter = await page.evaluate(async () => {
+      if (!navigator.gpu) return { available: false, why: 'navigator.gpu is undefined' };
+      try {
+        const a = await navigator.gpu.requestAdapter();
+        if (!a) return { available: false, why: 'requestAdapter() returned null' };
+        const i = a.info ?? {};
+        return { available: true, vendor: i.vendor, architecture: i.architecture, description: i.description, fallback: i.isFallbackAdapter };
+      } catch (e) {
+        return { available: false, why: `requestAdapter threw ${e}` };
+      }
+    });
+    const snap0 = await appSnapshot(page);
+    const backendText = ((await page.locator('#backend').textContent().catch(() => '')) || '').trim();
+    summary.backend = snap0?.backend;
+    summary.graphicsApi = snap0?.graphicsApi;
+    summary.adapter = adapter;
+    info(mode, `navigator.gpu adapter: ${adapter.available ? `yes (${adapter.vendor}/${adapter.architecture}${adapter.fallback ? ', fallback adapter' : ''})` : `no (${adapter.why})`}`);
+    info(mode, `page: backend ${snap0?.backend}, graphics ${snap0?.graphicsApi}, #backend "${backendText}"`);
+    if (mode === 'webgpu') {
+      if (adapter.available) {
+        check(mode, 'backend is "webgpu" (the browser has a WebGPU adapter)', snap0?.backend === 'webgpu', `backend ${snap0?.backend}; runs on WebGPU`);
+      } else {
+        check(mode, 'backend falls back to "cpu" (WebGPU unavailable)', snap0?.backend === 'cpu', `backend ${snap0?.backend}; WebGPU was unavailable, this mode runs on the CPU fallback`);
+      }
+    } else {
+      check(mode, 'backend is "cpu" with ?backend=cpu', snap0?.backend === 'cpu', `backend ${snap0?.backend}`);
+    }
+    check(mode, 'graphics API reported', ['WebGPU', 'WebGL2'].includes(snap0?.graphicsApi), `${snap0?.graphicsApi}`);
+    check(mode, '#backend names the backend', backendText.length > 0 && backendText.toLowerCase().includes(String(snap0?.backend ?? '?')), `"${backendText}"`);
+
+    // ---- heart phantom, seed 1000
+    const load = await loadPhantom(page, 'heart', 1000);
+    const loadErr = await errorText(page);
+    check(mode, 'load heart phantom 1000', load.state !== 'error', `${load.sequence.join(' → ')} in ${fmt(load.seconds, 2)} s${load.state === 'error' ? `: ${loadErr.text}` : ''}`);
+    const rec = await reconstruct(page);
+    const recErr = await errorText(page);
+    const snap = await appSnapshot(page);
+    const stats = snap?.stats;
+    summary.heartSeconds = rec.seconds;
+    check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
+    if (rec.state !== 'done' || !stats) return summary;
+    info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
+    info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
+    if (stats.dice) info(mode, `dice: ${stats.dice.map((x) => `${x.name} ${fmt(x.dice)}`).join(', ')}`);
+    check(mode, 'stats.backend matches the page backend', stats.backend === snap.backend, `${stats.backend} / ${snap.backend}`);
+    check(mode, 'stats: organ heart, timings present', stats.organ === 'heart' && Array.isArray(stats.timings) && stats.timings.length > 0, `organ ${stats.organ}, ${stats.timings?.length} timings`);
+    check(mode, '#error hidden after a successful reconstruction', !(await errorText(page)).visible);
+
+    // ---- screenshot of the final mesh (default view)
+    await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 300)))));
+    const shotPath = join(modeOut, 'viewer_heart.png');
+    const png = await page.locator('#viewer').screenshot({ path: shotPath, timeout: 60_000 });
+    const an = await analyseScreenshot(page, png, stats.classes ?? []);
+    const differFrac = an.differ / an.total;
+    info(mode, `screenshot ${shotPath}: ${an.w}x${an.h}, background rgb(${an.bg.join(',')}), ${fmt(100 * differFrac, 1)} % differ, ${an.coloured} coloured px (${an.unmatched} unmatched)`);
+    info(mode, `pixels per class: ${Object.entries(an.counts).map(([k, v]) => `${k} ${v}`).join(', ')}`);
+    check(mode, 'viewer not blank (> 5 % of pixels differ from the background)', differFrac > 0.05, `${fmt(100 * differFrac, 1)} %`);
+    const partClasses = (stats.classes ?? []).filter((c) => c.kind === 'part');
+    const minPx = Math.max(100, Math.round(0.002 * an.total));
+    const visibleParts = partClasses.filter((c) => an.counts[c.name] >= minPx);
+    const needParts = Math.min(3, partClasses.length);
+    check(mode, `class colours visible (>= ${needParts} of ${partClasses.length} parts with >= ${minPx} px)`, visibleParts.length >= needParts, `${visibleParts.map((c) => c.name).join(', ')}: ${partClasses.map((c) => `${c.name} ${an.counts[c.name]}`).join(', ')}`);
+
+    // ---- GLB export vs the native CLI on the same input
+    const glb = await download(page, '#export-glb', join(modeOut, 'page_heart.glb'));
+    check(mode, 'GLB download named <base>_mesh.glb', /_mesh\.glb$/.test(glb.name) && glb.bytes.length > 0, `${glb.name}, ${glb.bytes.length} bytes`);
+    const issues = await validateGlb(glb.bytes);
+    check(mode, 'glTF validator: page GLB has 0 errors', issues.numErrors === 0, `${issues.numErrors} errors, ${issues.numWarnings} warnings, ${issues.numInfos} infos${issues.numErrors ? ': ' + issues.messages.filter((m) => m.severity === 0).slice(0, 3).map((m) => `${m.code} ${m.pointer ?? ''} ${m.message}`).join(' | ') : ''}`);
+    let pageGlb = null;
+    try {
+      pageGlb = parseGlb(glb.bytes);
+    } catch (e) {
+      check(mode, 'parse page GLB', false, String(e));
+    }
+    if (pageGlb && native.heart) {
+      const cmp = compareGlbs(pageGlb, native.heart);
+      summary.heartCompare = cmp;
+      check(mode, 'GLB structure = native (node names, extras, index counts, index arrays)', cmp.structureOk, cmp.structureOk ? `${pageGlb.nodes.length} nodes: ${pageGlb.nodes.map((nd) => `${nd.name}:${nd.primitives[0]?.indices?.length}`).join(' ')}` : cmp.problems.slice(0, 6).join('; '));
+      check(mode, `GLB positions = native (max < ${TOL_MAX_MM} mm, mean < ${TOL_MEAN_MM} mm, >= ${100 * TOL_FRACTION_WITHIN_005} % within 0.05 mm)`, cmp.vertices > 0 && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.vertices} vertices: max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, max per-axis ${cmp.maxComp.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
+      const [okF, detF] = classFacesMatch(stats, native.heart);
+      check(mode, 'stats.classes faces = native GLB index counts / 3', okF, detF);
+      const [okP, detP] = classFacesMatch(stats, pageGlb);
+      check(mode, 'stats.classes faces = page GLB index counts / 3', okP, detP);
+    }
+
+    // ---- the other exports (part of the privacy session too)
+    const exportsSeen = [];
+    const obj = await download(page, '#export-obj', join(modeOut, 'page_heart.obj')).catch((e) => ({ err: e }));
+    const objText = obj.bytes ? obj.bytes.toString('utf8') : '';
+    const objV = (objText.match(/^v /gm) || []).length;
+    const objF = (objText.match(/^f /gm) || []).length;
+    exportsSeen.push(`obj ${obj.name ?? obj.err}`);
+    check(mode, 'OBJ export', !obj.err && objV > 0 && objF === stats.faces, obj.err ? String(obj.err) : `${obj.name}: ${objV} v, ${objF} f (stats.faces ${stats.faces})`);
+    const vtk = await download(page, '#export-vtk', join(modeOut, 'page_heart.vtk')).catch((e) => ({ err: e }));
+    check(mode, 'VTK export', !vtk.err && vtk.bytes.toString('latin1', 0, 40).startsWith('# vtk DataFile'), vtk.err ? String(vtk.err) : `${vtk.name}, ${vtk.bytes.length} bytes`);
+    const seg = await download(page, '#export-seg', join(modeOut, 'page_heart_seg.nii.gz')).catch((e) => ({ err: e }));
+    check(mode, 'segmentation export (.nii.gz)', !seg.err && seg.bytes[0] === 0x1f && seg.bytes[1] === 0x8b, seg.err ? String(seg.err) : `${seg.name}, ${seg.bytes.length} bytes`);
+    const stlDir = join(modeOut, 'stl');
+    await mkdir(stlDir, { recursive: true });
+    const stls = await downloadsOf(page, '#export-stl', stlDir).catch((e) => ({ err: e }));
+    const stlOk = Array.isArray(stls) && stls.length === partClasses.length && stls.every((f) => f.bytes.length > 84);
+    check(mode, 'STL export (one file per part)', stlOk, Array.isArray(stls) ? `${stls.length} files: ${stls.map((f) => `${f.name} ${f.bytes.length} B`).join(', ')}` : String(stls.err));
+
+    // ---- corrupt files: readable error, not stuck
+    const corrupt = ctx.phantomGz.subarray(0, 100);
+    const bad = [
+      { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
+      { name: 'noise.nii', mimeType: 'application/octet-stream', buffer: randomBytes(4096), expect: /not a NIfTI|sizeof_hdr/i, what: 'random bytes' },
+    ];
+    for (const f of bad) {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', { name: f.name, mimeType: f.mimeType, buffer: f.buffer });
+      let res;
+      try {
+        res = await waitTerminal(page, k, ['ready', 'done', 'error'], 60_000);
+      } catch (e) {
+        check(mode, `${f.name}: error state`, false, String(e.message));
+        continue;
+      }
+      await page.locator('#error').waitFor({ state: 'visible', timeout: 5000 }).catch(() => {});
+      const err = await errorText(page);
+      info(mode, `${f.name} (${f.what}) → "${err.text}"`);
+      check(mode, `${f.name}: state "error", #error visible`, res.state === 'error' && err.visible, `${res.sequence.join(' → ')}, visible ${err.visible}`);
+      check(mode, `${f.name}: message is VolumeError + NIfTI + ${f.expect.source}`, /VolumeError/.test(err.text) && /NIfTI/i.test(err.text) && f.expect.test(err.text) && !/panic|unreachable|RuntimeError/i.test(err.text), `"${err.text}"`);
+      const cur = await currentState(page);
+      const enabled = await page.locator('#load-phantom').isEnabled().catch(() => false);
+      check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
+    }
+
+    const runExtra = FULL || mode === 'cpu' || !MODES.includes('cpu') || rec.seconds < FAST_ENOUGH_S;
+    if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s; the cpu mode runs them; E2E_FULL=1 forces them)`);
+
+    // ---- still works after the errors: the hippocampus phantom
+    if (runExtra) {
+      const l2 = await loadPhantom(page, 'hippocampus', 1000);
+      const r2 = l2.state === 'error' ? l2 : await reconstruct(page);
+      const s2 = (await appSnapshot(page))?.stats;
+      const e2 = await errorText(page);
+      check(mode, 'after the errors: hippocampus phantom reconstructs', r2.state === 'done' && s2?.organ === 'hippocampus', `${l2.sequence.join(' → ')}; ${r2.sequence.join(' → ')} in ${fmt(r2.seconds, 1)} s${r2.state === 'error' ? `: ${e2.text}` : ''}`);
+      if (r2.state === 'done' && s2 && native.hippocampus) {
+        const wantNames = native.hippocampus.nodes.map((nd) => nd.name);
+        const gotNames = (s2.classes ?? []).filter((c) => c.faces > 0).map((c) => c.name);
+        check(mode, 'hippocampus classes = native', canonical(wantNames) === canonical(gotNames), gotNames.join(', '));
+        const [okF, detF] = classFacesMatch(s2, native.hippocampus);
+        check(mode, 'hippocampus faces per class = native', okF, detF);
+        check(mode, '#error cleared after the successful run', !e2.visible, e2.visible ? `still shows "${e2.text}"` : '');
+      }
+    }
+
+    // ---- a real NIfTI through the real reader
+    if (runExtra) {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', ctx.phantomPath);
+      const l3 = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const e3 = await errorText(page);
+      check(mode, `load ${ctx.phantomName} via #volume-file`, l3.state !== 'error', `${l3.sequence.join(' → ')} in ${fmt(l3.seconds, 2)} s${l3.state === 'error' ? `: ${e3.text}` : ''}`);
+      if (l3.state !== 'error') {
+        await page.selectOption('#organ-select', 'heart');
+        const r3 = await reconstruct(page);
+        const s3 = (await appSnapshot(page))?.stats;
+        const e3b = await errorText(page);
+        check(mode, 'reconstruct the file with organ heart', r3.state === 'done' && s3?.organ === 'heart', `${r3.sequence.join(' → ')} in ${fmt(r3.seconds, 1)} s, scan ${s3?.scan?.name} ${canonical(s3?.scan?.dims)}${r3.state === 'error' ? `: ${e3b.text}` : ''}`);
+        if (r3.state === 'done' && s3 && native.file) {
+          const [okF, detF] = classFacesMatch(s3, native.file);
+          check(mode, 'file: faces per class = the heart template (native CLI, same file)', okF, detF);
+          const fileGlb = await download(page, '#export-glb', join(modeOut, 'page_file.glb')).catch((e) => ({ err: e }));
+          if (fileGlb.err) {
+            check(mode, 'file: GLB export', false, String(fileGlb.err));
+          } else {
+            const cmp = compareGlbs(parseGlb(fileGlb.bytes), native.file);
+            check(mode, 'file: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${fileGlb.name}: ${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
+          }
+        }
+      }
+    }
+
+    // ---- privacy and hygiene for the whole session
+    if (startup.length) info(mode, `startup requests (before "ready", allowed): ${startup.length}`);
+    check(mode, 'privacy: 0 network requests after "ready" (blob:/data: excepted)', session.length === 0, session.length ? session.slice(0, 8).join(', ') : '0 requests');
+    check(mode, 'privacy: no request to anything but the test server on 127.0.0.1', foreign.length === 0, foreign.length ? foreign.slice(0, 8).join(', ') : 'none');
+    check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
+    if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 5).join(' | ')}`);
+    const finalSnap = await appSnapshot(page);
+    summary.backend = finalSnap?.backend ?? summary.backend;
+    summary.graphicsApi = finalSnap?.graphicsApi ?? summary.graphicsApi;
+    return summary;
+  } catch (e) {
+    check(mode, 'mode ran to the end', false, `${e.name}: ${e.message.split('\n')[0]}`);
+    return summary;
+  } finally {
+    if (context) await context.close().catch(() => {});
+    await rm(userDir, { recursive: true, force: true }).catch(() => {});
+  }
+}
+
+// --------------------------------------------------------------------------------------------
+
+async function main(ctx) {
+  const out = process.env.E2E_OUT ? resolve(process.env.E2E_OUT) : await mkdtemp(join(tmpdir(), 'printmesh-e2e-'));
+  await mkdir(out, { recursive: true });
+  ctx.out = out;
+  console.log(`printmesh browser e2e — output in ${out}`);
+  console.log(`native CLI: ${BIN}; modes: ${MODES.join(', ')}`);
+
+  for (const f of ['www/pkg/printmesh.js', 'www/app.js', 'index.html']) {
+    if (!existsSync(join(REPO, f))) {
+      check('setup', `${f} exists`, false, 'build the wasm (www/build.sh) / the page first');
+      return;
+    }
+  }
+  if (!check('setup', 'native CLI present', existsSync(BIN), BIN)) return;
+
+  // Native references: the heart phantom 1000, the hippocampus phantom 1000, and a NIfTI
+  // written by the CLI (reconstructed natively too, for the real-file check).
+  const nat = join(out, 'native');
+  await mkdir(nat, { recursive: true });
+  const heart = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', '-o', join(nat, 'native.glb'), '--force']);
+  check('native', 'reconstruct --phantom heart:1000', heart.code === 0, `${fmt(heart.seconds, 2)} s${heart.code ? ': ' + heart.stderr.trim() : ''}`);
+  if (heart.code === 0) ctx.native.heart = parseGlb(await readFile(join(nat, 'native.glb')));
+  const hip = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', '-o', join(nat, 'native_hippocampus.glb'), '--force']);
+  check('native', 'reconstruct --phantom hippocampus:1000', hip.code === 0, `${fmt(hip.seconds, 2)} s${hip.code ? ': ' + hip.stderr.trim() : ''}`);
+  if (hip.code === 0) ctx.native.hippocampus = parseGlb(await readFile(join(nat, 'native_hippocampus.glb')));
+  const phDir = join(out, 'phantom');
+  const ph = await run(BIN, ['phantom', '--organ', 'heart', '--seed', '1', '--count', '1', '-o', phDir, '--force']);
+  ctx.phantomName = 'heart_1_image.nii.gz';
+  ctx.phantomPath = join(phDir, ctx.phantomName);
+  if (!check('native', 'phantom --organ heart --seed 1 (a real .nii.gz)', ph.code === 0 && existsSync(ctx.phantomPath), `${fmt(ph.seconds, 2)} s, ${(await readdir(phDir).catch(() => [])).join(' ')}`)) return;
+  ctx.phantomGz = await readFile(ctx.phantomPath);
+  const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', '-o', join(nat, 'native_file.glb'), '--force']);
+  check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
+  if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
+  const nIssues = await validateGlb(await readFile(join(nat, 'native.glb')));
+  check('native', 'glTF validator: native GLB has 0 errors', nIssues.numErrors === 0, `${nIssues.numErrors} errors, ${nIssues.numWarnings} warnings`);
+
+  const server = await startServer({ port: 0 });
+  ctx.closers.push(() => server.close());
+  ctx.url = server.url;
+  console.log(`server: ${server.url}`);
+  for (const mode of MODES) {
+    if (!['webgpu', 'cpu'].includes(mode)) {
+      check('setup', `mode ${mode}`, false, 'unknown mode (webgpu, cpu)');
+      continue;
+    }
+    console.log(`--- mode ${mode}`);
+    ctx.summaries.push(await runMode(mode, ctx));
+  }
+}
+
+const ctxRef = { closers: [], native: {}, summaries: [] };
+let exitCode = 1;
+const timer = setTimeout(async () => {
+  check('global', `finished within ${GLOBAL_TIMEOUT_MS / 1000} s`, false, 'global timeout');
+  for (const c of ctxRef.closers.splice(0).reverse()) await Promise.race([c().catch(() => {}), new Promise((r) => setTimeout(r, 5000))]);
+  process.exit(3);
+}, GLOBAL_TIMEOUT_MS);
+
+try {
+  const started = performance.now();
+  await main(ctxRef).catch((e) => {
+    check('global', 'test harness', false, e.stack || String(e));
+  });
+  console.log('--- summary');
+  for (const s of ctxRef.summaries) {
+    const a = s.adapter;
+    console.log(
+      `mode ${s.mode}: compute backend ${s.backend ?? '?'}, graphics API ${s.graphicsApi ?? '?'}` +
+        (s.mode === 'webgpu' ? (a?.available ? ` (WebGPU adapter: ${a.vendor}/${a.architecture}; ran on ${s.backend === 'webgpu' ? 'WebGPU' : 'the CPU fallback'})` : ` (WebGPU unavailable: ${a?.why ?? '?'}; ran on the fallback)`) : '') +
+        (s.heartSeconds !== undefined ? `, heart reconstruction ${fmt(s.heartSeconds, 1)} s` : ''),
+    );
+  }
+  const failed = results.filter((r) => !r.ok);
+  console.log(`${results.length - failed.length} passed, ${failed.length} failed (${fmt((performance.now() - started) / 1000, 1)} s)`);
+  for (const f of failed) console.log(`  FAILED [${f.mode}] ${f.name}`);
+  exitCode = failed.length === 0 && results.length > 0 ? 0 : 1;
+} finally {
+  for (const c of ctxRef.closers.splice(0).reverse()) await c().catch(() => {});
+  clearTimeout(timer);
+}
+process.exit(exitCode);

@@ -1,0 +1,90 @@
+// Getting files into the page: the file pickers and drag & drop anywhere on the page.
+// Files are read locally (File.arrayBuffer); nothing is ever uploaded.
+import { byId } from './dom.js';
+import { namedError } from './errors.js';
+
+const VOLUME_SUFFIXES = ['.nii', '.nii.gz', '.nrrd', '.mha'];
+
+export function isWeightsFile(name) {
+  return name.toLowerCase().endsWith('.safetensors');
+}
+
+export function isVolumeFile(name) {
+  const n = name.toLowerCase();
+  return VOLUME_SUFFIXES.some((s) => n.endsWith(s)) || n.endsWith('.gz');
+}
+
+/** Reads a File into a Uint8Array, refusing files above `maxBytes` before reading them. */
+export async function readFileBytes(file, maxBytes) {
+  if (maxBytes && file.size > maxBytes) {
+    throw namedError(
+      'InputTooLarge',
+      `${file.name} is ${(file.size / 1e6).toFixed(1)} MB; the page accepts files up to ${(maxBytes / 1e6).toFixed(0)} MB.`,
+    );
+  }
+  const buf = await file.arrayBuffer();
+  return new Uint8Array(buf);
+}
+
+/**
+ * Wires #volume-file, #weights-file and page-wide drag & drop.
+ * handlers: { onVolumeFile(file), onWeightsFile(file), canAccept() }
+ */
+export function initInput({ onVolumeFile, onWeightsFile, canAccept }) {
+  const volumeInput = byId('volume-file');
+  const weightsInput = byId('weights-file');
+  const overlay = byId('drop-overlay');
+
+  volumeInput.addEventListener('change', () => {
+    const f = volumeInput.files?.[0];
+    // Reset so that choosing the same file again fires `change` again.
+    volumeInput.value = '';
+    if (f) onVolumeFile(f);
+  });
+  weightsInput.addEventListener('change', () => {
+    const f = weightsInput.files?.[0];
+    if (f) onWeightsFile(f);
+  });
+
+  // Drag & drop anywhere: a counter copes with dragenter/dragleave pairs of child elements.
+  let depth = 0;
+  const hasFiles = (e) => Array.from(e.dataTransfer?.types ?? []).includes('Files');
+  const hide = () => {
+    depth = 0;
+    overlay.hidden = true;
+    document.body.classList.remove('dragging');
+  };
+  document.addEventListener('dragenter', (e) => {
+    if (!hasFiles(e)) return;
+    e.preventDefault();
+    depth += 1;
+    overlay.hidden = false;
+    document.body.classList.add('dragging');
+  });
+  document.addEventListener('dragover', (e) => {
+    if (!hasFiles(e)) return;
+    e.preventDefault(); // allows the drop (and stops the browser opening the file)
+    e.dataTransfer.dropEffect = canAccept() ? 'copy' : 'none';
+  });
+  document.addEventListener('dragleave', (e) => {
+    if (!hasFiles(e)) return;
+    depth = Math.max(0, depth - 1);
+    if (depth === 0 || e.relatedTarget === null) hide();
+  });
+  document.addEventListener('drop', (e) => {
+    if (!hasFiles(e)) return;
+    e.preventDefault();
+    hide();
+    if (!canAccept()) return;
+    const f = e.dataTransfer.files?.[0];
+    if (!f) return;
+    if (isWeightsFile(f.name)) onWeightsFile(f);
+    else onVolumeFile(f);
+  });
+  window.addEventListener('blur', hide);
+}
+
+/** Clears the weights picker (back to the shipped model). */
+export function clearWeightsInput() {
+  byId('weights-file').value = '';
+}

@@ -1,0 +1,75 @@
+// The step list (#progress) of a running reconstruction and the timings table (#timings).
+import { byId, h, fmt, nextPaint } from './dom.js';
+
+export class ProgressList {
+  constructor() {
+    this.list = byId('progress');
+    this.timings = byId('timings');
+    this.current = null; // { li, start }
+    this.started = 0;
+  }
+
+  /** Empties the list; starts the wall clock. */
+  start() {
+    this.list.replaceChildren();
+    this.timings.hidden = true;
+    this.timings.replaceChildren();
+    this.current = null;
+    this.started = performance.now();
+  }
+
+  /** The on_progress callback for pm.reconstruct: closes the previous step, opens `step`. */
+  callback() {
+    return (step) => {
+      this.step(String(step));
+      // Let the page repaint before the step runs.
+      return nextPaint();
+    };
+  }
+
+  step(name) {
+    const now = performance.now();
+    this.#close(now);
+    const time = h('span', { class: 'step-time' }, 'running…');
+    const li = h('li', { class: 'step running', dataset: { step: name } },
+      h('span', { class: 'step-name' }, name), time);
+    this.list.append(li);
+    this.current = { li, time, start: now };
+  }
+
+  /** Closes the last step; `ok` false marks it failed. Returns the wall-clock total (s). */
+  finish(ok = true) {
+    const now = performance.now();
+    this.#close(now, ok);
+    return (now - this.started) / 1000;
+  }
+
+  #close(now, ok = true) {
+    if (!this.current) return;
+    const { li, time, start } = this.current;
+    const s = (now - start) / 1000;
+    li.classList.remove('running');
+    li.classList.add(ok ? 'ok' : 'failed');
+    li.dataset.seconds = s.toFixed(3);
+    time.textContent = ok ? `${fmt(s, 2)} s` : `failed after ${fmt(s, 2)} s`;
+    this.current = null;
+  }
+
+  /** Shows the engine's own per-step timings and total (stats.timings, stats.total_seconds). */
+  showTimings(stats, wallSeconds) {
+    const rows = (stats?.timings ?? []).map((t) =>
+      h('tr', {}, h('th', { scope: 'row' }, t.step), h('td', {}, `${fmt(t.seconds, 3)} s`)));
+    const table = h('table', { class: 'data-table compact' },
+      h('caption', {}, 'Step timings (engine)'),
+      h('thead', {}, h('tr', {}, h('th', { scope: 'col' }, 'step'), h('th', { scope: 'col' }, 'time'))),
+      h('tbody', {}, rows),
+      h('tfoot', {},
+        h('tr', { class: 'total' }, h('th', { scope: 'row' }, 'total'),
+          h('td', { id: 'total-time' }, `${fmt(stats?.total_seconds, 2)} s`)),
+        wallSeconds !== undefined
+          ? h('tr', { class: 'muted' }, h('th', { scope: 'row' }, 'wall clock (page)'), h('td', {}, `${fmt(wallSeconds, 2)} s`))
+          : null));
+    this.timings.replaceChildren(table);
+    this.timings.hidden = false;
+  }
+}
