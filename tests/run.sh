@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every test of printmesh on a machine that has only Rust (rustup), Python 3 with pip
-# and Node.js with npm: installs the checkers the tests call, builds the library for wasm32
-# as well as natively, then runs the native test suite.
+# and Node.js with npm: installs the checkers the tests call and Debian's Chromium, builds the
+# browser bundle (wasm32, wasm-pack) and the native crate, runs the native test suite, then
+# the end-to-end tests of the page in headless Chromium against the native build.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -13,15 +14,22 @@ rustup target add wasm32-unknown-unknown
 step "independent checkers: Khronos glTF validator (npm); meshio, trimesh, vtk, nibabel, pynrrd, SimpleITK (PyPI); nifti_tool (Debian nifti-bin)"
 npm ci --no-audit --no-fund --loglevel=error
 python3 -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
-if ! command -v nifti_tool >/dev/null; then
-  sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
-  $sudo apt-get update -qq && $sudo apt-get install -y -qq nifti-bin >/dev/null
+sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
+missing=()
+command -v nifti_tool >/dev/null || missing+=(nifti-bin)
+[ -x /usr/bin/chromium ] || missing+=(chromium)
+if [ ${#missing[@]} -gt 0 ]; then
+  step "Debian packages: ${missing[*]}"
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 
-step "wasm32 build of the library"
-cargo build --locked --lib --profile wasm-check --target wasm32-unknown-unknown
+step "browser bundle (wasm32 through wasm-pack, into www/pkg)"
+www/build.sh
 
 step "native tests"
 cargo test --locked
+
+step "browser end-to-end tests (headless Chromium: WebGPU on SwiftShader, and the CPU fallback)"
+PRINTMESH_BIN="${CARGO_TARGET_DIR:-target}/debug/printmesh" node tests/browser/e2e.mjs
 
 step "done"

@@ -204,13 +204,20 @@ function adoptReconstruction(rec, stats) {
   updateStageName();
 
   legend.build(stats.classes);
-  byId('viewer-empty').hidden = true;
-  app.view.apply((v) => v.show(rec, app.stage), 'showing the mesh');
-  applyDisplaySettings();
   slices.setReconstruction(rec);
   showMetrics(stats);
-
   if (old && old !== rec) old.free?.();
+
+  // Last, and not caught here: a failure to show the mesh is this action's error.
+  if (app.view.available) {
+    byId('viewer-empty').hidden = true;
+    const v = app.view.viewer;
+    v.show(rec, app.stage);
+    legend.forEachVisibility((id, on) => v.set_class_visible(id, on));
+    v.set_xray(byId('xray').checked);
+    applyClip();
+    app.view.requestRender();
+  }
 }
 
 function updateStageName() {

@@ -79,8 +79,8 @@ pub async fn create_viewer(canvas: web_sys::HtmlCanvasElement) -> Result<Viewer,
     let adapter = instance
         .request_adapter(&wgpu::RequestAdapterOptions {
             power_preference: wgpu::PowerPreference::HighPerformance,
-            force_fallback_adapter: false,
             compatible_surface: Some(&surface),
+            ..Default::default()
         })
         .await
         .map_err(|e| {
@@ -435,7 +435,7 @@ impl Viewer {
             }
         }
         self.queue.submit([encoder.finish()]);
-        frame.present();
+        self.queue.present(frame);
     }
 }
 

@@ -300,7 +300,7 @@ async function waitTerminal(page, k, terminal, timeout) {
 async function errorText(page) {
   const el = page.locator('#error');
   const visible = await el.isVisible().catch(() => false);
-  const text = ((await el.textContent().catch(() => '')) || '').trim();
+  const text = ((await el.textContent().catch(() => '')) || '').replace(/\s+/g, ' ').trim();
   return { visible, text };
 }
 
@@ -374,21 +374,22 @@ async function analyseScreenshot(page, png, classes) {
       const g = c.getContext('2d', { willReadFrequently: true });
       g.drawImage(img, 0, 0);
       const d = g.getImageData(0, 0, w, h).data;
-      const px = (x, y) => {
-        const o = 4 * (y * w + x);
-        return [d[o], d[o + 1], d[o + 2]];
-      };
-      const corners = [px(0, 0), px(w - 1, 0), px(0, h - 1), px(w - 1, h - 1)];
-      // Background: the corner colour shared by most corners.
-      let bg = corners[0];
-      let best = -1;
-      for (const a of corners) {
-        const n = corners.filter((b) => Math.abs(a[0] - b[0]) + Math.abs(a[1] - b[1]) + Math.abs(a[2] - b[2]) <= 12).length;
-        if (n > best) {
-          best = n;
-          bg = a;
-        }
+            // Background: the most frequent colour (16 levels per channel; the mean of that bucket).
+      // Not a corner pixel: the element's screenshot has a rounded border and overlays there.
+      const hist = new Map();
+      for (let o = 0; o < d.length; o += 4) {
+        const key = ((d[o] >> 4) << 8) | ((d[o + 1] >> 4) << 4) | (d[o + 2] >> 4);
+        const e = hist.get(key) ?? [0, 0, 0, 0];
+        e[0]++;
+        e[1] += d[o];
+        e[2] += d[o + 1];
+        e[3] += d[o + 2];
+        hist.set(key, e);
       }
+      let top = null;
+      for (const e of hist.values()) if (!top || e[0] > top[0]) top = e;
+      const bg = [top[1] / top[0], top[2] / top[0], top[3] / top[0]].map(Math.round);
+      const bgFraction = top[0] / (w * h);
       const norm = ([r, g, b]) => {
         const m = Math.max(r, g, b) || 1;
         return [r / m, g / m, b / m];
@@ -419,7 +420,7 @@ async function analyseScreenshot(page, png, classes) {
         if (bestT && bestD < 0.2) counts[bestT.name]++;
         else unmatched++;
       }
-      return { w, h, total, bg, differ, coloured, unmatched, counts };
+      return { w, h, total, bg, bgFraction, differ, coloured, unmatched, counts };
     },
     { b64: png.toString('base64'), classes },
   );
@@ -558,7 +559,7 @@ async function runMode(mode, ctx) {
     const png = await page.locator('#viewer').screenshot({ path: shotPath, timeout: 60_000 });
     const an = await analyseScreenshot(page, png, stats.classes ?? []);
     const differFrac = an.differ / an.total;
-    info(mode, `screenshot ${shotPath}: ${an.w}x${an.h}, background rgb(${an.bg.join(',')}), ${fmt(100 * differFrac, 1)} % differ, ${an.coloured} coloured px (${an.unmatched} unmatched)`);
+    info(mode, `screenshot ${shotPath}: ${an.w}x${an.h}, background rgb(${an.bg.join(',')}) (${fmt(100 * an.bgFraction, 1)} % of pixels), ${fmt(100 * differFrac, 1)} % differ, ${an.coloured} coloured px (${an.unmatched} unmatched)`);
     info(mode, `pixels per class: ${Object.entries(an.counts).map(([k, v]) => `${k} ${v}`).join(', ')}`);
     check(mode, 'viewer not blank (> 5 % of pixels differ from the background)', differFrac > 0.05, `${fmt(100 * differFrac, 1)} %`);
     const partClasses = (stats.classes ?? []).filter((c) => c.kind === 'part');
