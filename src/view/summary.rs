@@ -115,9 +115,15 @@ mod tests {
         let lv_rv = s.classes.iter().find(|c| c.name == "LV_RV").unwrap();
         assert_eq!(lv_rv.kind, "wall");
         assert_eq!(lv_rv.parts, Some(["LV".to_string(), "RV".to_string()]));
-        // A wall's vertices are shared: every one is also a vertex of both its parts' classes
-        // or of the walls around them, so a wall never has more vertices than its faces' corners.
-        assert!(lv_rv.vertices > 0 && lv_rv.vertices <= lv_rv.faces * 3);
+        // Counted independently: the distinct vertex indices of the wall's triangles.
+        let mut wall_vertices: Vec<u32> = mesh
+            .faces_of_class(lv_rv.id)
+            .iter()
+            .flat_map(|&f| mesh.triangles[f as usize])
+            .collect();
+        wall_vertices.sort_unstable();
+        wall_vertices.dedup();
+        assert_eq!(lv_rv.vertices, wall_vertices.len());
         // Part volumes: the enclosed volume of the closed surfaces, in mL (1000 mm³).
         for p in &s.parts {
             let exact = report

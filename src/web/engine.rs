@@ -10,7 +10,13 @@ pub struct Engine {
     pub(crate) device: Device,
     backend: &'static str,
     detail: String,
+    /// Largest buffer the device takes: the adapter's storage-binding limit on WebGPU; on the
+    /// CPU, a share of wasm32's 4 GiB memory.
+    pub(crate) max_buffer_bytes: u64,
 }
+
+/// On the CPU backend one tensor may use this much of the wasm heap.
+const CPU_MAX_BUFFER_BYTES: u64 = 1 << 30;
 
 #[wasm_bindgen]
 impl Engine {
@@ -37,6 +43,10 @@ pub async fn create_engine(prefer_webgpu: bool) -> Engine {
         match Device::wgpu_options().init_with_setup_async().await {
             Ok((device, setup)) => {
                 let info = setup.adapter.get_info();
+                let limits = setup.device.limits();
+                let max_buffer_bytes = limits
+                    .max_storage_buffer_binding_size
+                    .min(limits.max_buffer_size);
                 let mut detail = info.name.clone();
                 if !info.driver.is_empty() {
                     detail = format!("{detail} ({})", info.driver);
@@ -48,6 +58,7 @@ pub async fn create_engine(prefer_webgpu: bool) -> Engine {
                     device,
                     backend: "webgpu",
                     detail,
+                    max_buffer_bytes,
                 };
             }
             Err(e) => format!("WebGPU failed to start: {e}"),
@@ -57,6 +68,7 @@ pub async fn create_engine(prefer_webgpu: bool) -> Engine {
         device: Device::flex(),
         backend: "cpu",
         detail: reason,
+        max_buffer_bytes: CPU_MAX_BUFFER_BYTES,
     }
 }
 

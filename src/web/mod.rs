@@ -17,7 +17,7 @@ pub mod viewer;
 use wasm_bindgen::prelude::*;
 
 /// Largest scan file the page reads (bytes); the decoded volume has its own limit below.
-pub const MAX_FILE_BYTES: u64 = 1 << 30;
+pub const MAX_FILE_BYTES: u64 = 768 << 20;
 /// Largest decoded volume (f32 bytes plus the stored voxels), within wasm32's 4 GiB.
 pub const MAX_VOLUME_BYTES: u64 = 768 << 20;
 /// Largest weights file (the shipped models are ~2 MB).

@@ -94,30 +94,24 @@ pub fn reconstruct(
 ) -> js_sys::Promise {
     let device = engine.device.clone();
     let backend = engine.backend();
+    let max_buffer_bytes = engine.max_buffer_bytes;
     let volume = volume.data.clone();
     let organ = organ.to_string();
     wasm_bindgen_futures::future_to_promise(async move {
-        run(
-            &device,
-            &backend,
-            volume,
-            &organ,
-            weights,
-            JsProgress(on_progress),
-        )
-        .await
-        .map(|data| {
-            Reconstruction {
-                data: Rc::new(data),
-            }
-            .into()
-        })
+        let engine = (&device, backend.as_str(), max_buffer_bytes);
+        run(engine, volume, &organ, weights, JsProgress(on_progress))
+            .await
+            .map(|data| {
+                Reconstruction {
+                    data: Rc::new(data),
+                }
+                .into()
+            })
     })
 }
 
 async fn run(
-    device: &burn::tensor::Device,
-    backend: &str,
+    (device, backend, max_buffer_bytes): (&burn::tensor::Device, &str, u64),
     volume: Rc<VolumeData>,
     organ: &str,
     weights: Option<Vec<u8>>,
@@ -161,6 +155,20 @@ async fn run(
                 "{source} is a {} model, but {} is selected: choose the organ it was trained for",
                 model.name(),
                 organ.name()
+            ),
+        ));
+    }
+    let grid = model.meta.preprocessing.grid;
+    let needed = model.meta.model.unet.largest_tensor_bytes(grid);
+    if needed > max_buffer_bytes {
+        return Err(js_error(
+            ErrorKind::InputTooLarge,
+            format!(
+                "{source} runs on a {grid:?} grid whose largest tensor needs {} MB, more than \
+                 this {backend} device's {} MB per buffer; use a model with a smaller grid, or \
+                 the command-line printmesh",
+                needed >> 20,
+                max_buffer_bytes >> 20
             ),
         ));
     }

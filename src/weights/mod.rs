@@ -95,6 +95,20 @@ pub struct PreprocessingMeta {
     pub crop: Crop,
 }
 
+impl UNetMeta {
+    /// Bytes of the largest single tensor a forward pass on a `grid` makes: at full
+    /// resolution, the decoder's concatenation of the skip and the upsampled features
+    /// (2 × base channels), or the logits if there are more classes. Devices have a per-buffer
+    /// limit (128 MiB to a few GiB on browsers' WebGPU), which this must fit.
+    pub fn largest_tensor_bytes(&self, grid: [usize; 3]) -> u64 {
+        let voxels = grid.iter().map(|&n| n as u64).product::<u64>();
+        let channels = (2 * self.base_channels)
+            .max(self.classes)
+            .max(self.in_channels) as u64;
+        voxels.saturating_mul(channels).saturating_mul(4)
+    }
+}
+
 impl From<&UNet3dConfig> for UNetMeta {
     fn from(c: &UNet3dConfig) -> Self {
         Self {

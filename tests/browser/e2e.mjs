@@ -429,6 +429,15 @@ async function analyseScreenshot(page, png, classes) {
 // --------------------------------------------------------------------------------------------
 // One mode: a fresh browser, one page, the whole session.
 
+/** Runs one part of a mode; an exception fails that part only. */
+async function section(mode, name, fn) {
+  try {
+    await fn();
+  } catch (e) {
+    check(mode, `${name} ran to the end`, false, `${e.name}: ${String(e.message).split('\n')[0]}`);
+  }
+}
+
 async function runMode(mode, ctx) {
   const { url, out, native } = ctx;
   const userDir = await mkdtemp(join(tmpdir(), `printmesh-e2e-profile-${mode}-`));
@@ -501,7 +510,7 @@ async function runMode(mode, ctx) {
     const startS = (performance.now() - t0) / 1000;
     const startErr = await errorText(page);
     if (!check(mode, 'page starts (state "ready")', startState === 'ready', `state ${startState} after ${fmt(startS, 1)} s, ${startup.length} startup requests${startErr.visible ? `, error: ${startErr.text}` : ''}`)) {
-      return summary;
+      if (startState !== 'ready') return summary;
     }
 
     // ---- backend
@@ -535,17 +544,31 @@ async function runMode(mode, ctx) {
     check(mode, 'graphics API reported', ['WebGPU', 'WebGL2'].includes(snap0?.graphicsApi), `${snap0?.graphicsApi}`);
     check(mode, '#backend names the backend', backendText.length > 0 && backendText.toLowerCase().includes(String(snap0?.backend ?? '?')), `"${backendText}"`);
 
+    // ---- privacy and hygiene for the whole session (run at the end, and on an early end)
+    const hygiene = async () => {
+      if (startup.length) info(mode, `startup requests (before "ready", allowed): ${startup.length}`);
+      check(mode, 'privacy: 0 network requests after "ready" (blob:/data: excepted)', session.length === 0, session.length ? session.slice(0, 8).join(', ') : '0 requests');
+      check(mode, 'privacy: no request to anything but the test server on 127.0.0.1', foreign.length === 0, foreign.length ? foreign.slice(0, 8).join(', ') : 'none');
+      check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
+      if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 6).map((t) => t.split('\n')[0]).join(' | ')}`);
+      const finalSnap = await appSnapshot(page).catch(() => null);
+      summary.backend = finalSnap?.backend ?? summary.backend;
+      summary.graphicsApi = finalSnap?.graphicsApi ?? summary.graphicsApi;
+    };
+
     // ---- heart phantom, seed 1000
+    let rec = null;
+    await section(mode, 'heart section', async () => {
     const load = await loadPhantom(page, 'heart', 1000);
     const loadErr = await errorText(page);
     check(mode, 'load heart phantom 1000', load.state !== 'error', `${load.sequence.join(' → ')} in ${fmt(load.seconds, 2)} s${load.state === 'error' ? `: ${loadErr.text}` : ''}`);
-    const rec = await reconstruct(page);
+    rec = await reconstruct(page);
     const recErr = await errorText(page);
     const snap = await appSnapshot(page);
     const stats = snap?.stats;
     summary.heartSeconds = rec.seconds;
     check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
-    if (rec.state !== 'done' || !stats) return summary;
+    if (rec.state !== 'done' || !stats) return;
     info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
     info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
     if (stats.dice) info(mode, `dice: ${stats.dice.map((x) => `${x.name} ${fmt(x.dice)}`).join(', ')}`);
@@ -608,7 +631,10 @@ async function runMode(mode, ctx) {
     const stlOk = Array.isArray(stls) && stls.length === partClasses.length && stls.every((f) => f.bytes.length > 84);
     check(mode, 'STL export (one file per part)', stlOk, Array.isArray(stls) ? `${stls.length} files: ${stls.map((f) => `${f.name} ${f.bytes.length} B`).join(', ')}` : String(stls.err));
 
+    });
+
     // ---- corrupt files: readable error, not stuck
+    await section(mode, 'corrupt-file section', async () => {
     const corrupt = ctx.phantomGz.subarray(0, 100);
     const bad = [
       { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
@@ -634,11 +660,14 @@ async function runMode(mode, ctx) {
       check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
     }
 
-    const runExtra = FULL || mode === 'cpu' || !MODES.includes('cpu') || rec.seconds < FAST_ENOUGH_S;
-    if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s; the cpu mode runs them; E2E_FULL=1 forces them)`);
+    });
+
+    const fast = rec?.state === 'done' && rec.seconds < FAST_ENOUGH_S;
+    const runExtra = FULL || mode === 'cpu' || !MODES.includes('cpu') || fast;
+    if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart ${rec?.state === 'done' ? `took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s` : 'failed'}; the cpu mode runs them; E2E_FULL=1 forces them)`);
 
     // ---- still works after the errors: the hippocampus phantom
-    if (runExtra) {
+    if (runExtra) await section(mode, 'recovery section', async () => {
       const l2 = await loadPhantom(page, 'hippocampus', 1000);
       const r2 = l2.state === 'error' ? l2 : await reconstruct(page);
       const s2 = (await appSnapshot(page))?.stats;
@@ -652,10 +681,10 @@ async function runMode(mode, ctx) {
         check(mode, 'hippocampus faces per class = native', okF, detF);
         check(mode, '#error cleared after the successful run', !e2.visible, e2.visible ? `still shows "${e2.text}"` : '');
       }
-    }
+    });
 
     // ---- a real NIfTI through the real reader
-    if (runExtra) {
+    if (runExtra) await section(mode, 'real-file section', async () => {
       const k = await stateCount(page);
       await page.setInputFiles('#volume-file', ctx.phantomPath);
       const l3 = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
@@ -679,17 +708,9 @@ async function runMode(mode, ctx) {
           }
         }
       }
-    }
+    });
 
-    // ---- privacy and hygiene for the whole session
-    if (startup.length) info(mode, `startup requests (before "ready", allowed): ${startup.length}`);
-    check(mode, 'privacy: 0 network requests after "ready" (blob:/data: excepted)', session.length === 0, session.length ? session.slice(0, 8).join(', ') : '0 requests');
-    check(mode, 'privacy: no request to anything but the test server on 127.0.0.1', foreign.length === 0, foreign.length ? foreign.slice(0, 8).join(', ') : 'none');
-    check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
-    if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 5).join(' | ')}`);
-    const finalSnap = await appSnapshot(page);
-    summary.backend = finalSnap?.backend ?? summary.backend;
-    summary.graphicsApi = finalSnap?.graphicsApi ?? summary.graphicsApi;
+    await hygiene();
     return summary;
   } catch (e) {
     check(mode, 'mode ran to the end', false, `${e.name}: ${e.message.split('\n')[0]}`);
