@@ -8,7 +8,7 @@ import { ProgressList } from './ui/progress.js';
 import { View3D } from './ui/view3d.js';
 import { Legend } from './ui/legend.js';
 import { SliceViews } from './ui/slices.js';
-import { showMetrics, clearMetrics } from './ui/metrics.js';
+import { showMetrics } from './ui/metrics.js';
 import { downloadAll, baseName } from './ui/download.js';
 
 const EXPORT_FORMATS = ['glb', 'obj', 'stl', 'vtk'];
@@ -177,20 +177,37 @@ async function reconstruct() {
     progress.start();
     let rec;
     try {
-      rec = await app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback());
+      rec = await reconstructOnce(organ);
     } catch (err) {
-      progress.finish(false);
-      throw err;
+      if (err?.name !== 'BackendError' || app.engine?.backend() !== 'webgpu') {
+        progress.finish(false);
+        throw err;
+      }
+      // The WebGPU device was lost (driver reset, GPU process crash): it cannot be started
+      // again in this page, so go on with the CPU backend rather than leave the user stuck.
+      app.engine = await app.pm.create_engine(false);
+      showBackend(true, `WebGPU device lost (${err.message.split('\n')[0]})`);
+      progress.start();
+      try {
+        rec = await reconstructOnce(organ);
+      } catch (again) {
+        progress.finish(false);
+        throw again;
+      }
     }
     const wall = progress.finish(true);
     const stats = JSON.parse(rec.stats_json());
-    adoptReconstruction(rec, stats);
     progress.showTimings(stats, wall);
+    await adoptReconstruction(rec, stats);
     return 'done';
   }, `reconstructing ${organ}`);
 }
 
-function adoptReconstruction(rec, stats) {
+function reconstructOnce(organ) {
+  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback());
+}
+
+async function adoptReconstruction(rec, stats) {
   const old = app.rec;
   app.rec = rec;
   app.stats = stats;
@@ -211,12 +228,7 @@ function adoptReconstruction(rec, stats) {
   // Last, and not caught here: a failure to show the mesh is this action's error.
   if (app.view.available) {
     byId('viewer-empty').hidden = true;
-    const v = app.view.viewer;
-    v.show(rec, app.stage);
-    legend.forEachVisibility((id, on) => v.set_class_visible(id, on));
-    v.set_xray(byId('xray').checked);
-    applyClip();
-    app.view.requestRender();
+    await app.view.show(rec, app.stage, pushDisplaySettings);
   }
 }
 
@@ -229,28 +241,29 @@ function showStage(i) {
   if (!app.rec) return;
   app.stage = i;
   updateStageName();
-  app.view.apply((v) => v.show(app.rec, i), 'showing the stage');
-  applyDisplaySettings();
+  app.view.apply((v) => {
+    v.show(app.rec, i);
+    pushDisplaySettings(v);
+  }, 'showing the stage');
 }
 
 /** Pushes the legend, x-ray and clip settings to the viewer (after a new mesh or stage). */
-function applyDisplaySettings() {
-  app.view.apply((v) => {
-    legend.forEachVisibility((id, on) => v.set_class_visible(id, on));
-    v.set_xray(byId('xray').checked);
-  }, 'display settings');
-  applyClip();
+function pushDisplaySettings(v) {
+  legend.forEachVisibility((id, on) => v.set_class_visible(id, on));
+  v.set_xray(byId('xray').checked);
+  pushClip(v);
+}
+
+function pushClip(v) {
+  const pos = Number(byId('clip-position').value);
+  byId('clip-position-value').textContent = pos.toFixed(2);
+  v.set_clip(byId('clip-enabled').checked, Number(byId('clip-axis').value), pos, byId('clip-flip').checked);
 }
 
 function applyClip() {
   const pos = Number(byId('clip-position').value);
   byId('clip-position-value').textContent = pos.toFixed(2);
-  app.view.apply((v) => v.set_clip(
-    byId('clip-enabled').checked,
-    Number(byId('clip-axis').value),
-    pos,
-    byId('clip-flip').checked,
-  ), 'clip plane');
+  app.view.apply(pushClip, 'clip plane');
 }
 
 // ---------------------------------------------------------------- export
@@ -303,10 +316,10 @@ function fillOrganSelects(organs) {
   }
 }
 
-function showBackend(preferWebgpu) {
+function showBackend(preferWebgpu, reason = null) {
   const el = byId('backend');
   const kind = app.engine.backend();
-  const detail = app.engine.detail();
+  const detail = reason ?? app.engine.detail();
   el.classList.remove('is-error');
   if (kind === 'webgpu') {
     el.textContent = `WebGPU — ${detail}`;
@@ -329,7 +342,11 @@ async function start() {
   wireControls();
   refreshControls();
   window.addEventListener('unhandledrejection', (e) => showError(e.reason, 'unexpected'));
-  window.addEventListener('error', (e) => showError(e.error ?? e.message, 'unexpected'));
+  window.addEventListener('error', (e) => {
+    // Benign browser notice, not an error of the page.
+    if (/ResizeObserver loop/.test(String(e.message))) return;
+    showError(e.error ?? e.message, 'unexpected');
+  });
 
   // The wasm module (dynamic import, so that a missing build gives a readable message).
   let pm;
@@ -366,6 +383,7 @@ async function start() {
   }
 
   app.view = new View3D(pm, (err, ctx) => showError(err, ctx));
+  app.view.onRetired = () => refreshControls();
   await app.view.create();
 
   app.busy = false;

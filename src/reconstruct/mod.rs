@@ -178,7 +178,7 @@ pub async fn reconstruct_async(
             GridMapping::new(scan, region, pre.grid).map_err(ReconstructError::Scan)?
         }
     };
-    progress.step("u-net").await;
+    progress.step("preprocess + u-net").await;
     let (segmentation, logits_features) = segment(model, scan, &mapping, device).await?;
     timer.lap("preprocess + u-net");
     if segmentation.data.iter().all(|&l| l == 0) {

@@ -8,6 +8,7 @@ use crate::mesh::{ClassKind, ClassTable};
 use crate::view::camera::OrbitCamera;
 use crate::view::render_mesh::{RenderMesh, VERTEX_BYTES};
 use glam::Vec3;
+use std::sync::{Arc, Mutex};
 use wasm_bindgen::prelude::*;
 use wgpu::util::DeviceExt;
 
@@ -58,18 +59,29 @@ pub struct Viewer {
     visible: Vec<bool>,
     xray: bool,
     clip: Option<(usize, f32, bool)>,
+    /// Set by the device-lost callback: once lost, nothing may touch the device again
+    /// (wgpu's WebGPU backend panics on a lost device's buffers).
+    lost: Arc<Mutex<Option<String>>>,
 }
 
 fn viewer_error(e: impl std::fmt::Display) -> JsValue {
     js_error(ErrorKind::Viewer, e)
 }
 
-/// Starts the renderer on `canvas`.
+/// Starts the renderer on `canvas`: WebGPU when allowed and available, else WebGL2.
 #[wasm_bindgen]
-pub async fn create_viewer(canvas: web_sys::HtmlCanvasElement) -> Result<Viewer, JsValue> {
+pub async fn create_viewer(
+    canvas: web_sys::HtmlCanvasElement,
+    allow_webgpu: bool,
+) -> Result<Viewer, JsValue> {
     let (width, height) = (canvas.width().max(1), canvas.height().max(1));
+    let backends = if allow_webgpu {
+        wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL
+    } else {
+        wgpu::Backends::GL
+    };
     let instance = wgpu::util::new_instance_with_webgpu_detection(wgpu::InstanceDescriptor {
-        backends: wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL,
+        backends,
         ..wgpu::InstanceDescriptor::new_without_display_handle()
     })
     .await;
@@ -100,6 +112,13 @@ pub async fn create_viewer(canvas: web_sys::HtmlCanvasElement) -> Result<Viewer,
         })
         .await
         .map_err(|e| viewer_error(format!("cannot open the {api} device: {e}")))?;
+    let lost = Arc::new(Mutex::new(None));
+    let flag = lost.clone();
+    device.set_device_lost_callback(move |reason, message| {
+        if let Ok(mut l) = flag.lock() {
+            *l = Some(format!("{reason:?}: {message}"));
+        }
+    });
     let mut config = surface
         .get_default_config(&adapter, width, height)
         .ok_or_else(|| viewer_error("the canvas cannot be used with this adapter"))?;
@@ -239,6 +258,7 @@ pub async fn create_viewer(canvas: web_sys::HtmlCanvasElement) -> Result<Viewer,
         visible: Vec::new(),
         xray: false,
         clip: None,
+        lost,
     })
 }
 
@@ -280,6 +300,7 @@ impl Viewer {
 
     /// Shows one stage of a reconstruction (the camera is placed on the first mesh only).
     pub fn show(&mut self, reconstruction: &Reconstruction, stage: usize) -> Result<(), JsValue> {
+        self.check_device()?;
         let mesh = reconstruction.stage_mesh(stage)?;
         if mesh.classes.len() > MAX_CLASSES {
             return Err(viewer_error(format!(
@@ -360,6 +381,9 @@ impl Viewer {
 
     /// The canvas's size in device pixels.
     pub fn resize(&mut self, width: u32, height: u32) {
+        if self.check_device().is_err() {
+            return;
+        }
         let limit = self.device.limits().max_texture_dimension_2d;
         let (w, h) = (width.clamp(1, limit), height.clamp(1, limit));
         if (w, h) == (self.config.width, self.config.height) {
@@ -376,6 +400,9 @@ impl Viewer {
     }
 
     pub fn render(&mut self) {
+        if self.check_device().is_err() {
+            return;
+        }
         let frame = match self.surface.get_current_texture() {
             wgpu::CurrentSurfaceTexture::Success(f)
             | wgpu::CurrentSurfaceTexture::Suboptimal(f) => f,
@@ -440,6 +467,17 @@ impl Viewer {
 }
 
 impl Viewer {
+    /// A `ViewerError` once the device is lost: the page can then start a new viewer.
+    fn check_device(&self) -> Result<(), JsValue> {
+        match self.lost.lock().ok().and_then(|l| l.clone()) {
+            Some(why) => Err(viewer_error(format!(
+                "the {} device of the 3D view was lost ({why})",
+                self.api
+            ))),
+            None => Ok(()),
+        }
+    }
+
     fn aspect(&self) -> f32 {
         self.config.width as f32 / self.config.height.max(1) as f32
     }

@@ -9,6 +9,7 @@
 //   E2E_FULL=1     run the recovery and real-file reconstructions in every mode, not only
 //                  in the cpu mode (they also run in the webgpu mode when it proves fast)
 //   E2E_TIMEOUT_S  global timeout in seconds (default 1500 = 25 min)
+//   E2E_WEBGPU_COMPOSITING=0  the webgpu mode without the compositing flags (see below)
 //
 // Uses Debian's Chromium (/usr/bin/chromium) through playwright-core; never downloads a
 // browser. Exit code 0 only if every check passes. One line per check, then a summary.
@@ -24,6 +25,7 @@ import { fileURLToPath } from 'node:url';
 import { randomBytes } from 'node:crypto';
 import { startServer } from '../../www/serve.mjs';
 import { parseGlb } from './glb.mjs';
+import { analyseScreenshot } from './pixels.mjs';
 
 const REPO = resolve(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const BIN =
@@ -34,6 +36,17 @@ const MODES = (process.env.E2E_MODES || 'webgpu,cpu')
   .map((s) => s.trim())
   .filter(Boolean);
 const FULL = process.env.E2E_FULL === '1';
+// Headless Chromium (156, Debian) runs WebGPU on SwiftShader-Vulkan but composites with
+// ANGLE-GL by default, and a WebGPU canvas cannot cross that boundary: the first present tears
+// down the page's whole WebGPU instance, so every GPUDevice of the page is lost ("Device was
+// destroyed", "A valid external Instance reference no longer exists") — the compute device
+// too, not just the viewer's. Reproduced without printmesh: two devices, one presents three
+// frames to a canvas, then mapAsync on the other fails. These flags put ANGLE on SwiftShader
+// and Chromium's compositor on Vulkan-SwiftShader, where the canvas presents (it shows in
+// screenshots) and the devices survive. E2E_WEBGPU_COMPOSITING=0 runs with
+// --enable-unsafe-webgpu alone, to see the limitation.
+const WEBGPU_COMPOSITING = process.env.E2E_WEBGPU_COMPOSITING !== '0';
+const WEBGPU_COMPOSITING_FLAGS = ['--use-angle=swiftshader', '--enable-features=Vulkan', '--use-vulkan=swiftshader'];
 const GLOBAL_TIMEOUT_MS = Number(process.env.E2E_TIMEOUT_S || 1500) * 1000;
 const STEP_TIMEOUT_MS = 10 * 60 * 1000; // one reconstruction on SwiftShader WebGPU, 2 cores
 const STARTUP_TIMEOUT_MS = 3 * 60 * 1000;
@@ -42,18 +55,19 @@ const STARTUP_TIMEOUT_MS = 3 * 60 * 1000;
 const FAST_ENOUGH_S = 90;
 
 // Vertex-position tolerance between the page's GLB and the native CLI's GLB of the same input.
-// The pipeline is deterministic; the only differences come from float arithmetic: the wasm CPU
-// backend (flex) vs native flex differ only in SIMD / reduction order (~1e-6 relative), and
-// WebGPU (SwiftShader) vs native CPU in the order of the convolution sums and in fused
-// multiply-adds (~1e-5 relative on the logits). Positions are in world mm on a ~100-200 mm
-// object, so float noise alone is ~1e-4 mm. What can be larger: the alignment step fits the
-// template to the argmax of the U-Net's probabilities, and a voxel whose two top classes are
-// within that noise can flip its label; that moves the alignment (and then every vertex) by a
-// small fraction of a voxel spread over thousands of voxels. Measured (see the report): the
-// cpu mode is bit-identical or ~1e-5 mm; WebGPU ~1e-4..1e-3 mm. The bounds below leave room
-// for a few such flips (one voxel is ~1.5-2 mm; a single flip among ~thousands moves the fit by
-// well under 0.1 mm) while still failing on any real error (a wrong affine, axis order, a
-// different model or a broken stage moves vertices by millimetres).
+// The pipeline is deterministic; the differences come from float arithmetic only: the wasm CPU
+// backend (flex, wasm SIMD) vs native flex differ in vectorisation / reduction order, WebGPU
+// (SwiftShader) vs native CPU in the order of the convolution sums and in fused multiply-adds.
+// Measured on this machine (Chromium 156, SwiftShader): heart phantom 1000, cpu mode max 5.0e-4
+// mm / mean 1.7e-4 mm; WebGPU (the wasm engine in a bare page) max 8.5e-4 / mean 3.2e-4 mm;
+// the CLI-written heart_1 NIfTI in the cpu mode max 1.9e-3 / mean 5.4e-4 mm; 100 % of vertices
+// within 0.05 mm everywhere, index arrays identical. What could legitimately be larger: the
+// alignment fits the template to the argmax of the U-Net's probabilities, and a voxel whose two
+// top classes are within float noise can flip its label; one flip among the thousands of voxels
+// of a chamber moves the fitted transform (and so every vertex) by far less than 0.1 mm. The
+// bounds leave room for a few such flips (max 0.5 mm ≈ a quarter voxel, mean 0.01 mm, 99 %
+// within 0.05 mm) and still fail on any real error: a wrong affine, axis order or spacing, a
+// different model, a skipped or broken stage all move vertices by millimetres.
 const TOL_MAX_MM = 0.5;
 const TOL_MEAN_MM = 0.01;
 const TOL_FRACTION_WITHIN_005 = 0.99;
@@ -356,78 +370,39 @@ async function downloadsOf(page, selector, outDir, windowMs = 4000) {
   return files;
 }
 
-// Decodes a PNG in the page (Image + 2D canvas) and classifies its pixels by the class colours.
-// Lit shading scales brightness (and specular adds white), so pixels are compared by
-// chromaticity: rgb / max(rgb), which is invariant to scaling for the sRGB transfer curve's
-// power-law part. Dark and grey pixels are not classified.
-async function analyseScreenshot(page, png, classes) {
-  return page.evaluate(
-    async ({ b64, classes }) => {
-      const img = new Image();
-      img.src = 'data:image/png;base64,' + b64;
-      await img.decode();
-      const w = img.naturalWidth;
-      const h = img.naturalHeight;
-      const c = document.createElement('canvas');
-      c.width = w;
-      c.height = h;
-      const g = c.getContext('2d', { willReadFrequently: true });
-      g.drawImage(img, 0, 0);
-      const d = g.getImageData(0, 0, w, h).data;
-            // Background: the most frequent colour (16 levels per channel; the mean of that bucket).
-      // Not a corner pixel: the element's screenshot has a rounded border and overlays there.
-      const hist = new Map();
-      for (let o = 0; o < d.length; o += 4) {
-        const key = ((d[o] >> 4) << 8) | ((d[o + 1] >> 4) << 4) | (d[o + 2] >> 4);
-        const e = hist.get(key) ?? [0, 0, 0, 0];
-        e[0]++;
-        e[1] += d[o];
-        e[2] += d[o + 1];
-        e[3] += d[o + 2];
-        hist.set(key, e);
-      }
-      let top = null;
-      for (const e of hist.values()) if (!top || e[0] > top[0]) top = e;
-      const bg = [top[1] / top[0], top[2] / top[0], top[3] / top[0]].map(Math.round);
-      const bgFraction = top[0] / (w * h);
-      const norm = ([r, g, b]) => {
-        const m = Math.max(r, g, b) || 1;
-        return [r / m, g / m, b / m];
-      };
-      const targets = classes.map((cl) => ({ id: cl.id, name: cl.name, kind: cl.kind, v: norm(cl.colour) }));
-      const counts = Object.fromEntries(classes.map((cl) => [cl.name, 0]));
-      let differ = 0;
-      let coloured = 0;
-      let unmatched = 0;
-      const total = w * h;
-      for (let o = 0; o < d.length; o += 4) {
-        const r = d[o], gg = d[o + 1], b = d[o + 2];
-        if (Math.abs(r - bg[0]) + Math.abs(gg - bg[1]) + Math.abs(b - bg[2]) > 30) differ++;
-        const max = Math.max(r, gg, b);
-        const min = Math.min(r, gg, b);
-        if (max < 40 || (max - min) / max < 0.2) continue; // too dark or grey
-        coloured++;
-        const v = [r / max, gg / max, b / max];
-        let bestT = null;
-        let bestD = Infinity;
-        for (const t of targets) {
-          const dd = Math.hypot(v[0] - t.v[0], v[1] - t.v[1], v[2] - t.v[2]);
-          if (dd < bestD) {
-            bestD = dd;
-            bestT = t;
-          }
-        }
-        if (bestT && bestD < 0.2) counts[bestT.name]++;
-        else unmatched++;
-      }
-      return { w, h, total, bg, bgFraction, differ, coloured, unmatched, counts };
-    },
-    { b64: png.toString('base64'), classes },
-  );
-}
-
 // --------------------------------------------------------------------------------------------
 // One mode: a fresh browser, one page, the whole session.
+
+const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+/**
+ * Kills, by pid, the Chromium processes this test started with the profile `userDir` (a fresh
+ * mkdtemp folder, so no other process has it on its command line). context.close() cannot
+ * finish while the renderer is inside a long synchronous wasm call, and Playwright does not
+ * kill the browser on process.exit, so this is what guarantees that nothing is left behind.
+ */
+async function killBrowserOf(userDir) {
+  const flag = `--user-data-dir=${userDir}`;
+  let killed = 0;
+  for (const pid of await readdir('/proc').catch(() => [])) {
+    if (!/^\d+$/.test(pid)) continue;
+    const cmd = await readFile(`/proc/${pid}/cmdline`, 'utf8').catch(() => '');
+    if (cmd.split('\0').includes(flag)) {
+      try {
+        process.kill(Number(pid), 'SIGKILL');
+        killed++;
+      } catch {}
+    }
+  }
+  return killed;
+}
+
+/** Closes the browser of a mode: politely for 10 s, then by killing its processes. */
+async function closeBrowser(context, userDir) {
+  if (context) await Promise.race([context.close().catch(() => {}), sleep(10_000)]);
+  const killed = await killBrowserOf(userDir);
+  if (killed) console.log(`     (killed ${killed} leftover Chromium processes of ${userDir})`);
+}
 
 /** Runs one part of a mode; an exception fails that part only. */
 async function section(mode, name, fn) {
@@ -450,7 +425,10 @@ async function runMode(mode, ctx) {
     '--disable-sync',
     '--disable-quic',
   ];
-  if (mode === 'webgpu') args.push('--enable-unsafe-webgpu');
+  if (mode === 'webgpu') {
+    args.push('--enable-unsafe-webgpu');
+    if (WEBGPU_COMPOSITING) args.push(...WEBGPU_COMPOSITING_FLAGS);
+  }
   let context = null;
   const modeOut = join(out, mode);
   await mkdir(modeOut, { recursive: true });
@@ -464,8 +442,9 @@ async function runMode(mode, ctx) {
       viewport: { width: 1280, height: 900 },
       timeout: 120_000,
     });
-    ctx.closers.push(() => context.close());
-    info(mode, `Chromium ${context.browser()?.version() ?? ''} (profile ${userDir})`);
+    ctx.closers.push(() => closeBrowser(context, userDir));
+    if (aborted) throw new Error('global timeout');
+    info(mode, `Chromium ${context.browser()?.version() ?? ''} (profile ${userDir}); flags ${args.join(' ')}`);
 
     // Privacy: route everything; anything not on 127.0.0.1 is aborted and is a failure.
     const foreign = [];
@@ -488,10 +467,14 @@ async function runMode(mode, ctx) {
     });
     const pageErrors = [];
     const consoleErrors = [];
+    const consoleAll = [];
+    ctx.consoleLogs = ctx.consoleLogs ?? {};
+    ctx.consoleLogs[mode] = consoleAll;
     await context.addInitScript(INIT_SCRIPT);
     const page = context.pages()[0] ?? (await context.newPage());
     page.on('pageerror', (e) => pageErrors.push(`${e.name}: ${e.message}`));
     page.on('console', (m) => {
+      consoleAll.push(`${m.type()}: ${m.text()}`);
       if (m.type() === 'error') consoleErrors.push(m.text());
     });
     page.on('websocket', (ws) => foreign.push(`websocket ${ws.url()}`));
@@ -559,112 +542,115 @@ async function runMode(mode, ctx) {
     // ---- heart phantom, seed 1000
     let rec = null;
     await section(mode, 'heart section', async () => {
-    const load = await loadPhantom(page, 'heart', 1000);
-    const loadErr = await errorText(page);
-    check(mode, 'load heart phantom 1000', load.state !== 'error', `${load.sequence.join(' → ')} in ${fmt(load.seconds, 2)} s${load.state === 'error' ? `: ${loadErr.text}` : ''}`);
-    rec = await reconstruct(page);
-    const recErr = await errorText(page);
-    const snap = await appSnapshot(page);
-    const stats = snap?.stats;
-    summary.heartSeconds = rec.seconds;
-    check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
-    if (rec.state !== 'done' || !stats) return;
-    info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
-    info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
-    if (stats.dice) info(mode, `dice: ${stats.dice.map((x) => `${x.name} ${fmt(x.dice)}`).join(', ')}`);
-    check(mode, 'stats.backend matches the page backend', stats.backend === snap.backend, `${stats.backend} / ${snap.backend}`);
-    check(mode, 'stats: organ heart, timings present', stats.organ === 'heart' && Array.isArray(stats.timings) && stats.timings.length > 0, `organ ${stats.organ}, ${stats.timings?.length} timings`);
-    check(mode, '#error hidden after a successful reconstruction', !(await errorText(page)).visible);
+      const load = await loadPhantom(page, 'heart', 1000);
+      const loadErr = await errorText(page);
+      check(mode, 'load heart phantom 1000', load.state !== 'error', `${load.sequence.join(' → ')} in ${fmt(load.seconds, 2)} s${load.state === 'error' ? `: ${loadErr.text}` : ''}`);
+      rec = await reconstruct(page);
+      const recErr = await errorText(page);
+      const snap = await appSnapshot(page);
+      const stats = snap?.stats;
+      summary.heartSeconds = rec.seconds;
+      summary.heartState = rec.state;
+      check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
+      if (rec.state !== 'done' || !stats) return;
+      info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
+      info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
+      if (stats.dice) info(mode, `dice: ${stats.dice.map((x) => `${x.name} ${fmt(x.dice)}`).join(', ')}`);
+      check(mode, 'stats.backend matches the page backend', stats.backend === snap.backend, `${stats.backend} / ${snap.backend}`);
+      check(mode, 'stats: organ heart, timings present', stats.organ === 'heart' && Array.isArray(stats.timings) && stats.timings.length > 0, `organ ${stats.organ}, ${stats.timings?.length} timings`);
+      check(mode, '#error hidden after a successful reconstruction', !(await errorText(page)).visible);
 
-    // ---- screenshot of the final mesh (default view)
-    await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 300)))));
-    const shotPath = join(modeOut, 'viewer_heart.png');
-    const png = await page.locator('#viewer').screenshot({ path: shotPath, timeout: 60_000 });
-    const an = await analyseScreenshot(page, png, stats.classes ?? []);
-    const differFrac = an.differ / an.total;
-    info(mode, `screenshot ${shotPath}: ${an.w}x${an.h}, background rgb(${an.bg.join(',')}) (${fmt(100 * an.bgFraction, 1)} % of pixels), ${fmt(100 * differFrac, 1)} % differ, ${an.coloured} coloured px (${an.unmatched} unmatched)`);
-    info(mode, `pixels per class: ${Object.entries(an.counts).map(([k, v]) => `${k} ${v}`).join(', ')}`);
-    check(mode, 'viewer not blank (> 5 % of pixels differ from the background)', differFrac > 0.05, `${fmt(100 * differFrac, 1)} %`);
-    const partClasses = (stats.classes ?? []).filter((c) => c.kind === 'part');
-    const minPx = Math.max(100, Math.round(0.002 * an.total));
-    const visibleParts = partClasses.filter((c) => an.counts[c.name] >= minPx);
-    const needParts = Math.min(3, partClasses.length);
-    check(mode, `class colours visible (>= ${needParts} of ${partClasses.length} parts with >= ${minPx} px)`, visibleParts.length >= needParts, `${visibleParts.map((c) => c.name).join(', ')}: ${partClasses.map((c) => `${c.name} ${an.counts[c.name]}`).join(', ')}`);
+      // ---- screenshot of the final mesh (default view)
+      await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 300)))));
+      const shotPath = join(modeOut, 'viewer_heart.png');
+      const png = await page.locator('#viewer').screenshot({ path: shotPath, timeout: 60_000 });
+      const an = await analyseScreenshot(page, png, stats.classes ?? []);
+      const differFrac = an.differ / an.total;
+      info(mode, `screenshot ${shotPath}: ${an.w}x${an.h}, background rgb(${an.bg.join(',')}) (${fmt(100 * an.bgFraction, 1)} % of pixels), ${fmt(100 * differFrac, 1)} % differ, ${an.coloured} coloured px (${an.unmatched} unmatched)`);
+      info(mode, `pixels per class: ${Object.entries(an.counts).map(([k, v]) => `${k} ${v}`).join(', ')}`);
+      check(mode, 'viewer not blank (> 5 % of pixels differ from the background)', differFrac > 0.05, `${fmt(100 * differFrac, 1)} %`);
+      const partClasses = (stats.classes ?? []).filter((c) => c.kind === 'part');
+      const minPx = Math.max(100, Math.round(0.002 * an.total));
+      const visibleParts = partClasses.filter((c) => an.counts[c.name] >= minPx);
+      const needParts = Math.min(3, partClasses.length);
+      check(mode, `class colours visible (>= ${needParts} of ${partClasses.length} parts with >= ${minPx} px)`, visibleParts.length >= needParts, `${visibleParts.map((c) => c.name).join(', ')}: ${partClasses.map((c) => `${c.name} ${an.counts[c.name]}`).join(', ')}`);
 
-    // ---- GLB export vs the native CLI on the same input
-    const glb = await download(page, '#export-glb', join(modeOut, 'page_heart.glb'));
-    check(mode, 'GLB download named <base>_mesh.glb', /_mesh\.glb$/.test(glb.name) && glb.bytes.length > 0, `${glb.name}, ${glb.bytes.length} bytes`);
-    const issues = await validateGlb(glb.bytes);
-    check(mode, 'glTF validator: page GLB has 0 errors', issues.numErrors === 0, `${issues.numErrors} errors, ${issues.numWarnings} warnings, ${issues.numInfos} infos${issues.numErrors ? ': ' + issues.messages.filter((m) => m.severity === 0).slice(0, 3).map((m) => `${m.code} ${m.pointer ?? ''} ${m.message}`).join(' | ') : ''}`);
-    let pageGlb = null;
-    try {
-      pageGlb = parseGlb(glb.bytes);
-    } catch (e) {
-      check(mode, 'parse page GLB', false, String(e));
-    }
-    if (pageGlb && native.heart) {
-      const cmp = compareGlbs(pageGlb, native.heart);
-      summary.heartCompare = cmp;
-      check(mode, 'GLB structure = native (node names, extras, index counts, index arrays)', cmp.structureOk, cmp.structureOk ? `${pageGlb.nodes.length} nodes: ${pageGlb.nodes.map((nd) => `${nd.name}:${nd.primitives[0]?.indices?.length}`).join(' ')}` : cmp.problems.slice(0, 6).join('; '));
-      check(mode, `GLB positions = native (max < ${TOL_MAX_MM} mm, mean < ${TOL_MEAN_MM} mm, >= ${100 * TOL_FRACTION_WITHIN_005} % within 0.05 mm)`, cmp.vertices > 0 && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.vertices} vertices: max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, max per-axis ${cmp.maxComp.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
-      const [okF, detF] = classFacesMatch(stats, native.heart);
-      check(mode, 'stats.classes faces = native GLB index counts / 3', okF, detF);
-      const [okP, detP] = classFacesMatch(stats, pageGlb);
-      check(mode, 'stats.classes faces = page GLB index counts / 3', okP, detP);
-    }
+      // ---- GLB export vs the native CLI on the same input
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_heart.glb'));
+      check(mode, 'GLB download named <base>_mesh.glb', /_mesh\.glb$/.test(glb.name) && glb.bytes.length > 0, `${glb.name}, ${glb.bytes.length} bytes`);
+      const issues = await validateGlb(glb.bytes);
+      check(mode, 'glTF validator: page GLB has 0 errors', issues.numErrors === 0, `${issues.numErrors} errors, ${issues.numWarnings} warnings, ${issues.numInfos} infos${issues.numErrors ? ': ' + issues.messages.filter((m) => m.severity === 0).slice(0, 3).map((m) => `${m.code} ${m.pointer ?? ''} ${m.message}`).join(' | ') : ''}`);
+      let pageGlb = null;
+      try {
+        pageGlb = parseGlb(glb.bytes);
+      } catch (e) {
+        check(mode, 'parse page GLB', false, String(e));
+      }
+      if (pageGlb && native.heart) {
+        const cmp = compareGlbs(pageGlb, native.heart);
+        summary.heartCompare = cmp;
+        check(mode, 'GLB structure = native (node names, extras, index counts, index arrays)', cmp.structureOk, cmp.structureOk ? `${pageGlb.nodes.length} nodes: ${pageGlb.nodes.map((nd) => `${nd.name}:${nd.primitives[0]?.indices?.length}`).join(' ')}` : cmp.problems.slice(0, 6).join('; '));
+        check(mode, `GLB positions = native (max < ${TOL_MAX_MM} mm, mean < ${TOL_MEAN_MM} mm, >= ${100 * TOL_FRACTION_WITHIN_005} % within 0.05 mm)`, cmp.vertices > 0 && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.vertices} vertices: max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, max per-axis ${cmp.maxComp.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
+        const [okF, detF] = classFacesMatch(stats, native.heart);
+        check(mode, 'stats.classes faces = native GLB index counts / 3', okF, detF);
+        const [okP, detP] = classFacesMatch(stats, pageGlb);
+        check(mode, 'stats.classes faces = page GLB index counts / 3', okP, detP);
+      }
 
-    // ---- the other exports (part of the privacy session too)
-    const exportsSeen = [];
-    const obj = await download(page, '#export-obj', join(modeOut, 'page_heart.obj')).catch((e) => ({ err: e }));
-    const objText = obj.bytes ? obj.bytes.toString('utf8') : '';
-    const objV = (objText.match(/^v /gm) || []).length;
-    const objF = (objText.match(/^f /gm) || []).length;
-    exportsSeen.push(`obj ${obj.name ?? obj.err}`);
-    check(mode, 'OBJ export', !obj.err && objV > 0 && objF === stats.faces, obj.err ? String(obj.err) : `${obj.name}: ${objV} v, ${objF} f (stats.faces ${stats.faces})`);
-    const vtk = await download(page, '#export-vtk', join(modeOut, 'page_heart.vtk')).catch((e) => ({ err: e }));
-    check(mode, 'VTK export', !vtk.err && vtk.bytes.toString('latin1', 0, 40).startsWith('# vtk DataFile'), vtk.err ? String(vtk.err) : `${vtk.name}, ${vtk.bytes.length} bytes`);
-    const seg = await download(page, '#export-seg', join(modeOut, 'page_heart_seg.nii.gz')).catch((e) => ({ err: e }));
-    check(mode, 'segmentation export (.nii.gz)', !seg.err && seg.bytes[0] === 0x1f && seg.bytes[1] === 0x8b, seg.err ? String(seg.err) : `${seg.name}, ${seg.bytes.length} bytes`);
-    const stlDir = join(modeOut, 'stl');
-    await mkdir(stlDir, { recursive: true });
-    const stls = await downloadsOf(page, '#export-stl', stlDir).catch((e) => ({ err: e }));
-    const stlOk = Array.isArray(stls) && stls.length === partClasses.length && stls.every((f) => f.bytes.length > 84);
-    check(mode, 'STL export (one file per part)', stlOk, Array.isArray(stls) ? `${stls.length} files: ${stls.map((f) => `${f.name} ${f.bytes.length} B`).join(', ')}` : String(stls.err));
+      // ---- the other exports (part of the privacy session too)
+      const exportsSeen = [];
+      const obj = await download(page, '#export-obj', join(modeOut, 'page_heart.obj')).catch((e) => ({ err: e }));
+      const objText = obj.bytes ? obj.bytes.toString('utf8') : '';
+      const objV = (objText.match(/^v /gm) || []).length;
+      const objF = (objText.match(/^f /gm) || []).length;
+      exportsSeen.push(`obj ${obj.name ?? obj.err}`);
+      check(mode, 'OBJ export', !obj.err && objV > 0 && objF === stats.faces, obj.err ? String(obj.err) : `${obj.name}: ${objV} v, ${objF} f (stats.faces ${stats.faces})`);
+      const vtk = await download(page, '#export-vtk', join(modeOut, 'page_heart.vtk')).catch((e) => ({ err: e }));
+      check(mode, 'VTK export', !vtk.err && vtk.bytes.toString('latin1', 0, 40).startsWith('# vtk DataFile'), vtk.err ? String(vtk.err) : `${vtk.name}, ${vtk.bytes.length} bytes`);
+      const seg = await download(page, '#export-seg', join(modeOut, 'page_heart_seg.nii.gz')).catch((e) => ({ err: e }));
+      check(mode, 'segmentation export (.nii.gz)', !seg.err && seg.bytes[0] === 0x1f && seg.bytes[1] === 0x8b, seg.err ? String(seg.err) : `${seg.name}, ${seg.bytes.length} bytes`);
+      const stlDir = join(modeOut, 'stl');
+      await mkdir(stlDir, { recursive: true });
+      const stls = await downloadsOf(page, '#export-stl', stlDir).catch((e) => ({ err: e }));
+      const stlOk = Array.isArray(stls) && stls.length === partClasses.length && stls.every((f) => f.bytes.length > 84);
+      check(mode, 'STL export (one file per part)', stlOk, Array.isArray(stls) ? `${stls.length} files: ${stls.map((f) => `${f.name} ${f.bytes.length} B`).join(', ')}` : String(stls.err));
 
     });
 
     // ---- corrupt files: readable error, not stuck
     await section(mode, 'corrupt-file section', async () => {
-    const corrupt = ctx.phantomGz.subarray(0, 100);
-    const bad = [
-      { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
-      { name: 'noise.nii', mimeType: 'application/octet-stream', buffer: randomBytes(4096), expect: /not a NIfTI|sizeof_hdr/i, what: 'random bytes' },
-    ];
-    for (const f of bad) {
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', { name: f.name, mimeType: f.mimeType, buffer: f.buffer });
-      let res;
-      try {
-        res = await waitTerminal(page, k, ['ready', 'done', 'error'], 60_000);
-      } catch (e) {
-        check(mode, `${f.name}: error state`, false, String(e.message));
-        continue;
+      const corrupt = ctx.phantomGz.subarray(0, 100);
+      const bad = [
+        { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
+        { name: 'noise.nii', mimeType: 'application/octet-stream', buffer: randomBytes(4096), expect: /not a NIfTI|sizeof_hdr/i, what: 'random bytes' },
+      ];
+      for (const f of bad) {
+        const k = await stateCount(page);
+        await page.setInputFiles('#volume-file', { name: f.name, mimeType: f.mimeType, buffer: f.buffer });
+        let res;
+        try {
+          res = await waitTerminal(page, k, ['ready', 'done', 'error'], 60_000);
+        } catch (e) {
+          check(mode, `${f.name}: error state`, false, String(e.message));
+          continue;
+        }
+        await page.locator('#error').waitFor({ state: 'visible', timeout: 5000 }).catch(() => {});
+        const err = await errorText(page);
+        info(mode, `${f.name} (${f.what}) → "${err.text}"`);
+        check(mode, `${f.name}: state "error", #error visible`, res.state === 'error' && err.visible, `${res.sequence.join(' → ')}, visible ${err.visible}`);
+        check(mode, `${f.name}: message is VolumeError + NIfTI + ${f.expect.source}`, /VolumeError/.test(err.text) && /NIfTI/i.test(err.text) && f.expect.test(err.text) && !/panic|unreachable|RuntimeError/i.test(err.text), `"${err.text}"`);
+        const cur = await currentState(page);
+        const enabled = await page.locator('#load-phantom').isEnabled().catch(() => false);
+        check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
       }
-      await page.locator('#error').waitFor({ state: 'visible', timeout: 5000 }).catch(() => {});
-      const err = await errorText(page);
-      info(mode, `${f.name} (${f.what}) → "${err.text}"`);
-      check(mode, `${f.name}: state "error", #error visible`, res.state === 'error' && err.visible, `${res.sequence.join(' → ')}, visible ${err.visible}`);
-      check(mode, `${f.name}: message is VolumeError + NIfTI + ${f.expect.source}`, /VolumeError/.test(err.text) && /NIfTI/i.test(err.text) && f.expect.test(err.text) && !/panic|unreachable|RuntimeError/i.test(err.text), `"${err.text}"`);
-      const cur = await currentState(page);
-      const enabled = await page.locator('#load-phantom').isEnabled().catch(() => false);
-      check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
-    }
 
     });
 
-    const fast = rec?.state === 'done' && rec.seconds < FAST_ENOUGH_S;
+    // A failure that came quickly also counts as fast: the follow-up runs then show whether
+    // the page recovers from it.
+    const fast = rec && rec.seconds < FAST_ENOUGH_S;
     const runExtra = FULL || mode === 'cpu' || !MODES.includes('cpu') || fast;
-    if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart ${rec?.state === 'done' ? `took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s` : 'failed'}; the cpu mode runs them; E2E_FULL=1 forces them)`);
+    if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart ${rec ? `took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s` : 'did not run'}; the cpu mode runs them; E2E_FULL=1 forces them)`);
 
     // ---- still works after the errors: the hippocampus phantom
     if (runExtra) await section(mode, 'recovery section', async () => {
@@ -695,7 +681,7 @@ async function runMode(mode, ctx) {
         const r3 = await reconstruct(page);
         const s3 = (await appSnapshot(page))?.stats;
         const e3b = await errorText(page);
-        check(mode, 'reconstruct the file with organ heart', r3.state === 'done' && s3?.organ === 'heart', `${r3.sequence.join(' → ')} in ${fmt(r3.seconds, 1)} s, scan ${s3?.scan?.name} ${canonical(s3?.scan?.dims)}${r3.state === 'error' ? `: ${e3b.text}` : ''}`);
+        check(mode, 'reconstruct the file with organ heart', r3.state === 'done' && s3?.organ === 'heart', `${r3.sequence.join(' → ')} in ${fmt(r3.seconds, 1)} s${r3.state === 'done' ? `, scan ${s3?.scan?.name} ${canonical(s3?.scan?.dims)}` : `: ${e3b.text}`}`);
         if (r3.state === 'done' && s3 && native.file) {
           const [okF, detF] = classFacesMatch(s3, native.file);
           check(mode, 'file: faces per class = the heart template (native CLI, same file)', okF, detF);
@@ -716,7 +702,10 @@ async function runMode(mode, ctx) {
     check(mode, 'mode ran to the end', false, `${e.name}: ${e.message.split('\n')[0]}`);
     return summary;
   } finally {
-    if (context) await context.close().catch(() => {});
+    if (ctx.consoleLogs?.[mode]?.length) {
+      await writeFile(join(modeOut, 'console.log'), ctx.consoleLogs[mode].join('\n') + '\n').catch(() => {});
+    }
+    await closeBrowser(context, userDir);
     await rm(userDir, { recursive: true, force: true }).catch(() => {});
   }
 }
@@ -765,6 +754,7 @@ async function main(ctx) {
   ctx.url = server.url;
   console.log(`server: ${server.url}`);
   for (const mode of MODES) {
+    if (aborted) break;
     if (!['webgpu', 'cpu'].includes(mode)) {
       check('setup', `mode ${mode}`, false, 'unknown mode (webgpu, cpu)');
       continue;
@@ -776,10 +766,15 @@ async function main(ctx) {
 
 const ctxRef = { closers: [], native: {}, summaries: [] };
 let exitCode = 1;
+// The global timeout: no new mode starts, the browsers and the server are closed (which makes
+// whatever the main flow awaits fail fast, so it still prints its summary), and the process
+// exits with 3 at the latest 30 s later.
+let aborted = false;
 const timer = setTimeout(async () => {
-  check('global', `finished within ${GLOBAL_TIMEOUT_MS / 1000} s`, false, 'global timeout');
-  for (const c of ctxRef.closers.splice(0).reverse()) await Promise.race([c().catch(() => {}), new Promise((r) => setTimeout(r, 5000))]);
-  process.exit(3);
+  aborted = true;
+  check('global', `finished within ${GLOBAL_TIMEOUT_MS / 1000} s`, false, 'global timeout; closing the browser and the server');
+  setTimeout(() => process.exit(3), 30_000);
+  for (const c of ctxRef.closers.splice(0).reverse()) await Promise.race([c().catch(() => {}), sleep(15_000)]);
 }, GLOBAL_TIMEOUT_MS);
 
 try {
@@ -793,13 +788,13 @@ try {
     console.log(
       `mode ${s.mode}: compute backend ${s.backend ?? '?'}, graphics API ${s.graphicsApi ?? '?'}` +
         (s.mode === 'webgpu' ? (a?.available ? ` (WebGPU adapter: ${a.vendor}/${a.architecture}; ran on ${s.backend === 'webgpu' ? 'WebGPU' : 'the CPU fallback'})` : ` (WebGPU unavailable: ${a?.why ?? '?'}; ran on the fallback)`) : '') +
-        (s.heartSeconds !== undefined ? `, heart reconstruction ${fmt(s.heartSeconds, 1)} s` : ''),
+        (s.heartSeconds !== undefined ? `, heart reconstruction ${s.heartState === 'done' ? '' : `FAILED (${s.heartState}) after `}${fmt(s.heartSeconds, 1)} s` : ''),
     );
   }
   const failed = results.filter((r) => !r.ok);
   console.log(`${results.length - failed.length} passed, ${failed.length} failed (${fmt((performance.now() - started) / 1000, 1)} s)`);
   for (const f of failed) console.log(`  FAILED [${f.mode}] ${f.name}`);
-  exitCode = failed.length === 0 && results.length > 0 ? 0 : 1;
+  exitCode = aborted ? 3 : failed.length === 0 && results.length > 0 ? 0 : 1;
 } finally {
   for (const c of ctxRef.closers.splice(0).reverse()) await c().catch(() => {});
   clearTimeout(timer);

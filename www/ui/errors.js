@@ -36,7 +36,8 @@ export function showError(err, context) {
   byId('error-message').textContent = message;
   box.dataset.errorName = name;
   box.hidden = false;
-  console.error(`[printmesh] ${name}${context ? ` (${context})` : ''}: ${message}`, err);
+  // Shown to the user; logged as a warning (it is handled, not a bug of the page).
+  console.warn(`[printmesh] ${name}${context ? ` (${context})` : ''}: ${message}`, err);
 }
 
 export function clearError() {

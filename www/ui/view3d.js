@@ -21,30 +21,19 @@ export class View3D {
     this.size = [0, 0];
   }
 
-  /** Creates the viewer once. Returns true when it runs; shows the reason in the view if not. */
-  async create() {
+  /**
+   * Creates the viewer (WebGPU if allowed and present, else WebGL2). Returns true when it
+   * runs; shows the reason in the view if not.
+   */
+  async create(allowWebgpu = true) {
     try {
-      this.viewer = await this.pm.create_viewer(this.canvas);
+      this.viewer = await this.pm.create_viewer(this.canvas, allowWebgpu);
       this.graphicsApi = this.viewer.graphics_api();
       byId('graphics-api').textContent = this.graphicsApi;
       byId('graphics-api').title = `3D view rendered with ${this.graphicsApi}`;
     } catch (err) {
       this.viewer = null;
-      const msg = byId('viewer-message');
-      const name = err?.name && err.name !== 'Error' ? err.name : 'Error';
-      msg.replaceChildren();
-      const strong = document.createElement('strong');
-      strong.textContent = `${name}: the 3D view cannot start.`;
-      const p = document.createElement('p');
-      p.textContent = String(err?.message ?? err);
-      const p2 = document.createElement('p');
-      p2.className = 'hint';
-      p2.textContent = 'Reconstruction, slices, metrics and exports still work.';
-      msg.append(strong, p, p2);
-      msg.hidden = false;
-      byId('viewer-empty').hidden = true;
-      this.canvas.classList.add('unavailable');
-      byId('graphics-api').textContent = 'no 3D view';
+      this.#showUnavailable(err, 'the 3D view cannot start.');
       console.warn('[printmesh] viewer unavailable:', err);
       return false;
     }
@@ -59,6 +48,73 @@ export class View3D {
     return this.viewer !== null;
   }
 
+  /** Shows the reason the 3D view does not work, in the 3D area. */
+  #showUnavailable(err, what) {
+    const msg = byId('viewer-message');
+    const name = err?.name && err.name !== 'Error' ? err.name : 'Error';
+    const strong = document.createElement('strong');
+    strong.textContent = `${name}: ${what}`;
+    const p = document.createElement('p');
+    p.textContent = String(err?.message ?? err).split('\n').slice(0, 4).join(' ');
+    const p2 = document.createElement('p');
+    p2.className = 'hint';
+    p2.textContent = 'Reconstruction, slices, metrics and exports still work.';
+    msg.replaceChildren(strong, p, p2);
+    msg.hidden = false;
+    byId('viewer-empty').hidden = true;
+    this.canvas.classList.add('unavailable');
+    byId('graphics-api').textContent = this.graphicsApi ? `${this.graphicsApi} (stopped)` : 'no 3D view';
+  }
+
+  /**
+   * A Rust panic inside the viewer (RuntimeError) leaves the object unusable: every later call
+   * throws "recursive use of an object". Such an error retires the viewer for this page.
+   * Returns true when it did.
+   */
+  #retireIfFatal(err) {
+    const fatal = err?.name === 'RuntimeError' || /recursive use of an object|null pointer passed to rust/i.test(String(err?.message ?? ''));
+    if (!fatal || !this.viewer) return false;
+    this.viewer = null;
+    if (this.frame) cancelAnimationFrame(this.frame);
+    this.frame = 0;
+    this.#showUnavailable(err, 'the 3D view stopped working.');
+    this.onRetired?.();
+    return true;
+  }
+
+  /** Shows a stage of a reconstruction (throws on failure, for the action to report). */
+  async show(rec, stage, applySettings) {
+    if (!this.viewer) return;
+    try {
+      this.viewer.show(rec, stage);
+      applySettings?.(this.viewer);
+    } catch (err) {
+      if (!(await this.#restartAfterLoss(err))) {
+        this.#retireIfFatal(err);
+        throw err;
+      }
+      this.viewer.show(rec, stage);
+      applySettings?.(this.viewer);
+    }
+    this.requestRender();
+  }
+
+  /**
+   * The GPU device of the view was lost (driver reset, GPU process crash): a canvas keeps its
+   * context type, so start again once on a fresh canvas, with WebGL2. True when that worked.
+   */
+  async #restartAfterLoss(err) {
+    if (this.restarted || err?.name !== 'ViewerError' || !/was lost/.test(String(err.message))) return false;
+    this.restarted = true;
+    console.warn('[printmesh] 3D view lost its device; restarting it with WebGL2:', err.message);
+    this.viewer?.free?.();
+    this.viewer = null;
+    const fresh = this.canvas.cloneNode(false);
+    this.canvas.replaceWith(fresh);
+    this.canvas = fresh;
+    return this.create(false);
+  }
+
   /** Runs `fn(viewer)` if there is a viewer, then schedules a render. */
   apply(fn, context = '3D view') {
     if (!this.viewer) return;
@@ -66,6 +122,7 @@ export class View3D {
       fn(this.viewer);
     } catch (err) {
       this.onError(err, context);
+      if (this.#retireIfFatal(err)) return;
     }
     this.requestRender();
   }
@@ -88,10 +145,12 @@ export class View3D {
       // Report once, not every frame.
       if (!this.renderFailed) this.onError(err, 'rendering');
       this.renderFailed = true;
+      this.#retireIfFatal(err);
     }
   }
 
   #setSize(w, h) {
+    if (!this.viewer) return;
     w = Math.max(1, Math.min(MAX_SIDE, Math.round(w)));
     h = Math.max(1, Math.min(MAX_SIDE, Math.round(h)));
     if (w === this.size[0] && h === this.size[1]) return;
@@ -102,6 +161,7 @@ export class View3D {
       this.viewer.resize(w, h);
     } catch (err) {
       this.onError(err, 'resizing the 3D view');
+      if (this.#retireIfFatal(err)) return;
     }
     // Render right away: changing the canvas size clears it.
     if (this.frame) {
