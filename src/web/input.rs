@@ -87,12 +87,24 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
         frame: None,
         max_bytes: MAX_VOLUME_BYTES,
     };
-    let scan = read_volume(file_name, bytes, &opts).map_err(|e| {
-        let kind = match e {
-            VolumeError::TooLarge { .. } => ErrorKind::InputTooLarge,
-            _ => ErrorKind::Volume,
-        };
-        js_error(kind, format!("{file_name}: {e}"))
+    let scan = read_volume(file_name, bytes, &opts).map_err(|e| match e {
+        // The reader's own message addresses programmers (which option to raise).
+        VolumeError::TooLarge {
+            format,
+            what,
+            needed,
+            ..
+        } => js_error(
+            ErrorKind::InputTooLarge,
+            format!(
+                "{file_name} ({format}): {what} is {}, more than the {} MB the page handles; \
+                 downsample or crop the scan first, or use the command-line printmesh",
+                // No size: the voxel count overflows wasm32's 32-bit sizes.
+                needed.map_or("over 4 GiB".to_string(), |n| format!("{} MB", n >> 20)),
+                MAX_VOLUME_BYTES >> 20
+            ),
+        ),
+        _ => js_error(ErrorKind::Volume, format!("{file_name}: {e}")),
     })?;
     let image = scan.volume;
     Ok(Volume {

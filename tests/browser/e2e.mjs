@@ -373,6 +373,19 @@ async function downloadsOf(page, selector, outDir, windowMs = 4000) {
 // --------------------------------------------------------------------------------------------
 // One mode: a fresh browser, one page, the whole session.
 
+/** A valid NIfTI-1 header (+ 4 extension bytes) for a 2048³ float32 volume, with no voxels. */
+function hugeNiftiHeader() {
+  const b = Buffer.alloc(352);
+  b.writeInt32LE(348, 0); // sizeof_hdr
+  for (const [i, v] of [3, 2048, 2048, 2048, 1, 1, 1, 1].entries()) b.writeInt16LE(v, 40 + 2 * i); // dim
+  b.writeInt16LE(16, 70); // datatype: float32
+  b.writeInt16LE(32, 72); // bitpix
+  for (const [i, v] of [1, 1, 1, 1].entries()) b.writeFloatLE(v, 76 + 4 * i); // pixdim
+  b.writeFloatLE(352, 108); // vox_offset
+  b.write('n+1\0', 344, 'latin1'); // magic
+  return b;
+}
+
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 
 /**
@@ -623,6 +636,7 @@ async function runMode(mode, ctx) {
       const bad = [
         { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
         { name: 'noise.nii', mimeType: 'application/octet-stream', buffer: randomBytes(4096), expect: /not a NIfTI|sizeof_hdr/i, what: 'random bytes' },
+        { name: 'huge.nii', mimeType: 'application/octet-stream', buffer: hugeNiftiHeader(), expect: /more than the \d+ MB the page handles/, kind: /InputTooLarge/, what: 'a header claiming 2048³ float32 voxels (32 GiB)' },
       ];
       for (const f of bad) {
         const k = await stateCount(page);
@@ -638,7 +652,8 @@ async function runMode(mode, ctx) {
         const err = await errorText(page);
         info(mode, `${f.name} (${f.what}) → "${err.text}"`);
         check(mode, `${f.name}: state "error", #error visible`, res.state === 'error' && err.visible, `${res.sequence.join(' → ')}, visible ${err.visible}`);
-        check(mode, `${f.name}: message is VolumeError + NIfTI + ${f.expect.source}`, /VolumeError/.test(err.text) && /NIfTI/i.test(err.text) && f.expect.test(err.text) && !/panic|unreachable|RuntimeError/i.test(err.text), `"${err.text}"`);
+        const kind = f.kind ?? /VolumeError/;
+        check(mode, `${f.name}: message is ${kind.source} + NIfTI + ${f.expect.source}`, kind.test(err.text) && /NIfTI/i.test(err.text) && f.expect.test(err.text) && !/panic|unreachable|RuntimeError/i.test(err.text), `"${err.text}"`);
         const cur = await currentState(page);
         const enabled = await page.locator('#load-phantom').isEnabled().catch(() => false);
         check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
