@@ -159,7 +159,7 @@ pub fn evaluate_mesh(
     let any = inside_count.iter().filter(|&&c| c >= 1).count();
     let several = inside_count.iter().filter(|&&c| c >= 2).count();
     let union = LabelVolume::new(labels.dims, filled, labels.affine)?;
-    let cavities = gaps(&union, |v| v == 0, Connectivity::Six).map_err(|e| e.to_string())?;
+    let cavities = gaps(&union, |v| v == 0, Connectivity::TwentySix).map_err(|e| e.to_string())?;
     let quality = predicted.quality();
     Ok(CaseMetrics {
         classes,
