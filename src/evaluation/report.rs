@@ -102,7 +102,7 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
     let _ = writeln!(
         s,
         "\n## Topology (paper Tab. 3)\n\nIntersection volume: voxels inside two or more parts, % \
-         of the voxels inside any part. Gaps: enclosed background cavities (count, and their volume as % of the parts' volume). Watertight: parts \
+         of the voxels inside any part. Gaps: enclosed background cavities (26-connected background, the dual of the parts' 6-connectivity; count, and their volume as % of the parts' volume). Watertight: parts \
          whose closed surface is closed, oriented and manifold. Floaters: part pieces beyond \
          each part's largest.\n"
     );

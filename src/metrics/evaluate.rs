@@ -42,8 +42,10 @@ pub struct CaseMetrics {
     pub dice: Vec<Option<f64>>,
     /// Voxels inside two or more parts, as a percentage of the voxels inside any part.
     pub intersection_percent: f64,
-    /// Background cavities enclosed by the parts (6-connected components not touching the
-    /// border): unwanted gaps.
+    /// Background cavities enclosed by the parts: 26-connected background components not
+    /// touching the border. 26 is the dual of the parts' 6-connectivity (digital topology): a
+    /// groove between parts that opens to the outside through a voxel edge or corner is not
+    /// enclosed, only a cavity the parts' voxels seal off is an unwanted gap.
     pub gaps: usize,
     /// Voxels in those cavities, as a percentage of the voxels inside any part.
     pub gap_percent: f64,

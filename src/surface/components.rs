@@ -193,4 +193,28 @@ mod tests {
         assert_eq!(count(Connectivity::TwentySix), 1);
         assert!(components(dims, &mask[1..], Connectivity::Six).is_err());
     }
+
+    #[test]
+    fn a_groove_open_through_a_corner_is_a_cavity_only_for_the_6_connected_background() {
+        // A 9³ grid, a solid 7³ block of label 1 in the middle. Carve (a) a closed cavity at
+        // (5, 5, 5), away from (b), and (b) a voxel near a block corner, (2, 2, 2), whose only
+        // link to the outside background is the corner it shares with (1, 1, 1).
+        let n = 9;
+        let at = |i: usize, j: usize, k: usize| i + n * (j + n * k);
+        let mut data = vec![0u16; n * n * n];
+        for k in 1..8 {
+            for j in 1..8 {
+                for i in 1..8 {
+                    data[at(i, j, k)] = 1;
+                }
+            }
+        }
+        data[at(5, 5, 5)] = 0; // enclosed
+        data[at(1, 1, 1)] = 0; // the block's corner voxel: opens to the outside by faces
+        data[at(2, 2, 2)] = 0; // touches (1, 1, 1) only at a corner
+        let labels = LabelVolume::new([n; 3], data, glam::DMat4::IDENTITY).unwrap();
+        let count = |c| gaps(&labels, |v| v == 0, c).unwrap().count;
+        assert_eq!(count(Connectivity::Six), 2);
+        assert_eq!(count(Connectivity::TwentySix), 1);
+    }
 }

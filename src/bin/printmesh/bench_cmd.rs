@@ -1,6 +1,7 @@
 //! `printmesh bench`: the benchmark harness. Each benchmark runs once to warm up, then `reps`
-//! times; the table gives the median, throughput and the process's peak resident memory so
-//! far (Linux VmHWM), and ratios against the baseline measured in the same run.
+//! times; the table gives the median, throughput and the peak resident memory while that
+//! benchmark ran (Linux VmHWM, reset before each), and ratios against the baseline measured in
+//! the same run.
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, DeviceKind, Distribution, Tensor};
@@ -54,8 +55,15 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
-/// Median seconds of `reps` runs of `f` after one warm-up.
+/// Starts a new peak-RSS measurement: writing 5 to clear_refs resets VmHWM to the current
+/// resident size (Linux ≥ 4.0; elsewhere the peak stays the process's so far).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+/// Median seconds of `reps` runs of `f` after one warm-up; the peak RSS is reset first.
 fn time(reps: u32, mut f: impl FnMut()) -> f64 {
+    reset_peak_rss();
     f();
     let mut t: Vec<f64> = (0..reps)
         .map(|_| {
@@ -240,7 +248,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let mut md = format!(
         "# printmesh bench\n\n`printmesh bench --reps {}{}{}`; median of {} runs after a warm-up. \
          U-Net: {flops:.0} FLOP per voxel (convolutions). Ratio: median / U-Net forward 32³ \
-         (flex) of the same run.\n\n| benchmark | median s | ratio | throughput | peak RSS MiB |\n|---|---|---|---|---|\n",
+         (flex) of the same run. Peak RSS: the process's resident peak while that benchmark ran \
+         (its inputs included).\n\n| benchmark | median s | ratio | throughput | peak RSS MiB |\n|---|---|---|---|---|\n",
         args.reps,
         if args.quick { " --quick" } else { "" },
         if args.wgpu { " --wgpu" } else { "" },
