@@ -102,15 +102,18 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
     let _ = writeln!(
         s,
         "\n## Topology (paper Tab. 3)\n\nIntersection volume: voxels inside two or more parts, % \
-         of the voxels inside any part. Gaps: enclosed background cavities (26-connected background, the dual of the parts' 6-connectivity; count, and their volume as % of the parts' volume). Watertight: parts \
+         of the voxels inside any part. Gaps: enclosed background cavities (26-connected background, the dual of the parts' \
+         6-connectivity; count, and their volume as % of the parts' volume). Pockets: enclosed \
+         components of the 6-connected background, i.e. the gaps plus grooves and slits between \
+         parts that open to the outside only through a voxel edge or corner. Watertight: parts \
          whose closed surface is closed, oriented and manifold. Floaters: part pieces beyond \
          each part's largest.\n"
     );
     let _ = writeln!(
         s,
-        "| method | intersection % | gaps | gap volume % | self-intersecting face pairs | cases with none | watertight parts | floaters | seconds |"
+        "| method | intersection % | gaps | gap volume % | pockets | self-intersecting face pairs | cases with none | watertight parts | floaters | seconds |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
     for &m in &methods {
         let r: Vec<&Row> = of(rows, m).collect();
         let f = |g: &dyn Fn(&Row) -> f64| r.iter().map(|x| g(x)).collect::<Vec<f64>>();
@@ -122,10 +125,11 @@ pub fn markdown(rows: &[Row], title: &str) -> String {
             .count();
         let _ = writeln!(
             s,
-            "| {m} | {} | {} | {} | {} | {clean}/{} | {watertight}/{parts} | {} | {} |",
+            "| {m} | {} | {} | {} | {} | {} | {clean}/{} | {watertight}/{parts} | {} | {} |",
             cell(&f(&|x| x.metrics.intersection_percent), 1.0, 3),
             cell(&f(&|x| x.metrics.gaps as f64), 1.0, 2),
             cell(&f(&|x| x.metrics.gap_percent), 1.0, 4),
+            cell(&f(&|x| x.metrics.pockets as f64), 1.0, 2),
             cell(&f(&|x| x.metrics.self_intersections as f64), 1.0, 1),
             r.len(),
             cell(&f(&|x| x.metrics.floaters as f64), 1.0, 2),
@@ -150,7 +154,7 @@ pub fn csv(rows: &[Row]) -> (String, String) {
             .collect();
         let _ = writeln!(
             cases,
-            "case,method,{},intersection_percent,gaps,gap_percent,self_intersections,watertight_parts,parts,floaters,seconds",
+            "case,method,{},intersection_percent,gaps,gap_percent,pockets,self_intersections,watertight_parts,parts,floaters,seconds",
             parts.join(",")
         );
     }
@@ -176,12 +180,13 @@ pub fn csv(rows: &[Row]) -> (String, String) {
         let x = &r.metrics;
         let _ = writeln!(
             cases,
-            "{},{m},{},{},{},{},{},{},{},{},{:.3}",
+            "{},{m},{},{},{},{},{},{},{},{},{},{:.3}",
             r.case,
             dice.join(","),
             x.intersection_percent,
             x.gaps,
             x.gap_percent,
+            x.pockets,
             x.self_intersections,
             x.watertight_parts,
             x.parts,

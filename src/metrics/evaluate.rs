@@ -49,6 +49,9 @@ pub struct CaseMetrics {
     pub gaps: usize,
     /// Voxels in those cavities, as a percentage of the voxels inside any part.
     pub gap_percent: f64,
+    /// Enclosed components of the 6-connected background: the gaps plus the narrow grooves
+    /// and slits between parts that open to the outside only through a voxel edge or corner.
+    pub pockets: usize,
     pub self_intersections: usize,
     /// Parts whose closed surface is a closed, oriented, vertex-manifold surface.
     pub watertight_parts: usize,
@@ -162,6 +165,7 @@ pub fn evaluate_mesh(
     let several = inside_count.iter().filter(|&&c| c >= 2).count();
     let union = LabelVolume::new(labels.dims, filled, labels.affine)?;
     let cavities = gaps(&union, |v| v == 0, Connectivity::TwentySix).map_err(|e| e.to_string())?;
+    let pockets = gaps(&union, |v| v == 0, Connectivity::Six).map_err(|e| e.to_string())?;
     let quality = predicted.quality();
     Ok(CaseMetrics {
         classes,
@@ -172,6 +176,7 @@ pub fn evaluate_mesh(
             0.0
         },
         gaps: cavities.count,
+        pockets: pockets.count,
         gap_percent: if any > 0 {
             100.0 * cavities.sizes.iter().sum::<usize>() as f64 / any as f64
         } else {
