@@ -76,26 +76,76 @@ fn time(reps: u32, mut f: impl FnMut()) -> f64 {
     t[t.len() / 2]
 }
 
+fn add(rows: &mut Vec<Row>, name: String, s: f64, throughput: String) {
+    let row = Row {
+        name,
+        median_s: s,
+        throughput,
+        peak_mib: peak_rss_mib(),
+    };
+    println!(
+        "{:<44} {:>10.4} s  {:<28} peak {:>7.0} MiB",
+        row.name, row.median_s, row.throughput, row.peak_mib
+    );
+    rows.push(row);
+}
+
+/// The network benchmarks on one device: U-Net forward per grid side, decoder per stage count.
+fn network(
+    rows: &mut Vec<Row>,
+    reps: u32,
+    name: &str,
+    device: &Device,
+    heart: &[u8],
+    sides: &[usize],
+    flops: f64,
+) -> Result<(), String> {
+    let model = Model::from_bytes(heart, device).map_err(|e| e.to_string())?;
+    for &n in sides {
+        let x = Tensor::<5>::random([1, 1, n, n, n], Distribution::Normal(0.0, 1.0), device);
+        let s = time(reps, || {
+            let _ = model.net.unet.forward(x.clone()).logits.into_data();
+        });
+        let voxels = (n * n * n) as f64;
+        add(
+            rows,
+            format!("U-Net forward {n}³ ({name})"),
+            s,
+            format!(
+                "{:.2} Mvox/s, {:.2} GFLOP/s",
+                voxels / s / 1e6,
+                voxels * flops / s / 1e9
+            ),
+        );
+    }
+    // Decoder stages on the 32³ features of the shipped model.
+    let x = Tensor::<5>::random([1, 1, 32, 32, 32], Distribution::Normal(0.0, 1.0), device);
+    let out = model.net.unet.forward(x);
+    let v0 = model.topology.initial_vertices(device);
+    for stages in 1..=model.net.decoder.stages.len() {
+        let topo = DecoderTopology {
+            stages: model.topology.stages[..stages].to_vec(),
+        };
+        let mut decoder = model.net.decoder.clone();
+        decoder.stages.truncate(stages);
+        let s = time(reps, || {
+            let out = decoder.forward(&out.features, v0.clone(), &topo);
+            let _ = out.vertices.last().expect("a stage").clone().into_data();
+        });
+        let verts = topo.stages[stages - 1].num_vertices();
+        add(
+            rows,
+            format!("decoder stages 1..={stages} ({name})"),
+            s,
+            format!("{verts} vertices out"),
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: BenchArgs) -> Result<(), String> {
     let mut rows: Vec<Row> = Vec::new();
-    let add = |rows: &mut Vec<Row>, name: String, s: f64, throughput: String| {
-        let row = Row {
-            name,
-            median_s: s,
-            throughput,
-            peak_mib: peak_rss_mib(),
-        };
-        println!(
-            "{:<44} {:>10.4} s  {:<28} peak {:>7.0} MiB",
-            row.name, row.median_s, row.throughput, row.peak_mib
-        );
-        rows.push(row);
-    };
     let heart = default_weights(Organ::Heart).ok_or("no shipped heart model in this build")?;
-    let mut devices = vec![("flex", Device::flex())];
-    if args.wgpu {
-        devices.push(("wgpu", Device::wgpu(DeviceKind::DefaultDevice)));
-    }
     let cfg = UNet3dConfig::new(1, 5).with_levels(4).with_base_channels(8);
     let flops = cfg.flops_per_voxel();
     println!("U-Net (shipped heart config: 4 levels, 8 base channels): {flops:.0} FLOP per voxel");
@@ -104,48 +154,15 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     } else {
         &[32, 64, 128]
     };
-    for (name, device) in &devices {
-        let model = Model::from_bytes(heart, device).map_err(|e| e.to_string())?;
-        for &n in sides {
-            let x = Tensor::<5>::random([1, 1, n, n, n], Distribution::Normal(0.0, 1.0), device);
-            let s = time(args.reps, || {
-                let _ = model.net.unet.forward(x.clone()).logits.into_data();
-            });
-            let voxels = (n * n * n) as f64;
-            add(
-                &mut rows,
-                format!("U-Net forward {n}³ ({name})"),
-                s,
-                format!(
-                    "{:.2} Mvox/s, {:.2} GFLOP/s",
-                    voxels / s / 1e6,
-                    voxels * flops / s / 1e9
-                ),
-            );
-        }
-        // Decoder stages on the 32³ features of the shipped model.
-        let x = Tensor::<5>::random([1, 1, 32, 32, 32], Distribution::Normal(0.0, 1.0), device);
-        let out = model.net.unet.forward(x);
-        let v0 = model.topology.initial_vertices(device);
-        for stages in 1..=model.net.decoder.stages.len() {
-            let topo = DecoderTopology {
-                stages: model.topology.stages[..stages].to_vec(),
-            };
-            let mut decoder = model.net.decoder.clone();
-            decoder.stages.truncate(stages);
-            let s = time(args.reps, || {
-                let out = decoder.forward(&out.features, v0.clone(), &topo);
-                let _ = out.vertices.last().expect("a stage").clone().into_data();
-            });
-            let verts = topo.stages[stages - 1].num_vertices();
-            add(
-                &mut rows,
-                format!("decoder stages 1..={stages} ({name})"),
-                s,
-                format!("{verts} vertices out"),
-            );
-        }
-    }
+    network(
+        &mut rows,
+        args.reps,
+        "flex",
+        &Device::flex(),
+        heart,
+        sides,
+        flops,
+    )?;
 
     // One training step of the shipped heart configuration (flex + autodiff).
     {
@@ -240,6 +257,13 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         s,
         format!("{:.2} Mvox/s", voxels / s / 1e6),
     );
+
+    // Last: the wgpu runtime keeps its memory pool resident, which would count in the peak of
+    // every benchmark after it.
+    if args.wgpu {
+        let device = Device::wgpu(DeviceKind::DefaultDevice);
+        network(&mut rows, args.reps, "wgpu", &device, heart, sides, flops)?;
+    }
 
     let base = rows
         .iter()
