@@ -628,6 +628,40 @@ async function runMode(mode, ctx) {
       const stlOk = Array.isArray(stls) && stls.length === partClasses.length && stls.every((f) => f.bytes.length > 84);
       check(mode, 'STL export (one file per part)', stlOk, Array.isArray(stls) ? `${stls.length} files: ${stls.map((f) => `${f.name} ${f.bytes.length} B`).join(', ')}` : String(stls.err));
 
+      // ---- viewer controls, seen in screenshots of the same view: hide a class, x-ray, stages
+      const shoot = async () => {
+        await page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 300)))));
+        return analyseScreenshot(page, await page.locator('#viewer').screenshot({ timeout: 60_000 }), stats.classes ?? []);
+      };
+      const setStage = (i) => page.evaluate((v) => {
+        const el = document.getElementById('stage-slider');
+        el.value = String(v === 'last' ? el.max : v);
+        el.dispatchEvent(new Event('input', { bubbles: true }));
+        el.dispatchEvent(new Event('change', { bubbles: true }));
+      }, i);
+      const shown = partClasses.filter((c) => an.counts[c.name] > 0);
+      const biggest = shown.sort((a, b) => an.counts[b.name] - an.counts[a.name])[0];
+      if (biggest) {
+        const box = page.locator(`#legend input[data-class-id="${biggest.id}"]`);
+        await box.uncheck();
+        const hidden = await shoot();
+        check(mode, `legend checkbox hides ${biggest.name}`, hidden.counts[biggest.name] < 0.05 * an.counts[biggest.name], `${biggest.name}: ${an.counts[biggest.name]} → ${hidden.counts[biggest.name]} px`);
+        await box.check();
+      }
+      const walls = (stats.classes ?? []).filter((c) => c.kind === 'wall');
+      const wallPx = (a) => walls.reduce((n, c) => n + (a.counts[c.name] ?? 0), 0);
+      await page.locator('#xray').check();
+      const xray = await shoot();
+      // The walls lie inside the organ: hidden in the opaque view, seen through the parts in x-ray.
+      check(mode, 'x-ray shows the shared walls', wallPx(xray) > Math.max(200, 5 * wallPx(an)), `wall pixels ${wallPx(an)} → ${wallPx(xray)} (${walls.map((c) => `${c.name} ${xray.counts[c.name]}`).join(', ')})`);
+      await page.locator('#xray').uncheck();
+      await setStage(0);
+      const stageName = (await page.textContent('#stage-name')) ?? '';
+      const template = await shoot();
+      const moved = partClasses.reduce((n, c) => n + Math.abs((template.counts[c.name] ?? 0) - (an.counts[c.name] ?? 0)), 0);
+      check(mode, 'stage slider shows the template (another mesh on screen)', /template/i.test(stageName) && moved > 0.1 * an.coloured, `"${stageName.trim()}", per-part pixel change ${moved} of ${an.coloured} coloured px`);
+      await setStage('last');
+
     });
 
     // ---- corrupt files: readable error, not stuck
