@@ -13,7 +13,8 @@ use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::metrics::dice_per_label;
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::{Model, ReconstructError, defaults::default_weights, reconstruct};
-use printmesh::template::{Organ, TemplateSpec};
+use printmesh::template::data::TemplateMesh;
+use printmesh::template::{Organ, Template, TemplateSpec};
 use printmesh::volume::preprocess::{Crop, Normalisation};
 use printmesh::volume::{ImageVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti};
 use printmesh::weights::{
@@ -22,6 +23,11 @@ use printmesh::weights::{
 
 /// An untrained hippocampus model: 16³ grid, 2-level U-Net, 2 decoder stages on level 1.
 fn tiny_model_bytes(crop: Crop) -> Vec<u8> {
+    tiny_model_bytes_with(crop, None)
+}
+
+/// The same around a given template mesh (the data-based template) instead of the preset.
+fn tiny_model_bytes_with(crop: Crop, mesh: Option<TemplateMesh>) -> Vec<u8> {
     let spec = TemplateSpec::from_json(Organ::Hippocampus.spec_json()).unwrap();
     let classes = spec.class_table().unwrap();
     let unet = UNetMeta {
@@ -45,6 +51,7 @@ fn tiny_model_bytes(crop: Crop) -> Vec<u8> {
             spec,
             classes,
             subdivision_level: 1,
+            mesh,
         },
         preprocessing: PreprocessingMeta {
             grid: [16, 16, 16],
@@ -69,6 +76,32 @@ fn hippocampus(seed: u64) -> (ImageVolume, printmesh::volume::LabelVolume) {
     )
     .unwrap();
     (p.image, p.labels)
+}
+
+#[test]
+fn a_data_based_template_travels_in_the_weights_file_and_is_what_the_decoder_deforms() {
+    let spec = TemplateSpec::from_json(Organ::Hippocampus.spec_json()).unwrap();
+    let (scan, labels) = hippocampus(5);
+    let data = Template::from_labels(spec, &labels, 200).unwrap();
+    let bytes = tiny_model_bytes_with(Crop::Full, Some(TemplateMesh::of(&data.mesh)));
+    let device = Device::flex();
+    let model = Model::from_bytes(&bytes, &device).unwrap();
+    assert_eq!(model.template.mesh, data.mesh);
+    assert_eq!(model.topology.stages[0].mesh.triangles, data.mesh.triangles);
+    // Not the preset: a different mesh than the glued spheres at the same level.
+    let preset = Template::preset(Organ::Hippocampus, 1).unwrap();
+    assert_ne!(
+        model.template.mesh.num_vertices(),
+        preset.mesh.num_vertices()
+    );
+    match reconstruct(&model, &scan, &device) {
+        Ok(rec) => {
+            assert_eq!(rec.mesh.triangles, model.topology.stages[1].mesh.triangles);
+            assert_eq!(rec.stages[0].mesh.triangles, data.mesh.triangles);
+        }
+        Err(ReconstructError::NothingFound(_)) => {} // an untrained net may see nothing
+        Err(e) => panic!("{e}"),
+    }
 }
 
 #[test]

@@ -46,6 +46,7 @@ fn meta(base_channels: usize) -> WeightsMeta {
             spec,
             classes,
             subdivision_level: 1,
+            mesh: None,
         },
         preprocessing: PreprocessingMeta {
             grid: [16, 16, 16],

@@ -61,8 +61,11 @@ impl Model {
     /// Parses a weights file and builds the network and template it describes on `device`.
     pub fn from_bytes(bytes: &[u8], device: &Device) -> Result<Self, ReconstructError> {
         let (meta, net) = weights::load_network(bytes, device)?;
-        let template =
-            Template::build(meta.template.spec.clone(), meta.template.subdivision_level)?;
+        let template = Template::from_meta(
+            meta.template.spec.clone(),
+            meta.template.subdivision_level,
+            meta.template.mesh.as_ref(),
+        )?;
         let topology = DecoderTopology::new(&template.mesh, meta.model.decoder.stages, device);
         Ok(Self {
             moments: TemplateMoments::from_template(&template),

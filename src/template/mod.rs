@@ -3,6 +3,7 @@
 
 pub mod assemble;
 pub mod cell;
+pub mod data;
 pub mod spec;
 pub mod spherify;
 

@@ -40,6 +40,11 @@ pub struct TrainConfig {
     /// Subdivision/spherification levels of the template (stage 0's mesh).
     #[serde(default)]
     pub template_level: u32,
+    /// The data-based template of the ablation instead of the glued spheres: the labels of
+    /// the `organ` phantom of `seed` meshed, decimated to `target_vertices` and given the
+    /// template spec's classes (`template_level` is then unused).
+    #[serde(default)]
+    pub data_template: Option<DataTemplate>,
     /// Mesh-decoder stages (each after the first subdivides the mesh once).
     #[serde(default = "default_stages")]
     pub decoder_stages: usize,
@@ -117,6 +122,15 @@ fn default_true() -> bool {
 }
 fn default_lr() -> f64 {
     1e-4
+}
+
+/// Where the data-based template comes from.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataTemplate {
+    /// The phantom seed (a training case).
+    pub seed: u64,
+    pub target_vertices: usize,
 }
 
 impl TrainConfig {

@@ -149,8 +149,19 @@ impl Trainer {
     /// A fresh run on `device` (an autodiff device).
     pub fn new_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
         config.validate()?;
-        let template = Template::build(config.template_spec()?, config.template_level)
-            .map_err(|e| TrainError::Template(e.to_string()))?;
+        let template = match &config.data_template {
+            Some(d) => {
+                let p = crate::phantom::generate(
+                    config.organ,
+                    d.seed,
+                    &crate::phantom::PhantomOptions::default(),
+                )
+                .map_err(|e| TrainError::Template(e.to_string()))?;
+                Template::from_labels(config.template_spec()?, &p.labels, d.target_vertices)
+            }
+            None => Template::build(config.template_spec()?, config.template_level),
+        }
+        .map_err(|e| TrainError::Template(e.to_string()))?;
         let classes = template.mesh.classes.clone();
         let parts = classes.parts().count();
         let mut cases = config.dataset().cases()?;
@@ -460,6 +471,10 @@ impl Trainer {
                 spec: template.spec.clone(),
                 classes: template.mesh.classes.clone(),
                 subdivision_level: c.template_level,
+                mesh: c
+                    .data_template
+                    .as_ref()
+                    .map(|_| crate::template::data::TemplateMesh::of(&template.mesh)),
             },
             preprocessing: PreprocessingMeta {
                 grid: c.grid,

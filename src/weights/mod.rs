@@ -79,6 +79,10 @@ pub struct TemplateMeta {
     pub classes: ClassTable,
     /// Subdivision level of the template the decoder's first stage works on.
     pub subdivision_level: u32,
+    /// The template mesh itself, for a template not built from the spec (the data-based
+    /// template of the ablation); its classes are `classes`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<crate::template::data::TemplateMesh>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
