@@ -1,7 +1,7 @@
 //! Per-face geometry: normals, areas, signed volume, edge lengths and angles.
 
 use super::LabeledMesh;
-use glam::{DVec3, Vec3};
+use glam::{DMat3, DVec3, Vec3};
 
 /// Unnormalised normal of triangle (a, b, c): its length is twice the area.
 pub fn triangle_cross(a: Vec3, b: Vec3, c: Vec3) -> Vec3 {
@@ -17,6 +17,14 @@ impl LabeledMesh {
                 triangle_cross(a, b, c).normalize_or_zero()
             })
             .collect()
+    }
+
+    /// Per-axis min and max of the positions (both zero for a mesh without vertices).
+    pub fn bounds(&self) -> (Vec3, Vec3) {
+        let first = self.positions.first().copied().unwrap_or_default();
+        self.positions
+            .iter()
+            .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)))
     }
 
     pub fn face_areas(&self) -> Vec<f32> {
@@ -39,6 +47,40 @@ pub fn enclosed_volume(positions: &[Vec3], triangles: &[[u32; 3]]) -> f64 {
             a.dot(b.cross(c)) / 6.0
         })
         .sum()
+}
+
+/// Volume, centroid and covariance of a solid.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolidMoments {
+    pub volume: f64,
+    pub centroid: DVec3,
+    pub covariance: DMat3,
+}
+
+/// Exact moments of the solid a closed, outward surface encloses (divergence theorem over the
+/// tetrahedra from the origin, in f64); `None` when it encloses no volume.
+pub fn solid_moments(positions: &[Vec3], triangles: &[[u32; 3]]) -> Option<SolidMoments> {
+    let outer = |a: DVec3, b: DVec3| DMat3::from_cols(a * b.x, a * b.y, a * b.z);
+    let mut volume = 0.0;
+    let mut m1 = DVec3::ZERO;
+    let mut m2 = DMat3::ZERO;
+    for t in triangles {
+        let [a, b, c] = t.map(|i| positions[i as usize].as_dvec3());
+        // Tetrahedron (0, a, b, c).
+        let v = a.dot(b.cross(c)) / 6.0;
+        let s = a + b + c;
+        volume += v;
+        m1 += v * s / 4.0;
+        m2 += (outer(a, a) + outer(b, b) + outer(c, c) + outer(s, s)) * (v / 20.0);
+    }
+    (volume > 1e-12).then(|| {
+        let centroid = m1 / volume;
+        SolidMoments {
+            volume,
+            centroid,
+            covariance: m2 * (1.0 / volume) - outer(centroid, centroid),
+        }
+    })
 }
 
 /// Smallest interior angle of a triangle, in degrees.

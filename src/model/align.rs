@@ -41,6 +41,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Tensor, TensorData};
 use glam::{DMat3, DVec3};
 
+use crate::mesh::geometry::solid_moments;
 use crate::template::Template;
 use crate::template::spherify::Sphere;
 
@@ -111,12 +112,7 @@ pub fn probability_moments(probs: Tensor<5>) -> ClassMoments {
 }
 
 /// Moments of one template part (template frame).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PartMoments {
-    pub volume: f64,
-    pub centroid: DVec3,
-    pub covariance: DMat3,
-}
+pub use crate::mesh::geometry::SolidMoments as PartMoments;
 
 /// Per-part moments of a template, indexed by part id (class `k + 1` of the logits).
 #[derive(Clone, Debug, PartialEq)]
@@ -135,29 +131,8 @@ impl TemplateMoments {
             .iter()
             .enumerate()
             .map(|(k, sphere)| {
-                let tris = mesh.closed_surface_triangles(k as u32);
-                let mut vol = 0.0;
-                let mut m1 = DVec3::ZERO;
-                let mut m2 = DMat3::ZERO;
-                for t in tris {
-                    let [a, b, c] = t.map(|i| mesh.positions[i as usize].as_dvec3());
-                    // Tetrahedron (0, a, b, c).
-                    let v = a.dot(b.cross(c)) / 6.0;
-                    let s = a + b + c;
-                    vol += v;
-                    m1 += v * s / 4.0;
-                    m2 += (outer(a, a) + outer(b, b) + outer(c, c) + outer(s, s)) * (v / 20.0);
-                }
-                if vol > 1e-12 {
-                    let centroid = m1 / vol;
-                    PartMoments {
-                        volume: vol,
-                        centroid,
-                        covariance: m2 * (1.0 / vol) - outer(centroid, centroid),
-                    }
-                } else {
-                    ball(*sphere)
-                }
+                solid_moments(&mesh.positions, &mesh.closed_surface_triangles(k as u32))
+                    .unwrap_or_else(|| ball(*sphere))
             })
             .collect();
         Self { parts }

@@ -83,6 +83,24 @@ impl Model {
     }
 }
 
+/// Dice of every part of a predicted segmentation against ground-truth labels on the same
+/// grid (label k + 1 = the template's part k): the part's name and its Dice (`None` where
+/// both are empty).
+pub fn part_dice(
+    model: &Model,
+    predicted: &LabelVolume,
+    truth: &LabelVolume,
+) -> Result<Vec<(String, Option<f64>)>, String> {
+    let classes = &model.template.mesh.classes;
+    let names: Vec<String> = classes
+        .parts()
+        .map(|c| classes.classes[c as usize].name.clone())
+        .collect();
+    let labels: Vec<u16> = (1..=names.len() as u16).collect();
+    let dice = crate::metrics::dice_per_label(&predicted.data, &truth.data, &labels)?;
+    Ok(names.into_iter().zip(dice.iter().map(|d| d.dice)).collect())
+}
+
 /// One named step of the pipeline and how long it took.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Timing {
@@ -273,11 +291,7 @@ pub async fn reconstruct_async(
         stages,
         segmentation,
         mapping,
-        alignment: affine
-            .fits
-            .first()
-            .copied()
-            .unwrap_or_else(AffineFit::identity),
+        alignment,
         timings: timer.laps,
     })
 }

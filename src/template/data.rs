@@ -7,9 +7,10 @@
 use super::spherify::Sphere;
 use super::{Template, TemplateError, TemplateSpec};
 use crate::mesh::LabeledMesh;
+use crate::mesh::geometry::solid_moments;
 use crate::surface::{LabelSpec, data_template};
 use crate::volume::LabelVolume;
-use glam::{DVec3, Vec3};
+use glam::Vec3;
 use serde::{Deserialize, Serialize};
 
 /// A template mesh as it travels in a weights file (its classes are the file's class table).
@@ -63,11 +64,7 @@ impl Template {
             *c = map[*c as usize].expect("checked above");
         }
         mesh.classes = table;
-        let lo = mesh.positions.iter().fold(Vec3::INFINITY, |a, &p| a.min(p));
-        let hi = mesh
-            .positions
-            .iter()
-            .fold(Vec3::NEG_INFINITY, |a, &p| a.max(p));
+        let (lo, hi) = mesh.bounds();
         let centre = (lo + hi) * 0.5;
         let scale = 2.0 / (hi - lo).max_element();
         mesh.map_positions(|p| (p - centre) * scale);
@@ -89,20 +86,19 @@ impl Template {
             .classes
             .parts()
             .map(|k| {
-                let mut volume = 0.0;
-                let mut moment = DVec3::ZERO;
-                for t in mesh.closed_surface_triangles(k) {
-                    let [a, b, c] = t.map(|i| mesh.positions[i as usize].as_dvec3());
-                    let v = a.dot(b.cross(c)) / 6.0;
-                    volume += v;
-                    moment += v * (a + b + c) / 4.0;
-                }
-                Sphere {
-                    centre: moment / volume,
-                    radius: (3.0 * volume / (4.0 * std::f64::consts::PI)).cbrt(),
-                }
+                let m = solid_moments(&mesh.positions, &mesh.closed_surface_triangles(k))
+                    .ok_or_else(|| {
+                        invalid(format!(
+                            "part {} encloses no volume",
+                            mesh.classes.classes[k as usize].name
+                        ))
+                    })?;
+                Ok(Sphere {
+                    centre: m.centroid,
+                    radius: (3.0 * m.volume / (4.0 * std::f64::consts::PI)).cbrt(),
+                })
             })
-            .collect();
+            .collect::<Result<_, TemplateError>>()?;
         Ok(Self {
             spec,
             levels: 0,

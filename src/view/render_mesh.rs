@@ -40,20 +40,11 @@ impl RenderMesh {
                 bytes.extend_from_slice(&mesh.face_class[f].to_le_bytes());
             }
         }
-        let lo = mesh.positions.iter().fold(Vec3::INFINITY, |a, &p| a.min(p));
-        let hi = mesh
-            .positions
-            .iter()
-            .fold(Vec3::NEG_INFINITY, |a, &p| a.max(p));
         Self {
             vertex_count: (mesh.num_faces() * 3) as u32,
             wall_vertex_count: (walls.len() * 3) as u32,
             bytes,
-            bounds: if lo.is_finite() && hi.is_finite() {
-                (lo, hi)
-            } else {
-                (Vec3::ZERO, Vec3::ZERO)
-            },
+            bounds: mesh.bounds(),
         }
     }
 }

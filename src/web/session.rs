@@ -5,7 +5,6 @@ use super::input::{Volume, VolumeData};
 use super::{ErrorKind, MAX_WEIGHTS_BYTES, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
 use crate::mesh::export::{MeshFormat, export};
-use crate::metrics::dice_per_label;
 use crate::reconstruct::defaults::default_weights;
 use crate::reconstruct::{self, Model, Progress, ReconstructError, reconstruct_async};
 use crate::template::Organ;
@@ -188,7 +187,13 @@ async fn run(
     let segmentation = result.segmentation_on_scan(&volume.image);
     let report = result.mesh.quality();
     let dice = match &volume.truth {
-        Some(truth) => Some(part_dice(&model, &segmentation, truth)?),
+        Some(truth) => Some(
+            reconstruct::part_dice(&model, &segmentation, truth)
+                .map_err(|e| js_error(ErrorKind::Reconstruct, e))?
+                .into_iter()
+                .map(|(name, dice)| PartDice { name, dice })
+                .collect(),
+        ),
         None => None,
     };
     let mut timings = vec![StepTime {
@@ -227,26 +232,6 @@ async fn run(
     })
 }
 
-fn part_dice(
-    model: &Model,
-    pred: &LabelVolume,
-    truth: &LabelVolume,
-) -> Result<Vec<PartDice>, JsValue> {
-    let classes = &model.template.mesh.classes;
-    let names: Vec<String> = classes
-        .parts()
-        .map(|c| classes.classes[c as usize].name.clone())
-        .collect();
-    let labels: Vec<u16> = (1..=names.len() as u16).collect();
-    let dice = dice_per_label(&pred.data, &truth.data, &labels)
-        .map_err(|e| js_error(ErrorKind::Reconstruct, e))?;
-    Ok(names
-        .into_iter()
-        .zip(dice)
-        .map(|(name, d)| PartDice { name, dice: d.dice })
-        .collect())
-}
-
 #[wasm_bindgen]
 pub struct SliceImage {
     #[wasm_bindgen(readonly)]
@@ -282,19 +267,15 @@ impl Reconstruction {
 
     /// The files of an export: `[suffix, bytes]` each (one per part for STL).
     pub fn export_mesh(&self, format: &str, stage: usize) -> Result<js_sys::Array, JsValue> {
-        let format = match format.to_ascii_lowercase().as_str() {
-            "glb" => MeshFormat::Glb,
-            "obj" => MeshFormat::Obj,
-            "ply" => MeshFormat::Ply,
-            "vtk" => MeshFormat::Vtk,
-            "stl" => MeshFormat::Stl,
-            other => {
-                return Err(js_error(
-                    ErrorKind::Argument,
-                    format!("unknown mesh format {other:?}: use glb, obj, ply, vtk or stl"),
-                ));
-            }
-        };
+        let format = MeshFormat::from_extension(format).ok_or_else(|| {
+            js_error(
+                ErrorKind::Argument,
+                format!(
+                    "unknown mesh format {format:?}: use one of {}",
+                    MeshFormat::supported_list()
+                ),
+            )
+        })?;
         let files =
             export(&self.stage(stage)?.mesh, format).map_err(|e| js_error(ErrorKind::Export, e))?;
         let out = js_sys::Array::new();

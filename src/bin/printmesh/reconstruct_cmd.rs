@@ -5,9 +5,8 @@ use crate::output::write_outputs;
 use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
-use printmesh::metrics::dice_per_label;
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{Model, defaults::weights_or_default, reconstruct};
+use printmesh::reconstruct::{Model, defaults::weights_or_default, part_dice, reconstruct};
 use printmesh::template::Organ;
 use printmesh::volume::{
     ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
@@ -116,17 +115,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let seg_on_scan =
         (args.segmentation.is_some() || truth.is_some()).then(|| rec.segmentation_on_scan(&scan));
     if let (Some(truth), Some(pred)) = (&truth, &seg_on_scan) {
-        let classes = &model.template.mesh.classes;
-        let parts: Vec<&str> = classes
-            .parts()
-            .map(|c| classes.classes[c as usize].name.as_str())
-            .collect();
-        let labels: Vec<u16> = (1..=parts.len() as u16).collect();
-        let dice = dice_per_label(&pred.data, &truth.data, &labels)?;
-        let cells: Vec<String> = dice
-            .iter()
-            .zip(&parts)
-            .map(|(d, name)| match d.dice {
+        let cells: Vec<String> = part_dice(&model, pred, truth)?
+            .into_iter()
+            .map(|(name, dice)| match dice {
                 Some(v) => format!("{name} {v:.3}"),
                 None => format!("{name} -"),
             })

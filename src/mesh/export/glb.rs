@@ -90,7 +90,10 @@ fn build(mesh: &LabeledMesh) -> Result<(json::Root, Vec<u8>), ExportError> {
                 }
             }
         });
-        let (min, max) = bounds(mesh);
+        // glTF requires min/max on POSITION and the validator checks them against the data
+        // exactly, so they are taken from the f32 values themselves.
+        let (min, max) = mesh.bounds();
+        let (min, max) = (min.to_array(), max.to_array());
         let positions = root.push(json::Accessor {
             buffer_view: Some(vertex_view),
             byte_offset: None,
@@ -221,17 +224,6 @@ fn push_view(
         extensions: None,
         extras: None,
     })
-}
-
-/// Per-axis min and max over all vertices: glTF requires them on POSITION and the validator
-/// checks them against the data exactly, so they are taken from the f32 values themselves.
-fn bounds(mesh: &LabeledMesh) -> ([f32; 3], [f32; 3]) {
-    let first = mesh.positions.first().copied().unwrap_or_default();
-    let (min, max) = mesh
-        .positions
-        .iter()
-        .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)));
-    (min.to_array(), max.to_array())
 }
 
 #[cfg(test)]

@@ -46,13 +46,17 @@ impl MeshFormat {
             .extension()
             .map(|e| e.to_string_lossy().into_owned())
             .unwrap_or_default();
+        Self::from_extension(&extension).ok_or_else(|| ExportError::UnsupportedExtension {
+            path: path.to_path_buf(),
+            extension,
+        })
+    }
+
+    /// The format of an extension (without the dot), ignoring case.
+    pub fn from_extension(extension: &str) -> Option<Self> {
         Self::ALL
             .into_iter()
-            .find(|f| f.extension().eq_ignore_ascii_case(&extension))
-            .ok_or_else(|| ExportError::UnsupportedExtension {
-                path: path.to_path_buf(),
-                extension,
-            })
+            .find(|f| f.extension().eq_ignore_ascii_case(extension))
     }
 
     /// The canonical file extension, lower case and without the dot (as `Path::extension` gives it).
