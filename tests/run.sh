@@ -29,6 +29,9 @@ www/build.sh
 step "native tests"
 cargo test --locked
 
+step "static server (www/serve.mjs: what it serves and refuses, gzip, ETag)"
+node tests/browser/serve.test.mjs
+
 step "browser end-to-end tests (headless Chromium: WebGPU on SwiftShader, and the CPU fallback)"
 PRINTMESH_BIN="${CARGO_TARGET_DIR:-target}/debug/printmesh" node tests/browser/e2e.mjs
 
