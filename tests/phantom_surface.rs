@@ -3,8 +3,10 @@
 //! closed surface voxelises back onto its label with Dice ≥ 0.97; phantoms have no gaps.
 
 use printmesh::phantom::{OrganPhantom, PhantomOptions, generate};
+use printmesh::reconstruct::part_dice;
 use printmesh::surface::{Connectivity, LabelSpec, dice, extract, gaps, voxelise_part};
 use printmesh::template::{Organ, Template};
+use printmesh::volume::LabelVolume;
 
 #[test]
 fn phantom_surfaces_match_templates_and_labels() {
@@ -35,13 +37,29 @@ fn phantom_surfaces_match_templates_and_labels() {
                     class.name
                 );
             }
-            for &(label, name) in organ.parts() {
+            // The reconstruction's Dice report on this mesh: its mesh column must be the Dice
+            // computed here part by part, and the segmentation column (the labels themselves)
+            // exactly 1.
+            let reported = part_dice(&mesh, &phantom.labels, &phantom.labels).unwrap();
+            assert_eq!(reported.len(), organ.parts().len());
+            let elsewhere = LabelVolume::new([2, 2, 2], vec![0; 8], phantom.labels.affine).unwrap();
+            let err = part_dice(&mesh, &elsewhere, &phantom.labels).unwrap_err();
+            assert!(err.contains("one grid"), "{err}");
+            for (k, &(label, name)) in organ.parts().iter().enumerate() {
                 let part = mesh.classes.id_of(name).unwrap();
+                assert_eq!(
+                    label as usize,
+                    k + 1,
+                    "part_dice reads part k as label k + 1"
+                );
+                assert_eq!(reported[k].name, name);
                 let filled =
                     voxelise_part(&mesh, part, phantom.labels.dims, phantom.labels.affine).unwrap();
                 let truth: Vec<bool> = phantom.labels.data.iter().map(|&l| l == label).collect();
                 let d = dice(&filled, &truth);
                 println!("{} seed {seed} {name}: Dice {d:.4}", organ.name());
+                assert_eq!(reported[k].mesh, Some(d), "{name}");
+                assert_eq!(reported[k].segmentation, Some(1.0), "{name}");
                 assert!(d >= 0.97, "{} seed {seed} {name}: Dice {d}", organ.name());
             }
             let g = gaps(&phantom.labels, |l| l == 0, Connectivity::Six).unwrap();

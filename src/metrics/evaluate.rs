@@ -6,6 +6,7 @@
 
 use super::distance::{OrientedPoints, SurfaceAgreement, compare};
 use super::nearest::NearestIndex;
+use super::overlap::mask_dice;
 use crate::mesh::{ClassKind, LabeledMesh};
 use crate::surface::components::{Connectivity, components, gaps};
 use crate::surface::voxelise_part;
@@ -143,12 +144,8 @@ pub fn evaluate_mesh(
         };
         let mask =
             voxelise_part(predicted, p, labels.dims, labels.affine).map_err(|e| e.to_string())?;
-        let (mut both, mut ours, mut theirs) = (0usize, 0usize, 0usize);
+        dice.push(mask_dice(&mask, &labels.data, label));
         for (i, &m) in mask.iter().enumerate() {
-            let t = labels.data[i] == label;
-            both += (m && t) as usize;
-            ours += m as usize;
-            theirs += t as usize;
             if m {
                 inside_count[i] = inside_count[i].saturating_add(1);
                 if filled[i] == 0 {
@@ -156,7 +153,6 @@ pub fn evaluate_mesh(
                 }
             }
         }
-        dice.push((ours + theirs > 0).then(|| 2.0 * both as f64 / (ours + theirs) as f64));
         let pieces =
             components(labels.dims, &mask, Connectivity::Six).map_err(|e| e.to_string())?;
         floaters += pieces.sizes.len().saturating_sub(1);

@@ -12,4 +12,4 @@ pub mod overlap;
 
 pub use distance::{OrientedPoints, SurfaceAgreement, compare};
 pub use evaluate::{CaseMetrics, ClassMetrics, EvalCase, evaluate_mesh};
-pub use overlap::{DiceScore, dice_per_label};
+pub use overlap::{DiceScore, dice_per_label, mask_dice};

@@ -43,6 +43,19 @@ pub fn dice_per_label(
         .collect())
 }
 
+/// Dice of an inside-mask against the voxels of `truth` equal to `label` (same grid; a shorter
+/// side counts as `false`); `None` when both are empty.
+pub fn mask_dice(mask: &[bool], truth: &[u16], label: u16) -> Option<f64> {
+    let (mut ours, mut theirs, mut both) = (0usize, 0usize, 0usize);
+    for (&m, &t) in mask.iter().zip(truth) {
+        let t = t == label;
+        ours += m as usize;
+        theirs += t as usize;
+        both += (m && t) as usize;
+    }
+    (ours + theirs > 0).then(|| 2.0 * both as f64 / (ours + theirs) as f64)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -57,5 +70,15 @@ mod tests {
         assert_eq!(d[1].dice, Some(0.0));
         assert_eq!(d[2].dice, None);
         assert!(dice_per_label(&p, &t[..4], &[1]).is_err());
+    }
+
+    #[test]
+    fn mask_dice_matches_label_dice() {
+        let p = [1u16, 1, 1, 0, 2];
+        let t = [0u16, 1, 1, 1, 0];
+        let mask: Vec<bool> = p.iter().map(|&v| v == 1).collect();
+        assert_eq!(mask_dice(&mask, &t, 1), Some(4.0 / 6.0));
+        assert_eq!(mask_dice(&[false; 5], &t, 2), None);
+        assert_eq!(mask_dice(&[true, false], &[0, 0], 1), Some(0.0));
     }
 }

@@ -83,22 +83,46 @@ impl Model {
     }
 }
 
-/// Dice of every part of a predicted segmentation against ground-truth labels on the same
-/// grid (label k + 1 = the template's part k): the part's name and its Dice (`None` where
-/// both are empty).
+/// Dice of one part against ground truth, for the mesh and for the U-Net's segmentation.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct PartDice {
+    pub name: String,
+    /// The part's closed surface voxelised on the truth's grid (what the mesh delivers).
+    pub mesh: Option<f64>,
+    /// The U-Net's argmax segmentation (the voxel result the mesh was deformed towards).
+    pub segmentation: Option<f64>,
+}
+
+/// Dice of every part of `mesh` (label k + 1 of `truth` = the mesh's part k) against
+/// ground-truth labels, both for the mesh and for the predicted segmentation on the same
+/// grid; `None` where both sides are empty.
 pub fn part_dice(
-    model: &Model,
+    mesh: &LabeledMesh,
     predicted: &LabelVolume,
     truth: &LabelVolume,
-) -> Result<Vec<(String, Option<f64>)>, String> {
-    let classes = &model.template.mesh.classes;
-    let names: Vec<String> = classes
+) -> Result<Vec<PartDice>, String> {
+    if predicted.dims != truth.dims {
+        return Err(format!(
+            "the segmentation is {:?} voxels and the ground truth {:?}: Dice needs one grid",
+            predicted.dims, truth.dims
+        ));
+    }
+    let classes = &mesh.classes;
+    classes
         .parts()
-        .map(|c| classes.classes[c as usize].name.clone())
-        .collect();
-    let labels: Vec<u16> = (1..=names.len() as u16).collect();
-    let dice = crate::metrics::dice_per_label(&predicted.data, &truth.data, &labels)?;
-    Ok(names.into_iter().zip(dice.iter().map(|d| d.dice)).collect())
+        .enumerate()
+        .map(|(k, part)| {
+            let label = k as u16 + 1;
+            let inside = crate::surface::voxelise_part(mesh, part, truth.dims, truth.affine)
+                .map_err(|e| e.to_string())?;
+            let segmentation: Vec<bool> = predicted.data.iter().map(|&v| v == label).collect();
+            Ok(PartDice {
+                name: classes.classes[part as usize].name.clone(),
+                mesh: crate::metrics::mask_dice(&inside, &truth.data, label),
+                segmentation: crate::metrics::mask_dice(&segmentation, &truth.data, label),
+            })
+        })
+        .collect()
 }
 
 /// One named step of the pipeline and how long it took.

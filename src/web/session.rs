@@ -38,12 +38,6 @@ struct ScanSummary<'a> {
 }
 
 #[derive(Serialize)]
-struct PartDice {
-    name: String,
-    dice: Option<f64>,
-}
-
-#[derive(Serialize)]
 struct StepTime {
     step: &'static str,
     seconds: f64,
@@ -56,7 +50,7 @@ struct Stats<'a> {
     scan: ScanSummary<'a>,
     #[serde(flatten)]
     mesh: MeshSummary,
-    dice: Option<Vec<PartDice>>,
+    dice: Option<Vec<reconstruct::PartDice>>,
     timings: Vec<StepTime>,
     total_seconds: f64,
 }
@@ -188,11 +182,8 @@ async fn run(
     let report = result.mesh.quality();
     let dice = match &volume.truth {
         Some(truth) => Some(
-            reconstruct::part_dice(&model, &segmentation, truth)
-                .map_err(|e| js_error(ErrorKind::Reconstruct, e))?
-                .into_iter()
-                .map(|(name, dice)| PartDice { name, dice })
-                .collect(),
+            reconstruct::part_dice(&result.mesh, &segmentation, truth)
+                .map_err(|e| js_error(ErrorKind::Reconstruct, e))?,
         ),
         None => None,
     };

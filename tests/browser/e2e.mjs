@@ -54,6 +54,18 @@ const STARTUP_TIMEOUT_MS = 3 * 60 * 1000;
 // real-file reconstructions (otherwise only the cpu mode does, to keep CI time bounded).
 const FAST_ENOUGH_S = 90;
 
+// The CLI's two Dice lines ("Dice per part, mesh (...): LV 0.912, RV 0.873, ..." and
+// "Dice per part, U-Net segmentation: ...") as { mesh: {part: v}, segmentation: {part: v} }.
+function parseCliDice(stdout) {
+  const out = {};
+  for (const [kind, re] of [['mesh', /Dice per part, mesh[^:]*:(.*)/], ['segmentation', /Dice per part, U-Net[^:]*:(.*)/]]) {
+    const m = stdout.match(re);
+    if (!m) return null;
+    out[kind] = Object.fromEntries(m[1].split(',').map((cell) => cell.trim().split(/\s+/)).filter((c) => c.length === 2 && c[1] !== '-').map(([n, v]) => [n, Number(v)]));
+  }
+  return out;
+}
+
 // Vertex-position tolerance between the page's GLB and the native CLI's GLB of the same input.
 // The pipeline is deterministic; the differences come from float arithmetic only: the wasm CPU
 // backend (flex, wasm SIMD) vs native flex differ in vectorisation / reduction order, WebGPU
@@ -568,7 +580,20 @@ async function runMode(mode, ctx) {
       if (rec.state !== 'done' || !stats) return;
       info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
       info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
-      if (stats.dice) info(mode, `dice: ${stats.dice.map((x) => `${x.name} ${fmt(x.dice)}`).join(', ')}`);
+      if (stats.dice) info(mode, `Dice mesh / U-Net: ${stats.dice.map((x) => `${x.name} ${fmt(x.mesh)}/${fmt(x.segmentation)}`).join(', ')}`);
+      if (ctx.native.heartDice) {
+        // The page's Dice (mesh and U-Net) against the CLI's printout on the same phantom: the
+        // meshes agree to 1e-3 mm, so a part's Dice may move by a few boundary voxels at most.
+        const diffs = [];
+        for (const [kind, want] of Object.entries(ctx.native.heartDice)) {
+          for (const [name, v] of Object.entries(want)) {
+            const got = stats.dice?.find((d) => d.name === name)?.[kind];
+            diffs.push([`${name} ${kind}`, typeof got === 'number' ? Math.abs(got - v) : Infinity]);
+          }
+        }
+        const worst = diffs.reduce((a, b) => (b[1] > a[1] ? b : a), ['none', -1]);
+        check(mode, 'stats.dice (mesh and U-Net per part) = native CLI within 0.01', diffs.length === 8 && worst[1] <= 0.01, `${diffs.length} values, largest difference ${worst[0]}: ${fmt(worst[1], 4)}`);
+      }
       check(mode, 'stats.backend matches the page backend', stats.backend === snap.backend, `${stats.backend} / ${snap.backend}`);
       check(mode, 'stats: organ heart, timings present', stats.organ === 'heart' && Array.isArray(stats.timings) && stats.timings.length > 0, `organ ${stats.organ}, ${stats.timings?.length} timings`);
       check(mode, '#error hidden after a successful reconstruction', !(await errorText(page)).visible);
@@ -783,6 +808,7 @@ async function main(ctx) {
   const heart = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', '-o', join(nat, 'native.glb'), '--force']);
   check('native', 'reconstruct --phantom heart:1000', heart.code === 0, `${fmt(heart.seconds, 2)} s${heart.code ? ': ' + heart.stderr.trim() : ''}`);
   if (heart.code === 0) ctx.native.heart = parseGlb(await readFile(join(nat, 'native.glb')));
+  if (heart.code === 0) ctx.native.heartDice = parseCliDice(heart.stdout);
   const hip = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', '-o', join(nat, 'native_hippocampus.glb'), '--force']);
   check('native', 'reconstruct --phantom hippocampus:1000', hip.code === 0, `${fmt(hip.seconds, 2)} s${hip.code ? ': ' + hip.stderr.trim() : ''}`);
   if (hip.code === 0) ctx.native.hippocampus = parseGlb(await readFile(join(nat, 'native_hippocampus.glb')));

@@ -43,8 +43,10 @@ export function showMetrics(stats) {
       h('td', { class: 'num' }, fmtInt(c.vertices)),
       h('td', { class: 'num' }, fmtInt(c.faces))))));
 
+  // Dice per part on phantoms: the mesh (its closed surfaces voxelised) and the U-Net's
+  // segmentation, both against the phantom's exact labels.
   const dice = Array.isArray(stats.dice) ? stats.dice : null;
-  const diceOf = (name) => dice?.find((d) => d.name === name)?.dice;
+  const diceOf = (name) => dice?.find((d) => d.name === name);
   const parts = stats.parts ?? [];
   const partTable = h('table', { class: 'data-table', id: 'metrics-parts' },
     h('caption', {}, dice ? 'Parts (Dice against the phantom\'s exact labels)' : 'Parts'),
@@ -52,22 +54,16 @@ export function showMetrics(stats) {
       h('th', { scope: 'col' }, 'part'),
       h('th', { scope: 'col', class: 'num' }, 'volume (mL)'),
       h('th', { scope: 'col' }, 'closed'),
-      dice ? h('th', { scope: 'col', class: 'num' }, 'Dice') : null)),
+      dice ? h('th', { scope: 'col', class: 'num', title: 'the part\'s closed surface filled on the scan grid' }, 'Dice mesh') : null,
+      dice ? h('th', { scope: 'col', class: 'num', title: 'the U-Net\'s argmax segmentation' }, 'Dice U-Net') : null)),
     h('tbody', {}, parts.map((p) => h('tr', {},
       h('th', { scope: 'row' }, p.name),
       h('td', { class: 'num' }, fmt(p.volume_ml, 2)),
       h('td', {}, yesNo(!!p.watertight)),
-      dice ? h('td', { class: 'num' }, fmt(diceOf(p.name), 3)) : null))));
+      dice ? h('td', { class: 'num' }, fmt(diceOf(p.name)?.mesh, 3)) : null,
+      dice ? h('td', { class: 'num' }, fmt(diceOf(p.name)?.segmentation, 3)) : null))));
 
-  // Dice entries that are not parts (e.g. a mean), if the engine reports any.
-  const extraDice = dice?.filter((d) => !parts.some((p) => p.name === d.name)) ?? [];
-  const extra = extraDice.length
-    ? h('table', { class: 'data-table kv', id: 'metrics-dice-extra' },
-      h('caption', {}, 'Dice'),
-      h('tbody', {}, extraDice.map((d) => kv(d.name, fmt(d.dice, 3)))))
-    : null;
-
-  root.replaceChildren(summary, classTable, partTable, extra ?? '');
+  root.replaceChildren(summary, classTable, partTable);
 }
 
 function kv(key, value, title, id) {

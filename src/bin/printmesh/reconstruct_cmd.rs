@@ -6,7 +6,9 @@ use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{Model, defaults::weights_or_default, part_dice, reconstruct};
+use printmesh::reconstruct::{
+    Model, PartDice, defaults::weights_or_default, part_dice, reconstruct,
+};
 use printmesh::template::Organ;
 use printmesh::volume::{
     ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
@@ -115,14 +117,24 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let seg_on_scan =
         (args.segmentation.is_some() || truth.is_some()).then(|| rec.segmentation_on_scan(&scan));
     if let (Some(truth), Some(pred)) = (&truth, &seg_on_scan) {
-        let cells: Vec<String> = part_dice(&model, pred, truth)?
-            .into_iter()
-            .map(|(name, dice)| match dice {
-                Some(v) => format!("{name} {v:.3}"),
-                None => format!("{name} -"),
-            })
-            .collect();
-        println!("  Dice per part (scan grid): {}", cells.join(", "));
+        let dice = part_dice(mesh, pred, truth)?;
+        let cells = |of: fn(&PartDice) -> Option<f64>| -> String {
+            dice.iter()
+                .map(|d| match of(d) {
+                    Some(v) => format!("{} {v:.3}", d.name),
+                    None => format!("{} -", d.name),
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        println!(
+            "  Dice per part, mesh (closed surfaces voxelised): {}",
+            cells(|d| d.mesh)
+        );
+        println!(
+            "  Dice per part, U-Net segmentation:               {}",
+            cells(|d| d.segmentation)
+        );
     }
 
     println!();
