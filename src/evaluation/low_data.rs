@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::{EvalConfig, ModelEntry, Row, VOXEL_BASELINE, evaluate};
 use crate::dataset::{DatasetConfig, Layout};
 use crate::metrics::SurfaceAgreement;
-use crate::plot::{BLUE, ORANGE, Series, line_chart_png};
+use crate::plot::{BLUE, Chart, ORANGE, Series, line_chart_png};
 use crate::reconstruct::Model;
 use crate::train::{Checkpoint, TrainConfig, WEIGHTS_FILE, checkpoint_path, train};
 
@@ -209,8 +209,9 @@ pub fn outputs(points: &[Point], command: &str) -> Vec<(&'static str, Vec<u8>)> 
             p.dice
         ));
     }
-    let chart = |f: &dyn Fn(&Point) -> f64| {
+    let chart = |title: &str, y_label: &str, f: &dyn Fn(&Point) -> f64| {
         let series = |method: &str, colour| Series {
+            name: method.into(),
             points: points
                 .iter()
                 .filter(|p| p.method == method)
@@ -220,14 +221,27 @@ pub fn outputs(points: &[Point], command: &str) -> Vec<(&'static str, Vec<u8>)> 
             markers: true,
         };
         line_chart_png(
+            &Chart {
+                title,
+                x_label: "training cases",
+                y_label,
+                log_y: false,
+            },
             &[series("printmesh", BLUE), series(VOXEL_BASELINE, ORANGE)],
-            false,
         )
     };
     vec![
         ("low_data.csv", csv.into_bytes()),
         ("low_data.md", md.into_bytes()),
-        ("chamfer.png", chart(&|p| p.chamfer)),
-        ("normal_consistency.png", chart(&|p| p.normal_consistency)),
+        (
+            "chamfer.png",
+            chart("Chamfer vs training size", "CD *1E-3", &|p| p.chamfer * 1e3),
+        ),
+        (
+            "normal_consistency.png",
+            chart("Normal consistency vs training size", "NC", &|p| {
+                p.normal_consistency
+            }),
+        ),
     ]
 }
