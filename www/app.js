@@ -12,6 +12,8 @@ import { showMetrics } from './ui/metrics.js';
 import { downloadAll, baseName } from './ui/download.js';
 
 const EXPORT_FORMATS = ['glb', 'obj', 'stl', 'vtk'];
+// A scan is one file, or a MetaImage header and its data file; a few more are tolerated.
+const MAX_DROPPED_FILES = 4;
 
 const app = {
   pm: null,
@@ -126,11 +128,19 @@ function selectOrgan(organ) {
   if ([...sel.options].some((o) => o.value === organ)) sel.value = organ;
 }
 
-async function openVolumeFile(file) {
+// One file, or a MetaImage .mhd with its data file (the engine picks the header and the file
+// it names; others are ignored).
+async function openVolumeFiles(files) {
+  const names = files.map((f) => f.name);
   await runAction('loading', async () => {
-    const bytes = await readFileBytes(file, app.limits.max_file_bytes);
-    setVolume(app.pm.load_volume(file.name, bytes));
-  }, `opening ${file.name}`);
+    if (files.length > MAX_DROPPED_FILES) {
+      throw namedError('Argument', `${files.length} files dropped: open one scan at a time (a MetaImage .mhd with its data file is two).`);
+    }
+    const bytes = [];
+    for (const f of files) bytes.push(await readFileBytes(f, app.limits.max_file_bytes));
+    const vol = files.length === 1 ? app.pm.load_volume(names[0], bytes[0]) : app.pm.load_volume_files(names, bytes);
+    setVolume(vol);
+  }, `opening ${names.join(' + ')}`);
 }
 
 async function loadPhantom() {
@@ -301,7 +311,7 @@ function wireControls() {
   for (const f of EXPORT_FORMATS) byId(`export-${f}`).addEventListener('click', () => exportMesh(f));
   byId('export-seg').addEventListener('click', exportSegmentation);
   initInput({
-    onVolumeFile: openVolumeFile,
+    onVolumeFiles: openVolumeFiles,
     onWeightsFile: openWeightsFile,
     canAccept: () => !app.busy && !!app.pm,
   });

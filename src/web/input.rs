@@ -4,7 +4,7 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
-use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume};
+use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
@@ -70,24 +70,83 @@ fn describe(image: &ImageVolume, what: &str) -> String {
     )
 }
 
-/// Reads a dropped file: NIfTI-1/2 (.nii, .nii.gz), NRRD with attached data, MetaImage .mha.
+/// Reads a dropped file: NIfTI-1/2 (.nii, .nii.gz), NRRD with attached data, MetaImage .mha
+/// (or an .mhd whose voxels are LOCAL).
 #[wasm_bindgen]
 pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
-    if bytes.len() as u64 > MAX_FILE_BYTES {
+    load(file_name, bytes, &[])
+}
+
+/// Reads a scan given as several files dropped together: a MetaImage .mhd header and the data
+/// file it names (`ElementDataFile`, e.g. `scan.raw` or `scan.zraw`), in any order; files
+/// the header does not name are ignored. One file alone reads as [`load_volume`].
+#[wasm_bindgen]
+pub fn load_volume_files(
+    names: Vec<String>,
+    contents: Vec<js_sys::Uint8Array>,
+) -> Result<Volume, JsValue> {
+    if names.len() != contents.len() || names.is_empty() {
         return Err(js_error(
+            ErrorKind::Argument,
+            format!("{} names for {} files", names.len(), contents.len()),
+        ));
+    }
+    let files: Vec<(String, Vec<u8>)> = names
+        .into_iter()
+        .zip(contents.iter().map(js_sys::Uint8Array::to_vec))
+        .collect();
+    if let Some(e) = files.iter().find_map(|(n, b)| too_large(n, b.len())) {
+        return Err(e);
+    }
+    // The header is the file to read; every other file can only be its data.
+    let header = files
+        .iter()
+        .position(|(n, _)| n.to_ascii_lowercase().ends_with(".mhd"))
+        .unwrap_or(0);
+    let (name, bytes) = &files[header];
+    let others: Vec<&(String, Vec<u8>)> = files
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != header)
+        .map(|(_, f)| f)
+        .collect();
+    load(name, bytes, &others)
+}
+
+fn too_large(file_name: &str, len: usize) -> Option<JsValue> {
+    (len as u64 > MAX_FILE_BYTES).then(|| {
+        js_error(
             ErrorKind::InputTooLarge,
             format!(
                 "{file_name} is {:.0} MB; the page reads files up to {} MB (use the command-line printmesh for larger scans)",
-                bytes.len() as f64 / 1e6,
+                len as f64 / 1e6,
                 MAX_FILE_BYTES >> 20
             ),
-        ));
+        )
+    })
+}
+
+/// Reads `bytes` (named `file_name`); a MetaImage header's data file comes from `others` by
+/// its file name.
+fn load(file_name: &str, bytes: &[u8], others: &[&(String, Vec<u8>)]) -> Result<Volume, JsValue> {
+    if let Some(e) = too_large(file_name, bytes.len()) {
+        return Err(e);
     }
     let opts = ReadOptions {
         frame: None,
         max_bytes: MAX_VOLUME_BYTES,
     };
-    let scan = read_volume(file_name, bytes, &opts).map_err(|e| match e {
+    let mut fetch = |wanted: &str| -> Result<Vec<u8>, VolumeError> {
+        // The header may give a path; dropped files have bare names.
+        let base = wanted.rsplit(['/', '\\']).next().unwrap_or(wanted);
+        match others.iter().find(|(n, _)| n == base) {
+            Some((_, data)) => Ok(data.clone()),
+            None => Err(VolumeError::MissingSidecar {
+                name: base.to_string(),
+            }),
+        }
+    };
+    let scan = read_volume_with(file_name, bytes, &opts, &mut fetch).map_err(|e| match e {
         // The reader's own message addresses programmers (which option to raise).
         VolumeError::TooLarge {
             format,
@@ -102,6 +161,13 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
                 // No size: the voxel count overflows wasm32's 32-bit sizes.
                 needed.map_or("over 4 GiB".to_string(), |n| format!("{} MB", n >> 20)),
                 MAX_VOLUME_BYTES >> 20
+            ),
+        ),
+        VolumeError::MissingSidecar { name } => js_error(
+            ErrorKind::Volume,
+            format!(
+                "{file_name} is a MetaImage header whose voxels are in the separate file \
+                 `{name}`: open or drop both files together"
             ),
         ),
         _ => js_error(ErrorKind::Volume, format!("{file_name}: {e}")),

@@ -718,6 +718,16 @@ async function runMode(mode, ctx) {
         check(mode, `${f.name}: not stuck (state settles, controls enabled)`, !BUSY.includes(cur) && enabled, `state ${cur}, #load-phantom enabled ${enabled}`);
       }
 
+      // A MetaImage header without its data file: the message names the missing file.
+      if (existsSync(ctx.mhdPath)) {
+        const k = await stateCount(page);
+        await page.setInputFiles('#volume-file', ctx.mhdPath);
+        const res = await waitTerminal(page, k, ['ready', 'done', 'error'], 60_000).catch((e) => ({ state: String(e.message), sequence: [] }));
+        const err = await errorText(page);
+        info(mode, `heart_1.mhd alone → "${err.text}"`);
+        check(mode, 'heart_1.mhd alone: error naming heart_1.raw and asking for both files', res.state === 'error' && /VolumeError/.test(err.text) && /heart_1\.raw/.test(err.text) && /both files/.test(err.text), `"${err.text}"`);
+      }
+
     });
 
     // A failure that came quickly also counts as fast: the follow-up runs then show whether
@@ -768,6 +778,31 @@ async function runMode(mode, ctx) {
           }
         }
       }
+    });
+
+    // ---- a MetaImage pair (.mhd + .raw, picked together) through the real reader
+    if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage pair section', async () => {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', [ctx.mhdPath, ctx.rawPath]);
+      const l4 = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const e4 = await errorText(page);
+      const info4 = await page.locator('#volume-info').textContent().catch(() => '');
+      check(mode, 'load heart_1.mhd + heart_1.raw together', l4.state !== 'error' && /96×96×96/.test(info4) && /MetaImage/i.test(info4), `${l4.sequence.join(' → ')}: "${l4.state === 'error' ? e4.text : info4}"`);
+      if (l4.state === 'error') return;
+      await page.selectOption('#organ-select', 'heart');
+      const r4 = await reconstruct(page);
+      const e4b = await errorText(page);
+      if (!check(mode, 'reconstruct the MetaImage pair with organ heart', r4.state === 'done', `${r4.sequence.join(' → ')} in ${fmt(r4.seconds, 1)} s${r4.state === 'done' ? '' : `: ${e4b.text}`}`)) return;
+      if (!native.file) return;
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_mhd.glb')).catch((e) => ({ err: e }));
+      if (glb.err) {
+        check(mode, 'MetaImage pair: GLB export', false, String(glb.err));
+        return;
+      }
+      // Same voxels and geometry as the NIfTI (ITK writes the offset with 17 digits), so the
+      // mesh is the native one of the NIfTI within the usual tolerance.
+      const cmp = compareGlbs(parseGlb(glb.bytes), native.file);
+      check(mode, 'MetaImage pair: GLB = native reconstruction of the same phantom as NIfTI', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
     });
 
     await hygiene();
@@ -821,6 +856,12 @@ async function main(ctx) {
   const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
+  // The same phantom as MetaImage .mhd + .raw, written by SimpleITK (an independent writer):
+  // the page must read the pair dropped together, and name the .raw when given the .mhd alone.
+  ctx.mhdPath = join(phDir, 'heart_1.mhd');
+  ctx.rawPath = join(phDir, 'heart_1.raw');
+  const itk = await run('python3', ['-c', `import SimpleITK as s; s.WriteImage(s.ReadImage(${JSON.stringify(ctx.phantomPath)}), ${JSON.stringify(ctx.mhdPath)})`]);
+  check('native', 'SimpleITK writes the phantom as heart_1.mhd + heart_1.raw', itk.code === 0 && existsSync(ctx.mhdPath) && existsSync(ctx.rawPath), itk.code ? itk.stderr.trim().split('\n').pop() : '');
   const nIssues = await validateGlb(await readFile(join(nat, 'native.glb')));
   check('native', 'glTF validator: native GLB has 0 errors', nIssues.numErrors === 0, `${nIssues.numErrors} errors, ${nIssues.numWarnings} warnings`);
 

@@ -3,15 +3,8 @@
 import { byId } from './dom.js';
 import { namedError } from './errors.js';
 
-const VOLUME_SUFFIXES = ['.nii', '.nii.gz', '.nrrd', '.mha'];
-
 export function isWeightsFile(name) {
   return name.toLowerCase().endsWith('.safetensors');
-}
-
-export function isVolumeFile(name) {
-  const n = name.toLowerCase();
-  return VOLUME_SUFFIXES.some((s) => n.endsWith(s)) || n.endsWith('.gz');
 }
 
 /** Reads a File into a Uint8Array, refusing files above `maxBytes` before reading them. */
@@ -28,18 +21,19 @@ export async function readFileBytes(file, maxBytes) {
 
 /**
  * Wires #volume-file, #weights-file and page-wide drag & drop.
- * handlers: { onVolumeFile(file), onWeightsFile(file), canAccept() }
+ * handlers: { onVolumeFiles(files), onWeightsFile(file), canAccept() }; a scan may come as
+ * several files (a MetaImage .mhd and its data file), so volumes arrive as an array.
  */
-export function initInput({ onVolumeFile, onWeightsFile, canAccept }) {
+export function initInput({ onVolumeFiles, onWeightsFile, canAccept }) {
   const volumeInput = byId('volume-file');
   const weightsInput = byId('weights-file');
   const overlay = byId('drop-overlay');
 
   volumeInput.addEventListener('change', () => {
-    const f = volumeInput.files?.[0];
+    const files = Array.from(volumeInput.files ?? []);
     // Reset so that choosing the same file again fires `change` again.
     volumeInput.value = '';
-    if (f) onVolumeFile(f);
+    if (files.length) onVolumeFiles(files);
   });
   weightsInput.addEventListener('change', () => {
     const f = weightsInput.files?.[0];
@@ -76,10 +70,12 @@ export function initInput({ onVolumeFile, onWeightsFile, canAccept }) {
     e.preventDefault();
     hide();
     if (!canAccept()) return;
-    const f = e.dataTransfer.files?.[0];
-    if (!f) return;
-    if (isWeightsFile(f.name)) onWeightsFile(f);
-    else onVolumeFile(f);
+    // A weights file and a scan may be dropped together: the weights are taken first.
+    const files = Array.from(e.dataTransfer.files ?? []);
+    const weights = files.find((f) => isWeightsFile(f.name));
+    const scan = files.filter((f) => !isWeightsFile(f.name));
+    const done = weights ? onWeightsFile(weights) : null;
+    if (scan.length) Promise.resolve(done).then(() => onVolumeFiles(scan));
   });
   window.addEventListener('blur', hide);
 }
