@@ -294,6 +294,14 @@ fn container_errors_name_the_problem() {
         HeaderTooLarge { .. }
     ));
 
+    // A JSON config (or any text) given as weights.
+    let config = br#"{
+  "organ": "heart", "steps": 10 }"#;
+    match parse_err(config) {
+        TextFile { start } => assert!(start.starts_with("{\n  \"organ\""), "{start:?}"),
+        other => panic!("{other:?}"),
+    }
+    // A real (binary) header length that is merely too long stays "truncated".
     let mut short = 100u64.to_le_bytes().to_vec();
     short.extend_from_slice(b"{}");
     assert!(matches!(

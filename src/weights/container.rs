@@ -166,6 +166,12 @@ pub fn parse(bytes: &[u8]) -> Result<Container<'_>, WeightsError> {
         .split_first_chunk::<8>()
         .ok_or(WeightsError::ShortFile { len: bytes.len() })?;
     let header_len = u64::from_le_bytes(*len_bytes);
+    // Eight printable characters read as a length are an absurd one: say "text" instead.
+    let printable = |b: &u8| b.is_ascii_graphic() || b.is_ascii_whitespace();
+    if header_len as usize > rest.len() && len_bytes.iter().all(printable) {
+        let start: String = String::from_utf8_lossy(&bytes[..bytes.len().min(24)]).into();
+        return Err(WeightsError::TextFile { start });
+    }
     if header_len > MAX_HEADER_BYTES {
         return Err(WeightsError::HeaderTooLarge {
             len: header_len,

@@ -12,6 +12,12 @@ pub enum WeightsError {
     #[error("safetensors header of {len} bytes exceeds the limit of {max} bytes")]
     HeaderTooLarge { len: u64, max: u64 },
     #[error(
+        "not a weights file: it starts with text ({start:?}), where a safetensors file starts \
+         with an 8-byte header length (weights are the .safetensors files `printmesh train` \
+         writes, not its JSON configs)"
+    )]
+    TextFile { start: String },
+    #[error(
         "file truncated: the header claims {header_len} bytes but only {available} follow the length field"
     )]
     HeaderTruncated { header_len: u64, available: usize },
