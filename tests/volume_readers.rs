@@ -11,7 +11,7 @@ use printmesh::volume::metaimage::{read_metaimage, read_metaimage_path, read_met
 use printmesh::volume::nrrd::read_nrrd;
 use printmesh::volume::{
     ByteOrder, ReadOptions, ScanFile, Volume, VolumeError, WriteOptions, read_nifti, read_volume,
-    read_volume_path, write_nifti, write_nifti_path,
+    read_volume_path, read_volume_with, write_nifti, write_nifti_path,
 };
 use serde_json::Value;
 use std::io::Write;
@@ -1022,13 +1022,13 @@ fn metaimage_fixtures_match_derived_affines_and_simpleitk() {
     );
     let err = read_volume("volume.mhd", &header, &ReadOptions::default()).unwrap_err();
     assert!(
-        matches!(&err, VolumeError::MissingSidecar { name } if name == "volume.raw"),
+        matches!(&err, VolumeError::MissingSidecar { format: "MetaImage", name } if name == "volume.raw"),
         "{err}"
     );
 }
 
 #[test]
-fn metaimage_written_by_simpleitk() {
+fn metaimage_and_detached_nrrd_written_by_simpleitk() {
     let dir = tempdir();
     let size = [6usize, 5, 4];
     let r = rotation(DVec3::new(0.3, -1.0, 2.0), 1.1);
@@ -1045,6 +1045,9 @@ fn metaimage_written_by_simpleitk() {
         ("sitk_zlib.mha", true),
         ("sitk.mhd", false),
         ("sitk_z.mhd", true),
+        // Detached NRRD headers: `data file: sitk.raw` / `sitk_gz.raw.gz`.
+        ("sitk.nhdr", false),
+        ("sitk_gz.nhdr", true),
     ] {
         let path = dir.path().join(name);
         let spec = serde_json::json!({"size": size, "spacing": spacing, "origin": origin, "direction": direction, "compress": compress});
@@ -1063,6 +1066,34 @@ fn metaimage_written_by_simpleitk() {
         );
         assert_eq!(scan.compression.is_some(), compress, "{name}");
     }
+
+    // A detached header in memory: its data file supplied by name, or a clear error naming it.
+    let header = std::fs::read(dir.path().join("sitk_gz.nhdr")).unwrap();
+    let by_path =
+        read_volume_path(dir.path().join("sitk_gz.nhdr"), &ReadOptions::default()).unwrap();
+    let by_bytes = read_volume_with("sitk_gz.nhdr", &header, &ReadOptions::default(), &mut |n| {
+        assert_eq!(n, "sitk_gz.raw.gz");
+        Ok(std::fs::read(dir.path().join(n)).unwrap())
+    })
+    .unwrap();
+    assert_eq!(by_bytes.volume, by_path.volume);
+    let err = read_volume("sitk_gz.nhdr", &header, &ReadOptions::default()).unwrap_err();
+    assert!(
+        matches!(&err, VolumeError::MissingSidecar { format: "NRRD", name } if name == "sitk_gz.raw.gz"),
+        "{err}"
+    );
+    assert!(err.to_string().contains("sitk_gz.raw.gz"), "{err}");
+    // One volume over several data files is refused by name.
+    let text = String::from_utf8(header).unwrap();
+    let listed = text.replace(
+        "data file: sitk_gz.raw.gz",
+        "data file: slice_%03d.raw 0 9 1",
+    );
+    let err = read_volume("list.nhdr", listed.as_bytes(), &ReadOptions::default()).unwrap_err();
+    assert!(
+        matches!(&err, VolumeError::Unsupported { feature, .. } if feature.contains("several files")),
+        "{err}"
+    );
 }
 
 #[test]
@@ -1618,12 +1649,16 @@ fn nrrd_bad_input() {
         matches!(err, VolumeError::UnsupportedDatatype { .. }) && err.to_string().contains("block"),
         "{err}"
     );
+    // A detached header read from memory alone names the file its voxels are in.
     let err = nrrd_err(
         &format!("{}data file: x.raw\n", good_nrrd_header()),
         &payload,
         false,
     );
-    assert!(matches!(err, VolumeError::Unsupported { .. }), "{err}");
+    assert!(
+        matches!(&err, VolumeError::MissingSidecar { format: "NRRD", name } if name == "x.raw"),
+        "{err}"
+    );
     let mut text = nrrd(&good_nrrd_header(), &payload, false);
     let at = text.windows(3).position(|w| w == b"raw").unwrap();
     text.splice(at..at + 3, b"ascii".iter().copied());

@@ -142,10 +142,10 @@ pub enum VolumeError {
     },
 
     #[error(
-        "MetaImage: the voxel data is in the separate file `{name}`: read the .mhd by path, or \
+        "{format}: the voxel data is in the separate file `{name}`: read the header by path, or \
          pass both files (read_volume_with)"
     )]
-    MissingSidecar { name: String },
+    MissingSidecar { format: &'static str, name: String },
 
     #[error("cannot write NIfTI: {reason}")]
     CannotWrite { reason: String },

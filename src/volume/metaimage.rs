@@ -48,6 +48,7 @@ pub(crate) fn looks_like_metaimage(bytes: &[u8]) -> bool {
 pub fn read_metaimage(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     read_metaimage_with(bytes, opts, &mut |name: &str| {
         Err(VolumeError::MissingSidecar {
+            format: FORMAT,
             name: name.to_string(),
         })
     })

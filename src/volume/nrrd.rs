@@ -1,5 +1,6 @@
-//! NRRD with attached data (.nrrd): encodings raw and gzip, the scalar types, `space`,
-//! `space directions`, `space origin`, or `spacings` when there is no space.
+//! NRRD with attached data (.nrrd) or a detached header (.nhdr) naming one data file:
+//! encodings raw and gzip, the scalar types, `space`, `space directions`, `space origin`, or
+//! `spacings` when there is no space.
 //!
 //! World coordinates are turned into RAS: an LPS space negates x and y, LAS negates x. A
 //! file without `space` is taken as LPS, as ITK (and so 3D Slicer) reads it.
@@ -16,8 +17,23 @@ use std::path::Path;
 
 const FORMAT: &str = "NRRD";
 
-/// Reads an .nrrd held in memory.
+/// Reads an .nrrd held in memory (or an .nhdr, which fails naming its data file).
 pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
+    read_nrrd_with(bytes, opts, &mut |name: &str| {
+        Err(VolumeError::MissingSidecar {
+            format: FORMAT,
+            name: name.to_string(),
+        })
+    })
+}
+
+/// Reads an .nrrd, or a detached header (.nhdr) whose `data file` `fetch` supplies by the name
+/// the header gives.
+pub fn read_nrrd_with(
+    bytes: &[u8],
+    opts: &ReadOptions,
+    fetch: &mut dyn FnMut(&str) -> Result<Vec<u8>, VolumeError>,
+) -> Result<ScanFile, VolumeError> {
     let (fields, data_start) = parse_header(bytes)?;
     let get = |k: &str| fields.get(k).map(String::as_str);
     let required = |k: &'static str| {
@@ -28,11 +44,13 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
     };
     let mut notes = Vec::new();
 
-    if get("data file").or(get("datafile")).is_some() {
+    let data_file = get("data file").or(get("datafile")).map(str::trim);
+    if let Some(file) = data_file
+        && (file.starts_with("LIST") || file.contains('%') || file.split_whitespace().count() > 1)
+    {
         return Err(VolumeError::Unsupported {
             format: FORMAT,
-            feature: "detached data (a `data file` field): save the volume as a single .nrrd"
-                .into(),
+            feature: format!("data file: {file} (one volume split over several files)"),
         });
     }
     let type_name = required("type")?;
@@ -73,7 +91,7 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
     {
         return Err(VolumeError::Unsupported {
             format: FORMAT,
-            feature: format!("line skip {n} on attached data"),
+            feature: format!("line skip {n}"),
         });
     }
     let byte_skip = match get("byte skip").or(get("byteskip")) {
@@ -131,7 +149,16 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
     let stored = layout.stored_bytes(dt.size()).unwrap_or(u64::MAX);
 
     let affine = check_affine(FORMAT, geometry.affine)?;
-    let data = bytes.get(data_start..).unwrap_or_default();
+    // Attached data follows the header; detached data is a file of its own (its offsets
+    // then count from that file's start).
+    let external;
+    let (data, data_start) = match data_file {
+        None => (bytes.get(data_start..).unwrap_or_default(), data_start),
+        Some(file) => {
+            external = fetch(file)?;
+            (&external[..], 0)
+        }
+    };
     let samples = Samples {
         datatype: dt,
         order,
@@ -193,10 +220,14 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
     })
 }
 
-/// Reads an .nrrd file.
+/// Reads an .nrrd, or an .nhdr and the data file it names (relative to the .nhdr's folder).
 pub fn read_nrrd_path(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
-    let bytes = super::read::read_file_bounded(path.as_ref(), opts.max_bytes)?;
-    read_nrrd(&bytes, opts)
+    let path = path.as_ref();
+    let bytes = super::read::read_file_bounded(path, opts.max_bytes)?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    read_nrrd_with(&bytes, opts, &mut |name: &str| {
+        super::read::read_file_bounded(&dir.join(name), opts.max_bytes)
+    })
 }
 
 fn bad(field: &str, value: &str, reason: &str) -> VolumeError {
@@ -227,6 +258,15 @@ fn parse_header(bytes: &[u8]) -> Result<(BTreeMap<String, String>, usize), Volum
     let mut first = true;
     loop {
         let rest = bytes.get(pos..).unwrap_or_default();
+        // A detached header (.nhdr) may end without the blank line; any other file ending
+        // here was cut inside its header.
+        if rest.is_empty()
+            && ["data file", "datafile"]
+                .iter()
+                .any(|k| fields.contains_key(*k))
+        {
+            break;
+        }
         let Some(nl) = rest.iter().position(|&b| b == b'\n') else {
             return Err(VolumeError::Truncated {
                 format: FORMAT,

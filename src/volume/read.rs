@@ -116,6 +116,16 @@ pub enum Format {
     MetaImage,
 }
 
+impl Format {
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Nifti => "NIfTI",
+            Format::Nrrd => "NRRD",
+            Format::MetaImage => "MetaImage",
+        }
+    }
+}
+
 /// A scan read from a file: the volume (RAS mm) and what the header said about it.
 #[derive(Clone, Debug)]
 pub struct ScanFile {
@@ -283,17 +293,20 @@ pub fn detect_format(name: &str, bytes: &[u8]) -> Option<Format> {
 }
 
 /// Reads a scan from bytes in memory; `name` (a file name) only breaks ties in detection.
-/// A MetaImage .mhd whose voxels live in another file needs `read_volume_with`.
+/// A header whose voxels live in another file (MetaImage .mhd, NRRD .nhdr) needs
+/// `read_volume_with`.
 pub fn read_volume(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
+    let format = detect_format(name, bytes).map_or("scan", Format::name);
     read_volume_with(name, bytes, opts, &mut |file: &str| {
         Err(VolumeError::MissingSidecar {
+            format,
             name: file.to_string(),
         })
     })
 }
 
-/// As `read_volume`, with `fetch` supplying a MetaImage .mhd's separate data file by the name
-/// its header gives (in the browser: the other file the user dropped).
+/// As `read_volume`, with `fetch` supplying the separate data file of a MetaImage .mhd or an
+/// NRRD .nhdr by the name its header gives (in the browser: the other file the user dropped).
 pub fn read_volume_with(
     name: &str,
     bytes: &[u8],
@@ -302,7 +315,7 @@ pub fn read_volume_with(
 ) -> Result<ScanFile, VolumeError> {
     match detect_format(name, bytes) {
         Some(Format::Nifti) => nifti::read_nifti(bytes, opts),
-        Some(Format::Nrrd) => nrrd::read_nrrd(bytes, opts),
+        Some(Format::Nrrd) => nrrd::read_nrrd_with(bytes, opts, fetch),
         Some(Format::MetaImage) => metaimage::read_metaimage_with(bytes, opts, fetch),
         None => Err(VolumeError::UnknownFormat {
             name: name.to_string(),

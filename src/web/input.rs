@@ -4,6 +4,7 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
+use crate::volume::read::{Format, detect_format};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
@@ -77,9 +78,10 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
     load(file_name, bytes, &[])
 }
 
-/// Reads a scan given as several files dropped together: a MetaImage .mhd header and the data
-/// file it names (`ElementDataFile`, e.g. `scan.raw` or `scan.zraw`), in any order; files
-/// the header does not name are ignored. One file alone reads as [`load_volume`].
+/// Reads a scan given as several files dropped together: a header and the data file it names
+/// — a MetaImage .mhd (`ElementDataFile`, e.g. `scan.raw`, `scan.zraw`) or an NRRD .nhdr
+/// (`data file`, e.g. `scan.raw.gz`) — in any order; files the header does not name are
+/// ignored. One file alone reads as [`load_volume`].
 #[wasm_bindgen]
 pub fn load_volume_files(
     names: Vec<String>,
@@ -101,7 +103,10 @@ pub fn load_volume_files(
     // The header is the file to read; every other file can only be its data.
     let header = files
         .iter()
-        .position(|(n, _)| n.to_ascii_lowercase().ends_with(".mhd"))
+        .position(|(n, _)| {
+            let n = n.to_ascii_lowercase();
+            n.ends_with(".mhd") || n.ends_with(".nhdr")
+        })
         .unwrap_or(0);
     let (name, bytes) = &files[header];
     let others: Vec<&(String, Vec<u8>)> = files
@@ -136,12 +141,14 @@ fn load(file_name: &str, bytes: &[u8], others: &[&(String, Vec<u8>)]) -> Result<
         frame: None,
         max_bytes: MAX_VOLUME_BYTES,
     };
+    let format = detect_format(file_name, bytes).map_or("scan", Format::name);
     let mut fetch = |wanted: &str| -> Result<Vec<u8>, VolumeError> {
         // The header may give a path; dropped files have bare names.
         let base = wanted.rsplit(['/', '\\']).next().unwrap_or(wanted);
         match others.iter().find(|(n, _)| n == base) {
             Some((_, data)) => Ok(data.clone()),
             None => Err(VolumeError::MissingSidecar {
+                format,
                 name: base.to_string(),
             }),
         }
@@ -163,10 +170,10 @@ fn load(file_name: &str, bytes: &[u8], others: &[&(String, Vec<u8>)]) -> Result<
                 MAX_VOLUME_BYTES >> 20
             ),
         ),
-        VolumeError::MissingSidecar { name } => js_error(
+        VolumeError::MissingSidecar { format, name } => js_error(
             ErrorKind::Volume,
             format!(
-                "{file_name} is a MetaImage header whose voxels are in the separate file \
+                "{file_name} is a {format} header whose voxels are in the separate file \
                  `{name}`: open or drop both files together"
             ),
         ),

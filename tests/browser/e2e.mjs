@@ -781,7 +781,16 @@ async function runMode(mode, ctx) {
     });
 
     // ---- a MetaImage pair (.mhd + .raw, picked together) through the real reader
-    if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage pair section', async () => {
+    if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage and NRRD pair section', async () => {
+      if (existsSync(ctx.nhdrPath)) {
+        // The detached NRRD pair, data file first: the header is found by its extension.
+        const kn = await stateCount(page);
+        await page.setInputFiles('#volume-file', [ctx.nrrdDataPath, ctx.nhdrPath]);
+        const ln = await waitTerminal(page, kn, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+        const en = await errorText(page);
+        const infoN = await page.locator('#volume-info').textContent().catch(() => '');
+        check(mode, 'load heart_1.raw.gz + heart_1.nhdr together (detached NRRD)', ln.state !== 'error' && /96×96×96/.test(infoN) && /NRRD/.test(infoN), `${ln.sequence.join(' → ')}: "${ln.state === 'error' ? en.text : infoN}"`);
+      }
       const k = await stateCount(page);
       await page.setInputFiles('#volume-file', [ctx.mhdPath, ctx.rawPath]);
       const l4 = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
@@ -862,6 +871,10 @@ async function main(ctx) {
   ctx.rawPath = join(phDir, 'heart_1.raw');
   const itk = await run('python3', ['-c', `import SimpleITK as s; s.WriteImage(s.ReadImage(${JSON.stringify(ctx.phantomPath)}), ${JSON.stringify(ctx.mhdPath)})`]);
   check('native', 'SimpleITK writes the phantom as heart_1.mhd + heart_1.raw', itk.code === 0 && existsSync(ctx.mhdPath) && existsSync(ctx.rawPath), itk.code ? itk.stderr.trim().split('\n').pop() : '');
+  ctx.nhdrPath = join(phDir, 'heart_1.nhdr');
+  ctx.nrrdDataPath = join(phDir, 'heart_1.raw.gz');
+  const itkN = await run('python3', ['-c', `import SimpleITK as s; s.WriteImage(s.ReadImage(${JSON.stringify(ctx.phantomPath)}), ${JSON.stringify(ctx.nhdrPath)}, useCompression=True)`]);
+  check('native', 'SimpleITK writes the phantom as heart_1.nhdr + heart_1.raw.gz (detached NRRD)', itkN.code === 0 && existsSync(ctx.nhdrPath) && existsSync(ctx.nrrdDataPath), itkN.code ? itkN.stderr.trim().split('\n').pop() : '');
   const nIssues = await validateGlb(await readFile(join(nat, 'native.glb')));
   check('native', 'glTF validator: native GLB has 0 errors', nIssues.numErrors === 0, `${nIssues.numErrors} errors, ${nIssues.numWarnings} warnings`);
 

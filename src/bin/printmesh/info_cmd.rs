@@ -9,7 +9,7 @@ const MAX_LABELS: usize = 256;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr-free) or MetaImage (.mha, .mhd) file.
+    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file.
     scan: PathBuf,
     /// Frame to read from a 4D file.
     #[arg(long)]
