@@ -1,11 +1,12 @@
 #![no_main]
-//! NRRD bytes reader (attached raw / gzip data) on arbitrary input.
+//! NRRD bytes reader on arbitrary input: attached raw / gzip data, and detached headers whose
+//! `data file` is served the input itself (so the data paths of both get fuzzed).
 
 use libfuzzer_sys::fuzz_target;
-use printmesh_fuzz::{exercise, options, volume::nrrd::read_nrrd};
+use printmesh_fuzz::{exercise, options, volume::nrrd::read_nrrd_with};
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(scan) = read_nrrd(data, &options(data)) {
+    if let Ok(scan) = read_nrrd_with(data, &options(data), &mut |_| Ok(data.to_vec())) {
         exercise(&scan);
     }
 });
