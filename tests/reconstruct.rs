@@ -10,9 +10,10 @@ use std::process::Command;
 use burn::tensor::Device;
 use glam::DMat4;
 use printmesh::mesh::export::{MeshFormat, export};
-use printmesh::metrics::dice_per_label;
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{Model, ReconstructError, defaults::default_weights, reconstruct};
+use printmesh::reconstruct::{
+    Model, ReconstructError, defaults::default_weights, part_dice, reconstruct,
+};
 use printmesh::template::data::TemplateMesh;
 use printmesh::template::{Organ, Template, TemplateSpec};
 use printmesh::volume::preprocess::{Crop, Normalisation};
@@ -327,14 +328,16 @@ fn shipped_heart_model_on_held_out_phantoms() {
             );
         }
         let seg = rec.segmentation_on_scan(&p.image);
-        let dice = dice_per_label(&seg.data, &p.labels.data, &[1, 2, 3, 4]).unwrap();
-        let d: Vec<f64> = dice.iter().map(|d| d.dice.unwrap_or(0.0)).collect();
+        let dice = part_dice(&rec.mesh, &seg, &p.labels).unwrap();
+        let mesh: Vec<f64> = dice.iter().map(|d| d.mesh.unwrap_or(0.0)).collect();
+        let unet: Vec<f64> = dice.iter().map(|d| d.segmentation.unwrap_or(0.0)).collect();
         println!(
-            "seed {seed}: Dice LV/RV/LA/RA {d:.3?}, self-intersecting pairs {}",
+            "seed {seed}: Dice LV/RV/LA/RA mesh {mesh:.3?}, U-Net {unet:.3?}, self-intersecting pairs {}",
             q.self_intersecting_pairs
         );
-        for (k, v) in d.iter().enumerate() {
-            assert!(*v > 0.75, "seed {seed}: chamber {} Dice {v}", k + 1);
+        for (d, (m, u)) in dice.iter().zip(mesh.iter().zip(&unet)) {
+            assert!(*m > 0.7, "seed {seed}: {} mesh Dice {m}", d.name);
+            assert!(*u > 0.75, "seed {seed}: {} U-Net Dice {u}", d.name);
         }
         clean += (q.self_intersecting_pairs == 0) as usize;
     }
@@ -344,9 +347,8 @@ fn shipped_heart_model_on_held_out_phantoms() {
     );
 }
 
-/// The other shipped models: watertight parts, shared walls, and a segmentation that finds
-/// the organ (mean Dice over parts; the lungs model, trained for 600 steps, misses the small
-/// middle lobe — see models/README.md).
+/// The other shipped models: watertight parts, shared walls, and a mesh and a segmentation
+/// that find the organ (mean Dice over parts).
 #[test]
 fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
     let device = Device::flex();
@@ -362,15 +364,22 @@ fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
             "{organ:?}"
         );
         assert!(q.walls.iter().all(|w| w.shared), "{organ:?}: {:?}", q.walls);
-        let labels: Vec<u16> = (1..=q.parts.len() as u16).collect();
         let seg = rec.segmentation_on_scan(&p.image);
-        let dice = dice_per_label(&seg.data, &p.labels.data, &labels).unwrap();
-        let d: Vec<f64> = dice.iter().map(|d| d.dice.unwrap_or(0.0)).collect();
-        let mean = d.iter().sum::<f64>() / d.len() as f64;
+        let dice = part_dice(&rec.mesh, &seg, &p.labels).unwrap();
+        let mesh: Vec<f64> = dice.iter().map(|d| d.mesh.unwrap_or(0.0)).collect();
+        let unet: Vec<f64> = dice.iter().map(|d| d.segmentation.unwrap_or(0.0)).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
         println!(
-            "{organ:?}: Dice {d:.3?}, self-intersecting pairs {}",
+            "{organ:?}: Dice mesh {mesh:.3?}, U-Net {unet:.3?}, self-intersecting pairs {}",
             q.self_intersecting_pairs
         );
-        assert!(mean > min_mean_dice, "{organ:?}: mean Dice {mean}");
+        assert!(
+            mean(&mesh) > min_mean_dice,
+            "{organ:?}: mean mesh Dice {mesh:?}"
+        );
+        assert!(
+            mean(&unet) > min_mean_dice,
+            "{organ:?}: mean U-Net Dice {unet:?}"
+        );
     }
 }
