@@ -352,7 +352,7 @@ fn shipped_heart_model_on_held_out_phantoms() {
 #[test]
 fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
     let device = Device::flex();
-    for (organ, min_mean_dice) in [(Organ::Hippocampus, 0.7), (Organ::Lungs, 0.6)] {
+    for (organ, min_mean_dice) in [(Organ::Hippocampus, 0.7), (Organ::Lungs, 0.75)] {
         let model = Model::from_bytes(default_weights(organ).unwrap(), &device).unwrap();
         let p = generate(organ, 1001, &PhantomOptions::default()).unwrap();
         let rec = reconstruct(&model, &p.image, &device).unwrap();
