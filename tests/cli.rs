@@ -254,3 +254,72 @@ fn phantom_info_and_surface() {
         text(&run.stderr)
     );
 }
+
+/// Positions and triangles of every primitive of a GLB (one shared vertex buffer), read with
+/// the gltf crate.
+fn glb_geometry(path: &Path) -> (Vec<glam::Vec3>, Vec<[u32; 3]>) {
+    let glb = gltf::Gltf::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    let blob = glb.blob.as_deref();
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    for mesh in glb.document.meshes() {
+        for prim in mesh.primitives() {
+            let reader = prim.reader(|_| blob);
+            if positions.is_empty() {
+                positions = reader
+                    .read_positions()
+                    .unwrap()
+                    .map(glam::Vec3::from)
+                    .collect();
+            }
+            let idx: Vec<u32> = reader.read_indices().unwrap().into_u32().collect();
+            triangles.extend(idx.chunks(3).map(|t| [t[0], t[1], t[2]]));
+        }
+    }
+    (positions, triangles)
+}
+
+/// `reconstruct --untangle` on a phantom whose raw mesh folds (lungs 1009: 33 crossing face
+/// pairs): the file written has no self-intersection, the same triangles, and vertices moved
+/// only near the folds.
+#[test]
+fn untangle_writes_an_intersection_free_mesh() {
+    use printmesh::mesh::intersect::self_intersections;
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw.glb");
+    let fixed = dir.path().join("fixed.glb");
+    let a = printmesh(&["reconstruct", "--phantom", "lungs:1009", "-o", arg(&raw)]);
+    assert!(a.status.success(), "{}", text(&a.stderr));
+    let b = printmesh(&[
+        "reconstruct",
+        "--phantom",
+        "lungs:1009",
+        "--untangle",
+        "-o",
+        arg(&fixed),
+    ]);
+    assert!(b.status.success(), "{}", text(&b.stderr));
+    let out = text(&b.stdout);
+    assert!(
+        out.contains("untangle: ") && out.contains("-> 0 ("),
+        "{out}"
+    );
+    let (p0, t0) = glb_geometry(&raw);
+    let (p1, t1) = glb_geometry(&fixed);
+    let before = self_intersections(&p0, &t0).len();
+    assert!(before > 0, "the raw mesh of this phantom folds");
+    assert_eq!(self_intersections(&p1, &t1).len(), 0);
+    assert_eq!(t0, t1);
+    let moved = p0.iter().zip(&p1).filter(|(a, b)| a != b).count();
+    assert!(
+        moved > 0 && moved < p0.len() / 10,
+        "{moved} of {} vertices moved",
+        p0.len()
+    );
+    assert!(
+        out.contains(&format!(
+            "untangle: {before} self-intersecting face pairs -> 0"
+        )),
+        "{out}"
+    );
+}

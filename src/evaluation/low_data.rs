@@ -152,6 +152,7 @@ pub fn run(
                 weights: Some(weights),
             }],
             voxel_baseline: true,
+            untangled: false,
             points_per_class: c.points_per_class,
             wall_tolerance_mm: None,
             seed: 0,

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dataset::{DatasetConfig, Layout};
 use crate::mesh::LabeledMesh;
+use crate::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
 use crate::reconstruct::{Model, defaults::weights_or_default, reconstruct};
@@ -39,6 +40,10 @@ pub struct EvalConfig {
     /// Also the voxel baseline (from the first model's U-Net).
     #[serde(default = "default_true")]
     pub voxel_baseline: bool,
+    /// Also the first model's mesh after `printmesh reconstruct --untangle` (self-intersections
+    /// smoothed away), as the method "<name> + untangle".
+    #[serde(default)]
+    pub untangled: bool,
     /// Points sampled per class and surface for Chamfer and normal consistency.
     #[serde(default = "default_points")]
     pub points_per_class: usize,
@@ -184,6 +189,12 @@ pub fn evaluate(
             let rec = reconstruct(model, &image, device).map_err(|e| fail(e.to_string()))?;
             let seconds = clock() - t0;
             push(name, &rec.mesh, seconds)?;
+            if k == 0 && config.untangled {
+                let t1 = clock();
+                let mut mesh = rec.mesh.clone();
+                untangle(&mut mesh, UNTANGLE_PASSES);
+                push(&format!("{name} + untangle"), &mesh, seconds + clock() - t1)?;
+            }
             if k == 0 && config.voxel_baseline {
                 let t1 = clock();
                 let mesh = extract(&rec.segmentation_on_scan(&image), &spec)

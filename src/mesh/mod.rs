@@ -12,6 +12,7 @@ pub mod sampling;
 pub mod subdivide;
 pub mod surfaces;
 pub mod topology;
+pub mod untangle;
 
 pub use classes::{ClassInfo, ClassKind, ClassTable};
 use glam::Vec3;

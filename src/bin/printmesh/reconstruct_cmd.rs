@@ -5,9 +5,10 @@ use crate::output::write_outputs;
 use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
+use printmesh::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::{
-    Model, PartDice, defaults::weights_or_default, part_dice, reconstruct,
+    Model, PartDice, Timing, defaults::weights_or_default, part_dice, reconstruct,
 };
 use printmesh::template::Organ;
 use printmesh::volume::{
@@ -46,6 +47,12 @@ pub struct ReconstructArgs {
     /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
     #[arg(long)]
     stages: bool,
+    /// Smooth self-intersections away after the decoder: where faces of the deformed template
+    /// cross, the vertices around them are relaxed (local Laplacian) until none cross, walls
+    /// staying shared. For meshes meant for printing or simulation; off by default, as in the
+    /// tables of results/, which report the network's own mesh.
+    #[arg(long)]
+    untangle: bool,
     /// Where the network runs (wgpu: the default GPU adapter).
     #[arg(long, value_enum, default_value = "cpu")]
     device: crate::DeviceArg,
@@ -101,7 +108,19 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         scan.spacing()
     );
 
-    let rec = reconstruct(&model, &scan, &device).map_err(|e| e.to_string())?;
+    let mut rec = reconstruct(&model, &scan, &device).map_err(|e| e.to_string())?;
+    if args.untangle {
+        let t = Instant::now();
+        let r = untangle(&mut rec.mesh, UNTANGLE_PASSES);
+        rec.timings.push(Timing {
+            step: "untangle",
+            seconds: t.elapsed().as_secs_f64(),
+        });
+        println!(
+            "untangle: {} self-intersecting face pairs -> {} ({} passes, {} vertices moved)",
+            r.before, r.after, r.passes, r.moved_vertices
+        );
+    }
     let fit = &rec.alignment;
     println!(
         "alignment: {:?} from {} parts, scale {:.3} (1 = the template fills the grid)",
