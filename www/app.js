@@ -214,7 +214,7 @@ async function reconstruct() {
 }
 
 function reconstructOnce(organ) {
-  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback());
+  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback(), byId('untangle').checked);
 }
 
 async function adoptReconstruction(rec, stats) {

@@ -19,7 +19,7 @@ use glam::Vec3;
 pub const UNTANGLE_PASSES: usize = 30;
 
 /// What [`untangle`] did.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct UntangleReport {
     /// Self-intersecting face pairs before and after.
     pub before: usize,

@@ -19,6 +19,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DMat4, DVec3, Vec3};
 
 use crate::mesh::LabeledMesh;
+use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
 use crate::model::DecoderTopology;
 use crate::model::align::{
     AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine_host,
@@ -158,6 +159,22 @@ pub struct Reconstruction {
 }
 
 impl Reconstruction {
+    /// Smooths the final mesh's self-intersections away ([`untangle`], walls stay shared),
+    /// shows the same mesh as the last teaching stage, and times the step with `clock`
+    /// (seconds since any fixed instant).
+    pub fn untangle(&mut self, clock: &dyn Fn() -> f64) -> UntangleReport {
+        let t0 = clock();
+        let report = untangle(&mut self.mesh, UNTANGLE_PASSES);
+        if let Some(last) = self.stages.last_mut() {
+            last.mesh.positions.clone_from(&self.mesh.positions);
+        }
+        self.timings.push(Timing {
+            step: "untangle",
+            seconds: clock() - t0,
+        });
+        report
+    }
+
     /// The predicted segmentation on the scan's own voxel grid (nearest neighbour), ready to
     /// overlay on the scan or to save as NIfTI next to it.
     pub fn segmentation_on_scan(&self, scan: &ImageVolume) -> LabelVolume {

@@ -51,6 +51,8 @@ struct Stats<'a> {
     #[serde(flatten)]
     mesh: MeshSummary,
     dice: Option<Vec<reconstruct::PartDice>>,
+    /// What smoothing the self-intersections away did, when asked for.
+    untangle: Option<crate::mesh::untangle::UntangleReport>,
     timings: Vec<StepTime>,
     total_seconds: f64,
 }
@@ -84,6 +86,7 @@ pub fn reconstruct(
     organ: &str,
     weights: Option<Vec<u8>>,
     on_progress: Option<js_sys::Function>,
+    untangle: Option<bool>,
 ) -> js_sys::Promise {
     let device = engine.device.clone();
     let backend = engine.backend();
@@ -92,14 +95,22 @@ pub fn reconstruct(
     let organ = organ.to_string();
     wasm_bindgen_futures::future_to_promise(async move {
         let engine = (&device, backend.as_str(), max_buffer_bytes);
-        run(engine, volume, &organ, weights, JsProgress(on_progress))
-            .await
-            .map(|data| {
-                Reconstruction {
-                    data: Rc::new(data),
-                }
-                .into()
-            })
+        let untangle = untangle.unwrap_or(false);
+        run(
+            engine,
+            volume,
+            &organ,
+            weights,
+            untangle,
+            JsProgress(on_progress),
+        )
+        .await
+        .map(|data| {
+            Reconstruction {
+                data: Rc::new(data),
+            }
+            .into()
+        })
     })
 }
 
@@ -108,6 +119,7 @@ async fn run(
     volume: Rc<VolumeData>,
     organ: &str,
     weights: Option<Vec<u8>>,
+    untangle: bool,
     mut progress: JsProgress,
 ) -> Result<SessionData, JsValue> {
     let start = now_seconds();
@@ -166,7 +178,7 @@ async fn run(
         ));
     }
     let load_seconds = now_seconds() - t_load;
-    let result = reconstruct_async(&model, &volume.image, device, &now_seconds, &mut progress)
+    let mut result = reconstruct_async(&model, &volume.image, device, &now_seconds, &mut progress)
         .await
         .map_err(|e| match e {
             ReconstructError::Device(_) => backend_error(e),
@@ -175,6 +187,13 @@ async fn run(
             }
             _ => js_error(ErrorKind::Reconstruct, e),
         })?;
+
+    let untangled = if untangle {
+        progress.report("untangle").await;
+        Some(result.untangle(&now_seconds))
+    } else {
+        None
+    };
 
     progress.report("checks").await;
     let t_checks = now_seconds();
@@ -209,6 +228,7 @@ async fn run(
         },
         mesh: summarise(&result.mesh, &report),
         dice,
+        untangle: untangled,
         timings,
         total_seconds: now_seconds() - start,
     };

@@ -576,6 +576,7 @@ async function runMode(mode, ctx) {
       const stats = snap?.stats;
       summary.heartSeconds = rec.seconds;
       summary.heartState = rec.state;
+      summary.heartSelfIntersections = stats?.self_intersections;
       check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
       if (rec.state !== 'done' || !stats) return;
       info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
@@ -751,6 +752,21 @@ async function runMode(mode, ctx) {
         check(mode, 'hippocampus faces per class = native', okF, detF);
         check(mode, '#error cleared after the successful run', !e2.visible, e2.visible ? `still shows "${e2.text}"` : '');
       }
+    });
+
+    // ---- "Smooth away self-intersections": the same phantom, its folds removed
+    if (runExtra) await section(mode, 'untangle section', async () => {
+      const l = await loadPhantom(page, 'heart', 1000);
+      await page.check('#untangle');
+      const r = l.state === 'error' ? l : await reconstruct(page);
+      await page.uncheck('#untangle');
+      const s = (await appSnapshot(page))?.stats;
+      const raw = summary.heartSelfIntersections;
+      check(mode, 'untangle: reconstruct heart 1000 with the box checked', r.state === 'done' && s?.untangle, `${r.sequence.join(' → ')}`);
+      if (!s?.untangle) return;
+      const shown = await page.locator('#metric-untangle').textContent().catch(() => '');
+      check(mode, 'untangle: the raw mesh\'s crossing pairs, smoothed to 0 (stats and #metrics)', s.untangle.before === raw && s.untangle.after === 0 && s.self_intersections === 0 && s.untangle.moved_vertices > 0 && shown.includes('→ 0'), `${raw} pairs in the raw mesh; untangle ${JSON.stringify(s.untangle)}; "${shown.trim()}"`);
+      check(mode, 'untangle: a step of its own in the timings', (s.timings ?? []).some((t) => t.step === 'untangle'), (s.timings ?? []).map((t) => t.step).join(', '));
     });
 
     // ---- a real NIfTI through the real reader

@@ -25,6 +25,10 @@ export function showMetrics(stats) {
       kv('watertight', yesNo(!!stats.watertight), 'every part closed, oriented, manifold, χ = 2', 'metric-watertight'),
       kv('self-intersections', h('span', { class: stats.self_intersections ? 'bad' : 'good' }, fmtInt(stats.self_intersections)),
         'intersecting face pairs', 'metric-self-intersections'),
+      stats.untangle
+        ? kv('smoothed away', `${fmtInt(stats.untangle.before)} → ${fmtInt(stats.untangle.after)} pairs, ${fmtInt(stats.untangle.moved_vertices)} vertices moved`,
+          'self-intersections before and after smoothing the folds', 'metric-untangle')
+        : null,
       kv('edge length CV', fmt(stats.edge_length_cv, 3), 'coefficient of variation of the edge lengths'),
       kv('min angle', `${fmt(stats.min_angle_deg, 1)}°`, 'smallest triangle angle'),
       kv('total time', `${fmt(stats.total_seconds, 2)} s`, null, 'metric-total-time'),

@@ -5,10 +5,9 @@ use crate::output::write_outputs;
 use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
-use printmesh::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::{
-    Model, PartDice, Timing, defaults::weights_or_default, part_dice, reconstruct,
+    Model, PartDice, defaults::weights_or_default, part_dice, reconstruct,
 };
 use printmesh::template::Organ;
 use printmesh::volume::{
@@ -110,12 +109,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
 
     let mut rec = reconstruct(&model, &scan, &device).map_err(|e| e.to_string())?;
     if args.untangle {
-        let t = Instant::now();
-        let r = untangle(&mut rec.mesh, UNTANGLE_PASSES);
-        rec.timings.push(Timing {
-            step: "untangle",
-            seconds: t.elapsed().as_secs_f64(),
-        });
+        let r = rec.untangle(&|| t0.elapsed().as_secs_f64());
         println!(
             "untangle: {} self-intersecting face pairs -> {} ({} passes, {} vertices moved)",
             r.before, r.after, r.passes, r.moved_vertices
