@@ -119,7 +119,7 @@ fn low_data_outputs_are_a_table_csv_and_readable_plots() {
             })
         })
         .collect();
-    let files = outputs(&points, "printmesh low-data --config x.json");
+    let files = outputs(&points, 750, "printmesh low-data --config x.json");
     let names: Vec<&str> = files.iter().map(|f| f.0).collect();
     assert_eq!(
         names,
@@ -132,6 +132,8 @@ fn low_data_outputs_are_a_table_csv_and_readable_plots() {
     );
     let csv = String::from_utf8(files[0].1.clone()).unwrap();
     assert_eq!(csv.lines().count(), 1 + points.len());
+    let md = String::from_utf8(files[1].1.clone()).unwrap();
+    assert!(md.contains("same 750-step budget"), "{md}");
     let dir = tempfile::tempdir().unwrap();
     for (name, bytes) in &files[2..] {
         let path = dir.path().join(name);

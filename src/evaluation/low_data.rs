@@ -185,15 +185,15 @@ pub fn run(
 }
 
 /// `low_data.csv`, `low_data.md`, `chamfer.png`, `normal_consistency.png` as (name, bytes).
-pub fn outputs(points: &[Point], command: &str) -> Vec<(&'static str, Vec<u8>)> {
+pub fn outputs(points: &[Point], steps: usize, command: &str) -> Vec<(&'static str, Vec<u8>)> {
     let mut csv = String::from("fraction,training_cases,method,chamfer,normal_consistency,dice\n");
     let mut md = format!(
         "# Low-data experiment\n\n`{command}`. Mean over the held-out cases of the mean over \
          classes (parts and walls) that the method produced — a voxel segmentation that misses a \
          chamber has neither that part nor its walls, so its mean covers fewer classes; Dice \
-         counts a missing part as 0. Every run has the same 500-step budget. Plots: x = training cases, blue = printmesh, orange = voxel \
-         baseline; `chamfer.png` (CD, lower is better), `normal_consistency.png` (higher is \
-         better).\n\n| training cases | method | CD×1e-3 | NC | Dice |\n|---|---|---|---|---|\n"
+         counts a missing part as 0. Every run has the same {steps}-step budget. Plots: x = \
+         training cases, blue = printmesh, orange = voxel baseline; `chamfer.png` (CD, lower \
+         is better), `normal_consistency.png` (higher is better).\n\n| training cases | method | CD×1e-3 | NC | Dice |\n|---|---|---|---|---|\n"
     );
     for p in points {
         csv.push_str(&format!(

@@ -59,7 +59,7 @@ export function showMetrics(stats) {
       h('th', { scope: 'col', class: 'num' }, 'volume (mL)'),
       h('th', { scope: 'col' }, 'closed'),
       dice ? h('th', { scope: 'col', class: 'num', title: 'the part\'s closed surface filled on the scan grid' }, 'Dice mesh') : null,
-      dice ? h('th', { scope: 'col', class: 'num', title: 'the U-Net\'s argmax segmentation' }, 'Dice U-Net') : null)),
+      dice ? h('th', { scope: 'col', class: 'num', title: 'the U-Net\'s argmax segmentation' }, 'Dice U‑Net') : null)),
     h('tbody', {}, parts.map((p) => h('tr', {},
       h('th', { scope: 'row' }, p.name),
       h('td', { class: 'num' }, fmt(p.volume_ml, 2)),

@@ -36,7 +36,7 @@ pub fn run(args: LowDataArgs) -> Result<(), String> {
     let command = format!("printmesh low-data --config {}", args.config.display());
     std::fs::create_dir_all(&config.output_dir)
         .map_err(|e| format!("cannot create {}: {e}", config.output_dir.display()))?;
-    for (name, bytes) in outputs(&points, &command) {
+    for (name, bytes) in outputs(&points, config.steps, &command) {
         write_outputs(
             &config.output_dir.join(name),
             vec![ExportFile::whole(bytes)],
