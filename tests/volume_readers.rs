@@ -1010,7 +1010,7 @@ fn metaimage_fixtures_match_derived_affines_and_simpleitk() {
     check_sitk(&path, &by_path);
     let by_bytes = read_metaimage_with(&header, &ReadOptions::default(), &mut |name| {
         assert_eq!(name, "volume.raw");
-        Ok(raw.clone())
+        Ok(Some(raw.clone()))
     })
     .unwrap();
     assert_eq!(by_bytes.volume, by_path.volume);
@@ -1073,7 +1073,7 @@ fn metaimage_and_detached_nrrd_written_by_simpleitk() {
         read_volume_path(dir.path().join("sitk_gz.nhdr"), &ReadOptions::default()).unwrap();
     let by_bytes = read_volume_with("sitk_gz.nhdr", &header, &ReadOptions::default(), &mut |n| {
         assert_eq!(n, "sitk_gz.raw.gz");
-        Ok(std::fs::read(dir.path().join(n)).unwrap())
+        Ok(Some(std::fs::read(dir.path().join(n)).unwrap()))
     })
     .unwrap();
     assert_eq!(by_bytes.volume, by_path.volume);

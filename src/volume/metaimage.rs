@@ -7,9 +7,9 @@
 
 use super::error::VolumeError;
 use super::read::{
-    ByteOrder, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, header_error, make_volume, parse_field, parse_numbers,
-    parse_shape, select_frame, show_bytes, value_range, voxel_count,
+    ByteOrder, DataFiles, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
+    check_budget, decode, decompressor, fetch_data_file, header_error, make_volume, parse_field,
+    parse_numbers, parse_shape, select_frame, show_bytes, value_range, voxel_count,
 };
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
@@ -46,19 +46,14 @@ pub(crate) fn looks_like_metaimage(bytes: &[u8]) -> bool {
 
 /// Reads an .mha (or an .mhd whose data is `LOCAL`) held in memory.
 pub fn read_metaimage(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
-    read_metaimage_with(bytes, opts, &mut |name: &str| {
-        Err(VolumeError::MissingSidecar {
-            format: FORMAT,
-            name: name.to_string(),
-        })
-    })
+    read_metaimage_with(bytes, opts, &mut |_| Ok(None))
 }
 
 /// Reads an .mha or .mhd; `fetch` returns the bytes of the data file an .mhd names.
 pub fn read_metaimage_with(
     bytes: &[u8],
     opts: &ReadOptions,
-    fetch: &mut dyn FnMut(&str) -> Result<Vec<u8>, VolumeError>,
+    fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
     let (fields, data_start) = parse_header(bytes)?;
     let get = |k: &str| fields.get(k).map(String::as_str);
@@ -234,7 +229,7 @@ pub fn read_metaimage_with(
             feature: format!("ElementDataFile = {file} (one volume split over several files)"),
         });
     } else {
-        external = fetch(file)?;
+        external = fetch_data_file(FORMAT, file, fetch)?;
         let skip = match get("HeaderSize") {
             Some(n) => parse_one::<i64>("HeaderSize", n)?,
             None => 0,
@@ -323,7 +318,7 @@ pub fn read_metaimage_path(
     let bytes = super::read::read_file_bounded(path, opts.max_bytes)?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     read_metaimage_with(&bytes, opts, &mut |name: &str| {
-        super::read::read_file_bounded(&dir.join(name), opts.max_bytes)
+        super::read::read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
     })
 }
 

@@ -13,8 +13,8 @@ pub mod read;
 pub use error::VolumeError;
 pub use nifti::{NiftiVoxel, WriteOptions, read_nifti, write_nifti, write_nifti_path};
 pub use read::{
-    ByteOrder, Datatype, Format, ReadOptions, ScanFile, ScanInfo, read_volume, read_volume_path,
-    read_volume_with,
+    ByteOrder, DataFiles, Datatype, Format, ReadOptions, ScanFile, ScanInfo, read_volume,
+    read_volume_path, read_volume_with,
 };
 
 /// Voxels in x-fastest order (NIfTI's): index = i + nx·(j + ny·k).

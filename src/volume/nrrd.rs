@@ -7,24 +7,21 @@
 
 use super::error::VolumeError;
 use super::read::{
-    ByteOrder, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, header_error, make_volume, parse_field, parse_numbers,
-    parse_shape, select_frame, show_bytes, value_range, voxel_count,
+    ByteOrder, DataFiles, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
+    check_budget, decode, decompressor, fetch_data_file, header_error, make_volume, parse_field,
+    parse_numbers, parse_shape, select_frame, show_bytes, value_range, voxel_count,
 };
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
 use std::path::Path;
 
 const FORMAT: &str = "NRRD";
+/// The field of a detached header naming its data file, in both spellings.
+const DATA_FILE_KEYS: [&str; 2] = ["data file", "datafile"];
 
 /// Reads an .nrrd held in memory (or an .nhdr, which fails naming its data file).
 pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
-    read_nrrd_with(bytes, opts, &mut |name: &str| {
-        Err(VolumeError::MissingSidecar {
-            format: FORMAT,
-            name: name.to_string(),
-        })
-    })
+    read_nrrd_with(bytes, opts, &mut |_| Ok(None))
 }
 
 /// Reads an .nrrd, or a detached header (.nhdr) whose `data file` `fetch` supplies by the name
@@ -32,7 +29,7 @@ pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeErr
 pub fn read_nrrd_with(
     bytes: &[u8],
     opts: &ReadOptions,
-    fetch: &mut dyn FnMut(&str) -> Result<Vec<u8>, VolumeError>,
+    fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
     let (fields, data_start) = parse_header(bytes)?;
     let get = |k: &str| fields.get(k).map(String::as_str);
@@ -44,7 +41,7 @@ pub fn read_nrrd_with(
     };
     let mut notes = Vec::new();
 
-    let data_file = get("data file").or(get("datafile")).map(str::trim);
+    let data_file = DATA_FILE_KEYS.iter().find_map(|k| get(k)).map(str::trim);
     if let Some(file) = data_file
         && (file.starts_with("LIST") || file.contains('%') || file.split_whitespace().count() > 1)
     {
@@ -155,7 +152,7 @@ pub fn read_nrrd_with(
     let (data, data_start) = match data_file {
         None => (bytes.get(data_start..).unwrap_or_default(), data_start),
         Some(file) => {
-            external = fetch(file)?;
+            external = fetch_data_file(FORMAT, file, fetch)?;
             (&external[..], 0)
         }
     };
@@ -226,7 +223,7 @@ pub fn read_nrrd_path(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<Scan
     let bytes = super::read::read_file_bounded(path, opts.max_bytes)?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     read_nrrd_with(&bytes, opts, &mut |name: &str| {
-        super::read::read_file_bounded(&dir.join(name), opts.max_bytes)
+        super::read::read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
     })
 }
 
@@ -260,11 +257,7 @@ fn parse_header(bytes: &[u8]) -> Result<(BTreeMap<String, String>, usize), Volum
         let rest = bytes.get(pos..).unwrap_or_default();
         // A detached header (.nhdr) may end without the blank line; any other file ending
         // here was cut inside its header.
-        if rest.is_empty()
-            && ["data file", "datafile"]
-                .iter()
-                .any(|k| fields.contains_key(*k))
-        {
+        if rest.is_empty() && DATA_FILE_KEYS.iter().any(|k| fields.contains_key(*k)) {
             break;
         }
         let Some(nl) = rest.iter().position(|&b| b == b'\n') else {

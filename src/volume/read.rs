@@ -116,16 +116,6 @@ pub enum Format {
     MetaImage,
 }
 
-impl Format {
-    pub fn name(self) -> &'static str {
-        match self {
-            Format::Nifti => "NIfTI",
-            Format::Nrrd => "NRRD",
-            Format::MetaImage => "MetaImage",
-        }
-    }
-}
-
 /// A scan read from a file: the volume (RAS mm) and what the header said about it.
 #[derive(Clone, Debug)]
 pub struct ScanFile {
@@ -296,12 +286,23 @@ pub fn detect_format(name: &str, bytes: &[u8]) -> Option<Format> {
 /// A header whose voxels live in another file (MetaImage .mhd, NRRD .nhdr) needs
 /// `read_volume_with`.
 pub fn read_volume(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
-    let format = detect_format(name, bytes).map_or("scan", Format::name);
-    read_volume_with(name, bytes, opts, &mut |file: &str| {
-        Err(VolumeError::MissingSidecar {
-            format,
-            name: file.to_string(),
-        })
+    read_volume_with(name, bytes, opts, &mut |_| Ok(None))
+}
+
+/// Supplies the separate data file a header names (MetaImage `ElementDataFile`, NRRD `data
+/// file`), by the name the header gives: `Ok(None)` when it is not at hand, and the reader
+/// then fails with `MissingSidecar` naming it.
+pub type DataFiles<'a> = dyn FnMut(&str) -> Result<Option<Vec<u8>>, VolumeError> + 'a;
+
+/// The data file `name` from `fetch`, or the error that names it for `format`.
+pub(super) fn fetch_data_file(
+    format: &'static str,
+    name: &str,
+    fetch: &mut DataFiles,
+) -> Result<Vec<u8>, VolumeError> {
+    fetch(name)?.ok_or_else(|| VolumeError::MissingSidecar {
+        format,
+        name: name.to_string(),
     })
 }
 
@@ -311,7 +312,7 @@ pub fn read_volume_with(
     name: &str,
     bytes: &[u8],
     opts: &ReadOptions,
-    fetch: &mut dyn FnMut(&str) -> Result<Vec<u8>, VolumeError>,
+    fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
     match detect_format(name, bytes) {
         Some(Format::Nifti) => nifti::read_nifti(bytes, opts),
@@ -337,7 +338,7 @@ pub fn read_volume_path(
         .unwrap_or_default();
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     read_volume_with(&name, &bytes, opts, &mut |file: &str| {
-        read_file_bounded(&dir.join(file), opts.max_bytes)
+        read_file_bounded(&dir.join(file), opts.max_bytes).map(Some)
     })
 }
 

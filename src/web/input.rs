@@ -4,7 +4,6 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
-use crate::volume::read::{Format, detect_format};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
@@ -75,7 +74,7 @@ fn describe(image: &ImageVolume, what: &str) -> String {
 /// (or an .mhd whose voxels are LOCAL).
 #[wasm_bindgen]
 pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
-    load(file_name, bytes, &[])
+    load(file_name, bytes, Vec::new())
 }
 
 /// Reads a scan given as several files dropped together: a header and the data file it names
@@ -93,7 +92,7 @@ pub fn load_volume_files(
             format!("{} names for {} files", names.len(), contents.len()),
         ));
     }
-    let files: Vec<(String, Vec<u8>)> = names
+    let mut files: Vec<(String, Vec<u8>)> = names
         .into_iter()
         .zip(contents.iter().map(js_sys::Uint8Array::to_vec))
         .collect();
@@ -108,14 +107,8 @@ pub fn load_volume_files(
             n.ends_with(".mhd") || n.ends_with(".nhdr")
         })
         .unwrap_or(0);
-    let (name, bytes) = &files[header];
-    let others: Vec<&(String, Vec<u8>)> = files
-        .iter()
-        .enumerate()
-        .filter(|&(i, _)| i != header)
-        .map(|(_, f)| f)
-        .collect();
-    load(name, bytes, &others)
+    let (name, bytes) = files.swap_remove(header);
+    load(&name, &bytes, files)
 }
 
 fn too_large(file_name: &str, len: usize) -> Option<JsValue> {
@@ -131,9 +124,13 @@ fn too_large(file_name: &str, len: usize) -> Option<JsValue> {
     })
 }
 
-/// Reads `bytes` (named `file_name`); a MetaImage header's data file comes from `others` by
-/// its file name.
-fn load(file_name: &str, bytes: &[u8], others: &[&(String, Vec<u8>)]) -> Result<Volume, JsValue> {
+/// Reads `bytes` (named `file_name`); a header's data file is taken (moved, not copied: it may
+/// be hundreds of MB) from `others` by its file name.
+fn load(
+    file_name: &str,
+    bytes: &[u8],
+    mut others: Vec<(String, Vec<u8>)>,
+) -> Result<Volume, JsValue> {
     if let Some(e) = too_large(file_name, bytes.len()) {
         return Err(e);
     }
@@ -141,17 +138,11 @@ fn load(file_name: &str, bytes: &[u8], others: &[&(String, Vec<u8>)]) -> Result<
         frame: None,
         max_bytes: MAX_VOLUME_BYTES,
     };
-    let format = detect_format(file_name, bytes).map_or("scan", Format::name);
-    let mut fetch = |wanted: &str| -> Result<Vec<u8>, VolumeError> {
+    let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
         // The header may give a path; dropped files have bare names.
         let base = wanted.rsplit(['/', '\\']).next().unwrap_or(wanted);
-        match others.iter().find(|(n, _)| n == base) {
-            Some((_, data)) => Ok(data.clone()),
-            None => Err(VolumeError::MissingSidecar {
-                format,
-                name: base.to_string(),
-            }),
-        }
+        let found = others.iter().position(|(n, _)| n == base);
+        Ok(found.map(|i| others.swap_remove(i).1))
     };
     let scan = read_volume_with(file_name, bytes, &opts, &mut fetch).map_err(|e| match e {
         // The reader's own message addresses programmers (which option to raise).

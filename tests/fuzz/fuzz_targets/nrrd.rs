@@ -6,7 +6,7 @@ use libfuzzer_sys::fuzz_target;
 use printmesh_fuzz::{exercise, options, volume::nrrd::read_nrrd_with};
 
 fuzz_target!(|data: &[u8]| {
-    if let Ok(scan) = read_nrrd_with(data, &options(data), &mut |_| Ok(data.to_vec())) {
+    if let Ok(scan) = read_nrrd_with(data, &options(data), &mut |_| Ok(Some(data.to_vec()))) {
         exercise(&scan);
     }
 });
