@@ -9,7 +9,7 @@
 //! leftwards, anteriorly and inferiorly (azimuth 45°, 30° below the axial plane), the RV lies
 //! anterior-right of the LV, the atria above and behind the ventricles.
 //!
-//! Which parts touch (checked in tests/phantom.rs):
+//! Which parts touch (checked in tests/it/phantom.rs):
 //! - LV|RV: the interventricular septum — the RV cavity is an ellipsoid minus the LV, so it is
 //!   a crescent wrapped anteriorly-right around the LV and its inner wall *is* the LV surface.
 //! - LV|LA (mitral plane) and RV|RA (tricuspid plane): the atria sit on the base plane over

@@ -4,7 +4,6 @@
 //! The tests hold one lock: `Device::seed` may be process-global, and two trainers
 //! initialising at once would interleave their random draws.
 
-mod common;
 
 use std::path::Path;
 use std::sync::Mutex;
@@ -108,11 +107,11 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
     // The learning curve reads as a PNG (CRCs, zlib) with the training (blue) and
     // validation (orange) curves drawn.
     let png = dir.path().join(LEARNING_CURVE);
-    let report = common::run_json(
+    let report = crate::common::run_json(
         "python3",
         &[
             "tests/tools/read_png.py",
-            common::path_str(&png),
+            crate::common::path_str(&png),
             "31,90,200",
             "235,120,20",
         ],

@@ -1,5 +1,4 @@
 //! Helpers shared by the integration tests: running the independent checkers.
-#![allow(dead_code)] // each test binary uses its own subset
 
 use printmesh::mesh::LabeledMesh;
 use serde_json::Value;

@@ -2,7 +2,6 @@
 //! voxel baseline on a held-out phantom through the real CLI, the tables and CSV it writes,
 //! and the paper's headline claims on that case.
 
-mod common;
 
 use std::process::Command;
 
@@ -24,7 +23,7 @@ fn eval_cli_writes_the_papers_tables() {
     )
     .unwrap();
     let run = Command::new(env!("CARGO_BIN_EXE_printmesh"))
-        .args(["eval", "--config", common::path_str(&config)])
+        .args(["eval", "--config", crate::common::path_str(&config)])
         .output()
         .unwrap();
     assert!(
@@ -78,7 +77,7 @@ fn eval_cli_writes_the_papers_tables() {
     assert_eq!(ours[col("watertight_parts")], "4");
     // Nothing is overwritten without --force.
     let again = Command::new(env!("CARGO_BIN_EXE_printmesh"))
-        .args(["eval", "--config", common::path_str(&config)])
+        .args(["eval", "--config", crate::common::path_str(&config)])
         .output()
         .unwrap();
     assert!(!again.status.success());
@@ -138,11 +137,11 @@ fn low_data_outputs_are_a_table_csv_and_readable_plots() {
     for (name, bytes) in &files[2..] {
         let path = dir.path().join(name);
         std::fs::write(&path, bytes).unwrap();
-        let report = common::run_json(
+        let report = crate::common::run_json(
             "python3",
             &[
                 "tests/tools/read_png.py",
-                common::path_str(&path),
+                crate::common::path_str(&path),
                 "31,90,200",
                 "235,120,20",
             ],

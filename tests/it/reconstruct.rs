@@ -2,7 +2,6 @@
 //! classes, world placement, mirrored scans, bad input, the written files read by independent
 //! tools); the shipped heart model checks the result on held-out phantoms.
 
-mod common;
 
 use std::path::Path;
 use std::process::Command;
@@ -221,7 +220,7 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
         &d("scan.nii.gz"),
         &write_nifti(&scan, &WriteOptions { gzip: true }).unwrap(),
     );
-    let s = |p: &Path| common::path_str(p).to_string();
+    let s = |p: &Path| crate::common::path_str(p).to_string();
     let args = [
         "reconstruct".to_string(),
         s(&d("scan.nii.gz")),
@@ -252,7 +251,7 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
     let model = Model::from_bytes(&std::fs::read(d("tiny.safetensors")).unwrap(), &device).unwrap();
     let read = read_volume_path(d("scan.nii.gz"), &ReadOptions::default()).unwrap();
     let rec = reconstruct(&model, &read.volume, &device).unwrap();
-    common::check_gltf("reconstruction", &rec.mesh, &d("mesh.glb"));
+    crate::common::check_gltf("reconstruction", &rec.mesh, &d("mesh.glb"));
     assert!(
         std::fs::read(d("mesh.glb")).unwrap()
             == export(&rec.mesh, MeshFormat::Glb).unwrap()[0].bytes,
@@ -261,15 +260,15 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
     // The teaching stages: template, aligned template, each decoder stage, all valid glTF.
     for (k, stage) in rec.stages.iter().enumerate() {
         let file = d(&format!("mesh_{k}_{}.glb", stage.name.replace(' ', "_")));
-        common::check_gltf(&stage.name, &stage.mesh, &file);
+        crate::common::check_gltf(&stage.name, &stage.mesh, &file);
     }
     // nibabel reads the segmentation on the scan's grid and affine, labels within 0..=2.
-    let seg = common::run_json(
+    let seg = crate::common::run_json(
         "python3",
         &[
             "tests/tools/nibabel_report.py",
             "nifti",
-            common::path_str(&d("seg.nii.gz")),
+            crate::common::path_str(&d("seg.nii.gz")),
         ],
         "python3 -m pip install nibabel==5.5.0",
     );
@@ -294,11 +293,11 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
     write(&d("bad.safetensors"), &[7u8; 40]);
     let out = printmesh(&[
         "reconstruct",
-        common::path_str(&d("scan.nii.gz")),
+        crate::common::path_str(&d("scan.nii.gz")),
         "--weights",
-        common::path_str(&d("bad.safetensors")),
+        crate::common::path_str(&d("bad.safetensors")),
         "-o",
-        common::path_str(&d("other.glb")),
+        crate::common::path_str(&d("other.glb")),
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(

@@ -2,9 +2,8 @@
 //! Khronos validator accepts and prints passing checks; bad arguments fail with a message and
 //! a non-zero exit; nothing existing is overwritten without --force.
 
-mod common;
 
-use common::check_gltf;
+use crate::common::check_gltf;
 use printmesh::template::{Organ, Template};
 use std::path::Path;
 use std::process::{Command, Output};
