@@ -8,9 +8,11 @@ use crate::volume::{ImageVolume, LabelVolume, ReadOptions, Volume, VolumeError, 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// A dataset: a layout and, for a real one, where it lies.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DatasetConfig {
+    /// How the cases are named and labelled (`{"kind": "mm_whs"}`, ...).
     pub layout: Layout,
     /// Root folder of a real dataset (unused for `synthetic`).
     #[serde(default)]
@@ -37,10 +39,14 @@ pub enum Layout {
     TotalSegmentatorHeart,
     /// Phantoms generated on the fly: seeds `first_seed .. first_seed + count`.
     Synthetic {
+        /// The organ of the phantoms.
         organ: Organ,
+        /// How many cases.
         count: u64,
+        /// The first case's seed. Default 0.
         #[serde(default)]
         first_seed: u64,
+        /// Grid, spacing and appearance of the phantoms. Default: the phantoms' defaults.
         #[serde(default)]
         options: PhantomOptions,
     },
@@ -49,59 +55,102 @@ pub enum Layout {
 /// One case: where its image and labels come from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Case {
+    /// Unique within the dataset: the file stem, subject folder or `organ_seed`.
     pub id: String,
+    /// Where its image and labels come from.
     pub source: CaseSource,
 }
 
+/// Where a case's image and labels come from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum CaseSource {
+    /// Files on disk.
     Files {
+        /// The scan.
         image: PathBuf,
+        /// The label file(s) and their mapping onto part labels.
         labels: LabelSource,
     },
+    /// A phantom generated on load (exact labels).
     Phantom {
+        /// Its organ.
         organ: Organ,
+        /// Its seed.
         seed: u64,
+        /// Its options.
         options: PhantomOptions,
     },
 }
 
+/// A real case's labels, as its dataset stores them.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LabelSource {
     /// One label file whose values map through `map` (value → part label; unlisted → 0).
-    Multi { path: PathBuf, map: Vec<(u16, u16)> },
+    Multi {
+        /// The label file.
+        path: PathBuf,
+        /// (file value, part label) pairs.
+        map: Vec<(u16, u16)>,
+    },
     /// One binary mask file per part label.
     Masks(Vec<(PathBuf, u16)>),
 }
 
+/// Why a dataset cannot be listed or a case loaded, naming the folder, case and file.
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
+    /// The folder (root, `imagesTr`, ...) cannot be read.
     #[error("dataset folder {0} cannot be listed: {1}")]
     List(PathBuf, std::io::Error),
+    /// The folder holds no case of the layout: usually the wrong root or layout.
     #[error("no cases found under {root} for layout {layout}: expected {expected}")]
     Empty {
+        /// The dataset's root.
         root: PathBuf,
+        /// The layout's name.
         layout: &'static str,
+        /// The files the layout looks for.
         expected: &'static str,
     },
+    /// A case's image or label file does not exist.
     #[error("case {case}: {file} is missing")]
-    MissingFile { case: String, file: PathBuf },
+    MissingFile {
+        /// The case.
+        case: String,
+        /// The missing file.
+        file: PathBuf,
+    },
+    /// A file does not read as a volume (or a label file's values are not labels).
     #[error("case {case}: {file}: {source}")]
     Read {
+        /// The case.
         case: String,
+        /// The file.
         file: PathBuf,
+        /// The reader's error.
         source: Box<VolumeError>,
     },
+    /// A label file is on another grid than its image, so its voxels mean other places.
     #[error("case {case}: {file} is on a different grid than the image ({detail})")]
     GridMismatch {
+        /// The case.
         case: String,
+        /// The label file.
         file: PathBuf,
+        /// Dimensions or affines, and how they differ.
         detail: String,
     },
+    /// The config does not parse or a value is out of range.
     #[error("dataset config is not valid: {0}")]
     Config(String),
+    /// A phantom cannot be generated with these options.
     #[error("case {case}: {source}")]
-    Phantom { case: String, source: PhantomError },
+    Phantom {
+        /// The case.
+        case: String,
+        /// The generator's error.
+        source: PhantomError,
+    },
 }
 
 const MM_WHS_MAP: [(u16, u16); 5] = [(500, 1), (205, 1), (600, 2), (420, 3), (550, 4)];
@@ -117,6 +166,7 @@ const TOTALSEG_LUNG_MASKS: [(&str, u16); 5] = [
 ];
 
 impl DatasetConfig {
+    /// Parses a JSON config (unknown fields refused).
     pub fn from_json(text: &str) -> Result<Self, DatasetError> {
         serde_json::from_str(text).map_err(|e| DatasetError::Config(e.to_string()))
     }
@@ -322,7 +372,9 @@ impl Case {
                 }
             }
         }
-        let labels = image.with_data(parts).map_err(DatasetError::Config)?;
+        let labels = image
+            .with_data(parts)
+            .map_err(|e| DatasetError::Config(e.to_string()))?;
         Ok((image, labels))
     }
 }

@@ -9,24 +9,87 @@ use std::path::PathBuf;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use super::{EvalConfig, ModelEntry, Row, VOXEL_BASELINE, evaluate};
+use super::{EvalConfig, EvalError, ModelEntry, Row, VOXEL_BASELINE, evaluate};
 use crate::dataset::{DatasetConfig, Layout};
 use crate::metrics::SurfaceAgreement;
 use crate::plot::{BLUE, Chart, ORANGE, Series, line_chart_png};
-use crate::reconstruct::Model;
-use crate::train::{Checkpoint, TrainConfig, WEIGHTS_FILE, checkpoint_path, train};
+use crate::reconstruct::{Model, ReconstructError};
+use crate::train::{
+    Checkpoint, TrainConfig, TrainError, TrainObserver, WEIGHTS_FILE, checkpoint_path, train,
+};
 
+/// Why the experiment cannot go on, each naming the file or config field.
+#[derive(Debug, thiserror::Error)]
+pub enum LowDataError {
+    /// The config is not JSON of the expected shape (the message names the field).
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// A config value is out of range.
+    #[error("{0}")]
+    Config(&'static str),
+    /// The base training config or a run's weights file cannot be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The base training config does not parse or is not valid.
+    #[error("{path}: {source}")]
+    TrainConfig {
+        /// The base config's path.
+        path: PathBuf,
+        /// What is wrong with it.
+        source: TrainError,
+    },
+    /// Fractions of a dataset need a count of cases to take them of.
+    #[error("the low-data experiment needs a synthetic training dataset")]
+    NotSynthetic,
+    /// A run failed to train (or resume).
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    /// A run's weights file does not load.
+    #[error("{path}: {source}")]
+    Weights {
+        /// The weights file.
+        path: PathBuf,
+        /// Why it does not load.
+        source: ReconstructError,
+    },
+    /// A run's evaluation failed.
+    #[error(transparent)]
+    Eval(#[from] EvalError),
+}
+
+/// Hears about the experiment as it goes (the library never prints); also hears every
+/// run's training, as a [`TrainObserver`]. `()` ignores everything.
+pub trait LowDataObserver: TrainObserver {
+    /// Before training (or resuming) the run of `fraction`: `cases` training cases, `steps`
+    /// steps. Not called for a run that finished before.
+    fn training(&mut self, _fraction: f64, _cases: u64, _steps: usize) {}
+    /// After each point was measured (printmesh, then the voxel baseline, per fraction).
+    fn point(&mut self, _point: &Point) {}
+}
+
+/// The silent observer.
+impl LowDataObserver for () {}
+
+/// The experiment (JSON, unknown fields refused).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LowDataConfig {
     /// The base training config (synthetic dataset).
     pub train: PathBuf,
+    /// Fractions of the base config's training cases, each in (0, 1]; a run trains on
+    /// `round(fraction × cases)` of them, at least one.
     pub fractions: Vec<f64>,
-    /// Steps of every run.
+    /// Steps of every run: one budget, so the sizes compare data, not training time.
     pub steps: usize,
     /// Held-out cases; default: the evaluation's default (10 phantoms from seed 1000).
     #[serde(default)]
     pub dataset: Option<DatasetConfig>,
+    /// Points sampled per class and surface for the metrics. Default 5000.
     #[serde(default = "default_points")]
     pub points_per_class: usize,
     /// Where the runs' logs, checkpoints and weights go.
@@ -42,23 +105,31 @@ fn default_points() -> usize {
 /// One point of the experiment: a method trained on `cases` training cases.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Point {
+    /// The fraction of the training cases.
     pub fraction: f64,
+    /// The training cases it came to.
     pub cases: u64,
+    /// `"printmesh"` or [`VOXEL_BASELINE`].
     pub method: String,
-    /// Mean over held-out cases of the mean over classes (parts and walls).
+    /// Chamfer distance: mean over held-out cases of the mean over classes (parts and walls).
     pub chamfer: f64,
+    /// Normal consistency, averaged as `chamfer`.
     pub normal_consistency: f64,
+    /// Dice: mean over held-out cases of the mean over parts (a missing part counts 0).
     pub dice: f64,
 }
 
 impl LowDataConfig {
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let c: Self = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    /// Parses and checks a JSON config.
+    pub fn from_json(text: &str) -> Result<Self, LowDataError> {
+        let c: Self = serde_json::from_str(text)?;
         if c.fractions.is_empty() || c.fractions.iter().any(|f| !(*f > 0.0 && *f <= 1.0)) {
-            return Err("fractions must be a non-empty list of numbers in (0, 1]".into());
+            return Err(LowDataError::Config(
+                "fractions must be a non-empty list of numbers in (0, 1]",
+            ));
         }
         if c.steps == 0 {
-            return Err("steps must be >= 1".into());
+            return Err(LowDataError::Config("steps must be >= 1"));
         }
         Ok(c)
     }
@@ -70,10 +141,10 @@ fn fraction_config(
     base: &TrainConfig,
     c: &LowDataConfig,
     fraction: f64,
-) -> Result<(TrainConfig, u64), String> {
+) -> Result<(TrainConfig, u64), LowDataError> {
     let mut cfg = base.clone();
     let Layout::Synthetic { count, .. } = cfg.dataset().layout else {
-        return Err("the low-data experiment needs a synthetic training dataset".into());
+        return Err(LowDataError::NotSynthetic);
     };
     let val = cfg.validation_cases as u64;
     let train_cases = count.saturating_sub(val).max(1);
@@ -115,15 +186,23 @@ fn summarise(rows: &[Row], method: &str) -> (f64, f64, f64) {
     )
 }
 
-/// Trains (or resumes, or reuses a finished run) and evaluates every fraction.
+/// Trains (or resumes, or reuses a finished run) and evaluates every fraction, telling
+/// `observer` about the training and every point. Runs train on the CPU; `device` runs the
+/// evaluation.
 pub fn run(
     c: &LowDataConfig,
     device: &Device,
     clock: &dyn Fn() -> f64,
-) -> Result<Vec<Point>, String> {
-    let text = std::fs::read_to_string(&c.train)
-        .map_err(|e| format!("cannot read {}: {e}", c.train.display()))?;
-    let base = TrainConfig::from_json(&text).map_err(|e| format!("{}: {e}", c.train.display()))?;
+    observer: &mut impl LowDataObserver,
+) -> Result<Vec<Point>, LowDataError> {
+    let text = std::fs::read_to_string(&c.train).map_err(|source| LowDataError::Read {
+        path: c.train.clone(),
+        source,
+    })?;
+    let base = TrainConfig::from_json(&text).map_err(|source| LowDataError::TrainConfig {
+        path: c.train.clone(),
+        source,
+    })?;
     let mut points = Vec::new();
     for &fraction in &c.fractions {
         let (cfg, n) = fraction_config(&base, c, fraction)?;
@@ -132,18 +211,18 @@ pub fn run(
             .map(|k| k.header.step >= cfg.steps)
             .unwrap_or(false);
         if !done {
-            println!(
-                "training on {n} cases ({:.0}%) for {} steps",
-                fraction * 100.0,
-                cfg.steps
-            );
-            train(cfg.clone(), ck.is_file(), true).map_err(|e| e.to_string())?;
+            observer.training(fraction, n, cfg.steps);
+            train(cfg.clone(), ck.is_file(), observer)?;
         }
         let weights = cfg.output_dir.join(WEIGHTS_FILE);
-        let bytes = std::fs::read(&weights)
-            .map_err(|e| format!("cannot read {}: {e}", weights.display()))?;
-        let model =
-            Model::from_bytes(&bytes, device).map_err(|e| format!("{}: {e}", weights.display()))?;
+        let bytes = std::fs::read(&weights).map_err(|source| LowDataError::Read {
+            path: weights.clone(),
+            source,
+        })?;
+        let model = Model::from_bytes(&bytes, device).map_err(|source| LowDataError::Weights {
+            path: weights.clone(),
+            source,
+        })?;
         let eval = EvalConfig {
             organ: base.organ,
             dataset: c.dataset.clone(),
@@ -167,18 +246,16 @@ pub fn run(
         )?;
         for method in ["printmesh", VOXEL_BASELINE] {
             let (chamfer, normal_consistency, dice) = summarise(&rows, method);
-            println!(
-                "{n} cases, {method}: CD×1e-3 {:.3}, NC {normal_consistency:.3}, Dice {dice:.3}",
-                chamfer * 1e3
-            );
-            points.push(Point {
+            let point = Point {
                 fraction,
                 cases: n,
                 method: method.into(),
                 chamfer,
                 normal_consistency,
                 dice,
-            });
+            };
+            observer.point(&point);
+            points.push(point);
         }
     }
     Ok(points)

@@ -6,6 +6,9 @@
 //! `results/`), and the voxel baseline: the first model's U-Net argmax segmentation → the
 //! multi-label surface, as nnU-Net users mesh their labels. A model whose mesh has no wall
 //! classes (independent spheres) gets its walls by proximity, as the paper does for baselines.
+//!
+//! The library never prints: [`evaluate`] reports every finished row to its caller, and
+//! [`low_data::run`] reports to a [`low_data::LowDataObserver`].
 
 pub mod low_data;
 pub mod report;
@@ -15,21 +18,69 @@ use std::path::PathBuf;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use crate::dataset::{DatasetConfig, Layout};
+use crate::dataset::{DatasetConfig, DatasetError, Layout};
 use crate::mesh::LabeledMesh;
 use crate::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
-use crate::reconstruct::{Model, defaults::weights_or_default, reconstruct};
+use crate::reconstruct::service::{ServiceError, Weights};
+use crate::reconstruct::{Model, ReconstructError, reconstruct};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
 use crate::volume::preprocess::{GridMapping, VoxelBox};
 
+/// Why an evaluation cannot run, each naming the config field, model or case.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// The config is not JSON of the expected shape (the message names the field).
+    #[error("{0}")]
+    Json(#[from] serde_json::Error),
+    /// A config value is out of range.
+    #[error("{0}")]
+    Config(String),
+    /// The held-out cases cannot be listed.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// A model's weights file cannot be read (or no model ships for the organ).
+    #[error(transparent)]
+    Weights(#[from] ServiceError),
+    /// A model's weights do not describe a network and template that build.
+    #[error("model {name:?}: {source}")]
+    Model {
+        /// The model's name in the config.
+        name: String,
+        /// Why it does not load.
+        source: ReconstructError,
+    },
+    /// A case cannot be read, reconstructed or measured.
+    #[error("case {case}: {source}")]
+    Case {
+        /// The case's id.
+        case: String,
+        /// What failed.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+}
+
+impl EvalError {
+    /// A `map_err` adapter: `source` stopped the evaluation of case `case`.
+    fn in_case<E>(case: &str) -> impl Fn(E) -> Self + '_
+    where
+        E: Into<Box<dyn std::error::Error + Send + Sync>>,
+    {
+        move |source| Self::Case {
+            case: case.to_string(),
+            source: source.into(),
+        }
+    }
+}
+
 /// What to evaluate (JSON, unknown fields refused).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct EvalConfig {
+    /// The organ (required): the parts whose labels the cases carry, and the shipped model.
     pub organ: Organ,
     /// The cases; default: 10 synthetic phantoms with seeds 1000.. (never used in training).
     #[serde(default)]
@@ -37,23 +88,25 @@ pub struct EvalConfig {
     /// The mesh models; default: the shipped model of `organ`, named "printmesh".
     #[serde(default)]
     pub models: Vec<ModelEntry>,
-    /// Also the voxel baseline (from the first model's U-Net).
+    /// Also the voxel baseline (from the first model's U-Net). Default true.
     #[serde(default = "default_true")]
     pub voxel_baseline: bool,
     /// Also the first model's mesh after `printmesh reconstruct --untangle` (self-intersections
-    /// smoothed away), as the method "<name> + untangle".
+    /// smoothed away), as the method "<name> + untangle". Default false.
     #[serde(default)]
     pub untangled: bool,
-    /// Points sampled per class and surface for Chamfer and normal consistency.
+    /// Points sampled per class and surface for Chamfer and normal consistency, in
+    /// `1..=1000000`. Default 5000.
     #[serde(default = "default_points")]
     pub points_per_class: usize,
     /// Faces of a part within this distance (mm) of another part form their wall, for models
     /// without wall classes; default 1.5 × the scan's smallest voxel spacing.
     #[serde(default)]
     pub wall_tolerance_mm: Option<f64>,
+    /// Seeds the surface samples of the metrics. Default 0.
     #[serde(default)]
     pub seed: u64,
-    /// Where `tables.md`, `classes.csv` and `cases.csv` go (created if missing).
+    /// Where `tables.md`, `classes.csv` and `cases.csv` go (required; created if missing).
     pub output_dir: PathBuf,
 }
 
@@ -61,7 +114,9 @@ pub struct EvalConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelEntry {
+    /// The method's name in the tables.
     pub name: String,
+    /// The weights file; default: the shipped model of the organ.
     #[serde(default)]
     pub weights: Option<PathBuf>,
 }
@@ -78,22 +133,26 @@ fn default_points() -> usize {
 }
 
 impl EvalConfig {
-    pub fn from_json(text: &str) -> Result<Self, String> {
-        let c: Self = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    /// Parses and checks a JSON config.
+    pub fn from_json(text: &str) -> Result<Self, EvalError> {
+        let c: Self = serde_json::from_str(text)?;
         if c.points_per_class == 0 || c.points_per_class > 1_000_000 {
-            return Err(format!(
+            return Err(EvalError::Config(format!(
                 "points_per_class = {} must lie in 1..=1000000",
                 c.points_per_class
-            ));
+            )));
         }
         if let Some(t) = c.wall_tolerance_mm
             && !(t.is_finite() && t > 0.0)
         {
-            return Err(format!("wall_tolerance_mm = {t} must be a positive number"));
+            return Err(EvalError::Config(format!(
+                "wall_tolerance_mm = {t} must be a positive number"
+            )));
         }
         Ok(c)
     }
 
+    /// The held-out cases, with the default filled in.
     pub fn dataset(&self) -> DatasetConfig {
         self.dataset.clone().unwrap_or(DatasetConfig {
             layout: Layout::Synthetic {
@@ -119,14 +178,18 @@ impl EvalConfig {
     }
 
     /// Loads every model (shipped or from its file).
-    pub fn load_models(&self, device: &Device) -> Result<Vec<(String, Model)>, String> {
+    pub fn load_models(&self, device: &Device) -> Result<Vec<(String, Model)>, EvalError> {
         self.models()
             .into_iter()
             .map(|entry| {
-                let (bytes, _) = weights_or_default(entry.weights.as_deref(), self.organ)?;
-                let model = Model::from_bytes(&bytes, device)
-                    .map_err(|e| format!("model {:?}: {e}", entry.name))?;
-                Ok((entry.name, model))
+                let bytes = Weights::read_or_shipped(entry.weights.as_deref(), self.organ)?.bytes;
+                match Model::from_bytes(&bytes, device) {
+                    Ok(model) => Ok((entry.name, model)),
+                    Err(source) => Err(EvalError::Model {
+                        name: entry.name,
+                        source,
+                    }),
+                }
             })
             .collect()
     }
@@ -135,9 +198,14 @@ impl EvalConfig {
 /// One method on one case.
 #[derive(Clone, Debug)]
 pub struct Row {
+    /// The case's id.
     pub case: String,
+    /// The method's name (a model's, `"<model> + untangle"` or [`VOXEL_BASELINE`]).
     pub method: String,
+    /// Everything measured on the method's mesh.
     pub metrics: CaseMetrics,
+    /// Wall-clock seconds the method took on the case (for a baseline derived from a model,
+    /// the model's time included).
     pub seconds: f64,
 }
 
@@ -148,18 +216,17 @@ pub fn evaluate(
     device: &Device,
     clock: &dyn Fn() -> f64,
     progress: &mut dyn FnMut(&Row),
-) -> Result<Vec<Row>, String> {
-    let cases = config.dataset().cases().map_err(|e| e.to_string())?;
+) -> Result<Vec<Row>, EvalError> {
+    let cases = config.dataset().cases()?;
     let spec = LabelSpec::from_named(config.organ.parts());
     let mut rows = Vec::new();
     for case in &cases {
-        let fail = |e: String| format!("case {}: {e}", case.id);
         let (image, labels) = case
             .load(&ReadOptions::default())
-            .map_err(|e| fail(e.to_string()))?;
-        let truth = extract(&labels, &spec).map_err(|e| fail(e.to_string()))?;
+            .map_err(EvalError::in_case(&case.id))?;
+        let truth = extract(&labels, &spec).map_err(EvalError::in_case(&case.id))?;
         let normalise = GridMapping::new(&labels, VoxelBox::all(labels.dims), [2, 2, 2])
-            .map_err(fail)?
+            .map_err(EvalError::in_case(&case.id))?
             .normalised_to_world_matrix()
             .inverse();
         let tolerance = config
@@ -171,9 +238,9 @@ pub fn evaluate(
             normalise,
             wall_tolerance: tolerance as f32,
         };
-        let mut push = |method: &str, mesh: &LabeledMesh, seconds| -> Result<(), String> {
+        let mut push = |method: &str, mesh: &LabeledMesh, seconds| -> Result<(), EvalError> {
             let metrics = evaluate_mesh(mesh, &eval_case, config.points_per_class, config.seed)
-                .map_err(fail)?;
+                .map_err(EvalError::in_case(&case.id))?;
             let row = Row {
                 case: case.id.clone(),
                 method: method.to_string(),
@@ -186,7 +253,7 @@ pub fn evaluate(
         };
         for (k, (name, model)) in models.iter().enumerate() {
             let t0 = clock();
-            let rec = reconstruct(model, &image, device).map_err(|e| fail(e.to_string()))?;
+            let rec = reconstruct(model, &image, device).map_err(EvalError::in_case(&case.id))?;
             let seconds = clock() - t0;
             push(name, &rec.mesh, seconds)?;
             if k == 0 && config.untangled {
@@ -198,7 +265,7 @@ pub fn evaluate(
             if k == 0 && config.voxel_baseline {
                 let t1 = clock();
                 let mesh = extract(&rec.segmentation_on_scan(&image), &spec)
-                    .map_err(|e| fail(e.to_string()))?;
+                    .map_err(EvalError::in_case(&case.id))?;
                 push(VOXEL_BASELINE, &mesh, seconds + clock() - t1)?;
             }
         }

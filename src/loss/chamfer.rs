@@ -1,4 +1,6 @@
-//! Chamfer distance (PyTorch3D `chamfer_distance`) and differentiable surface sampling.
+//! Chamfer distance (PyTorch3D `chamfer_distance`; as a loss between point sets: Fan, Su and
+//! Guibas, "A point set generation network for 3D object reconstruction from a single
+//! image", CVPR 2017) and differentiable surface sampling.
 
 use crate::mesh::sampling::SurfaceSamples;
 use crate::mesh::{ClassTable, LabeledMesh};
@@ -28,6 +30,12 @@ const CHUNK_ELEMENTS: usize = 1 << 24;
 ///
 /// Both clouds must be non-empty (an empty cloud has no nearest point; the result would be
 /// NaN or a panic inside burn).
+///
+/// # Shapes
+///
+/// - `pred`: `[N, 3]`
+/// - `target`: `[M, 3]`
+/// - output: `[1]`
 pub fn chamfer(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
     let [n, _] = pred.dims();
     let [m, _] = target.dims();
@@ -59,6 +67,11 @@ pub fn chamfer(pred: Tensor<2>, target: Tensor<2>) -> Tensor<1> {
 /// over the `(pred_k, target_k)` pairs given (one per supervised class; see
 /// [`supervised_classes`]). Pairs where either cloud is empty (a class with no area on one
 /// side) are skipped and do not count in `K`. Returns `None` when no pair is left.
+///
+/// # Shapes
+///
+/// - each pair: `[N_k, 3]` and `[M_k, 3]`
+/// - output: `[1]`
 pub fn per_class_chamfer(pairs: &[(Tensor<2>, Tensor<2>)]) -> Option<Tensor<1>> {
     let mut sum: Option<Tensor<1>> = None;
     let mut count = 0usize;
@@ -149,7 +162,12 @@ impl SurfaceSampler {
         self.count == 0
     }
 
-    /// The sample points `[P, 3]` on the mesh with vertex positions `verts` `[V, 3]`.
+    /// The sample points on the mesh with vertex positions `verts`.
+    ///
+    /// # Shapes
+    ///
+    /// - `verts`: `[V, 3]`
+    /// - output: `[P, 3]`, `P` = [`Self::len`]
     pub fn points(&self, verts: &Tensor<2>) -> Tensor<2> {
         let device = verts.device();
         let w: Tensor<3> =

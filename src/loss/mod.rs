@@ -24,7 +24,11 @@ pub use voxel::{cross_entropy, cross_entropy_flat, one_hot_channels, soft_dice, 
 
 use burn::tensor::Tensor;
 
-/// The regularised Chamfer losses of one mesh-decoder stage (each a one-element tensor).
+/// The regularised Chamfer losses of one mesh-decoder stage.
+///
+/// # Shapes
+///
+/// Every field is `[1]`.
 #[derive(Clone, Debug)]
 pub struct StageLosses {
     /// [`per_class_chamfer`] of the stage's mesh.
@@ -39,7 +43,11 @@ pub struct StageLosses {
     pub laplacian: Tensor<1>,
 }
 
-/// The voxel-stream losses (each a one-element tensor).
+/// The voxel-stream losses.
+///
+/// # Shapes
+///
+/// Every field is `[1]`.
 #[derive(Clone, Debug)]
 pub struct VoxelLosses {
     /// [`cross_entropy`] of the U-Net logits.
@@ -56,12 +64,19 @@ pub struct VoxelLosses {
 /// as a starting point to tune, not as the paper's numbers.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LossWeights {
+    /// λ of [`per_class_chamfer`]. Default 1.
     pub chamfer: f64,
+    /// λ of [`edge_length`]. Default 1.
     pub edge: f64,
+    /// λ of [`edge_uniformity`]. Default 1.
     pub uniformity: f64,
+    /// λ of [`normal_consistency`]. Default 0.1.
     pub normal: f64,
+    /// λ of [`laplacian`]. Default 0.1.
     pub laplacian: f64,
+    /// λ of [`cross_entropy`]. Default 1.
     pub cross_entropy: f64,
+    /// λ of [`soft_dice`]. Default 1.
     pub dice: f64,
 }
 
@@ -82,6 +97,10 @@ impl Default for LossWeights {
 impl LossWeights {
     /// The weighted mesh loss of one stage:
     /// `λ_cd·chamfer + λ_e·edge + λ_u·uniformity + λ_n·normal + λ_l·laplacian`.
+    ///
+    /// # Shapes
+    ///
+    /// Output `[1]`.
     pub fn stage(&self, s: &StageLosses) -> Tensor<1> {
         s.chamfer.clone().mul_scalar(self.chamfer)
             + s.edge.clone().mul_scalar(self.edge)
@@ -93,6 +112,10 @@ impl LossWeights {
     /// The total training loss, as the paper combines the terms: the voxel stream's
     /// `λ_ce·CE + λ_dice·Dice` plus the mesh losses averaged over the decoder stages,
     /// `(1/S) Σ_s stage(s)` (see [`Self::stage`]). With no stages, the voxel terms alone.
+    ///
+    /// # Shapes
+    ///
+    /// Output `[1]`.
     pub fn total(&self, voxel: &VoxelLosses, stages: &[StageLosses]) -> Tensor<1> {
         let mut total = voxel.cross_entropy.clone().mul_scalar(self.cross_entropy)
             + voxel.dice.clone().mul_scalar(self.dice);

@@ -148,7 +148,13 @@ fn edge_vectors(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<2> {
 ///
 /// `(1/E) Σ_(i,j) ‖v_i − v_j‖²`
 ///
-/// over the `E` unique undirected edges of the topology. `verts` is `[V, 3]`.
+/// over the `E` unique undirected edges of the topology. The edge-length regulariser of
+/// Pixel2Mesh (Wang et al., ECCV 2018): it keeps vertices from flying apart.
+///
+/// # Shapes
+///
+/// - `verts`: `[V, 3]`, `V` = [`MeshIndex::num_vertices`]
+/// - output: `[1]`
 pub fn edge_length(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
     edge_vectors(verts, index).powi_scalar(2).sum_dim(1).mean()
 }
@@ -163,6 +169,11 @@ pub fn edge_length(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
 /// same length (the undeformed rhombicuboctahedron) or an edge has length zero, the square
 /// roots are taken of `max(x, 1e-30)`: the value moves by ≤ 1e-15 and the gradient there is 0,
 /// not NaN.
+///
+/// # Shapes
+///
+/// - `verts`: `[V, 3]`
+/// - output: `[1]`
 pub fn edge_uniformity(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
     let lengths = safe_sqrt(edge_vectors(verts, index).powi_scalar(2).sum_dim(1)); // [E, 1]
     let mean = lengths.clone().mean();
@@ -180,6 +191,12 @@ pub fn edge_uniformity(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
 /// `b` (of `g`), not from the face winding: `n_f = (v1 − v0) × (a − v0)`,
 /// `n_g = −(v1 − v0) × (b − v0)`, so two coplanar faces on either side of the edge score 0.
 /// `cos(x, y) = x·y / (max(‖x‖, ε) max(‖y‖, ε))`, ε = [`COSINE_EPS`] (`torch.cosine_similarity`).
+/// Voxel2Mesh (Wickramasinghe et al., MICCAI 2020) regularises its meshes with it.
+///
+/// # Shapes
+///
+/// - `verts`: `[V, 3]`
+/// - output: `[1]`
 pub fn normal_consistency(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
     let v0 = verts.clone().select(0, index.pair_v0.clone());
     let v1 = verts.clone().select(0, index.pair_v1.clone());
@@ -206,6 +223,15 @@ pub fn normal_consistency(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
 /// `‖v_i‖`. Where a vertex sits exactly at its neighbours' centroid (every new vertex of a
 /// flat, uniformly subdivided region) the norm is taken as `sqrt(max(‖·‖², 1e-30))`: value
 /// 1e-15 instead of 0, gradient 0 as in PyTorch instead of NaN.
+///
+/// PyTorch3D cites Desbrun et al., "Implicit fairing of irregular meshes using diffusion and
+/// curvature flow" (SIGGRAPH 1999) and Nealen et al., "Laplacian mesh optimization"
+/// (GRAPHITE 2006).
+///
+/// # Shapes
+///
+/// - `verts`: `[V, 3]`
+/// - output: `[1]`
 pub fn laplacian(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
     let device = verts.device();
     let dtype = verts.dtype();

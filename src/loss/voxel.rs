@@ -21,8 +21,13 @@ fn cross_entropy_3(logits: Tensor<3>, labels: Tensor<2, Int>) -> Tensor<1> {
 ///
 /// `−(1/(B·X)) Σ_(b,x) log softmax_c(logits[b, :, x])[labels[b, x]]`
 ///
-/// `logits`: `[B, C, D, H, W]` raw scores; `labels`: `[B, D, H, W]` class ids in `0..C`
-/// (every voxel counts, background included; no ignore index).
+/// Every voxel counts, background included; no ignore index.
+///
+/// # Shapes
+///
+/// - `logits`: `[B, C, D, H, W]` raw scores
+/// - `labels`: `[B, D, H, W]` class ids in `0..C`
+/// - output: `[1]`
 pub fn cross_entropy(logits: Tensor<5>, labels: Tensor<4, Int>) -> Tensor<1> {
     let [b, c, d, h, w] = logits.dims();
     cross_entropy_3(
@@ -31,7 +36,13 @@ pub fn cross_entropy(logits: Tensor<5>, labels: Tensor<4, Int>) -> Tensor<1> {
     )
 }
 
-/// [`cross_entropy`] of one flattened volume: `logits` `[C, X]`, `labels` `[X]`.
+/// [`cross_entropy`] of one flattened volume.
+///
+/// # Shapes
+///
+/// - `logits`: `[C, X]`
+/// - `labels`: `[X]`
+/// - output: `[1]`
 pub fn cross_entropy_flat(logits: Tensor<2>, labels: Tensor<1, Int>) -> Tensor<1> {
     cross_entropy_3(logits.unsqueeze_dim(0), labels.unsqueeze_dim(0))
 }
@@ -69,7 +80,15 @@ fn soft_dice_3(
 /// (one Dice per class, not per sample), ε = [`DICE_EPS`] = 1e-6 added to the denominator only.
 /// `K` is every class when `include_background` (class 0 = background counts like any other;
 /// the paper's CE + Dice on all labels), else classes `1..C`. A class absent from both the
-/// prediction and the labels scores 1 (the numerator is 0) and gives no gradient.
+/// prediction and the labels scores 1 (the numerator is 0) and gives no gradient. The
+/// V-Net Dice loss (Milletari et al., 3DV 2016) with the un-squared denominator; the Dice
+/// coefficient itself: Dice 1945, see [`crate::metrics::overlap`].
+///
+/// # Shapes
+///
+/// - `probabilities`: `[B, C, D, H, W]`
+/// - `one_hot`: `[B, C, D, H, W]`
+/// - output: `[1]`
 pub fn soft_dice(
     probabilities: Tensor<5>,
     one_hot: Tensor<5>,
@@ -83,7 +102,13 @@ pub fn soft_dice(
     )
 }
 
-/// [`soft_dice`] of one flattened volume: `probabilities` and `one_hot` `[C, X]`.
+/// [`soft_dice`] of one flattened volume.
+///
+/// # Shapes
+///
+/// - `probabilities`: `[C, X]`
+/// - `one_hot`: `[C, X]`
+/// - output: `[1]`
 pub fn soft_dice_flat(
     probabilities: Tensor<2>,
     one_hot: Tensor<2>,
@@ -96,8 +121,13 @@ pub fn soft_dice_flat(
     )
 }
 
-/// One-hot encoding of `labels` `[B, D, H, W]` with the class channel second:
-/// `[B, C, D, H, W]` of 0/1 in the device's default float dtype.
+/// One-hot encoding of `labels` with the class channel second, 0/1 in the device's default
+/// float dtype.
+///
+/// # Shapes
+///
+/// - `labels`: `[B, D, H, W]` class ids in `0..num_classes`
+/// - output: `[B, C, D, H, W]`, `C` = `num_classes`
 pub fn one_hot_channels(labels: Tensor<4, Int>, num_classes: usize) -> Tensor<5> {
     labels
         .one_hot::<5>(num_classes)

@@ -27,6 +27,7 @@ impl LabeledMesh {
             .fold((first, first), |(lo, hi), &p| (lo.min(p), hi.max(p)))
     }
 
+    /// Area of every face, in the mesh's units squared.
     pub fn face_areas(&self) -> Vec<f32> {
         (0..self.num_faces())
             .map(|f| {
@@ -52,8 +53,12 @@ pub fn enclosed_volume(positions: &[Vec3], triangles: &[[u32; 3]]) -> f64 {
 /// Volume, centroid and covariance of a solid.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolidMoments {
+    /// Enclosed volume, in the mesh's units cubed.
     pub volume: f64,
+    /// Centre of mass of the (uniform) solid.
     pub centroid: DVec3,
+    /// Second central moment divided by the volume: the covariance of a point uniform in the
+    /// solid (its eigenvectors are the solid's principal axes).
     pub covariance: DMat3,
 }
 

@@ -24,11 +24,18 @@ pub enum Shared {
     /// No common vertex: any common point is an intersection.
     None,
     /// `t1[in_t1]` and `t2[in_t2]` are the same vertex; touching there is legal.
-    Vertex { in_t1: usize, in_t2: usize },
+    Vertex {
+        /// The shared corner's position in `t1`.
+        in_t1: usize,
+        /// The shared corner's position in `t2`.
+        in_t2: usize,
+    },
     /// The triangles share the edge made of their two corners *other than* `t1[opposite_in_t1]`
     /// and `t2[opposite_in_t2]`. Only overlapping interiors (a coplanar fold) count.
     Edge {
+        /// The corner of `t1` off the shared edge.
         opposite_in_t1: usize,
+        /// The corner of `t2` off the shared edge.
         opposite_in_t2: usize,
     },
 }

@@ -14,40 +14,77 @@ pub mod surfaces;
 pub mod topology;
 pub mod untangle;
 
-pub use classes::{ClassInfo, ClassKind, ClassTable};
+pub use classes::{ClassInfo, ClassKind, ClassTable, ClassTableError};
 use glam::Vec3;
 
+/// The multi-part surface: one vertex buffer shared by every class, triangles, and the class
+/// of each triangle. A part's closed surface is its own faces plus its walls (flipped where
+/// it is the wall's part `b`, see [`LabeledMesh::closed_surface_triangles`]); because walls
+/// index the same vertices as both parts, the parts cannot drift apart or overlap there.
+///
+/// Units are those of the frame it lives in: the template frame (centred, the largest
+/// half-extent 1) or a scan's world (RAS millimetres). Faces are wound counter-clockwise seen
+/// from outside the part they bound (walls: from outside part `a`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LabeledMesh {
+    /// Vertex positions, shared by all classes.
     pub positions: Vec<Vec3>,
+    /// Vertex indices of each triangle.
     pub triangles: Vec<[u32; 3]>,
     /// Class id of each triangle, an index into `classes`.
     pub face_class: Vec<u32>,
+    /// What each class id is.
     pub classes: ClassTable,
 }
 
+/// Why a [`LabeledMesh`] is malformed (what [`LabeledMesh::validate`] checks).
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MeshError {
+    /// `face_class` and `triangles` differ in length.
     #[error("mesh has {faces} triangles but {labels} face labels")]
-    LabelCount { faces: usize, labels: usize },
+    LabelCount {
+        /// Number of triangles.
+        faces: usize,
+        /// Number of face labels.
+        labels: usize,
+    },
+    /// A triangle indexes a vertex that does not exist.
     #[error("triangle {face} uses vertex {vertex}, but the mesh has only {count} vertices")]
     VertexOutOfRange {
+        /// The triangle.
         face: usize,
+        /// The index it uses.
         vertex: u32,
+        /// Number of vertices.
         count: usize,
     },
+    /// A triangle uses one vertex twice (it has no area and no normal).
     #[error("triangle {face} repeats a vertex: {tri:?}")]
-    DegenerateIndices { face: usize, tri: [u32; 3] },
+    DegenerateIndices {
+        /// The triangle.
+        face: usize,
+        /// Its vertex indices.
+        tri: [u32; 3],
+    },
+    /// A face label is not a class of the table.
     #[error("triangle {face} has class {class}, but the class table has {count} classes")]
     ClassOutOfRange {
+        /// The triangle.
         face: usize,
+        /// Its class id.
         class: u32,
+        /// Number of classes.
         count: usize,
     },
+    /// A vertex has a NaN or infinite coordinate.
     #[error("vertex {vertex} has a non-finite coordinate")]
-    NonFinite { vertex: usize },
+    NonFinite {
+        /// The vertex.
+        vertex: usize,
+    },
+    /// The class table itself is inconsistent.
     #[error("invalid class table: {0}")]
-    Classes(String),
+    Classes(#[from] ClassTableError),
 }
 
 impl LabeledMesh {
@@ -68,8 +105,10 @@ impl LabeledMesh {
         Ok(mesh)
     }
 
+    /// Checks what [`LabeledMesh::new`] checks: the class table, one label per face, indices
+    /// in range and distinct, classes in range, finite coordinates.
     pub fn validate(&self) -> Result<(), MeshError> {
-        self.classes.validate().map_err(MeshError::Classes)?;
+        self.classes.validate()?;
         if self.face_class.len() != self.triangles.len() {
             return Err(MeshError::LabelCount {
                 faces: self.triangles.len(),
@@ -102,10 +141,12 @@ impl LabeledMesh {
         Ok(())
     }
 
+    /// Number of vertices.
     pub fn num_vertices(&self) -> usize {
         self.positions.len()
     }
 
+    /// Number of triangles.
     pub fn num_faces(&self) -> usize {
         self.triangles.len()
     }

@@ -13,13 +13,17 @@ use std::collections::HashMap;
 /// A part's closed surface (own faces + its walls).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PartCheck {
+    /// The part's class id.
     pub class: u32,
+    /// The part's class name.
     pub name: String,
+    /// Triangles of its closed surface (own faces and walls).
     pub faces: usize,
     /// Every edge has exactly two faces, traversed in opposite directions.
     pub closed_and_oriented: bool,
     /// The faces around every vertex form one disk.
     pub vertex_manifold: bool,
+    /// V − E + F of the closed surface: 2 for a sphere, 0 for a torus, 4 for two spheres.
     pub euler_characteristic: i64,
     /// Enclosed volume in the mesh's units cubed (mm³ for a scan-world mesh).
     pub volume: f64,
@@ -35,32 +39,50 @@ impl PartCheck {
     }
 }
 
+/// A wall, checked through the parts it separates.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct WallCheck {
+    /// The wall's class id.
     pub class: u32,
+    /// The wall's class name.
     pub name: String,
+    /// Its triangles.
     pub faces: usize,
+    /// Names of its parts `a` and `b`.
     pub parts: [String; 2],
     /// Non-empty, and both its parts' closed surfaces are valid spheres, which they can only
     /// be if the wall's triangles use the same vertex indices as both parts' outer faces.
     pub shared: bool,
 }
 
+/// Everything [`LabeledMesh::quality`] measures: validity (closed parts, shared walls, no
+/// duplicate vertices, no self-intersections) and the figures a simulation user asks for.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct QualityReport {
+    /// Number of vertices.
     pub vertices: usize,
+    /// Number of triangles.
     pub faces: usize,
+    /// Triangles of each class, indexed by class id.
     pub faces_per_class: Vec<usize>,
+    /// Edge-connected pieces of the whole mesh (1 for a template of touching parts; the
+    /// lungs' two separate lungs give 2).
     pub components: usize,
+    /// Mean length of the unique edges, in the mesh's units.
     pub edge_length_mean: f64,
     /// Coefficient of variation (std / mean) of the unique edges' lengths.
     pub edge_length_cv: f64,
+    /// Smallest interior angle of any triangle, degrees (60 is the equilateral best).
     pub min_angle_deg: f64,
+    /// Mean over triangles of each one's smallest angle, degrees.
     pub mean_min_angle_deg: f64,
     /// Vertices that coincide with another vertex (within 1e-6 of the bounding-box diagonal).
     pub duplicate_vertices: usize,
+    /// Face pairs that intersect beyond what they share by index ([`super::intersect`]).
     pub self_intersecting_pairs: usize,
+    /// One check per part class, in id order.
     pub parts: Vec<PartCheck>,
+    /// One check per wall class, in id order.
     pub walls: Vec<WallCheck>,
 }
 
@@ -114,6 +136,7 @@ impl QualityReport {
         out
     }
 
+    /// Whether [`QualityReport::problems`] is empty.
     pub fn is_valid(&self) -> bool {
         self.problems().is_empty()
     }

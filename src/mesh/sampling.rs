@@ -8,8 +8,10 @@ use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Points sampled on a mesh's faces, and where each came from.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SurfaceSamples {
+    /// The points, in the mesh's frame.
     pub points: Vec<Vec3>,
     /// Face index (into the mesh) of each point.
     pub faces: Vec<u32>,

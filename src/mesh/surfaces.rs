@@ -7,7 +7,9 @@ use glam::Vec3;
 /// A plain triangle surface with its own compact vertex buffer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Surface {
+    /// The vertices the triangles use, in order of first use.
     pub positions: Vec<Vec3>,
+    /// Triangles, indexing `positions`.
     pub triangles: Vec<[u32; 3]>,
     /// For each vertex, its index in the mesh it was cut from.
     pub source_vertex: Vec<u32>,

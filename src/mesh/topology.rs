@@ -7,7 +7,9 @@ use std::collections::HashMap;
 /// Compressed rows: row `i` is `items[offsets[i]..offsets[i + 1]]`.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Rows {
+    /// Start of each row in `items`, plus one final end.
     pub offsets: Vec<u32>,
+    /// All rows' items, row after row.
     pub items: Vec<u32>,
 }
 
@@ -23,19 +25,25 @@ impl Rows {
         Self { offsets, items }
     }
 
+    /// Row `i`.
     pub fn row(&self, i: usize) -> &[u32] {
         &self.items[self.offsets[i] as usize..self.offsets[i + 1] as usize]
     }
 
+    /// Number of rows.
     pub fn len(&self) -> usize {
         self.offsets.len().saturating_sub(1)
     }
 
+    /// Whether there are no rows.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 }
 
+/// Edges and adjacency of a triangle set, numbered independently of hashing (edges sorted),
+/// so everything built on it (subdivision's midpoint indices, losses' edge lists) is
+/// deterministic.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Topology {
     /// Unique undirected edges `[lo, hi]`, sorted.
@@ -49,6 +57,8 @@ pub struct Topology {
 }
 
 impl Topology {
+    /// The topology of `triangles` over `num_vertices` vertices (unused vertices get empty
+    /// neighbour rows).
     pub fn new(num_vertices: usize, triangles: &[[u32; 3]]) -> Self {
         let mut index: HashMap<[u32; 2], u32> = HashMap::with_capacity(triangles.len() * 3 / 2);
         let mut keyed: Vec<[u32; 2]> = Vec::new();
@@ -127,6 +137,7 @@ impl Topology {
     }
 }
 
+/// The undirected edge (a, b) as `[lo, hi]`.
 pub fn edge_key(a: u32, b: u32) -> [u32; 2] {
     if a < b { [a, b] } else { [b, a] }
 }
@@ -137,12 +148,14 @@ pub struct DisjointSets {
 }
 
 impl DisjointSets {
+    /// `n` singleton sets.
     pub fn new(n: usize) -> Self {
         Self {
             parent: (0..n as u32).collect(),
         }
     }
 
+    /// The representative of `x`'s set (the smallest member ever united into it).
     pub fn find(&mut self, mut x: u32) -> u32 {
         while self.parent[x as usize] != x {
             let grand = self.parent[self.parent[x as usize] as usize];
@@ -152,6 +165,7 @@ impl DisjointSets {
         x
     }
 
+    /// Merges the sets of `a` and `b`.
     pub fn union(&mut self, a: u32, b: u32) {
         let (ra, rb) = (self.find(a), self.find(b));
         if ra != rb {

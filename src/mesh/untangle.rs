@@ -21,8 +21,9 @@ pub const UNTANGLE_PASSES: usize = 30;
 /// What [`untangle`] did.
 #[derive(Clone, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct UntangleReport {
-    /// Self-intersecting face pairs before and after.
+    /// Self-intersecting face pairs before.
     pub before: usize,
+    /// Self-intersecting face pairs after (0 unless the pass budget ran out).
     pub after: usize,
     /// Smoothing passes run.
     pub passes: usize,

@@ -2,7 +2,8 @@
 //! squared-distance Chamfer (PyTorch3D's: mean over each set of the squared distance to the
 //! other set, the two directions summed) and normal consistency (mean |n_p · n_q| between each
 //! point's normal and the normal at its nearest point of the other set, both directions
-//! averaged; 1 = parallel everywhere). Absolute values: a wall has no inside.
+//! averaged; 1 = parallel everywhere), the two surface metrics of Mesh R-CNN's evaluation
+//! (Gkioxari et al., ICCV 2019) that the paper reports. Absolute values: a wall has no inside.
 
 use super::nearest::NearestIndex;
 use crate::mesh::LabeledMesh;
@@ -12,7 +13,9 @@ use glam::Vec3;
 /// Points sampled on some faces, with the unit normal of each point's face.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct OrientedPoints {
+    /// The sample points.
     pub points: Vec<Vec3>,
+    /// Unit normal of each point's face (zero for a degenerate face).
     pub normals: Vec<Vec3>,
 }
 
@@ -40,6 +43,7 @@ impl OrientedPoints {
         }
     }
 
+    /// Whether there are no points (the faces were absent or had no area).
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
@@ -48,11 +52,14 @@ impl OrientedPoints {
 /// Chamfer and normal consistency of one class.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfaceAgreement {
+    /// Squared-distance Chamfer, in the points' units squared (0 = identical samples).
     pub chamfer: f64,
+    /// Mean |cos| between nearest points' normals, in [0, 1].
     pub normal_consistency: f64,
 }
 
-/// `None` when either side has no points (the class is missing from one surface).
+/// Chamfer and normal consistency of `predicted` against `truth` (symmetric, see the module
+/// docs); `None` when either side has no points (the class is missing from one surface).
 pub fn compare(predicted: &OrientedPoints, truth: &OrientedPoints) -> Option<SurfaceAgreement> {
     if predicted.is_empty() || truth.is_empty() {
         return None;

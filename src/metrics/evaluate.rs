@@ -4,6 +4,7 @@
 //! measured by the same code. A mesh without a wall class gets it by proximity
 //! ([`proximity_wall`]), as the paper does for its baselines.
 
+use super::MetricsError;
 use super::distance::{OrientedPoints, SurfaceAgreement, compare};
 use super::nearest::NearestIndex;
 use super::overlap::mask_dice;
@@ -29,12 +30,15 @@ pub struct EvalCase<'a> {
 /// Surface agreement of one ground-truth class.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClassMetrics {
+    /// The class's name in the ground truth.
     pub name: String,
+    /// Whether it is a wall class.
     pub is_wall: bool,
     /// `None` when the predicted mesh lacks the class.
     pub agreement: Option<SurfaceAgreement>,
 }
 
+/// Every number of one method on one case (a row of the paper's tables).
 #[derive(Clone, Debug, PartialEq)]
 pub struct CaseMetrics {
     /// Every class of the ground-truth surface, in its order.
@@ -53,9 +57,11 @@ pub struct CaseMetrics {
     /// Enclosed components of the 6-connected background: the gaps plus the narrow grooves
     /// and slits between parts that open to the outside only through a voxel edge or corner.
     pub pockets: usize,
+    /// Self-intersecting face pairs of the predicted mesh.
     pub self_intersections: usize,
     /// Parts whose closed surface is a closed, oriented, vertex-manifold surface.
     pub watertight_parts: usize,
+    /// Part classes of the predicted mesh.
     pub parts: usize,
     /// Pieces of parts beyond each part's largest (6-connected, on the scan grid).
     pub floaters: usize,
@@ -95,7 +101,7 @@ pub fn evaluate_mesh(
     case: &EvalCase,
     points: usize,
     seed: u64,
-) -> Result<CaseMetrics, String> {
+) -> Result<CaseMetrics, MetricsError> {
     let truth = case.surface;
     // Both surfaces in the evaluation frame once; walls by proximity use world distances.
     let frame = |mesh: &LabeledMesh| {
@@ -142,8 +148,7 @@ pub fn evaluate_mesh(
             dice.push(None);
             continue;
         };
-        let mask =
-            voxelise_part(predicted, p, labels.dims, labels.affine).map_err(|e| e.to_string())?;
+        let mask = voxelise_part(predicted, p, labels.dims, labels.affine)?;
         dice.push(mask_dice(&mask, &labels.data, label));
         for (i, &m) in mask.iter().enumerate() {
             if m {
@@ -153,15 +158,19 @@ pub fn evaluate_mesh(
                 }
             }
         }
-        let pieces =
-            components(labels.dims, &mask, Connectivity::Six).map_err(|e| e.to_string())?;
+        let pieces = components(labels.dims, &mask, Connectivity::Six)?;
         floaters += pieces.sizes.len().saturating_sub(1);
     }
     let any = inside_count.iter().filter(|&&c| c >= 1).count();
     let several = inside_count.iter().filter(|&&c| c >= 2).count();
-    let union = LabelVolume::new(labels.dims, filled, labels.affine)?;
-    let cavities = gaps(&union, |v| v == 0, Connectivity::TwentySix).map_err(|e| e.to_string())?;
-    let pockets = gaps(&union, |v| v == 0, Connectivity::Six).map_err(|e| e.to_string())?;
+    // The case's own, already valid, grid: nothing to check again.
+    let union = LabelVolume {
+        dims: labels.dims,
+        data: filled,
+        affine: labels.affine,
+    };
+    let cavities = gaps(&union, |v| v == 0, Connectivity::TwentySix)?;
+    let pockets = gaps(&union, |v| v == 0, Connectivity::Six)?;
     let quality = predicted.quality();
     Ok(CaseMetrics {
         classes,

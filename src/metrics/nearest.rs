@@ -5,6 +5,7 @@
 
 use glam::Vec3;
 
+/// A bucket grid over a borrowed point set, answering exact nearest-point queries.
 pub struct NearestIndex<'a> {
     points: &'a [Vec3],
     origin: Vec3,

@@ -1,11 +1,18 @@
-//! Voxel overlap: Dice = 2|A∩B| / (|A| + |B|) per label, on one voxel grid.
+//! Voxel overlap: the Dice coefficient (Dice 1945, "Measures of the amount of ecologic
+//! association between species"), Dice = 2|A∩B| / (|A| + |B|) per label, on one voxel grid.
 
-/// Dice of one label; `None` when the label is absent from both volumes (undefined).
+use super::MetricsError;
+
+/// Dice of one label.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DiceScore {
+    /// The label value.
     pub label: u16,
+    /// In [0, 1]; `None` when the label is absent from both volumes (Dice is undefined).
     pub dice: Option<f64>,
+    /// Voxels with the label in the prediction.
     pub predicted_voxels: usize,
+    /// Voxels with the label in the ground truth.
     pub true_voxels: usize,
 }
 
@@ -15,13 +22,12 @@ pub fn dice_per_label(
     predicted: &[u16],
     truth: &[u16],
     labels: &[u16],
-) -> Result<Vec<DiceScore>, String> {
+) -> Result<Vec<DiceScore>, MetricsError> {
     if predicted.len() != truth.len() {
-        return Err(format!(
-            "the volumes have {} and {} voxels: Dice needs one grid",
-            predicted.len(),
-            truth.len()
-        ));
+        return Err(MetricsError::GridMismatch {
+            predicted: predicted.len(),
+            truth: truth.len(),
+        });
     }
     Ok(labels
         .iter()

@@ -38,7 +38,7 @@
 //!    translation only; no part present → identity. `t = μ̄ − A c̄` (same weights as 3).
 
 use burn::tensor::activation::softmax;
-use burn::tensor::{Tensor, TensorData};
+use burn::tensor::{ExecutionError, Tensor, TensorData};
 use glam::{DMat3, DVec3};
 
 use crate::mesh::geometry::solid_moments;
@@ -66,13 +66,25 @@ fn axis_coord(i: usize, n: usize) -> f32 {
     }
 }
 
-/// Moments of `softmax(logits, 1)`; `logits` is `[B, C, D, H, W]`.
+/// Moments of `softmax(logits, 1)`: the soft class regions the U-Net predicts.
+///
+/// # Shapes
+///
+/// - `logits`: `[B, C, D, H, W]`
+/// - output: see [`ClassMoments`] (`mass` `[B, C]`, `centroid` `[B, C, 3]`, `covariance`
+///   `[B, C, 3, 3]`)
 pub fn class_moments(logits: Tensor<5>) -> ClassMoments {
     probability_moments(softmax(logits, 1))
 }
 
-/// Moments of class probabilities `[B, C, D, H, W]` (any non-negative weights).
-/// Differentiable w.r.t. `probs`. Classes with zero mass get centroid 0 and covariance 0.
+/// Moments of class probabilities (any non-negative weights): mass `Σ p`, centroid
+/// `Σ p x / m` and covariance `Σ p x xᵀ / m − μ μᵀ` over the voxel centres. Differentiable
+/// w.r.t. `probs`. Classes with zero mass get centroid 0 and covariance 0.
+///
+/// # Shapes
+///
+/// - `probs`: `[B, C, D, H, W]`
+/// - output: `mass` `[B, C]`, `centroid` `[B, C, 3]`, `covariance` `[B, C, 3, 3]`
 pub fn probability_moments(probs: Tensor<5>) -> ClassMoments {
     let [b, c, d, h, w] = probs.dims();
     let n = d * h * w;
@@ -117,6 +129,7 @@ pub use crate::mesh::geometry::SolidMoments as PartMoments;
 /// Per-part moments of a template, indexed by part id (class `k + 1` of the logits).
 #[derive(Clone, Debug, PartialEq)]
 pub struct TemplateMoments {
+    /// Volume, centroid and covariance of each part, in part order.
     pub parts: Vec<PartMoments>,
 }
 
@@ -159,7 +172,8 @@ fn outer(a: DVec3, b: DVec3) -> DMat3 {
     DMat3::from_cols(a * b.x, a * b.y, a * b.z)
 }
 
-/// Fit settings.
+/// Fit settings. Defaults: `min_mass` 8 voxels, mass-weighted, ridge 0.01, rotation prior
+/// 1e-3, scales in `[0.05, 20]`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AlignConfig {
     /// A class with less predicted mass (in voxels) is excluded from the fit.
@@ -171,8 +185,10 @@ pub struct AlignConfig {
     pub ridge: f64,
     /// Weight of the rotation-free prior in the Procrustes step (whitened units, O(1) data).
     pub rotation_prior: f64,
-    /// Bounds on the singular values of the linear part.
+    /// Smallest singular value of the linear part: a nearly empty prediction cannot
+    /// collapse the template.
     pub min_scale: f64,
+    /// Largest singular value of the linear part.
     pub max_scale: f64,
 }
 
@@ -205,13 +221,18 @@ pub enum FitMethod {
 /// One batch element's fit, in f64.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AffineFit {
+    /// `A` of `y = A x + t`.
     pub linear: DMat3,
+    /// `t` of `y = A x + t`.
     pub translation: DVec3,
+    /// Which path of the fit gave the transform.
     pub method: FitMethod,
+    /// Parts with enough predicted mass to take part.
     pub parts_used: usize,
 }
 
 impl AffineFit {
+    /// The fit when no part was found: the template stays where it is.
     pub fn identity() -> Self {
         Self {
             linear: DMat3::IDENTITY,
@@ -221,6 +242,7 @@ impl AffineFit {
         }
     }
 
+    /// `A p + t`.
     pub fn apply(&self, p: DVec3) -> DVec3 {
         self.linear * p + self.translation
     }
@@ -233,19 +255,24 @@ pub struct Affine {
     pub linear: Tensor<3>,
     /// `[B, 3]`.
     pub translation: Tensor<2>,
+    /// The CPU fit of every batch element, in f64.
     pub fits: Vec<AffineFit>,
 }
 
 /// Class moments read back to the host in f64: what the fit works on.
 #[derive(Clone, Debug)]
 pub struct HostMoments {
-    /// Batch size and number of classes.
+    /// Batch size `B`.
     pub batch: usize,
+    /// Number of classes `C`.
     pub classes: usize,
-    /// `B·C` masses, `B·C·3` centroids, `B·C·9` row-major covariances.
+    /// `B·C` masses.
     pub mass: Vec<f64>,
+    /// `B·C·3` centroids.
     pub centroid: Vec<f64>,
+    /// `B·C·9` covariances, each row-major.
     pub covariance: Vec<f64>,
+    /// `[D, H, W]` of the grid: the voxel size floors the covariances.
     pub grid: [usize; 3],
 }
 
@@ -257,7 +284,7 @@ impl ClassMoments {
     }
 
     /// Reads the moments back without blocking, as the browser's WebGPU backend requires.
-    pub async fn to_host_async(&self) -> Result<HostMoments, String> {
+    pub async fn to_host_async(&self) -> Result<HostMoments, ExecutionError> {
         let [batch, classes] = self.mass.dims();
         Ok(HostMoments {
             batch,
@@ -271,7 +298,13 @@ impl ClassMoments {
 }
 
 /// Fits one affine per batch element (detached; CPU, f64). Class `k + 1` ↔ template part `k`;
-/// classes beyond the template's parts (e.g. walls) are ignored.
+/// classes beyond the template's parts (e.g. walls) are ignored. The steps are in the
+/// module documentation.
+///
+/// # Shapes
+///
+/// - `moments`: `B` batch elements, `C` classes (see [`ClassMoments`])
+/// - output: `linear` `[B, 3, 3]`, `translation` `[B, 3]`
 pub fn fit_affine(
     moments: &ClassMoments,
     template: &TemplateMoments,
@@ -288,6 +321,10 @@ pub fn fit_affine(
 }
 
 /// [`fit_affine`] on moments already read back; the transforms are made on `device`.
+///
+/// # Shapes
+///
+/// - output: `linear` `[B, 3, 3]`, `translation` `[B, 3]`, with `B = moments.batch`
 pub fn fit_affine_host(
     moments: &HostMoments,
     template: &TemplateMoments,
@@ -343,6 +380,11 @@ pub fn fit_affine_host(
 }
 
 /// Convenience: moments of `softmax(logits)` then [`fit_affine`].
+///
+/// # Shapes
+///
+/// - `logits`: `[B, C, D, H, W]`
+/// - output: `linear` `[B, 3, 3]`, `translation` `[B, 3]`
 pub fn align_from_logits(
     logits: Tensor<5>,
     template: &TemplateMoments,
@@ -351,14 +393,21 @@ pub fn align_from_logits(
     fit_affine(&class_moments(logits.detach()), template, config)
 }
 
-/// `vertices` `[B, V, 3]` → `A v + t`, `[B, V, 3]`. Differentiable w.r.t. the vertices.
+/// `A v + t` for every vertex `v`. Differentiable w.r.t. the vertices.
+///
+/// # Shapes
+///
+/// - `linear`: `[B, 3, 3]` (row i = output coordinate i)
+/// - `translation`: `[B, 3]`
+/// - `vertices`: `[B, V, 3]`
+/// - output: `[B, V, 3]`
 pub fn apply_affine(linear: Tensor<3>, translation: Tensor<2>, vertices: Tensor<3>) -> Tensor<3> {
     vertices.matmul(linear.swap_dims(1, 2)) + translation.unsqueeze_dim::<3>(1)
 }
 
-async fn to_f64_async<const D: usize>(t: Tensor<D>) -> Result<Vec<f64>, String> {
-    let data = t.detach().into_data_async().await;
-    Ok(data.map_err(|e| e.to_string())?.iter::<f64>().collect())
+async fn to_f64_async<const D: usize>(t: Tensor<D>) -> Result<Vec<f64>, ExecutionError> {
+    let data = t.detach().into_data_async().await?;
+    Ok(data.iter::<f64>().collect())
 }
 
 struct Observation {

@@ -1,5 +1,11 @@
 //! Mesh stream: deformation stages chained with label-keeping uniform subdivision.
 //!
+//! The mesh decoder of Voxel2Mesh (Wickramasinghe, Lucchi, Fua, "Voxel2Mesh: 3D Mesh Model
+//! Generation from Volumetric Data", MICCAI 2020): features of the voxel decoder sampled at
+//! the vertices, graph convolutions predicting displacements, subdivision between stages. As
+//! in PrIntMesh it deforms one multi-part template whose parts share their walls, so a
+//! wall's vertices move once for both parts and no gap can open between them.
+//!
 //! A stage samples the U-Net decoder features at the current vertices (trilinear, see
 //! `sample`), concatenates the vertex coordinates, runs graph convolutions (hidden width 32 by
 //! default, LeakyReLU between them) and returns a per-vertex displacement. Between stages
@@ -29,19 +35,28 @@ pub struct StageTopology {
     /// The template subdivided to this stage (positions are the CPU subdivision of the
     /// template; triangles and labels are what losses and export use).
     pub mesh: LabeledMesh,
+    /// The mesh's neighbour table, for the stage's graph convolutions.
     pub neighbourhood: Neighbourhood,
-    /// Edge endpoints `[E]` each: the midpoints that the NEXT stage appends, in `Topology`
-    /// edge order (the same order `LabeledMesh::subdivide` numbers them).
+    /// First endpoints `[E]` of the edges: the midpoints that the NEXT stage appends, in
+    /// `Topology` edge order (the same order `LabeledMesh::subdivide` numbers them).
     pub edge_a: Tensor<1, Int>,
+    /// Second endpoints `[E]`, same order.
     pub edge_b: Tensor<1, Int>,
 }
 
 impl StageTopology {
+    /// Vertices `V` of this stage's mesh.
     pub fn num_vertices(&self) -> usize {
         self.mesh.num_vertices()
     }
 
-    /// Subdivides positions `[B, V, 3]` of this stage to `[B, V + E, 3]` of the next.
+    /// Subdivides this stage's (deformed) positions into the next stage's: the old vertices,
+    /// then every edge's midpoint.
+    ///
+    /// # Shapes
+    ///
+    /// - `vertices`: `[B, V, 3]`
+    /// - output: `[B, V + E, 3]`
     pub fn subdivide_positions(&self, vertices: Tensor<3>) -> Tensor<3> {
         let a = vertices.clone().select(1, self.edge_a.clone());
         let b = vertices.clone().select(1, self.edge_b.clone());
@@ -52,10 +67,13 @@ impl StageTopology {
 /// Topology of every stage: stage `s` is the template subdivided `s` times.
 #[derive(Clone, Debug)]
 pub struct DecoderTopology {
+    /// One per decoder stage, coarse to fine.
     pub stages: Vec<StageTopology>,
 }
 
 impl DecoderTopology {
+    /// Subdivides `template` `num_stages - 1` times and tabulates every stage's neighbours
+    /// and edges on `device`.
     pub fn new(template: &LabeledMesh, num_stages: usize, device: &Device) -> Self {
         let mut stages = Vec::with_capacity(num_stages);
         let mut mesh = template.clone();
@@ -81,8 +99,11 @@ impl DecoderTopology {
         Self { stages }
     }
 
-    /// The template's positions as a `[1, V0, 3]` tensor (the decoder's starting vertices
-    /// before alignment).
+    /// The template's positions: the decoder's starting vertices before alignment.
+    ///
+    /// # Shapes
+    ///
+    /// - output: `[1, V_0, 3]`
     pub fn initial_vertices(&self, device: &Device) -> Tensor<3> {
         let mesh = &self.stages[0].mesh;
         let flat: Vec<f32> = mesh.positions.iter().flat_map(|p| p.to_array()).collect();
@@ -90,16 +111,18 @@ impl DecoderTopology {
     }
 }
 
+/// Configuration of a [`DeformStage`].
 #[derive(Config, Debug)]
 pub struct DeformStageConfig {
     /// Channels of every feature map sampled (summed over the maps).
     pub feature_channels: usize,
+    /// Width of the hidden graph convolutions. Default: 32.
     #[config(default = 32)]
     pub hidden: usize,
-    /// Graph convolutions in the stage (>= 2): in → hidden → … → hidden → 3.
+    /// Graph convolutions in the stage (>= 2): in → hidden → … → hidden → 3. Default: 3.
     #[config(default = 3)]
     pub graph_convs: usize,
-    /// Points of the learned neighbourhood sampling (0: sample at the vertex only).
+    /// Points of the learned neighbourhood sampling. Default: 0 (sample at the vertex only).
     #[config(default = 0)]
     pub neighbourhood_points: usize,
 }
@@ -107,12 +130,15 @@ pub struct DeformStageConfig {
 /// One deformation stage.
 #[derive(Module, Debug)]
 pub struct DeformStage {
+    /// The graph convolutions, input first; the last outputs the displacement.
     pub convs: Vec<GraphConv>,
     /// Offsets of the learned neighbourhood sampling: features + position → `3 K`.
     pub neighbourhood: Option<Linear>,
 }
 
 impl DeformStageConfig {
+    /// A freshly initialised stage; the offsets of the neighbourhood sampling start within
+    /// ±0.01.
     pub fn init(&self, device: &Device) -> DeformStage {
         let n = self.graph_convs.max(2);
         let convs = (0..n)
@@ -145,9 +171,14 @@ impl DeformStageConfig {
 }
 
 impl DeformStage {
-    /// Per-vertex displacement `[B, V, 3]` of `vertices` `[B, V, 3]`, sampling every map in
-    /// `features` (from `[B, C_k, D_k, H_k, W_k]` maps, channels summing to
-    /// `feature_channels`; see `FlatVolume::new`).
+    /// Per-vertex displacement of `vertices`, sampling every map in `features` (channels
+    /// summing to `feature_channels`; see [`FlatVolume::new`]).
+    ///
+    /// # Shapes
+    ///
+    /// - `features[k]`: a flattened `[B, C_k, D_k, H_k, W_k]` map
+    /// - `vertices`: `[B, V, 3]`, normalised coordinates
+    /// - output: `[B, V, 3]`
     pub fn forward(
         &self,
         features: &[FlatVolume],
@@ -186,22 +217,28 @@ impl DeformStage {
     }
 }
 
+/// Configuration of a [`MeshDecoder`].
 #[derive(Config, Debug)]
 pub struct MeshDecoderConfig {
+    /// Channels of the U-Net features the stages sample, summed over the levels
+    /// ([`UNet3dConfig::feature_channels`](super::UNet3dConfig::feature_channels)).
     pub feature_channels: usize,
-    /// Deformation stages; stage s works on the template subdivided s times.
+    /// Deformation stages; stage s works on the template subdivided s times. Default: 3.
     #[config(default = 3)]
     pub stages: usize,
+    /// Width of every stage's hidden graph convolutions. Default: 32.
     #[config(default = 32)]
     pub hidden: usize,
+    /// Graph convolutions per stage (>= 2). Default: 3.
     #[config(default = 3)]
     pub graph_convs: usize,
-    /// Learned neighbourhood sampling points per vertex (0: off).
+    /// Learned neighbourhood sampling points per vertex. Default: 0 (off).
     #[config(default = 0)]
     pub neighbourhood_points: usize,
 }
 
 impl MeshDecoderConfig {
+    /// A freshly initialised decoder: `stages` stages of the same configuration.
     pub fn init(&self, device: &Device) -> MeshDecoder {
         let stage = DeformStageConfig::new(self.feature_channels)
             .with_hidden(self.hidden)
@@ -213,8 +250,10 @@ impl MeshDecoderConfig {
     }
 }
 
+/// The mesh decoder: deformation stages, each on the template subdivided once more.
 #[derive(Module, Debug)]
 pub struct MeshDecoder {
+    /// The stages, coarse to fine.
     pub stages: Vec<DeformStage>,
 }
 
@@ -228,8 +267,15 @@ pub struct DecoderOutput {
 }
 
 impl MeshDecoder {
-    /// Deforms `vertices` `[B, V_0, 3]` (template vertices, already aligned, in normalised
-    /// coordinates) through every stage; `topology` must have at least as many stages.
+    /// Deforms `vertices` (template vertices, already aligned, in normalised coordinates)
+    /// through every stage; `topology` must have at least as many stages.
+    ///
+    /// # Shapes
+    ///
+    /// - `features[k]`: `[B, C_k, D_k, H_k, W_k]` (the U-Net's `features`)
+    /// - `vertices`: `[B, V_0, 3]`
+    /// - output: `vertices[s]` and `displacements[s]` `[B, V_s, 3]`, `V_s` the vertices of
+    ///   `topology.stages[s]`
     pub fn forward(
         &self,
         features: &[Tensor<5>],

@@ -1,5 +1,7 @@
 //! Voxel2Mesh-style graph convolution on a mesh with a fixed neighbourhood:
-//! `out_i = W0 x_i + b + W1 mean_{j ∈ N(i)} x_j`.
+//! `out_i = W0 x_i + b + W1 mean_{j ∈ N(i)} x_j` (Wickramasinghe, Lucchi, Fua, "Voxel2Mesh:
+//! 3D Mesh Model Generation from Volumetric Data", MICCAI 2020, whose GraphConv multiplies by
+//! the row-normalised adjacency; PrIntMesh's decoder is built of the same layers).
 //!
 //! The neighbourhood is a padded neighbour index table `[N, K]` (K = the largest degree)
 //! with a weight table holding `1 / deg(i)` for real neighbours and 0 for padding, so the
@@ -66,11 +68,17 @@ impl Neighbourhood {
         Self::from_lists(&lists, device)
     }
 
+    /// From a mesh topology's vertex neighbours.
     pub fn from_topology(topology: &Topology, device: &Device) -> Self {
         Self::from_rows(&topology.vertex_neighbors, device)
     }
 
-    /// Mean of the neighbours' features: `[B, N, F]` → `[B, N, F]`.
+    /// Mean of the neighbours' features (0 for a vertex without neighbours).
+    ///
+    /// # Shapes
+    ///
+    /// - `x`: `[B, N, F]`, `N` = `num_vertices`
+    /// - output: `[B, N, F]`
     pub fn mean(&self, x: Tensor<3>) -> Tensor<3> {
         let [b, n, f] = x.dims();
         assert_eq!(
@@ -87,9 +95,12 @@ impl Neighbourhood {
     }
 }
 
+/// Configuration of a [`GraphConv`].
 #[derive(Config, Debug)]
 pub struct GraphConvConfig {
+    /// Features per vertex in.
     pub in_features: usize,
+    /// Features per vertex out.
     pub out_features: usize,
 }
 
@@ -104,6 +115,7 @@ pub struct GraphConv {
 }
 
 impl GraphConvConfig {
+    /// A freshly initialised layer (burn's default `Linear` initialisation).
     pub fn init(&self, device: &Device) -> GraphConv {
         GraphConv {
             self_weight: LinearConfig::new(self.in_features, self.out_features).init(device),
@@ -115,7 +127,12 @@ impl GraphConvConfig {
 }
 
 impl GraphConv {
-    /// `x`: `[B, N, F_in]` → `[B, N, F_out]`.
+    /// `W0 x_i + b + W1 mean_{j ∈ N(i)} x_j` for every vertex `i`.
+    ///
+    /// # Shapes
+    ///
+    /// - `x`: `[B, N, in_features]`
+    /// - output: `[B, N, out_features]`
     pub fn forward(&self, x: Tensor<3>, neighbourhood: &Neighbourhood) -> Tensor<3> {
         let mean = neighbourhood.mean(x.clone());
         self.self_weight.forward(x) + self.neighbour_weight.forward(mean)

@@ -41,7 +41,12 @@ pub struct FlatVolume {
 }
 
 impl FlatVolume {
-    /// From `[B, C, D, H, W]`.
+    /// Lays `volume` out for sampling (one permute and reshape).
+    ///
+    /// # Shapes
+    ///
+    /// - `volume`: `[B, C, D, H, W]`
+    /// - `rows`: `[B · D · H · W, C]`
     pub fn new(volume: Tensor<5>) -> Self {
         let dims = volume.dims();
         let [b, c, d, h, w] = dims;
@@ -51,8 +56,14 @@ impl FlatVolume {
         }
     }
 
-    /// Samples at `points` `[B, N, 3]` (normalised, x↔W, y↔H, z↔D, align_corners = true,
-    /// border padding); returns `[B, N, C]`.
+    /// Samples at `points` (normalised, x↔W, y↔H, z↔D, align_corners = true, border
+    /// padding): the sum over the eight surrounding voxels of their features times the
+    /// trilinear weights.
+    ///
+    /// # Shapes
+    ///
+    /// - `points`: `[B, N, 3]`, the volume's batch `B`
+    /// - output: `[B, N, C]`
     pub fn sample(&self, points: Tensor<3>) -> Tensor<3> {
         let [b, c, d, h, w] = self.dims;
         let [pb, n, three] = points.dims();
@@ -94,8 +105,14 @@ impl FlatVolume {
     }
 }
 
-/// Samples `volume` `[B, C, D, H, W]` at `points` `[B, N, 3]` (normalised, x↔W, y↔H, z↔D,
-/// align_corners = true, border padding); returns `[B, N, C]`.
+/// Samples `volume` at `points` (normalised, x↔W, y↔H, z↔D, align_corners = true, border
+/// padding); to sample one volume more than once, build a [`FlatVolume`] instead.
+///
+/// # Shapes
+///
+/// - `volume`: `[B, C, D, H, W]`
+/// - `points`: `[B, N, 3]`
+/// - output: `[B, N, C]`
 pub fn trilinear_sample(volume: Tensor<5>, points: Tensor<3>) -> Tensor<3> {
     FlatVolume::new(volume).sample(points)
 }

@@ -1,6 +1,11 @@
 //! 3D U-Net (voxel stream): per-voxel class logits plus the decoder feature maps of every
 //! level, which the mesh stream samples at the vertices.
 //!
+//! The architecture of Çiçek et al., "3D U-Net: Learning Dense Volumetric Segmentation from
+//! Sparse Annotation" (MICCAI 2016), as Voxel2Mesh and PrIntMesh use it for their voxel
+//! stream, with GroupNorm instead of BatchNorm (training runs at batch 1, where batch
+//! statistics are those of one scan) and strided convolutions instead of max pooling.
+//!
 //! Level l has `base_channels * 2^l` channels and `1 / 2^l` of the input resolution. Each
 //! level is a block of two (conv 3³ → GroupNorm → LeakyReLU 0.01); going down is a strided
 //! conv (k = 2, s = 2), going up a transposed conv (k = 2, s = 2) whose output is concatenated
@@ -13,13 +18,17 @@ use burn::nn::{GroupNorm, GroupNormConfig, PaddingConfig3d};
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::{Device, Tensor};
 
+/// Configuration of a [`UNet3d`].
 #[derive(Config, Debug)]
 pub struct UNet3dConfig {
+    /// Channels of the input volume (1 for a scan).
     pub in_channels: usize,
+    /// Output classes: background + one per template part.
     pub classes: usize,
-    /// Resolution levels including the bottleneck (>= 1).
+    /// Resolution levels including the bottleneck (>= 1). Default: 4.
     #[config(default = 4)]
     pub levels: usize,
+    /// Channels at full resolution, doubling at every level down. Default: 16.
     #[config(default = 16)]
     pub base_channels: usize,
 }
@@ -32,16 +41,21 @@ fn groups_for(channels: usize) -> usize {
         .unwrap_or(1)
 }
 
-/// conv 3³ → GroupNorm → LeakyReLU, twice.
+/// conv 3³ → GroupNorm → LeakyReLU, twice: one level of the encoder or the decoder.
 #[derive(Module, Debug)]
 pub struct ConvBlock {
+    /// First convolution, `in_channels` → `out_channels`, padding 1.
     pub conv1: Conv3d,
+    /// GroupNorm after `conv1` (8, 4, 2 or 1 groups: the largest that divides the channels).
     pub norm1: GroupNorm,
+    /// Second convolution, `out_channels` → `out_channels`, padding 1.
     pub conv2: Conv3d,
+    /// GroupNorm after `conv2`.
     pub norm2: GroupNorm,
 }
 
 impl ConvBlock {
+    /// A freshly initialised block.
     pub fn new(in_channels: usize, out_channels: usize, device: &Device) -> Self {
         let conv = |i, o| {
             Conv3dConfig::new([i, o], [3, 3, 3])
@@ -57,12 +71,20 @@ impl ConvBlock {
         }
     }
 
+    /// The block on `x`; the resolution is kept.
+    ///
+    /// # Shapes
+    ///
+    /// - `x`: `[B, in_channels, D, H, W]`
+    /// - output: `[B, out_channels, D, H, W]`
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
         let x = leaky_relu(self.norm1.forward(self.conv1.forward(x)), 0.01);
         leaky_relu(self.norm2.forward(self.conv2.forward(x)), 0.01)
     }
 }
 
+/// The 3D U-Net: encoder blocks going down, decoder blocks going up with skip connections,
+/// a 1×1×1 head to class logits.
 #[derive(Module, Debug)]
 pub struct UNet3d {
     /// Encoder blocks, level 0 (full resolution) .. levels-1 (bottleneck).
@@ -128,6 +150,7 @@ impl UNet3dConfig {
             .collect()
     }
 
+    /// A freshly initialised network (burn's default initialisers).
     pub fn init(&self, device: &Device) -> UNet3d {
         let levels = self.levels.max(1);
         let ch = |l| self.channels(l);
@@ -168,7 +191,14 @@ impl UNet3dConfig {
 }
 
 impl UNet3d {
-    /// `x`: `[B, in_channels, D, H, W]` with sides divisible by `2^(levels-1)`.
+    /// Class logits and the decoder features of every level.
+    ///
+    /// # Shapes
+    ///
+    /// - `x`: `[B, in_channels, D, H, W]`, each side divisible by `2^(levels-1)`
+    /// - `logits`: `[B, classes, D, H, W]`
+    /// - `features[k]`: `[B, base · 2^(levels-1-k), D / 2^(levels-1-k), H / …, W / …]`,
+    ///   coarse to fine
     pub fn forward(&self, x: Tensor<5>) -> UNetOutput {
         let levels = self.encoder.len();
         let mut skips = Vec::with_capacity(levels);

@@ -44,11 +44,15 @@ impl Modality {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 #[repr(u8)]
 pub enum Tissue {
+    /// Outside the body, airways, stomach gas.
     Air = 0,
+    /// Lung parenchyma.
     Lung,
+    /// Fat around the organs.
     Fat,
     /// Skeletal muscle, unenhanced soft tissue, mediastinal organs.
     Muscle,
+    /// Heart muscle (the chambers' walls).
     Myocardium,
     /// Contrast-enhanced left-heart and aortic blood.
     ArterialBlood,
@@ -58,17 +62,22 @@ pub enum Tissue {
     Bone,
     /// Trabecular bone / marrow (vertebral bodies, sternum).
     Marrow,
+    /// Liver, below the diaphragm on the right.
     Liver,
     /// Visceral pleura of a fissure, seen at voxel size through partial volume.
     Pleura,
     /// Pulmonary vessels inside the lung.
     LungVessel,
+    /// Grey matter: the hippocampus itself and the cortex around it.
     GreyMatter,
+    /// Cerebral white matter.
     WhiteMatter,
+    /// Cerebrospinal fluid: the temporal horn and cisterns by the hippocampus, the spinal canal.
     Csf,
 }
 
 impl Tissue {
+    /// Every tissue, indexed by its `u8` value.
     pub const ALL: [Tissue; 15] = [
         Tissue::Air,
         Tissue::Lung,
@@ -87,10 +96,12 @@ impl Tissue {
         Tissue::Csf,
     ];
 
+    /// The tissue stored as `v` in [`super::Phantom::tissue`].
     pub fn from_u8(v: u8) -> Option<Tissue> {
         Tissue::ALL.get(v as usize).copied()
     }
 
+    /// Lower-case English name, for reports.
     pub fn name(self) -> &'static str {
         match self {
             Tissue::Air => "air",

@@ -26,25 +26,32 @@ mod shape;
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use serde::{Deserialize, Serialize};
 
+use crate::surface::{Connectivity, components};
 use crate::template::Organ;
 use crate::volume::{ImageVolume, LabelVolume, Volume};
 pub use image::{Modality, Tissue};
 use shape::{Aabb, Rng, SplineField};
 
+/// (label value, part name) of the heart phantom: left and right ventricle and atrium.
 pub const HEART_PARTS: [(u16, &str); 4] = [(1, "LV"), (2, "RV"), (3, "LA"), (4, "RA")];
+/// (label value, part name) of the hippocampus phantom: head, and body with tail.
 pub const HIPPOCAMPUS_PARTS: [(u16, &str); 2] = [(1, "anterior"), (2, "posterior")];
+/// (label value, part name) of the lungs phantom: right lower, middle, upper lobe; left lower,
+/// upper lobe.
 pub const LUNG_PARTS: [(u16, &str); 5] = [(1, "LR"), (2, "MR"), (3, "UR"), (4, "LL"), (5, "UL")];
 
 /// What each organ's phantom is: its parts (label values in the template preset's order) and
 /// its defaults.
 pub trait OrganPhantom {
+    /// Label value and name of every part, in the template preset's order.
     fn parts(self) -> &'static [(u16, &'static str)];
+    /// Grid used when `PhantomOptions::grid` is `None`.
     fn default_grid(self) -> [usize; 3];
+    /// Modality used when `PhantomOptions::modality` is `None`.
     fn default_modality(self) -> Modality;
 }
 
 impl OrganPhantom for Organ {
-    /// Label value and name of every part, in the template preset's order.
     fn parts(self) -> &'static [(u16, &'static str)] {
         match self {
             Organ::Heart => &HEART_PARTS,
@@ -53,12 +60,10 @@ impl OrganPhantom for Organ {
         }
     }
 
-    /// Grid used when `PhantomOptions::grid` is `None`.
     fn default_grid(self) -> [usize; 3] {
         organ_spec(self).grid
     }
 
-    /// Modality used when `PhantomOptions::modality` is `None`.
     fn default_modality(self) -> Modality {
         organ_spec(self).modality
     }
@@ -72,7 +77,8 @@ fn organ_spec(organ: Organ) -> &'static Spec {
     }
 }
 
-/// Options of `generate`. `None` fields take the organ's defaults (documented on each field).
+/// Options of [`generate`]. `None` fields take the organ's defaults (documented on each field);
+/// missing JSON fields take [`PhantomOptions::default`].
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct PhantomOptions {
@@ -85,20 +91,22 @@ pub struct PhantomOptions {
     /// and slices (third axis) thicker by a random factor: heart 1.2–2×, lungs 1–1.5×,
     /// hippocampus 1–1.4×. The anatomy in world space does not depend on the grid.
     pub spacing: Option<[f64; 3]>,
-    /// Default: CT for heart and lungs, MRI for the hippocampus.
+    /// The image's modality. Default: CT for heart and lungs, MRI for the hippocampus.
     pub modality: Option<Modality>,
     /// Standard deviation of the added noise in image units (HU for CT); default 20 HU for CT,
     /// 16 for MRI (2 % of white matter). 0 disables noise.
     pub noise: Option<f64>,
     /// Partial-volume blur: Gaussian σ in voxels along each voxel axis (so thick slices blur
-    /// more in mm, as they do in a scanner). 0 disables it.
+    /// more in mm, as they do in a scanner). Default 0.8; 0 disables it; at most 8.
     pub blur: f64,
     /// Multiplicative bias field: approximate standard deviation of its log gain; default 0.1
     /// for MRI, 0 for CT.
     pub bias: Option<f64>,
-    /// Relative per-case jitter of tissue intensities (contrast timing, calibration).
+    /// Relative per-case jitter of tissue intensities (contrast timing, calibration). Default
+    /// 0.08; at most 0.5.
     pub intensity_jitter: f64,
     /// Scale of the random shape deformation (1 = the organ's default of a few mm, 0 = none).
+    /// Default 1; at most 3.
     pub deformation: f64,
     /// Largest random rotation (degrees) about a random axis; default 15 (lungs 5: patients lie
     /// straight, the heart and the head vary more).
@@ -107,6 +115,7 @@ pub struct PhantomOptions {
     pub max_translation_mm: Option<f64>,
     /// Store voxel axis a reversed (negative affine column), as scanners that write LPS do.
     /// The anatomy in world coordinates is unchanged; only the voxel order and affine are.
+    /// Default: no flips.
     pub flip_axes: [bool; 3],
 }
 
@@ -132,42 +141,69 @@ impl Default for PhantomOptions {
 /// every voxel (`Tissue as u8`), which tells what the image shows where.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Phantom {
+    /// The synthetic scan (HU for CT, arbitrary units for MRI), world in RAS mm.
     pub image: ImageVolume,
+    /// Exact part labels: 0 background, `k + 1` the preset's part `k`.
     pub labels: LabelVolume,
+    /// Tissue class of every voxel ([`Tissue`] as `u8`).
     pub tissue: Volume<u8>,
     /// (label value, part name) in the template preset's order.
     pub parts: Vec<(u16, &'static str)>,
+    /// The image's modality.
     pub modality: Modality,
 }
 
 /// What was wrong with a request.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PhantomError {
+    /// An axis outside [`MIN_GRID`]..=[`MAX_GRID`], or more than [`MAX_VOXELS`] voxels.
     #[error("invalid grid {grid:?}: {reason}")]
-    InvalidGrid { grid: [usize; 3], reason: String },
+    InvalidGrid {
+        /// The grid asked for.
+        grid: [usize; 3],
+        /// Which limit it breaks.
+        reason: String,
+    },
+    /// An option outside its range (ranges on [`PhantomOptions`]' fields).
     #[error("invalid option `{name}`: {reason}")]
-    InvalidOption { name: &'static str, reason: String },
+    InvalidOption {
+        /// The option's field name.
+        name: &'static str,
+        /// The value and its allowed range.
+        reason: String,
+    },
+    /// The `spacing` given makes a field of view too small for the organ.
     #[error(
         "the field of view {fov:?} mm is too small for the {organ} (needs at least {needed:?} mm): enlarge `grid` or `spacing`, or leave `spacing` unset"
     )]
     FieldOfView {
+        /// The organ's name.
         organ: &'static str,
+        /// The field of view per axis, mm.
         fov: [f64; 3],
+        /// What the organ, its pose and deformation need, mm.
         needed: [f64; 3],
     },
+    /// A part has no voxel left on this grid.
     #[error(
         "the grid is too coarse for the {organ}: part {part} vanished; use more voxels per axis"
     )]
     TooCoarse {
+        /// The organ's name.
         organ: &'static str,
+        /// The part that vanished.
         part: &'static str,
     },
+    /// The generated volumes are inconsistent (a bug).
     #[error("internal error: {0}")]
     Internal(String),
 }
 
+/// Fewest voxels per axis of a phantom grid.
 pub const MIN_GRID: usize = 16;
+/// Most voxels per axis.
 pub const MAX_GRID: usize = 1024;
+/// Most voxels in all (2²⁶, 256 MiB of f32 image), so a request cannot exhaust memory.
 pub const MAX_VOXELS: usize = 1 << 26;
 
 /// Synthesises one case of `organ` from `seed`.
@@ -534,9 +570,12 @@ fn build<O: OrganModel>(
         (&mut c1, &mut c2, &mut c3),
     );
 
-    let image = Volume::new(dims, img, affine).map_err(PhantomError::Internal)?;
-    let labels = Volume::new(dims, labels, affine).map_err(PhantomError::Internal)?;
-    let tissue = Volume::new(dims, tissue, affine).map_err(PhantomError::Internal)?;
+    let image =
+        Volume::new(dims, img, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
+    let labels =
+        Volume::new(dims, labels, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
+    let tissue =
+        Volume::new(dims, tissue, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
     Ok((
         Phantom {
             image,
@@ -554,9 +593,7 @@ fn build<O: OrganModel>(
 /// layer by layer from the pocket's rim. Returns the voxels filled.
 pub(crate) fn fill_enclosed_background(grid: &Grid, labels: &mut [u16]) -> usize {
     let background: Vec<bool> = labels.iter().map(|&l| l == 0).collect();
-    let Ok(c) =
-        crate::surface::components(grid.dims, &background, crate::surface::Connectivity::Six)
-    else {
+    let Ok(c) = components(grid.dims, &background, Connectivity::Six) else {
         return 0;
     };
     let mut pending: Vec<usize> = (0..labels.len())
@@ -596,48 +633,25 @@ pub(crate) fn fill_enclosed_background(grid: &Grid, labels: &mut [u16]) -> usize
 }
 
 /// Keeps, for each label 1..=parts, only its largest 6-connected component (ties: the one
-/// met first in voxel order); the rest become background. Returns voxels dropped.
+/// met first in voxel order); the rest, and any label above `parts`, become background.
+/// Returns voxels dropped.
 pub(crate) fn keep_largest_components(grid: &Grid, labels: &mut [u16], parts: usize) -> usize {
-    let mut comp = vec![u32::MAX; labels.len()];
-    let mut sizes: Vec<usize> = Vec::new();
-    let mut best: Vec<Option<(u32, usize)>> = vec![None; parts + 1];
-    let mut queue = Vec::new();
-    for start in 0..labels.len() {
-        let l = labels[start];
-        if l == 0 || comp[start] != u32::MAX {
-            continue;
-        }
-        let id = sizes.len() as u32;
-        comp[start] = id;
-        queue.clear();
-        queue.push(start);
-        let mut head = 0;
-        while head < queue.len() {
-            let v = queue[head];
-            head += 1;
-            for nb in grid.face_neighbours(v) {
-                if labels[nb] == l && comp[nb] == u32::MAX {
-                    comp[nb] = id;
-                    queue.push(nb);
-                }
-            }
-        }
-        sizes.push(queue.len());
+    let Ok(c) = components(grid.dims, labels, Connectivity::Six) else {
+        return 0;
+    };
+    // Components are numbered in voxel order, so the strict `>` keeps the first of a tie.
+    let mut best: Vec<Option<u32>> = vec![None; parts + 1];
+    for (&l, &id) in labels.iter().zip(&c.ids) {
         if let Some(slot) = best.get_mut(l as usize)
-            && slot.is_none_or(|(_, s)| queue.len() > s)
+            && id != u32::MAX
+            && slot.is_none_or(|b| c.sizes[id as usize] > c.sizes[b as usize])
         {
-            *slot = Some((id, queue.len()));
+            *slot = Some(id);
         }
     }
     let mut dropped = 0;
-    for (l, c) in labels.iter_mut().zip(&comp) {
-        if *l != 0
-            && best
-                .get(*l as usize)
-                .copied()
-                .flatten()
-                .is_none_or(|(id, _)| id != *c)
-        {
+    for (l, &id) in labels.iter_mut().zip(&c.ids) {
+        if *l != 0 && best.get(*l as usize).copied().flatten() != Some(id) {
             *l = 0;
             dropped += 1;
         }
@@ -701,6 +715,19 @@ mod tests {
     }
 
     #[test]
+    fn each_label_keeps_its_first_largest_piece() {
+        let grid = Grid {
+            dims: [10, 1, 1],
+            axes: Default::default(),
+        };
+        // Label 1: two pieces of 2 (the first stays); label 2: pieces of 1 and 2 (the larger
+        // stays); label 3 is above `parts` and goes.
+        let mut labels = vec![1, 1, 0, 1, 1, 2, 0, 2, 2, 3];
+        assert_eq!(keep_largest_components(&grid, &mut labels, 2), 4);
+        assert_eq!(labels, [1, 1, 0, 0, 0, 0, 0, 2, 2, 0]);
+    }
+
+    #[test]
     fn fix_ups_change_little() {
         // The implicit anatomy is designed so that the voxel-level repairs are small.
         for organ in Organ::ALL {
@@ -711,7 +738,6 @@ mod tests {
                 };
                 let (p, stats) = generate_with_stats(organ, seed, &opts).unwrap();
                 let labelled = p.labels.data.iter().filter(|&&l| l != 0).count();
-                println!("{organ:?} seed {seed}: {stats:?} of {labelled} labelled voxels");
                 assert!(
                     stats.islands * 200 < labelled,
                     "{organ:?} seed {seed}: {stats:?} of {labelled}"

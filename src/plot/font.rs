@@ -4,8 +4,9 @@
 //! tool that needs forty glyphs. Text is drawn upper-case; a character without a glyph is
 //! drawn as `?`.
 
-/// Glyph size in font pixels; characters advance by `GLYPH_W + 1`.
+/// Glyph width in font pixels; characters advance by `GLYPH_W + 1`.
 pub const GLYPH_W: usize = 5;
+/// Glyph height in font pixels.
 pub const GLYPH_H: usize = 7;
 
 /// Rows top to bottom; `#` is ink.

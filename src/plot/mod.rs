@@ -23,9 +23,11 @@ const INK: [u8; 3] = [30, 30, 30];
 const GRID: [u8; 3] = [220, 220, 220];
 const MINOR_GRID: [u8; 3] = [240, 240, 240];
 
-/// Colours of the charts: training/ours blue, validation/baseline orange, raw grey.
+/// Training loss, or ours, in a chart (sRGB).
 pub const BLUE: [u8; 3] = [31, 90, 200];
+/// Validation, or a baseline (sRGB).
 pub const ORANGE: [u8; 3] = [235, 120, 20];
+/// Raw, unsmoothed values behind a smoothed line (sRGB).
 pub const GREY: [u8; 3] = [185, 185, 185];
 
 /// RGB image, row-major.
@@ -79,9 +81,13 @@ fn text_w(text: &str) -> i64 {
 
 /// What a chart says besides its data.
 pub struct Chart<'a> {
+    /// Drawn centred above the plot.
     pub title: &'a str,
+    /// Below the x axis.
     pub x_label: &'a str,
+    /// Left of the y axis, reading upwards.
     pub y_label: &'a str,
+    /// Logarithmic y axis (for losses over orders of magnitude); non-positive y are skipped.
     pub log_y: bool,
 }
 
@@ -89,9 +95,13 @@ pub struct Chart<'a> {
 /// square markers.
 #[derive(Clone)]
 pub struct Series {
+    /// Legend entry.
     pub name: String,
+    /// (x, y) in data units, drawn joined in the given order.
     pub points: Vec<(f64, f64)>,
+    /// sRGB.
     pub colour: [u8; 3],
+    /// Square markers at the points (for few points, like the low-data sizes).
     pub markers: bool,
 }
 

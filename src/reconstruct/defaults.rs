@@ -16,25 +16,3 @@ pub fn default_weights(organ: Organ) -> Option<&'static [u8]> {
         Organ::Lungs => LUNGS,
     })
 }
-
-/// The bytes of the weights file at `path`, or of the shipped model of `organ` without one,
-/// with a description of where they came from (for messages).
-#[cfg(not(target_arch = "wasm32"))]
-pub fn weights_or_default(
-    path: Option<&std::path::Path>,
-    organ: Organ,
-) -> Result<(std::borrow::Cow<'static, [u8]>, String), String> {
-    match path {
-        Some(path) => std::fs::read(path)
-            .map(|b| (b.into(), path.display().to_string()))
-            .map_err(|e| format!("cannot read {}: {e}", path.display())),
-        None => default_weights(organ)
-            .map(|b| (b.into(), format!("shipped {} model", organ.name())))
-            .ok_or_else(|| {
-                format!(
-                    "no shipped {} model in this build: give a weights file",
-                    organ.name()
-                )
-            }),
-    }
-}

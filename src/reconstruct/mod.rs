@@ -14,6 +14,7 @@
 //! per-step timings natively and in the browser.
 
 pub mod defaults;
+pub mod service;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DMat4, DVec3, Vec3};
@@ -28,33 +29,49 @@ use crate::template::{Template, TemplateError};
 use crate::volume::preprocess::{
     Crop, GridMapping, VoxelBox, labels_to_scan, normalise, resample_image,
 };
+use crate::volume::orientation::{OrientationError, WorldBox};
 use crate::volume::{ImageVolume, LabelVolume};
 use crate::weights::{self, Network, WeightsError, WeightsMeta};
 
 /// Everything that can stop a reconstruction, each saying what was wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum ReconstructError {
+    /// The weights file does not parse or does not describe a network.
     #[error("weights: {0}")]
     Weights(#[from] WeightsError),
+    /// The weights' template spec does not build a valid template.
     #[error("the weights' template does not build: {0}")]
     Template(#[from] TemplateError),
+    /// The scan cannot be placed on the network grid (too small, NaN voxels, ...).
     #[error("the scan cannot be used: {0}")]
     Scan(String),
+    /// The U-Net labelled no voxel as the organ (the organ's name).
     #[error("the network found no {0} in the scan: nothing to reconstruct")]
     NothingFound(String),
+    /// NaN or infinity came out of the named step.
     #[error("the network produced non-finite values in step {0}")]
     NonFinite(&'static str),
+    /// A read back from the GPU failed (device lost, out of memory).
     #[error("reading results back from the device failed: {0}")]
     Device(String),
+    /// Ground-truth labels that cannot be compared with the reconstruction.
+    #[error("ground truth: {0}")]
+    Truth(String),
 }
 
 /// A loaded model, ready to reconstruct.
 pub struct Model {
+    /// The weights file's metadata: preprocessing, network and template configuration.
     pub meta: WeightsMeta,
+    /// The U-Net and the mesh decoder with their trained parameters.
     pub net: Network,
+    /// The unified template at the subdivision level the decoder starts from.
     pub template: Template,
+    /// The mesh of every decoder stage (subdivided between stages) on the device.
     pub topology: DecoderTopology,
+    /// The template's class moments, which the alignment matches to the predicted ones.
     pub moments: TemplateMoments,
+    /// How the template is aligned (affine from class moments).
     pub align: AlignConfig,
 }
 
@@ -87,6 +104,7 @@ impl Model {
 /// Dice of one part against ground truth, for the mesh and for the U-Net's segmentation.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct PartDice {
+    /// The part's class name.
     pub name: String,
     /// The part's closed surface voxelised on the truth's grid (what the mesh delivers).
     pub mesh: Option<f64>,
@@ -101,12 +119,12 @@ pub fn part_dice(
     mesh: &LabeledMesh,
     predicted: &LabelVolume,
     truth: &LabelVolume,
-) -> Result<Vec<PartDice>, String> {
+) -> Result<Vec<PartDice>, ReconstructError> {
     if predicted.dims != truth.dims {
-        return Err(format!(
+        return Err(ReconstructError::Truth(format!(
             "the segmentation is {:?} voxels and the ground truth {:?}: Dice needs one grid",
             predicted.dims, truth.dims
-        ));
+        )));
     }
     let classes = &mesh.classes;
     classes
@@ -115,7 +133,7 @@ pub fn part_dice(
         .map(|(k, part)| {
             let label = k as u16 + 1;
             let inside = crate::surface::voxelise_part(mesh, part, truth.dims, truth.affine)
-                .map_err(|e| e.to_string())?;
+                .map_err(|e| ReconstructError::Truth(e.to_string()))?;
             let segmentation: Vec<bool> = predicted.data.iter().map(|&v| v == label).collect();
             Ok(PartDice {
                 name: classes.classes[part as usize].name.clone(),
@@ -129,13 +147,16 @@ pub fn part_dice(
 /// One named step of the pipeline and how long it took.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Timing {
+    /// The step's name, as [`Progress::step`] announced it.
     pub step: &'static str,
+    /// Wall-clock seconds the step took.
     pub seconds: f64,
 }
 
 /// A mesh of the teaching view: the template, the aligned template, each decoder stage.
 #[derive(Clone, Debug)]
 pub struct StageMesh {
+    /// "template", "aligned template", "stage 1", ...
     pub name: String,
     /// World (RAS mm) positions; the bare template sits at the scan's grid centre, scaled to
     /// the grid.
@@ -155,6 +176,7 @@ pub struct Reconstruction {
     pub mapping: GridMapping,
     /// The template's alignment (network coordinates), as fitted from the class moments.
     pub alignment: AffineFit,
+    /// Seconds per pipeline step, in order.
     pub timings: Vec<Timing>,
 }
 
@@ -185,6 +207,7 @@ impl Reconstruction {
 /// Progress reports: a step is about to start. The step waits for the returned future, which
 /// lets a browser page repaint its progress display before a long step blocks it.
 pub trait Progress {
+    /// Step `name` is about to start; the default does nothing.
     fn step(&mut self, _name: &'static str) -> impl Future<Output = ()> {
         std::future::ready(())
     }
@@ -201,13 +224,26 @@ pub fn reconstruct(
 ) -> Result<Reconstruction, ReconstructError> {
     let start = std::time::Instant::now();
     let clock = || start.elapsed().as_secs_f64();
-    burn::tensor::read_sync(reconstruct_async(model, scan, device, &clock, &mut ()))
+    burn::tensor::read_sync(reconstruct_async(
+        model,
+        scan,
+        None,
+        device,
+        &clock,
+        &mut (),
+    ))
 }
 
-/// Runs the whole pipeline on `scan`. `clock` gives seconds since any fixed instant.
+/// Runs the whole pipeline on `scan`, or on the part of it inside `roi` (world mm, RAS) when
+/// given. `clock` gives seconds since any fixed instant.
+///
+/// The network grid's axes are the world's RAS axes whatever the scan's storage order
+/// ([`GridMapping::world_aligned`]), so an LPS, permuted or oblique scan gives the same mesh
+/// as the same anatomy stored RAS.
 pub async fn reconstruct_async(
     model: &Model,
     scan: &ImageVolume,
+    roi: Option<WorldBox>,
     device: &Device,
     clock: &dyn Fn() -> f64,
     progress: &mut impl Progress,
@@ -226,18 +262,35 @@ pub async fn reconstruct_async(
     }
     let mut timer = Timer::new(clock);
     let pre = &model.meta.preprocessing;
-    let whole = GridMapping::new(scan, VoxelBox::all(scan.dims), pre.grid)
-        .map_err(ReconstructError::Scan)?;
+    let scan_error = |e: OrientationError| ReconstructError::Scan(e.to_string());
+    let first = match roi {
+        Some(roi) => GridMapping::of_world_box(scan, roi, pre.grid),
+        None => GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid),
+    }
+    .map_err(scan_error)?;
     let mapping = match pre.crop {
-        Crop::Full => whole,
+        Crop::Full => first,
         Crop::Labels => {
             progress.step("find region").await;
-            let (seg, _) = segment(model, scan, &whole, device).await?;
-            let region = foreground_box(&seg, &whole, scan.dims)
-                .ok_or_else(|| ReconstructError::NothingFound(model.name().to_string()))?
-                .with_margin(pre.crop_margin, scan.dims);
+            let (seg, _) = segment(model, scan, &first, device).await?;
+            let region = foreground_box(&seg, &first, scan.dims)
+                .ok_or_else(|| ReconstructError::NothingFound(model.name().to_string()))?;
             timer.lap("find region");
-            GridMapping::new(scan, region, pre.grid).map_err(ReconstructError::Scan)?
+            match roi {
+                // Inside a given box, the margin stays in world millimetres and may reach out
+                // of the box (the organ's wall may touch it).
+                Some(_) => GridMapping::of_world_box(
+                    scan,
+                    WorldBox::of_voxels(scan, region).with_margin(pre.crop_margin),
+                    pre.grid,
+                ),
+                None => GridMapping::world_aligned(
+                    scan,
+                    region.with_margin(pre.crop_margin, scan.dims),
+                    pre.grid,
+                ),
+            }
+            .map_err(scan_error)?
         }
     };
     progress.step("preprocess + u-net").await;
@@ -253,7 +306,7 @@ pub async fn reconstruct_async(
     let moments_on_host = moments
         .to_host_async()
         .await
-        .map_err(ReconstructError::Device)?;
+        .map_err(|e| ReconstructError::Device(e.to_string()))?;
     let affine = fit_affine_host(
         &moments_on_host,
         &model.moments,
@@ -347,7 +400,8 @@ async fn segment(
     mapping: &GridMapping,
     device: &Device,
 ) -> Result<(LabelVolume, LogitsAndFeatures), ReconstructError> {
-    let mut image = resample_image(scan, mapping).map_err(ReconstructError::Scan)?;
+    let mut image =
+        resample_image(scan, mapping).map_err(|e| ReconstructError::Scan(e.to_string()))?;
     normalise(&mut image, model.meta.preprocessing.normalisation);
     let [nx, ny, nz] = mapping.grid;
     let input: Tensor<5> =
@@ -365,7 +419,7 @@ async fn segment(
         .map(|l| l.clamp(0, u16::MAX as i64) as u16)
         .collect();
     let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
-        .map_err(ReconstructError::Scan)?;
+        .map_err(|e| ReconstructError::Scan(e.to_string()))?;
     Ok((seg, (out.logits, out.features)))
 }
 

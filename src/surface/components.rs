@@ -54,6 +54,7 @@ pub struct Components {
 /// Summary of a label's or the background's components.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct ComponentStats {
+    /// Number of components.
     pub count: usize,
     /// Component sizes in voxels, largest first.
     pub sizes: Vec<usize>,
@@ -77,29 +78,32 @@ impl ComponentStats {
     }
 }
 
-/// Labels the connected components of `mask` (x fastest, `dims`), by flood fill.
-pub fn components(
+/// Labels the connected components of `values` (x fastest, `dims`), by flood fill. Voxels
+/// equal to `T::default()` (`false`, label 0) are outside; neighbours join when their values
+/// are equal, so a mask gives its pieces and a label volume every label's pieces in one pass.
+pub fn components<T: Copy + Default + PartialEq>(
     dims: [usize; 3],
-    mask: &[bool],
+    values: &[T],
     connectivity: Connectivity,
 ) -> Result<Components, SurfaceError> {
     let len = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
-    if len != Some(mask.len()) {
+    if len != Some(values.len()) {
         return Err(SurfaceError::Grid(format!(
             "{} mask voxels do not fill dimensions {dims:?}",
-            mask.len()
+            values.len()
         )));
     }
     let n = dims.map(|d| d as i64);
     let offsets = connectivity.offsets();
-    let mut ids = vec![u32::MAX; mask.len()];
+    let mut ids = vec![u32::MAX; values.len()];
     let mut sizes = Vec::new();
     let mut touches_border = Vec::new();
     let mut stack: Vec<[i64; 3]> = Vec::new();
     let border = |p: [i64; 3]| (0..3).any(|a| p[a] == 0 || p[a] == n[a] - 1);
     let index = |p: [i64; 3]| (p[0] + n[0] * (p[1] + n[1] * p[2])) as usize;
-    for start in 0..mask.len() {
-        if !mask[start] || ids[start] != u32::MAX {
+    for start in 0..values.len() {
+        let value = values[start];
+        if value == T::default() || ids[start] != u32::MAX {
             continue;
         }
         let id = sizes.len() as u32;
@@ -117,7 +121,7 @@ pub fn components(
                     continue;
                 }
                 let qi = index(q);
-                if mask[qi] && ids[qi] == u32::MAX {
+                if values[qi] == value && ids[qi] == u32::MAX {
                     ids[qi] = id;
                     stack.push(q);
                 }
@@ -147,6 +151,7 @@ pub fn label_components(
 /// Enclosed background cavities.
 #[derive(Clone, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct GapStats {
+    /// Number of cavities.
     pub count: usize,
     /// Cavity sizes in voxels, largest first.
     pub sizes: Vec<usize>,

@@ -1,7 +1,8 @@
 //! Decimation of a labelled mesh to a target vertex count that keeps walls shared and every
 //! class intact: half-edge collapses (a vertex moves onto a neighbour, so positions stay on
-//! the input surface) ordered by quadric error, each refused when it would change topology,
-//! class structure or fold a face.
+//! the input surface) ordered by quadric error (Garland and Heckbert 1997, "Surface
+//! simplification using quadric error metrics", SIGGRAPH), each refused when it would change
+//! topology, class structure or fold a face.
 //!
 //! The mesh is treated as a stratified complex. *Feature edges* are those without exactly two
 //! faces of one class (the junction lines where walls meet outer surfaces, class borders,
@@ -26,15 +27,16 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
+/// Settings of [`decimate`]; missing JSON fields take the defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct DecimateOptions {
-    /// Stop when this many vertices remain (or no allowed collapse is left).
+    /// Stop when this many vertices remain (or no allowed collapse is left). Default 2000.
     pub target_vertices: usize,
-    /// Largest rotation of a moved face's normal, in degrees.
+    /// Largest rotation of a moved face's normal, in degrees. Default 45.
     pub max_normal_change_deg: f64,
     /// Smallest shape quality 4√3·area / Σ edge² (1 for equilateral) of a moved face, unless
-    /// the face was already worse.
+    /// the face was already worse. Default 0.1.
     pub min_quality: f64,
 }
 
@@ -48,11 +50,16 @@ impl Default for DecimateOptions {
     }
 }
 
+/// What [`decimate`] did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct DecimateStats {
+    /// Vertices of the input.
     pub vertices_before: usize,
+    /// Vertices of the output.
     pub vertices_after: usize,
+    /// Triangles of the output.
     pub faces_after: usize,
+    /// Half-edge collapses made.
     pub collapses: usize,
     /// The target was not reached: every remaining collapse was refused.
     pub stopped_early: bool,

@@ -1,15 +1,15 @@
 //! Label volume → ONE conforming multi-label surface mesh (ground-truth surfaces, the voxel
 //! baseline and the data-based template).
 //!
-//! The surface is built by multi-label Surface Nets ([`nets`]): one vertex per voxel-corner
-//! cell that the boundary passes through (more than one where the labels there would
-//! otherwise pinch), one quad per pair of face-adjacent voxels with different labels. Every
-//! label pair that meets at a vertex uses that same vertex, so a wall between two parts is one
-//! set of faces shared by both closed surfaces: no cracks, no duplicated vertices. The vertices
-//! are then relaxed inside their cells, by strata, without shrinking (Taubin λ|μ), and any
-//! self-intersection this creates is undone ([`smooth`]); the quads are split into triangles
-//! and the whole mesh mapped to world coordinates (RAS mm) with the volume's affine, winding
-//! flipped when the affine mirrors.
+//! The surface is built by multi-label Surface Nets ([`nets`], which cites the papers): one
+//! vertex per voxel-corner cell that the boundary passes through (more than one where the
+//! labels there would otherwise pinch), one quad per pair of face-adjacent voxels with
+//! different labels. Every label pair that meets at a vertex uses that same vertex, so a wall
+//! between two parts is one set of faces shared by both closed surfaces: no cracks, no
+//! duplicated vertices. The vertices are then relaxed inside their cells, by strata, without
+//! shrinking (Taubin λ|μ), and any self-intersection this creates is undone ([`smooth`]); the
+//! quads are split into triangles and the whole mesh mapped to world coordinates (RAS mm)
+//! with the volume's affine, winding flipped when the affine mirrors.
 //!
 //! Around it: [`mod@voxelise`] fills a mesh's parts back into a grid (Dice), [`mod@components`] counts
 //! floaters and enclosed gaps, [`mod@decimate`] reduces an extracted mesh to a template size.
@@ -33,27 +33,39 @@ pub use decimate::{DecimateOptions, DecimateStats, decimate};
 pub use smooth::{SmoothOptions, SmoothStats};
 pub use voxelise::{dice, voxelise, voxelise_part};
 
+/// Why a surface could not be extracted, voxelised or decimated.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum SurfaceError {
+    /// The label spec text does not parse (serde's message).
     #[error("label spec is not valid JSON: {0}")]
     Json(String),
+    /// The label spec parses but is inconsistent (names, labels, colours).
     #[error("label spec: {0}")]
     Spec(String),
+    /// No voxel has any of the spec's labels.
     #[error(
         "the label volume contains none of the spec's labels {labels:?}: nothing to extract \
          (check that the right label file and spec were given)"
     )]
-    NoLabels { labels: Vec<u16> },
+    NoLabels {
+        /// The spec's label values.
+        labels: Vec<u16>,
+    },
+    /// Dimensions, voxel count and affine do not make a usable grid.
     #[error("grid: {0}")]
     Grid(String),
+    /// The surface would need more vertices or faces than `u32` indices address.
     #[error(
         "the surface needs {0} vertices or faces, more than 32-bit indices address: crop or downsample the volume"
     )]
     TooLarge(usize),
+    /// The class id given is a wall, or no class of the mesh.
     #[error("class {0} is not a part of this mesh")]
     NotAPart(u32),
+    /// An invariant of the extraction broke (a bug).
     #[error("internal error in surface extraction ({0}); please report it with the input")]
     Internal(String),
+    /// The built or given mesh fails [`LabeledMesh::validate`].
     #[error(transparent)]
     Mesh(#[from] MeshError),
 }
@@ -62,6 +74,7 @@ pub enum SurfaceError {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LabelPart {
+    /// The voxel value.
     pub label: u16,
     /// ASCII identifier `[A-Za-z0-9_]+` (a class name).
     pub name: String,
@@ -75,6 +88,7 @@ pub struct LabelPart {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LabelSpec {
+    /// The parts, in class-id order.
     pub parts: Vec<LabelPart>,
 }
 
@@ -93,6 +107,7 @@ const PALETTE: [[f32; 3]; 10] = [
 ];
 
 impl LabelSpec {
+    /// Parses and validates a spec: `{"parts": [{"label": 1, "name": "LV"}, ...]}`.
     pub fn from_json(text: &str) -> Result<Self, SurfaceError> {
         let spec: Self =
             serde_json::from_str(text).map_err(|e| SurfaceError::Json(e.to_string()))?;
@@ -100,6 +115,7 @@ impl LabelSpec {
         Ok(spec)
     }
 
+    /// The spec as pretty JSON, readable by [`LabelSpec::from_json`].
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).unwrap_or_default()
     }
@@ -211,13 +227,17 @@ impl LabelSpec {
 /// Settings of [`extract_with`].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ExtractOptions {
+    /// How the net's vertices are relaxed; default [`SmoothOptions::default`].
     pub smoothing: SmoothOptions,
 }
 
 /// What the extraction did, for reports and tests.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct ExtractStats {
+    /// Vertices of the mesh.
     pub vertices: usize,
+    /// Faces of the net before triangulation: one per face-adjacent voxel pair with
+    /// different parts (or a part and background).
     pub quads: usize,
     /// Voxel-corner cells that got more than one vertex: separate sheets through one cell
     /// (e.g. voxels of a label touching only at a corner) or a split pinch.
@@ -234,13 +254,16 @@ pub struct ExtractStats {
     pub doubled_edges: usize,
     /// Spec parts with no voxel in the volume: they keep their class id but have no faces.
     pub absent_parts: Vec<String>,
+    /// What smoothing did.
     pub smoothing: SmoothStats,
 }
 
 /// An extracted mesh and the figures of its extraction.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Extraction {
+    /// The surface, in world coordinates (RAS mm).
     pub mesh: LabeledMesh,
+    /// Figures of its extraction.
     pub stats: ExtractStats,
 }
 

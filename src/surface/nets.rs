@@ -1,5 +1,10 @@
 //! Multi-label Surface Nets (after VTK's vtkSurfaceNets3D, written from its description).
 //!
+//! Surface Nets: S. F. F. Gibson, "Constrained elastic surface nets: generating smooth
+//! surfaces from binary segmented data", MICCAI 1998. Several labels in one net, sharing
+//! their interfaces: S. F. Frisken, "SurfaceNets for multi-label segmentations with
+//! preservation of sharp boundaries", JCGT 11(1), 2022, which vtkSurfaceNets3D implements.
+//!
 //! Voxel values are *slots* (0 = background, `i + 1` = part `i`); the grid is padded with
 //! background so that parts touching the border close. A *cell* is the cube spanned by 2×2×2
 //! voxel centres; its vertex starts at the shared voxel corner. For every pair of
@@ -65,6 +70,7 @@ pub struct CellTopology {
     /// Group of each of the 12 cube edges (`NONE` where the labels agree): quads connected
     /// through shared mesh edges.
     pub edge_group: [u8; 12],
+    /// Number of groups (one vertex each before splits).
     pub groups: u8,
     /// The two mesh-edge nodes (`face·2 + index`, see [`resolve_face`]) each active cube edge
     /// joins: its quad crosses those two cube faces.
@@ -72,6 +78,7 @@ pub struct CellTopology {
     /// The cell's vertex (local index) at each of the two nodes of each active cube edge: the
     /// same for both unless the edge's group was split and its quad crosses the split.
     pub edge_vertex: [[u8; 2]; 12],
+    /// The cell's vertices, after splits.
     pub vertices: u8,
     /// Groups split into 2–3 vertices joined by new edges, to un-pinch a part.
     pub split_groups: u8,
@@ -309,7 +316,9 @@ fn single_cycle(links: impl Iterator<Item = (u8, u8)>) -> bool {
 /// A split of one vertex into `k` vertices: the cluster of every mesh-edge node.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Split {
+    /// Number of vertices the one becomes (1 to 3).
     pub k: u8,
+    /// New vertex (0..k) of each mesh-edge node.
     pub cluster: [u8; 12],
 }
 
@@ -459,6 +468,7 @@ pub const NO_VERTEX: u32 = u32::MAX;
 /// 12 vertices, triangulated as a fan around an added centre vertex.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Net {
+    /// Vertex positions, voxel coordinates.
     pub positions: Vec<DVec3>,
     /// Lowest voxel corner of each vertex's cell (may be -1: the padding); for an inserted
     /// or centre vertex, that of a nearby cell (unused: such vertices are pinned).
@@ -476,6 +486,8 @@ pub struct Net {
     pub quad_mid: Vec<[u32; 4]>,
     /// Centre vertex of each face that is not a plain quad, or [`NO_VERTEX`].
     pub quad_centre: Vec<u32>,
+    /// Slots of the two voxels each quad separates: `[0]` the voxel below along the quad's
+    /// axis, `[1]` the one above.
     pub quad_slots: Vec<[u16; 2]>,
     /// Positions as built, before smoothing.
     pub start: Vec<DVec3>,
@@ -955,16 +967,15 @@ mod tests {
                 pinched[distinct] += (t.non_manifold > 0) as usize;
             }
         }
-        eprintln!(
-            "patterns by label count with a split vertex {split:?}, still pinched {pinched:?}"
-        );
-        assert_eq!(pinched[..4], [0, 0, 0, 0]);
+        // Patterns by label count with a split vertex, and still pinched.
+        let counts = format!("split {split:?}, pinched {pinched:?}");
+        assert_eq!(pinched[..4], [0, 0, 0, 0], "{counts}");
         assert_eq!(
             pinched.iter().sum::<usize>(),
             89,
-            "the module docs quote this"
+            "the module docs quote this; {counts}"
         );
-        assert!(split[3] > 0);
+        assert!(split[3] > 0, "{counts}");
     }
 
     #[test]

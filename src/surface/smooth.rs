@@ -11,13 +11,14 @@
 //!   inserts on doubled edges: fixed; face centres follow their polygon.
 //!
 //! Each pass is a step towards the stratum mean followed, by default, by a slightly larger
-//! step away from it (Taubin's λ|μ scheme): the staircase of the voxels is removed while the
-//! low frequencies of the shape, and so its volume, are kept. Plain Laplacian relaxation
+//! step away from it (Taubin's λ|μ scheme: Taubin 1995, "A signal processing approach to fair
+//! surface design", SIGGRAPH): the staircase of the voxels is removed while the low
+//! frequencies of the shape, and so its volume, are kept. Plain Laplacian relaxation
 //! (`inflation: 0`) shrinks a radius-10 ball by about 5 % in 16 passes; λ|μ leaves it within
-//! 1.5 % of 4/3·πr³. Walls stay identical for both parts because they are one set of faces. Averaging
-//! commutes with affine maps, so smoothing in voxel coordinates equals smoothing in world
-//! coordinates (anisotropic or oblique grids included) except for the clamp, which is a box in
-//! voxels.
+//! 1.5 % of 4/3·πr³. Walls stay identical for both parts because they are one set of faces.
+//! Averaging commutes with affine maps, so smoothing in voxel coordinates equals smoothing in
+//! world coordinates (anisotropic or oblique grids included) except for the clamp, which is a
+//! box in voxels.
 //!
 //! Smoothing can fold sheets into each other where they meet at sharp angles (a wall meeting
 //! an outer surface at the volume border). Untangling then moves the vertices of every
@@ -29,25 +30,27 @@ use crate::mesh::intersect::self_intersections;
 use glam::{DMat4, DVec3};
 use serde::{Deserialize, Serialize};
 
+/// Settings of the constrained smoothing; missing JSON fields take the defaults.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct SmoothOptions {
-    /// Relaxation passes (0 keeps the voxel-corner surface).
+    /// Relaxation passes (0 keeps the voxel-corner surface). Default 16.
     pub iterations: u32,
-    /// Fraction of the way to the neighbour mean moved per pass, in (0, 1].
+    /// Taubin's λ: fraction of the way to the neighbour mean moved per pass, in (0, 1].
+    /// Default 0.5.
     pub relaxation: f64,
     /// Taubin's μ: after each relaxation step, a step of this fraction *away* from the
     /// neighbour mean, which undoes the shrinking of plain Laplacian smoothing (a sphere of
     /// radius 10 voxels loses about 5 % of its volume in 16 Laplacian passes). 0 gives plain
-    /// Laplacian relaxation; use a value slightly above `relaxation`.
+    /// Laplacian relaxation; use a value slightly above `relaxation`. Default 0.53.
     pub inflation: f64,
     /// After smoothing, move the vertices of self-intersecting triangles back towards their
     /// unsmoothed positions until no triangles intersect (costs one exact BVH check per
-    /// round; usually one round).
+    /// round; usually one round). Default true.
     pub untangle: bool,
     /// Half-width of the box around the cell centre a vertex may occupy, in voxels. The cell
     /// itself is ±0.5; the default keeps 0.05 voxel from its faces so that the two sides of a
-    /// one-voxel-thin structure never meet.
+    /// one-voxel-thin structure never meet. Default 0.45.
     pub constraint: f64,
 }
 
@@ -66,8 +69,11 @@ impl Default for SmoothOptions {
 /// Vertex counts per stratum, and what untangling did.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 pub struct SmoothStats {
+    /// Vertices averaged over all their neighbours.
     pub surface: usize,
+    /// Vertices on junction lines, averaged along the line.
     pub junction: usize,
+    /// Vertices that do not move (corners, inserted and centre vertices).
     pub fixed: usize,
     /// Vertices moved back towards their unsmoothed position to undo self-intersections.
     pub untangled: usize,

@@ -168,7 +168,7 @@ pub fn voxelise(
             }
         }
     }
-    LabelVolume::new(dims, data, affine).map_err(SurfaceError::Grid)
+    LabelVolume::new(dims, data, affine).map_err(|e| SurfaceError::Grid(e.to_string()))
 }
 
 /// Dice overlap 2|A∩B| / (|A| + |B|); 1 when both are empty. Masks of different lengths are

@@ -13,10 +13,14 @@ const WELD: f64 = 1e-7;
 
 /// One cell and the part (class id) it belongs to.
 pub struct PlacedCell {
+    /// The cell, at its place.
     pub cell: ConvexCell,
+    /// Its part's class id.
     pub part: u32,
 }
 
+/// The one mesh of all `cells` with `classes` as its table: fails if two parts touch without
+/// a declared wall, a declared wall has no face, or three cells share a face.
 pub fn assemble(cells: &[PlacedCell], classes: &ClassTable) -> Result<LabeledMesh, TemplateError> {
     let mut points: Vec<DVec3> = Vec::new();
     let mut weld = |p: DVec3| -> u32 {

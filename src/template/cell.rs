@@ -11,7 +11,9 @@ pub const SQUARE_DISTANCE: f64 = 1.0 + std::f64::consts::SQRT_2;
 /// outside.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct ConvexCell {
+    /// Vertex positions, in the template's construction frame (edge length 2).
     pub vertices: Vec<DVec3>,
+    /// Each face's vertex loop (indices into `vertices`).
     pub faces: Vec<Vec<usize>>,
 }
 
@@ -46,6 +48,7 @@ impl ConvexCell {
         cell
     }
 
+    /// Moves every vertex by `by`.
     pub fn translate(&mut self, by: DVec3) {
         for v in &mut self.vertices {
             *v += by;

@@ -17,12 +17,16 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TemplateMesh {
+    /// Vertex positions, in the template frame.
     pub positions: Vec<[f32; 3]>,
+    /// Vertex indices of each triangle.
     pub triangles: Vec<[u32; 3]>,
+    /// Class id of each triangle.
     pub face_class: Vec<u32>,
 }
 
 impl TemplateMesh {
+    /// The stored form of `mesh` (its class table is dropped: the file has its own).
     pub fn of(mesh: &LabeledMesh) -> Self {
         Self {
             positions: mesh.positions.iter().map(|p| p.to_array()).collect(),

@@ -7,11 +7,11 @@ pub mod data;
 pub mod spec;
 pub mod spherify;
 
-use crate::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh};
+use crate::mesh::{ClassInfo, ClassKind, ClassTable, ClassTableError, LabeledMesh};
 use assemble::{PlacedCell, assemble};
 use cell::{ConvexCell, SQUARE_DISTANCE};
 use glam::{DVec3, Vec3};
-pub use spec::{Organ, TemplateSpec};
+pub use spec::{Organ, TemplateSpec, UnknownOrgan};
 pub use spherify::Sphere;
 use spherify::spherify;
 
@@ -26,29 +26,48 @@ const SMOOTHING_ROUNDS: usize = 40;
 /// the best minimum angles, valid up to level 5).
 const OUTER_ROUNDS: usize = 10;
 
+/// Why a template could not be built; every variant names what to change in the spec.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum TemplateError {
+    /// The spec text does not parse (serde's message: line, column, unknown field).
     #[error("template spec is not valid JSON: {0}")]
     Json(String),
+    /// The spec parses but contradicts itself (unknown part, doubly used cell name, bad glue
+    /// direction, ...), or a data-based template's mesh does not fit it.
     #[error("template spec: {0}")]
     Spec(String),
+    /// The class table the spec gives is inconsistent (names, colours, walls).
+    #[error("template spec: {0}")]
+    Classes(#[from] ClassTableError),
+    /// The cells of these two parts share a face, but the spec has no wall between them.
     #[error(
         "parts {0} and {1} touch, but the spec declares no wall between them: add one to \"walls\""
     )]
     UndeclaredWall(String, String),
+    /// The spec declares this wall, but its parts' cells share no face.
     #[error("wall {0} is declared, but its two parts do not touch")]
     MissingWall(String),
+    /// The glued cells do not form a valid mesh (three cells on one face, ...).
     #[error("invalid cell arrangement: {0}")]
     Arrangement(String),
+    /// More subdivision levels than [`MAX_LEVELS`].
     #[error("{0} subdivision levels requested; at most {MAX_LEVELS} are supported")]
     TooManyLevels(u32),
 }
 
 /// A built template: the labelled mesh in its own frame (centred, largest half-extent 1).
+///
+/// This is the shape every reconstruction starts from: alignment maps it into the scan and
+/// the decoder only moves its vertices and subdivides it, so the walls shared here stay
+/// shared in the output.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Template {
+    /// The spec it was built from (travels in weights files to rebuild it).
     pub spec: TemplateSpec,
+    /// Subdivision levels applied (each multiplies the face count by 4); 0 for a data-based
+    /// template.
     pub levels: u32,
+    /// The unified mesh: the spec's parts and walls, in the template frame (unitless).
     pub mesh: LabeledMesh,
     /// Each part's sphere (indexed by part class id), in the template frame: the part's
     /// outer faces lie on it, and its centre is where alignment maps the part's centroid.
@@ -56,6 +75,7 @@ pub struct Template {
 }
 
 impl Template {
+    /// The built-in template of `organ` (src/template/presets/) at `levels` subdivisions.
     pub fn preset(organ: Organ, levels: u32) -> Result<Self, TemplateError> {
         let spec = TemplateSpec::from_json(organ.spec_json())?;
         Self::build(spec, levels)
@@ -107,6 +127,7 @@ fn normalise(mesh: &mut LabeledMesh) -> (DVec3, f64) {
 }
 
 impl TemplateSpec {
+    /// Parses a spec (the schema of src/template/presets/*.json; unknown fields are refused).
     pub fn from_json(text: &str) -> Result<Self, TemplateError> {
         serde_json::from_str(text).map_err(|e| TemplateError::Json(e.to_string()))
     }
@@ -147,7 +168,7 @@ impl TemplateSpec {
             });
         }
         let table = ClassTable { classes };
-        table.validate().map_err(TemplateError::Spec)?;
+        table.validate()?;
         Ok(table)
     }
 
@@ -301,6 +322,7 @@ mod tests {
             "liver"
                 .parse::<Organ>()
                 .unwrap_err()
+                .to_string()
                 .contains("heart, hippocampus or lungs")
         );
     }

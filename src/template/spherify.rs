@@ -12,9 +12,13 @@ use crate::mesh::topology::Topology;
 use crate::mesh::{ClassKind, LabeledMesh};
 use glam::DVec3;
 
+/// A part's sphere: spherification puts the part's outer faces on it, and walls lie in the
+/// power planes of pairs of spheres.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Sphere {
+    /// Centre, in the frame of the mesh it belongs to.
     pub centre: DVec3,
+    /// Radius, in the same units.
     pub radius: f64,
 }
 

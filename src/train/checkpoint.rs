@@ -25,20 +25,27 @@ pub const CHECKPOINT_FILE: &str = "checkpoint.pmck";
 pub struct CheckpointHeader {
     /// Steps completed: the next step to run.
     pub step: usize,
-    /// ChaCha8 state of the step RNG: seed (hex), stream, word position (decimal string: u128).
+    /// Seed of the step RNG (ChaCha8), 64 hex digits.
     pub rng_seed: String,
+    /// Stream of the step RNG.
     pub rng_stream: u64,
+    /// Word position of the step RNG, a decimal string (a `u128`, beyond JSON's numbers).
     pub rng_word_pos: String,
+    /// The config of the run that wrote the checkpoint.
     pub config: TrainConfig,
 }
 
 /// A checkpoint in memory.
 pub struct Checkpoint {
+    /// Step, RNG state and config.
     pub header: CheckpointHeader,
+    /// The network's `ModuleRecord` (burnpack bytes).
     pub model: Vec<u8>,
+    /// Adam's `OptimizerRecord` (burnpack bytes).
     pub optimizer: Vec<u8>,
 }
 
+/// Where a run in `output_dir` keeps its checkpoint.
 pub fn checkpoint_path(output_dir: &Path) -> PathBuf {
     output_dir.join(CHECKPOINT_FILE)
 }
@@ -70,6 +77,7 @@ impl Checkpoint {
         Ok(path)
     }
 
+    /// Reads a checkpoint, checking the magic and every section's length.
     pub fn read(path: &Path) -> Result<Self, TrainError> {
         let fail = |m: String| TrainError::Checkpoint {
             path: path.to_path_buf(),

@@ -13,80 +13,104 @@ use super::step::Augmentation;
 
 /// Everything a training run depends on. Two runs with the same config produce the same
 /// log, bit for bit (CPU `flex` backend), and a run resumed from a checkpoint continues it.
+///
+/// Only `organ`, `steps` and `output_dir` are required; every other field has the default
+/// given in its description. The defaults make a small model that trains in minutes on a
+/// CPU; `models/*.json` are the shipped models' configs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
-    /// The organ: selects the template preset and the U-Net's classes (background + parts).
+    /// The organ (required): selects the template preset and the U-Net's classes (background
+    /// + parts).
     pub organ: Organ,
-    /// The cases; default: 16 synthetic phantoms of `organ` (seeds 0..16).
+    /// The cases. Default: 16 synthetic phantoms of `organ` (seeds 0..16).
     #[serde(default)]
     pub dataset: Option<DatasetConfig>,
-    /// Network input grid `[x, y, z]` (each side divisible by `2^(unet_levels-1)`).
+    /// Network input grid `[x, y, z]`, each side `>= 4` and divisible by
+    /// `2^(unet_levels-1)`. Default `[32, 32, 32]`.
     #[serde(default = "default_grid")]
     pub grid: [usize; 3],
-    /// The region the network sees: the labels' box (`"labels"`, default) or the whole scan
-    /// (`"full"`).
+    /// The region the network sees: the labels' box (`"labels"`, default; at inference a
+    /// first pass on the whole scan finds it) or the whole scan (`"full"`).
     #[serde(default)]
     pub crop: Crop,
-    /// Fraction of the labels' bounding box added on every side before resampling.
+    /// Fraction of the labels' bounding box added on every side before resampling, in
+    /// `[0, 1]`: context around the organ for the U-Net. Default 0.1.
     #[serde(default = "default_margin")]
     pub crop_margin: f64,
+    /// Intensity normalisation before the network. Default `{"kind": "per_instance"}`
+    /// (zero mean, unit std per scan), which suits MR and phantoms alike.
     #[serde(default = "default_normalisation")]
     pub normalisation: Normalisation,
-    /// The template; default: the organ's preset. Its parts must be the organ's parts (the
+    /// The template. Default: the organ's preset. Its parts must be the organ's parts (the
     /// label values of the data); e.g. the independent-spheres baseline of `models/`.
     #[serde(default)]
     pub template: Option<TemplateSpec>,
-    /// Subdivision/spherification levels of the template (stage 0's mesh).
+    /// Subdivision/spherification levels of the template (stage 0's mesh). Default 0; every
+    /// level quadruples the faces.
     #[serde(default)]
     pub template_level: u32,
     /// The data-based template of the ablation instead of the glued spheres: the labels of
     /// the `organ` phantom of `seed` meshed, decimated to `target_vertices` and given the
-    /// template spec's classes (`template_level` is then unused).
+    /// template spec's classes (`template_level` is then unused). Default: none.
     #[serde(default)]
     pub data_template: Option<DataTemplate>,
-    /// Mesh-decoder stages (each after the first subdivides the mesh once).
+    /// Mesh-decoder stages, in `1..=5` (each after the first subdivides the mesh once).
+    /// Default 2.
     #[serde(default = "default_stages")]
     pub decoder_stages: usize,
+    /// Hidden width of the decoder's graph convolutions, `>= 1`. Default 32.
     #[serde(default = "default_hidden")]
     pub decoder_hidden: usize,
+    /// Graph convolutions per decoder stage, `>= 2`. Default 3.
     #[serde(default = "default_graph_convs")]
     pub graph_convs: usize,
-    /// Voxel2Mesh learned neighbourhood sampling: offset points per vertex (0: off).
+    /// Voxel2Mesh learned neighbourhood sampling: offset points per vertex, in `0..=64`.
+    /// Default 0 (off: features are sampled at the vertex only).
     #[serde(default)]
     pub neighbourhood_points: usize,
+    /// U-Net resolution levels including the bottleneck, in `1..=6`. Default 3.
     #[serde(default = "default_unet_levels")]
     pub unet_levels: usize,
+    /// U-Net channels at full resolution (doubling per level), `>= 1`. Default 8.
     #[serde(default = "default_base_channels")]
     pub unet_base_channels: usize,
-    /// Points sampled per class on the predicted and on the ground-truth surface.
+    /// Points sampled per class on the predicted and on the ground-truth surface for the
+    /// Chamfer loss, `>= 1`. Default 500.
     #[serde(default = "default_points")]
     pub points_per_class: usize,
-    /// Whether the Dice loss counts the background class.
+    /// Whether the Dice loss counts the background class. Default true (the paper's CE +
+    /// Dice on all labels).
     #[serde(default = "default_true")]
     pub dice_background: bool,
+    /// Weights of the loss terms, each finite and `>= 0`. Default
+    /// [`LossWeights::default`] (Voxel2Mesh's, plus Dice 1 and edge uniformity 1).
     #[serde(default)]
     pub loss_weights: LossWeights,
-    /// Random rotation, scaling and intensity change per training step (off by default).
+    /// Random rotation, scaling and intensity change per training step. Default: off.
     #[serde(default)]
     pub augmentation: Augmentation,
-    /// Adam learning rate.
+    /// Adam learning rate, `> 0`. Default 1e-4.
     #[serde(default = "default_lr")]
     pub lr: f64,
-    /// Total optimisation steps (one case per step).
+    /// Total optimisation steps (required, `>= 1`; one case per step).
     pub steps: usize,
-    /// Validate every this many steps (0: never).
+    /// Validate every this many steps. Default 0: never.
     #[serde(default)]
     pub validation_every: usize,
-    /// The last `validation_cases` cases of the dataset are held out for validation.
+    /// The last `validation_cases` cases of the dataset are held out for validation. Default
+    /// 0; must leave at least one training case.
     #[serde(default)]
     pub validation_cases: usize,
-    /// Write a checkpoint every this many steps (0: only at the end).
+    /// Write a checkpoint every this many steps. Default 0: only at the end.
     #[serde(default)]
     pub checkpoint_every: usize,
+    /// Seeds the network's initialisation, the data order and every surface sample.
+    /// Default 0.
     #[serde(default)]
     pub seed: u64,
-    /// Where `train_log.csv`, `val_log.csv` and `checkpoint.pmck` go (created if missing).
+    /// Where `train_log.csv`, `val_log.csv`, `checkpoint.pmck`, `model.safetensors` and
+    /// `learning_curve.png` go (required; created if missing).
     pub output_dir: PathBuf,
 }
 
@@ -130,6 +154,7 @@ fn default_lr() -> f64 {
 pub struct DataTemplate {
     /// The phantom seed (a training case).
     pub seed: u64,
+    /// Vertices the meshed labels are decimated to.
     pub target_vertices: usize,
 }
 
@@ -142,6 +167,7 @@ impl TrainConfig {
         Ok(config)
     }
 
+    /// Pretty JSON that [`Self::from_json`] reads back (the run's `config.json`).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a TrainConfig always serialises")
     }
@@ -217,7 +243,7 @@ impl TrainConfig {
                 self.crop_margin
             ));
         }
-        self.augmentation.validate().map_err(TrainError::Config)?;
+        self.augmentation.validate()?;
         if let Some(spec) = &self.template {
             let names: Vec<&str> = spec.parts.iter().map(|p| p.name.as_str()).collect();
             let organ: Vec<&str> = self.organ.parts().iter().map(|p| p.1).collect();

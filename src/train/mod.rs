@@ -18,6 +18,10 @@
 //! Outputs in `output_dir`: `train_log.csv` (one row per step), `val_log.csv` (one row per
 //! validation), `checkpoint.pmck` (see [`checkpoint`]), `model.safetensors` (the weights
 //! format), `learning_curve.png` ([`crate::plot`]), `config.json`.
+//!
+//! The library never prints: a run reports its steps and validations to the
+//! [`TrainObserver`] its caller passes (`()` hears nothing; `printmesh train` prints a line
+//! per step).
 
 pub mod checkpoint;
 pub mod config;
@@ -28,9 +32,13 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::module::{Module, ParamGroup};
+use burn::optim::{
+    Adam, AdamConfig, DynOptimizer, DynState, GradientsParams, LearningRate, ModuleOptimizer,
+    StateSink, StateSource,
+};
 use burn::store::ModuleRecord;
+use burn::tensor::kind::BridgeTensor;
 use burn::tensor::{Bytes, Device};
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -56,52 +64,114 @@ pub use step::{
 /// Everything that can stop a training run, each saying what was wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// A config value is out of range or the config does not parse; the message names the
+    /// field and what is allowed.
     #[error("training config is not valid: {0}")]
     Config(String),
+    /// The dataset cannot be listed or a case cannot be read.
     #[error(transparent)]
     Dataset(#[from] DatasetError),
+    /// A case was read but cannot be trained on (no labels, unknown label values, ...).
     #[error("case {case}: {message}")]
-    Case { case: String, message: String },
+    Case {
+        /// The case's id.
+        case: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The template (preset, spec or data-based) does not build.
     #[error("template: {0}")]
     Template(String),
+    /// A checkpoint or the run's weights file cannot be written or read back.
     #[error("checkpoint {path}: {message}")]
-    Checkpoint { path: PathBuf, message: String },
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// The checkpoint was written by a run with another config.
     #[error("cannot resume: {0}")]
     Resume(String),
+    /// A log, config or plot in the output folder cannot be written.
     #[error("{path}: {source}")]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
+    /// The loss diverged: the run stops rather than write NaN weights.
     #[error("step {step} (case {case}): the loss is not finite ({values:?})")]
     NonFinite {
+        /// The step (0-based) whose loss diverged.
         step: usize,
+        /// The case of that step.
         case: String,
+        /// Every loss term of that step.
         values: LossValues,
     },
 }
 
-/// One logged training step.
+/// One logged training step: a row of `train_log.csv`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepLog {
+    /// The step, 0-based (the row's first column).
     pub step: usize,
+    /// The id of the case the step trained on.
     pub case: String,
+    /// The loss terms of the step's forward pass, before the update.
     pub losses: LossValues,
+    /// Wall-clock seconds of the step (loading, forward, backward, Adam).
     pub seconds: f64,
 }
 
-/// One validation pass: mean losses over the validation cases.
+/// One validation pass: mean losses over the validation cases (a row of `val_log.csv`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct ValidationLog {
+    /// Steps completed when the pass ran.
     pub step: usize,
+    /// Validation cases averaged over.
     pub cases: usize,
+    /// Mean of every loss term over those cases.
     pub losses: LossValues,
 }
 
+/// Where a run stands after a step, for progress displays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepProgress {
+    /// Steps completed, those before a resume included.
+    pub completed: usize,
+    /// The step the run goes to (`config.steps`).
+    pub steps: usize,
+    /// Mean wall-clock seconds per step since this call of [`Trainer::run`] began (a resumed
+    /// run does not count the steps of the interrupted one).
+    pub seconds_per_step: f64,
+    /// Estimated seconds left: `seconds_per_step` × the steps still to run.
+    pub eta_seconds: f64,
+}
+
+/// Hears about a training run as it goes, so that the library never prints: `printmesh train`
+/// prints a line per step, a test records the rows, `()` ignores everything. Called after
+/// the row is in the CSV log, so an observer sees only what a kill would keep.
+pub trait TrainObserver {
+    /// After every step.
+    fn step(&mut self, _row: &StepLog, _progress: &StepProgress) {}
+    /// After every validation pass.
+    fn validation(&mut self, _row: &ValidationLog) {}
+}
+
+/// The silent observer.
+impl TrainObserver for () {}
+
 /// A training run in progress.
 pub struct Trainer {
+    /// The run's config (for a resumed run: the caller's, equal to the checkpoint's but for
+    /// the fields that may change).
     pub config: TrainConfig,
+    /// The autodiff device the network trains on.
     pub device: Device,
+    /// The network: U-Net and mesh decoder, as they stand after [`Self::step`] steps.
     pub net: Network,
     optimizer: ModuleOptimizer,
     statics: StaticParts,
@@ -112,7 +182,9 @@ pub struct Trainer {
     rng: ChaCha8Rng,
     /// Steps completed.
     pub step: usize,
+    /// The steps this `Trainer` ran (a resumed one starts empty; the CSV has them all).
     pub log: Vec<StepLog>,
+    /// The validation passes this `Trainer` ran.
     pub validation: Vec<ValidationLog>,
 }
 
@@ -132,6 +204,67 @@ fn decoder_config(config: &TrainConfig, parts: usize) -> MeshDecoderConfig {
         .with_hidden(config.decoder_hidden)
         .with_graph_convs(config.graph_convs)
         .with_neighbourhood_points(config.neighbourhood_points)
+}
+
+/// Adam (Kingma & Ba 2015, "Adam: A Method for Stochastic Optimization"; burn's
+/// implementation, default β₁ = 0.9, β₂ = 0.999, ε = 1e-5) for a network on `device`.
+fn adam(device: &Device) -> ModuleOptimizer {
+    let adam = AdamConfig::new().build();
+    // The group matches every parameter and, added last, takes precedence over the fallback:
+    // steps and saved states are Adam's own, only restoring a state differs.
+    ModuleOptimizer::from(adam.clone()).with_group(
+        ParamGroup::all(),
+        RestoreOn {
+            adam,
+            device: device.clone().without_autodiff(),
+        },
+        None,
+    )
+}
+
+/// Adam whose states, restored from a checkpoint, are made on the training device.
+///
+/// burn 0.22.1's `ModuleOptimizer::load_record` rebuilds every saved state on
+/// `Device::default()` (the first compiled backend: wgpu in this build, unless `BURN_DEVICE`
+/// names another) and moves it to its parameter's device only at the next step. Where no GPU
+/// adapter exists that first placement panics, and otherwise it is a round trip through the
+/// GPU. It does hand the device to the group's optimiser, which rebuilds the state, so this
+/// wrapper swaps in the device the network trains on (without autodiff, where Adam keeps the
+/// states it makes itself).
+struct RestoreOn {
+    adam: Adam,
+    device: Device,
+}
+
+impl DynOptimizer for RestoreOn {
+    fn step_dyn(
+        &self,
+        rank: usize,
+        lr: LearningRate,
+        tensor: BridgeTensor,
+        grad: BridgeTensor,
+        state: Option<DynState>,
+    ) -> (BridgeTensor, Option<DynState>) {
+        self.adam.step_dyn(rank, lr, tensor, grad, state)
+    }
+
+    fn to_device_dyn(&self, state: DynState, device: &Device) -> DynState {
+        self.adam.to_device_dyn(state, device)
+    }
+
+    fn state_flatten(&self, prefix: &str, state: &DynState, out: &mut StateSink) {
+        self.adam.state_flatten(prefix, state, out)
+    }
+
+    fn state_unflatten(
+        &self,
+        rank: usize,
+        prefix: &str,
+        src: &mut StateSource,
+        _default_device: &Device,
+    ) -> Option<DynState> {
+        self.adam.state_unflatten(rank, prefix, src, &self.device)
+    }
 }
 
 /// The learning curve (PNG) a run keeps up to date next to its logs.
@@ -207,7 +340,7 @@ impl Trainer {
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
             template,
-            optimizer: AdamConfig::new().init(),
+            optimizer: adam(&device),
             net,
             device,
             statics,
@@ -230,6 +363,8 @@ impl Trainer {
         Self::resume_on(config, Device::flex().autodiff())
     }
 
+    /// [`Self::resume`] on `device` (an autodiff device); the network and the Adam state are
+    /// restored onto it.
     pub fn resume_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
         let path = checkpoint_path(&config.output_dir);
         let ck = Checkpoint::read(&path)?;
@@ -257,8 +392,7 @@ impl Trainer {
             .net
             .try_load_record(record)
             .map_err(|e| ck_err(format!("model record does not fit the network: {e}")))?;
-        t.optimizer = AdamConfig::new()
-            .init()
+        t.optimizer = adam(&t.device)
             .from_bytes(Bytes::from_bytes_vec(ck.optimizer))
             .map_err(|e| ck_err(format!("optimizer record: {e}")))?;
         let parse = |what: &str, s: &str, radix: u32| {
@@ -306,7 +440,8 @@ impl Trainer {
         Ok(p)
     }
 
-    /// Runs one optimisation step and returns its log row.
+    /// Runs one optimisation step (forward, losses, backward, an Adam update with
+    /// `config.lr`) and returns its log row; nothing is written to disk.
     pub fn train_step(&mut self) -> Result<StepLog, TrainError> {
         let t0 = Instant::now();
         let step = self.step;
@@ -485,9 +620,9 @@ impl Trainer {
         }
     }
 
-    /// Runs until `config.steps`, logging every step to `train_log.csv` and stdout (one line
-    /// with ETA), validating and checkpointing as configured, and checkpointing at the end.
-    pub fn run(&mut self, print: bool) -> Result<(), TrainError> {
+    /// Runs until `config.steps`, logging every step to `train_log.csv` and telling
+    /// `observer`, validating and checkpointing as configured, and checkpointing at the end.
+    pub fn run(&mut self, observer: &mut impl TrainObserver) -> Result<(), TrainError> {
         let dir = self.config.output_dir.clone();
         let io = |path: PathBuf| move |source| TrainError::Io { path, source };
         std::fs::create_dir_all(&dir).map_err(io(dir.clone()))?;
@@ -511,28 +646,17 @@ impl Trainer {
             )
             .and_then(|_| log.flush())
             .map_err(io(log_path.clone()))?;
-            if print {
-                let done = self.step - start;
-                let per = started.elapsed().as_secs_f64() / done as f64;
-                let eta = per * (self.config.steps - self.step) as f64;
-                println!(
-                    "step {}/{} {}: total {:.4} (ce {:.4} dice {:.4} cd {:.5} edge {:.5} \
-                     unif {:.5} nc {:.4} lap {:.5}) {:.2}s/step ETA {}",
-                    self.step,
-                    self.config.steps,
-                    row.case,
-                    l.total,
-                    l.cross_entropy,
-                    l.dice,
-                    l.chamfer,
-                    l.edge,
-                    l.uniformity,
-                    l.normal,
-                    l.laplacian,
-                    per,
-                    hms(eta)
-                );
-            }
+            let done = self.step - start;
+            let per = started.elapsed().as_secs_f64() / done as f64;
+            observer.step(
+                &row,
+                &StepProgress {
+                    completed: self.step,
+                    steps: self.config.steps,
+                    seconds_per_step: per,
+                    eta_seconds: per * (self.config.steps - self.step) as f64,
+                },
+            );
             let now = self.step;
             let every = |n: usize| n > 0 && now.is_multiple_of(n);
             if every(self.config.validation_every) && !self.val_cases.is_empty() {
@@ -546,12 +670,7 @@ impl Trainer {
                     v.losses.as_array().map(|x| format!("{x:e}")).join(",")
                 )
                 .map_err(io(val_path.clone()))?;
-                if print {
-                    println!(
-                        "validation at step {}: total {:.4} over {} cases",
-                        v.step, v.losses.total, v.cases
-                    );
-                }
+                observer.validation(&v);
             }
             if every(self.config.checkpoint_every) {
                 self.save_checkpoint()?;
@@ -601,16 +720,21 @@ pub fn write_learning_curve(dir: &std::path::Path) -> Result<PathBuf, TrainError
     Ok(path)
 }
 
-/// Runs (or, with `resume`, continues) the training described by `config` on the CPU.
-pub fn train(config: TrainConfig, resume: bool, print: bool) -> Result<Trainer, TrainError> {
-    train_on(config, resume, print, Device::flex().autodiff())
+/// Runs (or, with `resume`, continues) the training described by `config` on the CPU,
+/// telling `observer` about every step and validation.
+pub fn train(
+    config: TrainConfig,
+    resume: bool,
+    observer: &mut impl TrainObserver,
+) -> Result<Trainer, TrainError> {
+    train_on(config, resume, observer, Device::flex().autodiff())
 }
 
 /// [`train`] on any autodiff device (e.g. `Device::wgpu(..).autodiff()` on a GPU).
 pub fn train_on(
     config: TrainConfig,
     resume: bool,
-    print: bool,
+    observer: &mut impl TrainObserver,
     device: Device,
 ) -> Result<Trainer, TrainError> {
     let mut t = if resume {
@@ -618,17 +742,12 @@ pub fn train_on(
     } else {
         Trainer::new_on(config, device)?
     };
-    t.run(print)?;
+    t.run(observer)?;
     Ok(t)
 }
 
 fn names() -> String {
     LossValues::NAMES.join(",")
-}
-
-fn hms(s: f64) -> String {
-    let s = s.max(0.0).round() as u64;
-    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
 /// Opens a CSV for appending, writing `header` when it is new or empty.

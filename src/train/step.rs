@@ -31,8 +31,11 @@ use super::{TrainConfig, TrainError};
 /// coordinates: cached per case, it never changes.
 #[derive(Clone, Debug)]
 pub struct LoadedCase {
+    /// The case's id.
     pub id: String,
+    /// The scan as read (or generated), on its own grid.
     pub image: ImageVolume,
+    /// Part labels (0 background, 1..=P in template order) on the image's grid.
     pub labels: LabelVolume,
     /// Ground-truth multi-label surface, world (RAS mm) positions.
     pub surface: LabeledMesh,
@@ -45,6 +48,7 @@ pub struct LoadedCase {
 /// A case ready for the network (CPU side), possibly augmented.
 #[derive(Clone, Debug)]
 pub struct PreparedCase {
+    /// The case's id.
     pub id: String,
     /// `[x, y, z]` of the network grid.
     pub grid: [usize; 3],
@@ -76,7 +80,7 @@ pub fn load_case(
         Crop::Labels => labelled.with_margin(config.crop_margin, labels.dims),
         Crop::Full => VoxelBox::all(labels.dims),
     };
-    let mapping = GridMapping::new(&labels, region, config.grid).map_err(err)?;
+    let mapping = GridMapping::new(&labels, region, config.grid).map_err(|e| err(e.to_string()))?;
     let parts = config.organ.parts();
     let max_label = parts.len() as u16;
     if let Some(v) = labels.data.iter().find(|&&v| v > max_label) {
@@ -114,18 +118,24 @@ pub struct Augmentation {
 }
 
 impl Augmentation {
+    /// Whether every amount is 0: the step then draws no augmentation from the RNG, so runs
+    /// without augmentation keep their RNG stream.
     pub fn is_off(&self) -> bool {
         *self == Self::default()
     }
 
-    pub fn validate(&self) -> Result<(), String> {
+    /// Checks every amount is finite and within its bound (rotation 180°, scale 0.5,
+    /// intensity 1): the error names the field, as [`TrainConfig::validate`] reports it.
+    pub fn validate(&self) -> Result<(), TrainError> {
         for (name, v, max) in [
             ("rotation_deg", self.rotation_deg, 180.0),
             ("scale", self.scale, 0.5),
             ("intensity", self.intensity, 1.0),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(format!("augmentation.{name} = {v} must lie in [0, {max}]"));
+                return Err(TrainError::Config(format!(
+                    "augmentation.{name} = {v} must lie in [0, {max}]"
+                )));
             }
         }
         Ok(())
@@ -166,14 +176,14 @@ pub fn prepare_case(
         }
         _ => (case.mapping, 1.0, 0.0),
     };
-    let mut img = resample_image(&case.image, &mapping).map_err(err)?;
+    let mut img = resample_image(&case.image, &mapping).map_err(|e| err(e.to_string()))?;
     normalise(&mut img, how);
     if gain != 1.0 || offset != 0.0 {
         for x in &mut img.data {
             *x = *x * gain + offset;
         }
     }
-    let lab = resample_labels(&case.labels, &mapping).map_err(err)?;
+    let lab = resample_labels(&case.labels, &mapping).map_err(|e| err(e.to_string()))?;
     let mut surface = case.surface.clone();
     for p in &mut surface.positions {
         *p = mapping.world_to_normalised(p.as_dvec3()).as_vec3();
@@ -190,38 +200,56 @@ pub fn prepare_case(
 
 /// What the network and the losses need that does not change between steps.
 pub struct StaticParts {
+    /// The template subdivided for every decoder stage.
     pub topology: DecoderTopology,
+    /// Edge and face indices of every stage's mesh, for the regularisers.
     pub indices: Vec<MeshIndex>,
+    /// The template's part moments, what the alignment maps onto the prediction.
     pub template_moments: TemplateMoments,
+    /// Settings of the alignment fit.
     pub align: AlignConfig,
     /// Supervised template classes.
     pub supervised: Vec<u32>,
     /// Faces of every supervised class, per stage.
     pub class_faces: Vec<Vec<Vec<u32>>>,
+    /// Voxel classes of the U-Net: background + parts.
     pub classes: usize,
 }
 
 /// The loss terms of one forward pass (tensors, for backward).
 pub struct Losses {
+    /// Cross-entropy and soft Dice of the U-Net's logits.
     pub voxel: VoxelLosses,
+    /// Chamfer and regularisers of every decoder stage's mesh.
     pub stages: Vec<StageLosses>,
+    /// The weighted sum ([`LossWeights::total`](crate::loss::LossWeights::total)), `[1]`:
+    /// what backward runs on.
     pub total: Tensor<1>,
 }
 
 /// Host values of the loss terms: stage terms are the mean over stages (unweighted).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LossValues {
+    /// Voxel cross-entropy of the U-Net.
     pub cross_entropy: f64,
+    /// Soft Dice loss (1 − Dice) of the U-Net.
     pub dice: f64,
+    /// Per-class Chamfer distance, mean over the supervised classes.
     pub chamfer: f64,
+    /// Edge length regulariser.
     pub edge: f64,
+    /// Edge length uniformity regulariser.
     pub uniformity: f64,
+    /// Normal consistency regulariser (1 − cos between faces sharing an edge).
     pub normal: f64,
+    /// Laplacian smoothing regulariser.
     pub laplacian: f64,
+    /// The weighted sum that was minimised.
     pub total: f64,
 }
 
 impl LossValues {
+    /// The fields' names in [`Self::as_array`] order: the CSV logs' column names.
     pub const NAMES: [&'static str; 8] = [
         "cross_entropy",
         "dice",
@@ -233,6 +261,7 @@ impl LossValues {
         "total",
     ];
 
+    /// The values in [`Self::NAMES`] order.
     pub fn as_array(&self) -> [f64; 8] {
         [
             self.cross_entropy,
@@ -256,6 +285,7 @@ pub(crate) fn scalar(t: &Tensor<1>) -> f64 {
 }
 
 impl Losses {
+    /// Reads every term back to the host (blocking); stage terms are averaged over stages.
     pub fn values(&self) -> LossValues {
         let n = self.stages.len().max(1) as f64;
         let mean = |f: &dyn Fn(&StageLosses) -> &Tensor<1>| {
@@ -277,6 +307,16 @@ impl Losses {
 /// Forward pass and every loss of one case (points per class, loss weights and the Dice
 /// background flag from `config`). `sample_seed` draws the surface samples (predicted
 /// and ground truth) of this step.
+///
+/// The loss is PrIntMesh's: Voxel2Mesh's voxel terms (cross-entropy + soft Dice) plus, per
+/// stage, Chamfer per supervised class (every part and every shared wall) and the mesh
+/// regularisers, weighted by `config.loss_weights`.
+///
+/// # Shapes
+///
+/// - `case.image`, `case.labels`: `[1, 1, D, H, W]` / `[1, D, H, W]` once on `device`, with
+///   `[W, H, D] = case.grid`
+/// - every term of the result: `[1]`
 pub fn forward_losses(
     net: &Network,
     st: &StaticParts,

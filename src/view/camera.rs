@@ -6,17 +6,22 @@
 use glam::camera::rh::{proj::directx, view::look_at_mat4};
 use glam::{Mat4, Vec3};
 
+/// The viewer's camera: it circles `target` at `distance`, always upright (+Z up).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct OrbitCamera {
+    /// The point looked at and orbited about (mm, world).
     pub target: Vec3,
     /// Radius of the sphere that must fit the view (mm).
     pub radius: f32,
+    /// Eye to target (mm).
     pub distance: f32,
     /// Rotation about +Z (radians); 0 looks from +Y toward -Y.
     pub yaw: f32,
     /// Elevation above the XY plane (radians), within ±89°.
     pub pitch: f32,
+    /// Vertical field of view (radians); [`OrbitCamera::framing`] uses 40°.
     pub fov_y: f32,
+    /// Viewport width / height.
     pub aspect: f32,
 }
 
@@ -46,12 +51,14 @@ impl OrbitCamera {
         self.radius / half.atan().sin()
     }
 
+    /// Where the camera is (mm, world).
     pub fn eye(&self) -> Vec3 {
         let (sy, cy) = self.yaw.sin_cos();
         let (sp, cp) = self.pitch.sin_cos();
         self.target + self.distance * Vec3::new(-sy * cp, cy * cp, sp)
     }
 
+    /// World → view matrix (right-handed, looking at the target, +Z up).
     pub fn view(&self) -> Mat4 {
         look_at_mat4(self.eye(), self.target, Vec3::Z)
     }
@@ -64,6 +71,7 @@ impl OrbitCamera {
         directx::perspective(self.fov_y, self.aspect, near, far)
     }
 
+    /// World → clip space: projection × view.
     pub fn view_projection(&self) -> Mat4 {
         self.projection() * self.view()
     }

@@ -8,17 +8,21 @@ use glam::Vec3;
 /// Bytes per vertex: position (3 × f32), normal (3 × f32), class id (u32).
 pub const VERTEX_BYTES: usize = 28;
 
+/// The vertex buffer of one mesh, ready to upload.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderMesh {
     /// `VERTEX_BYTES` per vertex, little endian, three vertices per triangle.
     pub bytes: Vec<u8>,
+    /// Vertices in `bytes` (three per face).
     pub vertex_count: u32,
     /// The first `wall_vertex_count` vertices belong to wall faces.
     pub wall_vertex_count: u32,
+    /// Per-axis min and max of the mesh's positions, to frame the camera.
     pub bounds: (Vec3, Vec3),
 }
 
 impl RenderMesh {
+    /// The buffer of `mesh`: walls first, then parts, each in face order.
     pub fn new(mesh: &LabeledMesh) -> Self {
         let normals = mesh.face_normals();
         let is_wall = |f: usize| {

@@ -10,9 +10,12 @@ use crate::mesh::LabeledMesh;
 use crate::volume::{ImageVolume, LabelVolume};
 use glam::DVec3;
 
+/// One rendered slice.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SliceImage {
+    /// Pixels per row: the voxels along the slice's column axis.
     pub width: usize,
+    /// Rows: the voxels along the slice's row axis.
     pub height: usize,
     /// Row-major RGBA, row 0 at the top.
     pub rgba: Vec<u8>,
@@ -24,11 +27,15 @@ pub struct SliceImage {
 /// few extreme voxels (metal, air) do not wash the image out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Window {
+    /// Intensity shown black (and below).
     pub lo: f32,
+    /// Intensity shown white (and above); greater than `lo`.
     pub hi: f32,
 }
 
 impl Window {
+    /// The 1st–99th percentile window of `scan`'s finite voxels (of at most 2¹⁸ evenly
+    /// strided samples, so large scans stay fast); [0, 1] when no voxel is finite.
     pub fn of(scan: &ImageVolume) -> Self {
         const SAMPLES: usize = 1 << 18;
         let stride = scan.data.len().div_ceil(SAMPLES).max(1);
@@ -60,15 +67,46 @@ impl Window {
 /// The segmentation overlay: labels on the scan's grid and the sRGB colour of each label value
 /// (index = label; 0, the background, is never drawn).
 pub struct Overlay<'a> {
+    /// The segmentation, on the scan's grid.
     pub labels: &'a LabelVolume,
+    /// sRGB of each label value; labels beyond the list are not drawn.
     pub colours: &'a [[u8; 3]],
+    /// Blend of the label colour over the grey: 0 invisible, 1 opaque.
     pub opacity: f32,
 }
 
 /// The mesh outline: a mesh in the scan's world and the sRGB colour of each class.
 pub struct Outline<'a> {
+    /// The mesh, in the scan's world (RAS mm).
     pub mesh: &'a LabeledMesh,
+    /// sRGB of each class id; classes beyond the list are drawn white.
     pub colours: &'a [[u8; 3]],
+}
+
+/// Why a slice cannot be rendered.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SliceError {
+    /// The axis is not 0, 1 or 2.
+    #[error("slice axis {0}: use 0 (i), 1 (j) or 2 (k)")]
+    Axis(usize),
+    /// The slice index is past the scan's last slice along the axis.
+    #[error("slice {index} along axis {axis}: the scan has {slices} slices there")]
+    Index {
+        /// The slice asked for.
+        index: usize,
+        /// The axis.
+        axis: usize,
+        /// The scan's slices along it.
+        slices: usize,
+    },
+    /// The overlay's segmentation is on another grid than the scan.
+    #[error("segmentation grid {segmentation:?} differs from the scan's {scan:?}")]
+    OverlayGrid {
+        /// The segmentation's dimensions.
+        segmentation: [usize; 3],
+        /// The scan's dimensions.
+        scan: [usize; 3],
+    },
 }
 
 /// (columns axis, rows axis) of a slice along `axis`.
@@ -80,6 +118,9 @@ fn plane_axes(axis: usize) -> (usize, usize) {
     }
 }
 
+/// Slice `index` along voxel axis `axis` (0 = i, 1 = j, 2 = k) of `scan` in grey through
+/// `window`, with the segmentation blended over it and the mesh's cross-section drawn on top
+/// (each optional).
 pub fn render_slice(
     scan: &ImageVolume,
     window: Window,
@@ -87,23 +128,24 @@ pub fn render_slice(
     index: usize,
     overlay: Option<&Overlay>,
     outline: Option<&Outline>,
-) -> Result<SliceImage, String> {
+) -> Result<SliceImage, SliceError> {
     if axis > 2 {
-        return Err(format!("slice axis {axis}: use 0 (i), 1 (j) or 2 (k)"));
+        return Err(SliceError::Axis(axis));
     }
     if index >= scan.dims[axis] {
-        return Err(format!(
-            "slice {index} along axis {axis}: the scan has {} slices there",
-            scan.dims[axis]
-        ));
+        return Err(SliceError::Index {
+            index,
+            axis,
+            slices: scan.dims[axis],
+        });
     }
     if let Some(o) = overlay
         && o.labels.dims != scan.dims
     {
-        return Err(format!(
-            "segmentation grid {:?} differs from the scan's {:?}",
-            o.labels.dims, scan.dims
-        ));
+        return Err(SliceError::OverlayGrid {
+            segmentation: o.labels.dims,
+            scan: scan.dims,
+        });
     }
     let (cu, cv) = plane_axes(axis);
     let (width, height) = (scan.dims[cu], scan.dims[cv]);

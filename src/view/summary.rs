@@ -6,40 +6,58 @@ use crate::mesh::quality::QualityReport;
 use crate::mesh::{ClassKind, LabeledMesh};
 use serde::Serialize;
 
+/// One legend entry.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ClassSummary {
+    /// Class id.
     pub id: u32,
+    /// Class name.
     pub name: String,
     /// "part" or "wall".
     pub kind: &'static str,
     /// The two parts of a wall.
     pub parts: Option<[String; 2]>,
+    /// Whether losses and metrics use the class.
     pub supervised: bool,
     /// sRGB in [0, 1], for the legend.
     pub colour: [f32; 3],
+    /// Triangles of the class.
     pub faces: usize,
     /// Vertices used by this class's faces (wall vertices count for the wall and its parts).
     pub vertices: usize,
 }
 
+/// One part's row of the metrics panel.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct PartSummary {
+    /// Part name.
     pub name: String,
+    /// Enclosed volume of its closed surface, mL (for a mesh in mm).
     pub volume_ml: f64,
     /// The part's closed surface is a closed, oriented, manifold sphere with positive volume.
     pub watertight: bool,
 }
 
+/// What the page shows about a mesh (serialised to JSON for it).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MeshSummary {
+    /// Every class, in id order.
     pub classes: Vec<ClassSummary>,
+    /// Number of vertices.
     pub vertices: usize,
+    /// Number of triangles.
     pub faces: usize,
+    /// Edge-connected pieces of the mesh.
     pub components: usize,
+    /// Every part is watertight.
     pub watertight: bool,
+    /// Self-intersecting face pairs.
     pub self_intersections: usize,
+    /// Coefficient of variation of the edge lengths (0 = perfectly uniform).
     pub edge_length_cv: f64,
+    /// Smallest triangle angle, degrees.
     pub min_angle_deg: f64,
+    /// Every part, in id order.
     pub parts: Vec<PartSummary>,
 }
 

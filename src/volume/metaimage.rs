@@ -1,16 +1,21 @@
 //! MetaImage (ITK's .mha with `ElementDataFile = LOCAL`, and .mhd + a separate data file).
 //!
+//! The format is ITK's MetaIO (<https://itk.org/Wiki/ITK/MetaIO/Documentation>): `Key = Value`
+//! text lines ending with `ElementDataFile`, then raw or zlib-compressed voxels; ASCII data
+//! and data split over several files (`LIST`, patterns) are refused by name.
+//!
 //! ITK's physical space is LPS whatever `AnatomicalOrientation` says (ITK reads that field
 //! as a label only), so the affine is diag(-1, -1, 1) · [TransformMatrix · diag(spacing) |
 //! Offset]. `TransformMatrix` lists the direction of voxel axis 0, then of axis 1, then 2
 //! (the columns of ITK's direction matrix), as ITK's MetaImageIO reads it.
 
-use super::error::VolumeError;
-use super::read::{
-    ByteOrder, DataFiles, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, fetch_data_file, header_error, make_volume, parse_field,
-    parse_numbers, parse_shape, select_frame, show_bytes, value_range, voxel_count,
+use super::decode::{
+    Layout, Samples, Source, check_affine, check_budget, decode, decompressor, fetch_data_file,
+    make_volume, read_file_bounded, select_frame, show_bytes, value_range, voxel_count,
 };
+use super::error::VolumeError;
+use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
+use super::text_header::{header_error, parse_field, parse_numbers, parse_shape};
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -45,11 +50,20 @@ pub(crate) fn looks_like_metaimage(bytes: &[u8]) -> bool {
 }
 
 /// Reads an .mha (or an .mhd whose data is `LOCAL`) held in memory.
+///
+/// # Errors
+///
+/// A `VolumeError` naming the offending header field, size or voxel; `MissingSidecar` for
+/// an .mhd whose data is in another file.
 pub fn read_metaimage(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     read_metaimage_with(bytes, opts, &mut |_| Ok(None))
 }
 
 /// Reads an .mha or .mhd; `fetch` returns the bytes of the data file an .mhd names.
+///
+/// # Errors
+///
+/// As `read_metaimage`; `MissingSidecar` when `fetch` does not have the data file.
 pub fn read_metaimage_with(
     bytes: &[u8],
     opts: &ReadOptions,
@@ -310,15 +324,19 @@ pub fn read_metaimage_with(
 }
 
 /// Reads an .mha, or an .mhd and the data file it names (relative to the .mhd's folder).
+///
+/// # Errors
+///
+/// `Io` or `TooLarge` for either file, otherwise as `read_metaimage`.
 pub fn read_metaimage_path(
     path: impl AsRef<Path>,
     opts: &ReadOptions,
 ) -> Result<ScanFile, VolumeError> {
     let path = path.as_ref();
-    let bytes = super::read::read_file_bounded(path, opts.max_bytes)?;
+    let bytes = read_file_bounded(path, opts.max_bytes)?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     read_metaimage_with(&bytes, opts, &mut |name: &str| {
-        super::read::read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
+        read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
     })
 }
 

@@ -1,70 +1,90 @@
 //! `Volume`: a 3D grid of voxels and the affine that maps voxel indices to world coordinates
-//! (RAS millimetres, as nibabel reports them).
+//! (RAS millimetres, as nibabel reports them); reading it from NIfTI, NRRD and MetaImage,
+//! writing NIfTI, and preprocessing it for the network.
+//!
+//! Reading is layered so that no module imports one above it: `read` (format detection and
+//! dispatch) → the readers `nifti`, `nrrd`, `metaimage` → the shared kit `decode` and
+//! `text_header` → the vocabulary `scan` and `error`.
 
 use glam::{DMat3, DMat4, DVec3};
 
+mod decode;
+pub mod dicom;
 pub mod error;
 pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
+pub mod orientation;
 pub mod preprocess;
 pub mod read;
+pub mod scan;
+mod text_header;
 
-pub use error::VolumeError;
+pub use error::{GridError, VolumeError};
 pub use nifti::{NiftiVoxel, WriteOptions, read_nifti, write_nifti, write_nifti_path};
-pub use read::{
-    ByteOrder, DataFiles, Datatype, Format, ReadOptions, ScanFile, ScanInfo, read_volume,
-    read_volume_path, read_volume_with,
-};
+pub use read::{read_volume, read_volume_path, read_volume_with};
+pub use scan::{ByteOrder, DataFiles, Datatype, Format, ReadOptions, ScanFile, ScanInfo};
 
 /// Voxels in x-fastest order (NIfTI's): index = i + nx·(j + ny·k).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Volume<T> {
+    /// (nx, ny, nz): voxels along the i, j, k axes, each at least 1.
     pub dims: [usize; 3],
+    /// nx·ny·nz voxels, i fastest, then j, then k.
     pub data: Vec<T>,
     /// Voxel (i, j, k) → world (RAS mm). Columns 0..3 are the voxel axes scaled by the
     /// spacing; column 3 is the world position of voxel (0, 0, 0)'s centre.
     pub affine: DMat4,
 }
 
-/// Images are read as f32 (after scl_slope / scl_inter); labels as u16.
+/// An image: intensities as f32 (after a NIfTI's scl_slope / scl_inter), e.g. CT in HU.
 pub type ImageVolume = Volume<f32>;
+/// A label map: 0 is background, 1.. the organ's parts (as u16, so every label fits).
 pub type LabelVolume = Volume<u16>;
 
 impl<T: Copy> Volume<T> {
     /// A volume, if `data` has exactly nx·ny·nz voxels and the affine is finite and invertible.
-    pub fn new(dims: [usize; 3], data: Vec<T>, affine: DMat4) -> Result<Self, String> {
+    ///
+    /// # Errors
+    ///
+    /// The `GridError` naming which of the two does not hold.
+    pub fn new(dims: [usize; 3], data: Vec<T>, affine: DMat4) -> Result<Self, GridError> {
         let count = dims
             .iter()
             .try_fold(1usize, |n, &d| n.checked_mul(d))
-            .ok_or("dimensions overflow")?;
+            .ok_or(GridError::Overflow { dims })?;
         if dims.contains(&0) {
-            return Err(format!("dimensions {dims:?} contain a zero"));
+            return Err(GridError::ZeroSize { dims });
         }
         if data.len() != count {
-            return Err(format!(
-                "{} voxels for dimensions {dims:?} (need {count})",
-                data.len()
-            ));
+            return Err(GridError::WrongCount {
+                dims,
+                found: data.len(),
+                needed: count,
+            });
         }
         if !affine.is_finite() || DMat3::from_mat4(affine).determinant().abs() < 1e-12 {
-            return Err("the voxel-to-world affine is not finite and invertible".into());
+            return Err(GridError::SingularAffine);
         }
         Ok(Self { dims, data, affine })
     }
 
+    /// Number of voxels, nx·ny·nz.
     pub fn len(&self) -> usize {
         self.data.len()
     }
 
+    /// Whether there are no voxels (never, for a volume made by `new`).
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
     }
 
+    /// Position of voxel (i, j, k) in `data`: i + nx·(j + ny·k).
     pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
         i + self.dims[0] * (j + self.dims[1] * k)
     }
 
+    /// Voxel (i, j, k); panics outside the grid, as slice indexing does.
     pub fn get(&self, i: usize, j: usize, k: usize) -> T {
         self.data[self.index(i, j, k)]
     }
@@ -78,10 +98,12 @@ impl<T: Copy> Volume<T> {
         )
     }
 
+    /// Continuous voxel coordinates (voxel centres at integers) → world (RAS mm).
     pub fn voxel_to_world(&self, voxel: DVec3) -> DVec3 {
         self.affine.transform_point3(voxel)
     }
 
+    /// World (RAS mm) → continuous voxel coordinates, the inverse of `voxel_to_world`.
     pub fn world_to_voxel(&self, world: DVec3) -> DVec3 {
         self.affine.inverse().transform_point3(world)
     }
@@ -141,7 +163,11 @@ impl<T: Copy> Volume<T> {
     }
 
     /// A volume of the same grid with other voxel values.
-    pub fn with_data<U: Copy>(&self, data: Vec<U>) -> Result<Volume<U>, String> {
+    ///
+    /// # Errors
+    ///
+    /// `GridError::WrongCount` when `data` does not have one value per voxel.
+    pub fn with_data<U: Copy>(&self, data: Vec<U>) -> Result<Volume<U>, GridError> {
         Volume::new(self.dims, data, self.affine)
     }
 }
@@ -191,6 +217,49 @@ impl Volume<f32> {
     pub fn voxel_volume_mm3(&self) -> f64 {
         DMat3::from_mat4(self.affine).determinant().abs()
     }
+
+    /// The same grid as u16 labels, refusing (and naming) the first value that is not an
+    /// integer in 0..=65535, so that a probability map or a CT is never silently truncated.
+    ///
+    /// # Errors
+    ///
+    /// `VolumeError::NotLabels` with the first such voxel and why.
+    pub fn to_labels(&self) -> Result<Volume<u16>, VolumeError> {
+        let mut data = Vec::with_capacity(self.data.len());
+        for (index, &value) in self.data.iter().enumerate() {
+            let reason = if !value.is_finite() {
+                Some("which is not a finite number")
+            } else if value.fract() != 0.0 {
+                Some("which is not an integer")
+            } else if value < 0.0 {
+                Some("which is negative")
+            } else if value > f32::from(u16::MAX) {
+                Some("which is above 65535, the largest u16 label")
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(VolumeError::NotLabels {
+                    index: voxel_ijk(self.dims, index),
+                    value,
+                    reason,
+                });
+            }
+            data.push(value as u16);
+        }
+        Ok(Volume {
+            dims: self.dims,
+            data,
+            affine: self.affine,
+        })
+    }
+}
+
+/// (i, j, k) of position `index` in x-fastest order: the inverse of `Volume::index`.
+pub(crate) fn voxel_ijk(dims: [usize; 3], index: usize) -> [usize; 3] {
+    let nx = dims[0].max(1);
+    let ny = dims[1].max(1);
+    [index % nx, (index / nx) % ny, index / nx.saturating_mul(ny)]
 }
 
 #[cfg(test)]

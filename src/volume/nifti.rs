@@ -1,16 +1,22 @@
 //! NIfTI-1 and NIfTI-2 single files (.nii, .nii.gz): reader, and a NIfTI-1 writer.
 //!
+//! The formats are those of `nifti1.h` (<https://nifti.nimh.nih.gov/nifti-1/>) and `nifti2.h`
+//! (<https://nifti.nimh.nih.gov/nifti-2/>): a 348- or 540-byte header in either byte order,
+//! optional extensions, then the voxels at `vox_offset`. Header/image pairs (.hdr + .img)
+//! are refused.
+//!
 //! Geometry follows nibabel's `get_best_affine` (what the rest of the Python world sees):
 //! sform when sform_code is a valid non-zero code, else qform (quaternion b, c, d, qfac =
 //! -1 only when pixdim[0] is exactly -1, pixdim, qoffset) when qform_code is, else
 //! nibabel's Analyze-style base affine: diag(-pixdim[1], pixdim[2], pixdim[3]) centred on
 //! the grid. Codes outside 0..=5 count as 0, as nibabel's header check does.
 
-use super::error::VolumeError;
-use super::read::{
-    ByteOrder, Datatype, GzMembers, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, make_volume, select_frame, value_range, voxel_count,
+use super::decode::{
+    GzMembers, Layout, Samples, Source, check_affine, check_budget, decode, make_volume,
+    read_file_bounded, select_frame, value_range, voxel_count,
 };
+use super::error::VolumeError;
+use super::scan::{ByteOrder, Datatype, ReadOptions, ScanFile};
 use super::{Volume, polar_orthogonal};
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use std::io::{Read, Write};
@@ -20,6 +26,10 @@ const NIFTI1_MAGIC: &[u8; 4] = b"n+1\0";
 const NIFTI2_MAGIC: &[u8; 8] = b"n+2\0\r\n\x1a\n";
 
 /// Reads a .nii or .nii.gz held in memory (gzip recognised by its magic bytes).
+///
+/// # Errors
+///
+/// A `VolumeError` naming the offending header field, size or voxel.
 pub fn read_nifti(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     if bytes.starts_with(&[0x1f, 0x8b]) {
         let src = Source::new(GzMembers::new(bytes), "NIfTI", "gzip");
@@ -35,11 +45,15 @@ pub fn read_nifti(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeEr
 }
 
 /// Reads a .nii or .nii.gz file.
+///
+/// # Errors
+///
+/// `Io` or `TooLarge` for the file itself, otherwise as `read_nifti`.
 pub fn read_nifti_path(
     path: impl AsRef<Path>,
     opts: &ReadOptions,
 ) -> Result<ScanFile, VolumeError> {
-    let bytes = super::read::read_file_bounded(path.as_ref(), opts.max_bytes)?;
+    let bytes = read_file_bounded(path.as_ref(), opts.max_bytes)?;
     read_nifti(&bytes, opts)
 }
 
@@ -205,9 +219,8 @@ fn read_stream<R: Read>(
             });
         }
     };
-    let Some(rest) = rest.get_mut(..size - 4) else {
-        return Err(VolumeError::Invalid("NIfTI header buffer".into()));
-    };
+    // Always in range: `head` holds the larger (NIfTI-2) header.
+    let rest = rest.get_mut(..size - 4).unwrap_or_default();
     src.read_exact(rest, "header", size as u64)?;
     let buf = head.get(..size).unwrap_or_default();
     let format: &'static str = if version == 1 { "NIfTI-1" } else { "NIfTI-2" };
@@ -618,8 +631,11 @@ fn mat_to_quat(r: DMat3) -> [f64; 3] {
 
 /// Voxel types the writer stores: f32 images and u8 / u16 label maps.
 pub trait NiftiVoxel: Copy {
+    /// The header's `datatype` code (nifti1.h `DT_*`).
     const DATATYPE: i16;
+    /// The header's `bitpix`: bits per voxel.
     const BITPIX: i16;
+    /// Appends the value's little-endian bytes.
     fn put_le(self, out: &mut Vec<u8>);
 }
 
@@ -647,9 +663,10 @@ impl NiftiVoxel for u8 {
     }
 }
 
+/// How to write a NIfTI file.
 #[derive(Clone, Debug, Default)]
 pub struct WriteOptions {
-    /// Gzip the whole file (.nii.gz).
+    /// Gzip the whole file (.nii.gz). Default false.
     pub gzip: bool,
 }
 
@@ -659,6 +676,11 @@ const SHEAR_TOLERANCE: f64 = 1e-5;
 
 /// A little-endian NIfTI-1 single file: sform and qform both from the affine (qform_code 0
 /// when the affine shears), millimetres, voxels at byte 352, no scaling.
+///
+/// # Errors
+///
+/// `CannotWrite` when an axis exceeds 32767 voxels, the data does not match the dimensions,
+/// or the affine is not finite and invertible.
 pub fn write_nifti<T: NiftiVoxel>(
     volume: &Volume<T>,
     opts: &WriteOptions,
@@ -765,6 +787,10 @@ pub fn write_nifti<T: NiftiVoxel>(
 }
 
 /// Writes a .nii, or a .nii.gz when the name ends in ".gz".
+///
+/// # Errors
+///
+/// As `write_nifti`, and `Io` when the file cannot be written.
 pub fn write_nifti_path<T: NiftiVoxel>(
     path: impl AsRef<Path>,
     volume: &Volume<T>,

@@ -2,15 +2,20 @@
 //! encodings raw and gzip, the scalar types, `space`, `space directions`, `space origin`, or
 //! `spacings` when there is no space.
 //!
+//! The format is Teem's NRRD (<http://teem.sourceforge.net/nrrd/format.html>; magic `NRRD`
+//! and a four-digit version such as `NRRD0005`). Encodings text, hex and bzip2, and one
+//! volume split over several data files, are refused by name.
+//!
 //! World coordinates are turned into RAS: an LPS space negates x and y, LAS negates x. A
 //! file without `space` is taken as LPS, as ITK (and so 3D Slicer) reads it.
 
-use super::error::VolumeError;
-use super::read::{
-    ByteOrder, DataFiles, Datatype, Layout, ReadOptions, Samples, ScanFile, Source, check_affine,
-    check_budget, decode, decompressor, fetch_data_file, header_error, make_volume, parse_field,
-    parse_numbers, parse_shape, select_frame, show_bytes, value_range, voxel_count,
+use super::decode::{
+    Layout, Samples, Source, check_affine, check_budget, decode, decompressor, fetch_data_file,
+    make_volume, read_file_bounded, select_frame, show_bytes, value_range, voxel_count,
 };
+use super::error::VolumeError;
+use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
+use super::text_header::{header_error, parse_field, parse_numbers, parse_shape};
 use glam::{DMat4, DVec3};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -20,12 +25,21 @@ const FORMAT: &str = "NRRD";
 const DATA_FILE_KEYS: [&str; 2] = ["data file", "datafile"];
 
 /// Reads an .nrrd held in memory (or an .nhdr, which fails naming its data file).
+///
+/// # Errors
+///
+/// A `VolumeError` naming the offending header field, size or voxel; `MissingSidecar` for
+/// a detached header.
 pub fn read_nrrd(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     read_nrrd_with(bytes, opts, &mut |_| Ok(None))
 }
 
 /// Reads an .nrrd, or a detached header (.nhdr) whose `data file` `fetch` supplies by the name
 /// the header gives.
+///
+/// # Errors
+///
+/// As `read_nrrd`; `MissingSidecar` when `fetch` does not have the data file.
 pub fn read_nrrd_with(
     bytes: &[u8],
     opts: &ReadOptions,
@@ -218,12 +232,16 @@ pub fn read_nrrd_with(
 }
 
 /// Reads an .nrrd, or an .nhdr and the data file it names (relative to the .nhdr's folder).
+///
+/// # Errors
+///
+/// `Io` or `TooLarge` for either file, otherwise as `read_nrrd`.
 pub fn read_nrrd_path(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     let path = path.as_ref();
-    let bytes = super::read::read_file_bounded(path, opts.max_bytes)?;
+    let bytes = read_file_bounded(path, opts.max_bytes)?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     read_nrrd_with(&bytes, opts, &mut |name: &str| {
-        super::read::read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
+        read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
     })
 }
 

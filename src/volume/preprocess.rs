@@ -3,13 +3,38 @@
 //! (trilinear for images, nearest for labels), z-normalise intensities — and the inverse
 //! mapping from the network's normalised coordinates back to the scan's world.
 
-use super::{ImageVolume, LabelVolume, Volume};
+use super::{GridError, ImageVolume, LabelVolume, Volume};
 use glam::{DMat4, DVec3};
+
+/// Why the network grid cannot be placed on a scan, or resampled onto.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum PreprocessError {
+    /// Align-corners mapping needs a first and a last voxel centre on every axis.
+    #[error("network grid {grid:?} needs at least 2 voxels per axis")]
+    GridTooSmall {
+        /// The grid (nx, ny, nz).
+        grid: [usize; 3],
+    },
+    /// The region has `lo > hi` on an axis or reaches past the volume.
+    #[error("region {region:?} is not inside the volume {dims:?}")]
+    RegionOutside {
+        /// The region asked for.
+        region: VoxelBox,
+        /// The volume's (nx, ny, nz).
+        dims: [usize; 3],
+    },
+    /// The resampled grid is not a valid volume (a region of one voxel along an axis gives a
+    /// singular grid-to-world affine).
+    #[error(transparent)]
+    Grid(#[from] GridError),
+}
 
 /// A box of voxel indices `lo..=hi` (inclusive) of a volume.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct VoxelBox {
+    /// The first voxel (i, j, k) inside the box.
     pub lo: [usize; 3],
+    /// The last voxel (i, j, k) inside the box (inclusive).
     pub hi: [usize; 3],
 }
 
@@ -52,6 +77,7 @@ impl VoxelBox {
 /// region's first and last voxel centres (align_corners = true).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridMapping {
+    /// The network grid's (nx, ny, nz).
     pub grid: [usize; 3],
     /// Grid voxel → scan voxel (continuous).
     pub grid_to_scan_voxel: DMat4,
@@ -60,21 +86,25 @@ pub struct GridMapping {
 }
 
 impl GridMapping {
+    /// The grid `grid` over `region` of `scan`, along the scan's own voxel axes.
+    ///
+    /// # Errors
+    ///
+    /// `GridTooSmall` for a grid under 2 voxels on an axis, `RegionOutside` for a region
+    /// that is empty or not inside the scan.
     pub fn new<T: Copy>(
         scan: &Volume<T>,
         region: VoxelBox,
         grid: [usize; 3],
-    ) -> Result<Self, String> {
+    ) -> Result<Self, PreprocessError> {
         if grid.iter().any(|&n| n < 2) {
-            return Err(format!(
-                "network grid {grid:?} needs at least 2 voxels per axis"
-            ));
+            return Err(PreprocessError::GridTooSmall { grid });
         }
         if (0..3).any(|a| region.lo[a] > region.hi[a] || region.hi[a] >= scan.dims[a]) {
-            return Err(format!(
-                "region {region:?} is not inside the volume {:?}",
-                scan.dims
-            ));
+            return Err(PreprocessError::RegionOutside {
+                region,
+                dims: scan.dims,
+            });
         }
         let scale = DVec3::from_array(std::array::from_fn(|a| {
             (region.hi[a] - region.lo[a]) as f64 / (grid[a] - 1) as f64
@@ -117,6 +147,7 @@ impl GridMapping {
             .transform_point3(self.normalised_to_grid(p))
     }
 
+    /// World (RAS mm) → network coordinates, the inverse of `normalised_to_world`.
     pub fn world_to_normalised(&self, w: DVec3) -> DVec3 {
         let g = self.grid_to_world.inverse().transform_point3(w);
         let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
@@ -129,8 +160,8 @@ impl GridMapping {
         self.grid_to_world * DMat4::from_scale(n * 0.5) * DMat4::from_translation(DVec3::ONE)
     }
 
-    fn volume<T: Copy>(&self, data: Vec<T>) -> Result<Volume<T>, String> {
-        Volume::new(self.grid, data, self.grid_to_world)
+    fn volume<T: Copy>(&self, data: Vec<T>) -> Result<Volume<T>, PreprocessError> {
+        Ok(Volume::new(self.grid, data, self.grid_to_world)?)
     }
 
     fn scan_points(&self) -> impl Iterator<Item = DVec3> + '_ {
@@ -148,13 +179,27 @@ impl GridMapping {
 
 /// Trilinear resampling of `image` onto the grid; coordinates are clamped to the volume, so
 /// the border voxels extend outward.
-pub fn resample_image(image: &ImageVolume, map: &GridMapping) -> Result<ImageVolume, String> {
+///
+/// # Errors
+///
+/// `PreprocessError::Grid` when the grid's affine is singular (a one-voxel region).
+pub fn resample_image(
+    image: &ImageVolume,
+    map: &GridMapping,
+) -> Result<ImageVolume, PreprocessError> {
     let data = map.scan_points().map(|p| trilinear(image, p)).collect();
     map.volume(data)
 }
 
 /// Nearest-neighbour resampling of labels onto the grid (labels must never be blended).
-pub fn resample_labels(labels: &LabelVolume, map: &GridMapping) -> Result<LabelVolume, String> {
+///
+/// # Errors
+///
+/// As `resample_image`.
+pub fn resample_labels(
+    labels: &LabelVolume,
+    map: &GridMapping,
+) -> Result<LabelVolume, PreprocessError> {
     let data = map
         .scan_points()
         .map(|p| {
@@ -239,9 +284,12 @@ pub enum Normalisation {
     PerInstance,
     /// (x − mean) / std with statistics of the training set (e.g. CT in HU).
     Dataset {
+        /// The training set's mean intensity.
         mean: f32,
+        /// The training set's standard deviation; 0 (or non-finite) maps everything to 0.
         std: f32,
     },
+    /// Intensities as stored (already normalised, or a phantom).
     None,
 }
 

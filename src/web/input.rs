@@ -187,7 +187,7 @@ fn load(
 pub fn phantom_volume(organ: &str, seed: u32) -> Result<Volume, JsValue> {
     let organ: Organ = organ
         .parse()
-        .map_err(|e: String| js_error(ErrorKind::Argument, e))?;
+        .map_err(|e: crate::template::UnknownOrgan| js_error(ErrorKind::Argument, e))?;
     let p = generate(organ, seed as u64, &PhantomOptions::default())
         .map_err(|e| js_error(ErrorKind::Argument, e))?;
     let name = format!("{}_phantom_{seed}", organ.name());

@@ -20,8 +20,6 @@ use wasm_bindgen::prelude::*;
 pub const MAX_FILE_BYTES: u64 = 768 << 20;
 /// Largest decoded volume (f32 bytes plus the stored voxels), within wasm32's 4 GiB.
 pub const MAX_VOLUME_BYTES: u64 = 768 << 20;
-/// Largest weights file (the shipped models are ~2 MB).
-pub const MAX_WEIGHTS_BYTES: usize = 512 << 20;
 
 /// What went wrong, as the page tells it (`err.name`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

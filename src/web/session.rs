@@ -2,11 +2,11 @@
 
 use super::engine::{Engine, backend_error};
 use super::input::{Volume, VolumeData};
-use super::{ErrorKind, MAX_WEIGHTS_BYTES, js_error, now_seconds};
+use super::{ErrorKind, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
 use crate::mesh::export::{MeshFormat, export};
-use crate::reconstruct::defaults::default_weights;
-use crate::reconstruct::{self, Model, Progress, ReconstructError, reconstruct_async};
+use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
+use crate::reconstruct::{self, Progress, ReconstructError};
 use crate::template::Organ;
 use crate::view::colour::srgb8;
 use crate::view::slices::{Outline, Overlay, Window, render_slice};
@@ -125,99 +125,34 @@ async fn run(
     let start = now_seconds();
     let organ: Organ = organ
         .parse()
-        .map_err(|e: String| js_error(ErrorKind::Argument, e))?;
+        .map_err(|e: crate::template::UnknownOrgan| js_error(ErrorKind::Argument, e))?;
     progress.report("load model").await;
     let t_load = now_seconds();
-    let (bytes, source): (std::borrow::Cow<[u8]>, String) = match weights {
-        Some(w) if w.len() > MAX_WEIGHTS_BYTES => {
-            return Err(js_error(
-                ErrorKind::InputTooLarge,
-                format!(
-                    "the weights file is {} MB; printmesh models are a few MB",
-                    w.len() >> 20
-                ),
-            ));
-        }
-        Some(w) => (w.into(), "the weights file".to_string()),
-        None => (
-            default_weights(organ)
-                .ok_or_else(|| {
-                    js_error(
-                        ErrorKind::Weights,
-                        format!("no shipped {} model", organ.name()),
-                    )
-                })?
-                .into(),
-            format!("the shipped {} model", organ.name()),
-        ),
-    };
-    let model = Model::from_bytes(&bytes, device)
-        .map_err(|e| js_error(ErrorKind::Weights, format!("{source}: {e}")))?;
-    if model.name() != organ.name() {
-        return Err(js_error(
-            ErrorKind::Weights,
-            format!(
-                "{source} is a {} model, but {} is selected: choose the organ it was trained for",
-                model.name(),
-                organ.name()
-            ),
-        ));
-    }
-    let grid = model.meta.preprocessing.grid;
-    let needed = model.meta.model.unet.largest_tensor_bytes(grid);
-    if needed > max_buffer_bytes {
-        return Err(js_error(
-            ErrorKind::InputTooLarge,
-            format!(
-                "{source} runs on a {grid:?} grid whose largest tensor needs {} MB, more than \
-                 this {backend} device's {} MB per buffer; use a model with a smaller grid, or \
-                 the command-line printmesh",
-                needed >> 20,
-                max_buffer_bytes >> 20
-            ),
-        ));
-    }
+    let weights = weights
+        .map(|w| Weights::from_bytes(w, "the weights file"))
+        .transpose()
+        .map_err(service_error)?;
+    let loaded =
+        load_model(Some(organ), weights, device, Some(max_buffer_bytes)).map_err(service_error)?;
     let load_seconds = now_seconds() - t_load;
-    let mut result = reconstruct_async(&model, &volume.image, device, &now_seconds, &mut progress)
+    let request = Request {
+        scan: &volume.image,
+        roi: None,
+        truth: volume.truth.as_ref(),
+        untangle,
+    };
+    let outcome = service::run(&loaded.model, request, device, &now_seconds, &mut progress)
         .await
-        .map_err(|e| match e {
-            ReconstructError::Device(_) => backend_error(e),
-            ReconstructError::Weights(_) | ReconstructError::Template(_) => {
-                js_error(ErrorKind::Weights, e)
-            }
-            _ => js_error(ErrorKind::Reconstruct, e),
-        })?;
+        .map_err(service_error)?;
 
-    let untangled = if untangle {
-        progress.report("untangle").await;
-        Some(result.untangle(&now_seconds))
-    } else {
-        None
-    };
-
-    progress.report("checks").await;
-    let t_checks = now_seconds();
-    let segmentation = result.segmentation_on_scan(&volume.image);
-    let report = result.mesh.quality();
-    let dice = match &volume.truth {
-        Some(truth) => Some(
-            reconstruct::part_dice(&result.mesh, &segmentation, truth)
-                .map_err(|e| js_error(ErrorKind::Reconstruct, e))?,
-        ),
-        None => None,
-    };
     let mut timings = vec![StepTime {
         step: "load model",
         seconds: load_seconds,
     }];
-    timings.extend(result.timings.iter().map(|t| StepTime {
+    timings.extend(outcome.timings.iter().map(|t| StepTime {
         step: t.step,
         seconds: t.seconds,
     }));
-    timings.push(StepTime {
-        step: "checks",
-        seconds: now_seconds() - t_checks,
-    });
     let stats = Stats {
         organ: organ.name(),
         backend,
@@ -226,9 +161,9 @@ async fn run(
             dims: volume.image.dims,
             spacing: volume.image.spacing().to_array(),
         },
-        mesh: summarise(&result.mesh, &report),
-        dice,
-        untangle: untangled,
+        mesh: summarise(&outcome.reconstruction.mesh, &outcome.quality),
+        dice: outcome.dice,
+        untangle: outcome.untangle,
         timings,
         total_seconds: now_seconds() - start,
     };
@@ -236,11 +171,28 @@ async fn run(
         .map_err(|e| js_error(ErrorKind::Reconstruct, format!("statistics: {e}")))?;
     Ok(SessionData {
         window: Window::of(&volume.image),
-        result,
+        result: outcome.reconstruction,
         volume,
-        segmentation,
+        segmentation: outcome.segmentation,
         stats_json,
     })
+}
+
+/// The page's error kind for a service error.
+fn service_error(e: ServiceError) -> JsValue {
+    let kind = match &e {
+        ServiceError::WeightsTooLarge { .. } | ServiceError::TooLargeForDevice { .. } => {
+            ErrorKind::InputTooLarge
+        }
+        ServiceError::Reconstruct(ReconstructError::Device(_)) => return backend_error(e),
+        ServiceError::Reconstruct(ReconstructError::Weights(_) | ReconstructError::Template(_))
+        | ServiceError::ReadWeights { .. }
+        | ServiceError::NoShippedModel(_)
+        | ServiceError::BadWeights { .. }
+        | ServiceError::WrongOrgan { .. } => ErrorKind::Weights,
+        ServiceError::Reconstruct(_) => ErrorKind::Reconstruct,
+    };
+    js_error(kind, e)
 }
 
 #[wasm_bindgen]

@@ -30,11 +30,14 @@ const TOO_MANY_MARKER: &str = "printmesh: too many tensors";
 /// Element types of a tensor in the file. Tensors are `f32` in memory either way.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Dtype {
+    /// IEEE binary32, 4 bytes: what training writes, bit-exact.
     F32,
+    /// IEEE binary16, 2 bytes: half the file, ~3 significant digits.
     F16,
 }
 
 impl Dtype {
+    /// The safetensors spelling (`"F32"`, `"F16"`).
     pub fn name(self) -> &'static str {
         match self {
             Dtype::F32 => "F32",
@@ -42,6 +45,7 @@ impl Dtype {
         }
     }
 
+    /// Bytes per element.
     pub fn size(self) -> u64 {
         match self {
             Dtype::F32 => 4,
@@ -49,6 +53,7 @@ impl Dtype {
         }
     }
 
+    /// The dtype of a safetensors spelling; `None` for the ones this format does not use.
     pub fn parse(name: &str) -> Option<Self> {
         match name {
             "F32" => Some(Dtype::F32),
@@ -61,7 +66,9 @@ impl Dtype {
 /// A tensor held as `f32` values in row-major order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TensorF32 {
+    /// Dimensions, outermost first.
     pub shape: Vec<usize>,
+    /// `shape.iter().product()` values, row-major.
     pub values: Vec<f32>,
 }
 
@@ -71,8 +78,11 @@ pub type TensorMap = BTreeMap<String, TensorF32>;
 /// One tensor of a parsed file, borrowing its bytes.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TensorView<'a> {
+    /// The tensor's name: the burn module path of the parameter.
     pub name: String,
+    /// Its element type in the file.
     pub dtype: Dtype,
+    /// Dimensions, outermost first.
     pub shape: Vec<usize>,
     /// Raw little-endian bytes, `numel * dtype.size()` long.
     pub data: &'a [u8],
@@ -99,7 +109,9 @@ impl TensorView<'_> {
 /// A parsed file: metadata and tensors (sorted by name).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Container<'a> {
+    /// The `__metadata__` map (empty when the file has none).
     pub metadata: BTreeMap<String, String>,
+    /// Every tensor, sorted by name.
     pub tensors: Vec<TensorView<'a>>,
 }
 

@@ -37,15 +37,22 @@ pub const FORMAT_VERSION: &str = "1";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WeightsMeta {
+    /// The networks' configurations.
     pub model: ModelMeta,
+    /// The template the decoder deforms.
     pub template: TemplateMeta,
+    /// How a scan becomes the network's input.
     pub preprocessing: PreprocessingMeta,
 }
 
+/// The configurations of the two networks: enough to initialise them before the tensors
+/// are applied.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelMeta {
+    /// The U-Net's.
     pub unet: UNetMeta,
+    /// The mesh decoder's.
     pub decoder: DecoderMeta,
 }
 
@@ -53,9 +60,13 @@ pub struct ModelMeta {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UNetMeta {
+    /// [`UNet3dConfig::in_channels`].
     pub in_channels: usize,
+    /// [`UNet3dConfig::classes`]: background + the template's parts.
     pub classes: usize,
+    /// [`UNet3dConfig::levels`].
     pub levels: usize,
+    /// [`UNet3dConfig::base_channels`].
     pub base_channels: usize,
 }
 
@@ -63,19 +74,26 @@ pub struct UNetMeta {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DecoderMeta {
+    /// [`MeshDecoderConfig::feature_channels`]: the U-Net's feature channels, summed.
     pub feature_channels: usize,
+    /// [`MeshDecoderConfig::stages`].
     pub stages: usize,
+    /// [`MeshDecoderConfig::hidden`].
     pub hidden: usize,
+    /// [`MeshDecoderConfig::graph_convs`].
     pub graph_convs: usize,
     /// Learned neighbourhood sampling points per vertex (0, the default: off).
     #[serde(default)]
     pub neighbourhood_points: usize,
 }
 
+/// The template: rebuilt from its spec at load, so the file stays small.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TemplateMeta {
+    /// The spec it is glued from (parts, spheres, walls).
     pub spec: TemplateSpec,
+    /// Its class table (parts, then walls); must be the spec's.
     pub classes: ClassTable,
     /// Subdivision level of the template the decoder's first stage works on.
     pub subdivision_level: u32,
@@ -85,11 +103,13 @@ pub struct TemplateMeta {
     pub mesh: Option<crate::template::data::TemplateMesh>,
 }
 
+/// What the network was trained on, so inference prepares a scan the same way.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct PreprocessingMeta {
     /// Network input grid `[D, H, W]` in voxels.
     pub grid: [usize; 3],
+    /// Intensity normalisation before the network.
     pub normalisation: Normalisation,
     /// Crop margin as a fraction of the crop box extent per axis (`VoxelBox::with_margin`).
     pub crop_margin: f64,
@@ -137,6 +157,7 @@ impl From<&MeshDecoderConfig> for DecoderMeta {
 }
 
 impl UNetMeta {
+    /// The [`UNet3dConfig`] this describes.
     pub fn config(&self) -> UNet3dConfig {
         UNet3dConfig::new(self.in_channels, self.classes)
             .with_levels(self.levels)
@@ -145,6 +166,7 @@ impl UNetMeta {
 }
 
 impl DecoderMeta {
+    /// The [`MeshDecoderConfig`] this describes.
     pub fn config(&self) -> MeshDecoderConfig {
         MeshDecoderConfig::new(self.feature_channels)
             .with_stages(self.stages)
@@ -157,15 +179,25 @@ impl DecoderMeta {
 /// Limits on the metadata values (checked before anything is allocated, so a hostile file
 /// cannot make the loader initialise an enormous network). Mirrored in `config.schema.json`.
 pub mod limits {
+    /// Largest `model.unet.in_channels`.
     pub const IN_CHANNELS: usize = 16;
+    /// Largest `model.unet.classes`.
     pub const CLASSES: usize = 256;
+    /// Largest `model.unet.levels`.
     pub const LEVELS: usize = 7;
+    /// Largest `model.unet.base_channels`.
     pub const BASE_CHANNELS: usize = 256;
+    /// Largest `model.decoder.feature_channels`.
     pub const FEATURE_CHANNELS: usize = 8192;
+    /// Largest `model.decoder.stages`.
     pub const STAGES: usize = 8;
+    /// Largest `model.decoder.hidden`.
     pub const HIDDEN: usize = 1024;
+    /// Largest `model.decoder.graph_convs`.
     pub const GRAPH_CONVS: usize = 16;
+    /// Largest `model.decoder.neighbourhood_points`.
     pub const NEIGHBOURHOOD_POINTS: usize = 64;
+    /// Largest side of `preprocessing.grid`.
     pub const GRID: usize = 1024;
 }
 
@@ -336,7 +368,9 @@ impl WeightsMeta {
 /// (`unet.…`, `decoder.…`).
 #[derive(Module, Debug)]
 pub struct Network {
+    /// The voxel stream.
     pub unet: UNet3d,
+    /// The mesh stream.
     pub decoder: MeshDecoder,
 }
 

@@ -2,7 +2,6 @@
 //! voxel baseline on a held-out phantom through the real CLI, the tables and CSV it writes,
 //! and the paper's headline claims on that case.
 
-
 use std::process::Command;
 
 use printmesh::evaluation::low_data::{LowDataConfig, Point, outputs};
@@ -92,14 +91,18 @@ fn configs_parse_and_bad_ones_are_named() {
     }
     let text = std::fs::read_to_string(format!("{root}/results/heart/low_data.json")).unwrap();
     LowDataConfig::from_json(&text).unwrap();
-    let e = LowDataConfig::from_json(&text.replace("0.25", "1.5")).unwrap_err();
+    let e = LowDataConfig::from_json(&text.replace("0.25", "1.5"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("fractions"), "{e}");
     let e =
         EvalConfig::from_json(r#"{"organ": "heart", "output_dir": "x", "points_per_class": 0}"#)
-            .unwrap_err();
+            .unwrap_err()
+            .to_string();
     assert!(e.contains("points_per_class"), "{e}");
     let e = EvalConfig::from_json(r#"{"organ": "heart", "output_dir": "x", "modles": []}"#)
-        .unwrap_err();
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("modles"), "{e}");
 }
 

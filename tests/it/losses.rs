@@ -13,7 +13,7 @@ use printmesh::mesh::sampling::SurfaceSamples;
 use printmesh::mesh::topology::Topology;
 use serde_json::Value;
 
-const REFERENCE: &str = include_str!("reference/losses.json");
+const REFERENCE: &str = include_str!("../reference/losses.json");
 
 fn reference() -> Value {
     serde_json::from_str(REFERENCE).expect("losses.json parses")

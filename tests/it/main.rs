@@ -6,6 +6,7 @@ mod align;
 mod cli;
 mod common;
 mod datasets;
+mod dicom;
 mod evaluation;
 mod export_formats;
 mod losses;

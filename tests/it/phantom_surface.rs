@@ -44,7 +44,7 @@ fn phantom_surfaces_match_templates_and_labels() {
             assert_eq!(reported.len(), organ.parts().len());
             let elsewhere = LabelVolume::new([2, 2, 2], vec![0; 8], phantom.labels.affine).unwrap();
             let err = part_dice(&mesh, &elsewhere, &phantom.labels).unwrap_err();
-            assert!(err.contains("one grid"), "{err}");
+            assert!(err.to_string().contains("one grid"), "{err}");
             for (k, &(label, name)) in organ.parts().iter().enumerate() {
                 let part = mesh.classes.id_of(name).unwrap();
                 assert_eq!(

@@ -382,3 +382,108 @@ fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
         );
     }
 }
+
+/// `v` (stored RAS) re-stored with voxel axes pointing along `code` (nibabel's orientation
+/// letters, e.g. "LPS", "PIR"): the voxels are reordered and the affine changed so every voxel
+/// keeps its world position, as another scanner would have written the same anatomy.
+fn restored<T: Copy>(v: &printmesh::volume::Volume<T>, code: &str) -> printmesh::volume::Volume<T> {
+    let axis_of = |c: char| -> (usize, bool) {
+        match c {
+            'R' => (0, true),
+            'L' => (0, false),
+            'A' => (1, true),
+            'P' => (1, false),
+            'S' => (2, true),
+            'I' => (2, false),
+            _ => panic!("orientation letter {c}"),
+        }
+    };
+    let axes: Vec<(usize, bool)> = code.chars().map(axis_of).collect();
+    let dims: [usize; 3] = std::array::from_fn(|a| v.dims[axes[a].0]);
+    let mut t = DMat4::ZERO;
+    for (a, &(w, positive)) in axes.iter().enumerate() {
+        let mut col = glam::DVec4::ZERO;
+        col[w] = if positive { 1.0 } else { -1.0 };
+        *t.col_mut(a) = col;
+        if !positive {
+            t.w_axis[w] += (v.dims[w] - 1) as f64;
+        }
+    }
+    t.w_axis.w = 1.0;
+    let mut data = Vec::with_capacity(v.data.len());
+    for k in 0..dims[2] {
+        for j in 0..dims[1] {
+            for i in 0..dims[0] {
+                let o = t.transform_point3(glam::DVec3::new(i as f64, j as f64, k as f64));
+                data.push(v.get(o.x as usize, o.y as usize, o.z as usize));
+            }
+        }
+    }
+    printmesh::volume::Volume::new(dims, data, v.affine * t).unwrap()
+}
+
+/// The same phantom stored RAS, LPS, LAS and PIR gives the same mesh in the world (the
+/// network grid follows the world's axes, not the voxels'), and the same segmentation voxel
+/// for voxel once reordered back; in every storage order the RV lies right of the LV (+x).
+#[test]
+fn every_storage_order_gives_the_same_world_mesh() {
+    let device = Device::flex();
+    let model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
+    let reference = reconstruct(&model, &p.image, &device).unwrap();
+    let reference_seg = reference.segmentation_on_scan(&p.image);
+    let voxel = p.image.spacing().min_element();
+    let centroid = |mesh: &printmesh::mesh::LabeledMesh, part: &str| -> glam::DVec3 {
+        let id = mesh.classes.classes.iter().position(|c| c.name == part).unwrap() as u32;
+        let mut sum = glam::DVec3::ZERO;
+        let mut n = 0.0;
+        for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
+            if c == id {
+                for &v in t {
+                    sum += mesh.positions[v as usize].as_dvec3();
+                    n += 1.0;
+                }
+            }
+        }
+        sum / n
+    };
+    for code in ["RAS", "LPS", "LAS", "PIR"] {
+        let scan = restored(&p.image, code);
+        let labels = restored(&p.labels, code);
+        let rec = reconstruct(&model, &scan, &device).unwrap();
+        assert_eq!(rec.mesh.triangles, reference.mesh.triangles, "{code}");
+        let worst = rec
+            .mesh
+            .positions
+            .iter()
+            .zip(&reference.mesh.positions)
+            .map(|(a, b)| a.distance(*b) as f64)
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 0.05 * voxel,
+            "{code}: vertices up to {worst:.4} mm from the RAS mesh (voxel {voxel:.3} mm)"
+        );
+        let q = rec.mesh.quality();
+        assert!(q.parts.iter().all(|p| p.closed_and_oriented && p.volume > 0.0), "{code}");
+        let lv = centroid(&rec.mesh, "LV");
+        let rv = centroid(&rec.mesh, "RV");
+        assert!(rv.x > lv.x, "{code}: RV at x {:.1}, LV at x {:.1}", rv.x, lv.x);
+        // The segmentation on the scan's own grid, compared voxel by voxel with the RAS one
+        // after reordering it the same way (nearest-neighbour ties may fall either side).
+        let seg = rec.segmentation_on_scan(&scan);
+        assert_eq!((seg.dims, seg.affine), (scan.dims, scan.affine), "{code}");
+        let expected = restored(&reference_seg, code);
+        let differ = seg.data.iter().zip(&expected.data).filter(|(a, b)| a != b).count();
+        assert!(
+            differ * 1000 <= seg.data.len(),
+            "{code}: {differ} of {} segmentation voxels differ",
+            seg.data.len()
+        );
+        let dice = part_dice(&rec.mesh, &seg, &labels).unwrap();
+        let ref_dice = part_dice(&reference.mesh, &reference_seg, &p.labels).unwrap();
+        for (d, r) in dice.iter().zip(&ref_dice) {
+            let (m, rm) = (d.mesh.unwrap(), r.mesh.unwrap());
+            assert!((m - rm).abs() < 0.01, "{code} {}: mesh Dice {m:.3} vs RAS {rm:.3}", d.name);
+        }
+    }
+}

@@ -4,7 +4,6 @@
 //! The tests hold one lock: `Device::seed` may be process-global, and two trainers
 //! initialising at once would interleave their random draws.
 
-
 use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
@@ -13,8 +12,8 @@ use burn::tensor::Device;
 use glam::DVec3;
 use printmesh::template::{Organ, Template};
 use printmesh::train::{
-    Augmentation, LEARNING_CURVE, PreparedCase, StepLog, TrainConfig, TrainError, Trainer,
-    WEIGHTS_FILE, load_case, prepare_case, train,
+    Augmentation, LEARNING_CURVE, PreparedCase, StepLog, StepProgress, TrainConfig, TrainError,
+    TrainObserver, Trainer, ValidationLog, WEIGHTS_FILE, load_case, prepare_case, train,
 };
 use printmesh::weights;
 use rand::SeedableRng;
@@ -44,6 +43,23 @@ fn tiny(out: &Path, count: u64, steps: usize) -> TrainConfig {
     TrainConfig::from_json(&json).expect("tiny config parses")
 }
 
+/// Keeps everything a run reports.
+#[derive(Default)]
+struct Recorder {
+    steps: Vec<(StepLog, StepProgress)>,
+    validations: Vec<ValidationLog>,
+}
+
+impl TrainObserver for Recorder {
+    fn step(&mut self, row: &StepLog, progress: &StepProgress) {
+        self.steps.push((row.clone(), *progress));
+    }
+
+    fn validation(&mut self, row: &ValidationLog) {
+        self.validations.push(row.clone());
+    }
+}
+
 fn totals(log: &[StepLog]) -> Vec<f64> {
     log.iter().map(|r| r.losses.total).collect()
 }
@@ -64,9 +80,19 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
     cfg.validation_cases = 1;
     cfg.validation_every = 2;
     let t0 = Instant::now();
-    let t = train(cfg, false, true).unwrap();
+    let mut heard = Recorder::default();
+    let t = train(cfg, false, &mut heard).unwrap();
     println!("4 steps in {:.1} s", t0.elapsed().as_secs_f64());
     assert_eq!(t.log.len(), 4);
+    // The observer heard every step and validation as they were logged.
+    let rows: Vec<StepLog> = heard.steps.iter().map(|(r, _)| r.clone()).collect();
+    assert_eq!(rows, t.log);
+    for (k, (_, p)) in heard.steps.iter().enumerate() {
+        assert_eq!((p.completed, p.steps), (k + 1, 4), "{p:?}");
+        assert!(p.seconds_per_step > 0.0 && p.eta_seconds >= 0.0, "{p:?}");
+    }
+    assert_eq!(heard.steps[3].1.eta_seconds, 0.0);
+    assert_eq!(heard.validations, t.validation);
     for r in &t.log {
         println!("step {}: {:?} ({:.2} s)", r.step, r.losses, r.seconds);
         assert!(
@@ -242,6 +268,7 @@ fn augmentation_moves_image_labels_and_surface_together() {
             }
             .validate()
             .unwrap_err()
+            .to_string()
             .contains("augmentation.scale")
     );
 }
@@ -253,7 +280,7 @@ fn overfits_one_repeated_case() {
     let mut cfg = tiny(dir.path(), 1, 30);
     cfg.lr = 3e-3;
     let t0 = Instant::now();
-    let t = train(cfg, false, false).unwrap();
+    let t = train(cfg, false, &mut ()).unwrap();
     let secs = t0.elapsed().as_secs_f64();
     let tot = totals(&t.log);
     let first = &t.log[0].losses;
@@ -272,18 +299,17 @@ fn overfits_one_repeated_case() {
 #[test]
 fn resume_continues_exactly() {
     let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
-    // burn loads an optimiser state onto the default device first; keep it on the CPU.
-    // SAFETY: under LOCK no other test of this file touches burn; nothing reads the
-    // environment concurrently.
-    unsafe { std::env::set_var("BURN_DEVICE", "flex") };
+    // No BURN_DEVICE: the restored Adam state is made on the training device itself (see
+    // `RestoreOn` in src/train/mod.rs), never on burn's default device (wgpu, which panics
+    // where there is no GPU adapter).
     let straight_dir = tempfile::tempdir().unwrap();
     let split_dir = tempfile::tempdir().unwrap();
-    let straight = train(tiny(straight_dir.path(), 2, 4), false, false).unwrap();
+    let straight = train(tiny(straight_dir.path(), 2, 4), false, &mut ()).unwrap();
 
-    let first = train(tiny(split_dir.path(), 2, 2), false, false).unwrap();
+    let first = train(tiny(split_dir.path(), 2, 2), false, &mut ()).unwrap();
     assert_eq!(first.step, 2);
     drop(first);
-    let resumed = train(tiny(split_dir.path(), 2, 4), true, false).unwrap();
+    let resumed = train(tiny(split_dir.path(), 2, 4), true, &mut ()).unwrap();
     assert_eq!(
         resumed.log.len(),
         2,

@@ -272,6 +272,24 @@ fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().expect("temporary folder")
 }
 
+/// `ramp` as the f32 voxels a reader returns.
+fn ramp_f32(dims: [usize; 3], frame: usize) -> Vec<f32> {
+    ramp(dims, frame).iter().map(|&v| v as f32).collect()
+}
+
+/// What a refused input must give: the variant (and, where it matters, a word of the message).
+type Check<'a> = &'a dyn Fn(&VolumeError) -> bool;
+
+/// Bad inputs, each as (what it is, what reading it gave, the refusal it must be).
+fn assert_refusals(cases: &[(&str, Result<ScanFile, VolumeError>, Check)]) {
+    for (what, result, is) in cases {
+        match result {
+            Ok(_) => panic!("{what}: a bad file must be refused"),
+            Err(err) => assert!(is(err), "{what}: {err}"),
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // NIfTI against nibabel.
 
@@ -355,41 +373,42 @@ fn nibabel_written_fixtures_match_nibabel() {
 fn four_d_files_need_a_frame_in_range() {
     let dir = nibabel_data();
     let bytes = std::fs::read(dir.join("example4d.nii.gz")).unwrap();
-    let err = read_volume("example4d.nii.gz", &bytes, &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(err, VolumeError::NeedsFrame { frames: 2, .. }),
-        "{err}"
-    );
-    assert!(err.to_string().contains("--frame N"), "{err}");
-    let err = read_volume("example4d.nii.gz", &bytes, &ReadOptions::frame(2)).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            VolumeError::FrameOutOfRange {
-                frame: 2,
-                frames: 2,
-                ..
-            }
+    let read = |opts: &ReadOptions| read_volume("example4d.nii.gz", &bytes, opts);
+    assert_refusals(&[
+        ("4D without a frame", read(&ReadOptions::default()), &|e| {
+            matches!(e, VolumeError::NeedsFrame { frames: 2, .. })
+                && e.to_string().contains("--frame N")
+        }),
+        ("frame 2 of 2", read(&ReadOptions::frame(2)), &|e| {
+            matches!(
+                e,
+                VolumeError::FrameOutOfRange {
+                    frame: 2,
+                    frames: 2,
+                    ..
+                }
+            )
+        }),
+        // A 3D file accepts frame 0 only.
+        (
+            "frame 1 of a 3D file",
+            read_volume_path(dir.join("anatomical.nii"), &ReadOptions::frame(1)),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::FrameOutOfRange {
+                        frame: 1,
+                        frames: 1,
+                        ..
+                    }
+                )
+            },
         ),
-        "{err}"
-    );
+    ]);
     // The bytes reader and the path reader agree.
-    let a = read_volume("example4d.nii.gz", &bytes, &ReadOptions::frame(1)).unwrap();
+    let a = read(&ReadOptions::frame(1)).unwrap();
     let b = read_volume_path(dir.join("example4d.nii.gz"), &ReadOptions::frame(1)).unwrap();
     assert_eq!(a.volume, b.volume);
-    // A 3D file accepts frame 0 only.
-    let err = read_volume_path(dir.join("anatomical.nii"), &ReadOptions::frame(1)).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            VolumeError::FrameOutOfRange {
-                frame: 1,
-                frames: 1,
-                ..
-            }
-        ),
-        "{err}"
-    );
 }
 
 #[test]
@@ -846,11 +865,7 @@ fn nrrd_4d_frames_on_any_axis() {
     );
     for f in 0..frames {
         let scan = read_nrrd(&bytes, &ReadOptions::frame(f)).unwrap();
-        assert_eq!(
-            scan.volume.data,
-            ramp(dims, f).iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            "frame {f}"
-        );
+        assert_eq!(scan.volume.data, ramp_f32(dims, f), "frame {f}");
         assert_eq!(scan.shape, vec![4, 3, 2, 3]);
         assert!(max_diff(scan.volume.affine, affine_of(m, DVec3::ZERO)) < 1e-12);
     }
@@ -865,11 +880,7 @@ fn nrrd_4d_frames_on_any_axis() {
     let bytes = nrrd(&header, &encode(&interleaved, "int", true), false);
     for f in 0..frames {
         let scan = read_nrrd(&bytes, &ReadOptions::frame(f)).unwrap();
-        assert_eq!(
-            scan.volume.data,
-            ramp(dims, f).iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            "vector frame {f}"
-        );
+        assert_eq!(scan.volume.data, ramp_f32(dims, f), "vector frame {f}");
         assert!(max_diff(scan.volume.affine, ras_from([-1.0, -1.0], m, DVec3::ZERO)) < 1e-12);
     }
 }
@@ -956,21 +967,7 @@ fn metaimage_fixtures_match_derived_affines_and_simpleitk() {
     // .mha, raw, little-endian shorts.
     let mut f = meta_fields("MET_SHORT", dims, m, origin, false);
     f.push(("ElementDataFile", "LOCAL".into()));
-    let bytes = mha(&f, &encode(&values, "MET_SHORT", false));
-    let scan = read_volume("a.mha", &bytes, &ReadOptions::default()).unwrap();
-    assert_eq!(
-        (scan.format, scan.volume.data.clone()),
-        ("MetaImage", want.clone())
-    );
-    assert!(
-        max_diff(scan.volume.affine, expected) < 1e-12,
-        "{:?}",
-        scan.volume.affine
-    );
-    let path = dir.path().join("raw_short.mha");
-    std::fs::write(&path, &bytes).unwrap();
-    check_sitk(&path, &scan);
-
+    let raw_short = mha(&f, &encode(&values, "MET_SHORT", false));
     // .mha, zlib, big-endian floats, with CompressedDataSize; CRLF line ends.
     let packed = zlib(&encode(&values, "MET_FLOAT", true));
     let mut f = meta_fields("MET_FLOAT", dims, m, origin, true);
@@ -981,18 +978,33 @@ fn metaimage_fixtures_match_derived_affines_and_simpleitk() {
     for (k, v) in &f {
         text += &format!("{k} = {v}\r\n");
     }
-    let mut bytes = text.into_bytes();
-    bytes.extend_from_slice(&packed);
-    let scan = read_metaimage(&bytes, &ReadOptions::default()).unwrap();
-    assert_eq!(
-        (scan.compression, scan.byte_order),
-        (Some("zlib"), ByteOrder::Big)
-    );
-    assert_eq!(scan.volume.data, want);
-    assert!(max_diff(scan.volume.affine, expected) < 1e-12);
-    let path = dir.path().join("zlib_float.mha");
-    std::fs::write(&path, &bytes).unwrap();
-    check_sitk(&path, &scan);
+    let mut zlib_float = text.into_bytes();
+    zlib_float.extend_from_slice(&packed);
+    for (name, bytes, compression, order) in [
+        ("raw_short.mha", &raw_short, None, ByteOrder::Little),
+        ("zlib_float.mha", &zlib_float, Some("zlib"), ByteOrder::Big),
+    ] {
+        let scan = read_volume(name, bytes, &ReadOptions::default()).unwrap();
+        let direct = read_metaimage(bytes, &ReadOptions::default()).unwrap();
+        assert_eq!(
+            scan.volume, direct.volume,
+            "{name}: read_volume = read_metaimage"
+        );
+        assert_eq!(
+            (scan.format, scan.compression, scan.byte_order),
+            ("MetaImage", compression, order),
+            "{name}"
+        );
+        assert_eq!(scan.volume.data, want, "{name}");
+        assert!(
+            max_diff(scan.volume.affine, expected) < 1e-12,
+            "{name}: {:?}",
+            scan.volume.affine
+        );
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).unwrap();
+        check_sitk(&path, &scan);
+    }
 
     // .mhd + .raw: by path, by bytes with the sidecar supplied, and without it.
     let mut f = meta_fields("MET_UCHAR", dims, m, origin, false);
@@ -1059,11 +1071,7 @@ fn metaimage_and_detached_nrrd_written_by_simpleitk() {
             "{name}: {:?} vs {expected:?}",
             scan.volume.affine
         );
-        assert_eq!(
-            scan.volume.data,
-            ramp(size, 0).iter().map(|&v| v as f32).collect::<Vec<_>>(),
-            "{name}"
-        );
+        assert_eq!(scan.volume.data, ramp_f32(size, 0), "{name}");
         assert_eq!(scan.compression.is_some(), compress, "{name}");
     }
 
@@ -1119,10 +1127,7 @@ fn metaimage_4d_and_channels() {
         Err(VolumeError::NeedsFrame { frames: 2, .. })
     ));
     let scan = read_metaimage(&bytes, &ReadOptions::frame(1)).unwrap();
-    assert_eq!(
-        scan.volume.data,
-        ramp(dims, 1).iter().map(|&v| v as f32).collect::<Vec<_>>()
-    );
+    assert_eq!(scan.volume.data, ramp_f32(dims, 1));
 
     let per: Vec<Vec<f64>> = (0..3).map(|c| ramp(dims, c)).collect();
     let interleaved: Vec<f64> = (0..12)
@@ -1133,10 +1138,7 @@ fn metaimage_4d_and_channels() {
     f.push(("ElementDataFile", "LOCAL".into()));
     let bytes = mha(&f, &encode(&interleaved, "MET_SHORT", false));
     let scan = read_metaimage(&bytes, &ReadOptions::frame(2)).unwrap();
-    assert_eq!(
-        scan.volume.data,
-        ramp(dims, 2).iter().map(|&v| v as f32).collect::<Vec<_>>()
-    );
+    assert_eq!(scan.volume.data, ramp_f32(dims, 2));
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1156,181 +1158,196 @@ fn small_nifti() -> Vec<u8> {
     write_nifti(&small_volume(), &WriteOptions::default()).unwrap()
 }
 
-fn set(bytes: &mut [u8], off: usize, value: &[u8]) {
-    bytes[off..off + value.len()].copy_from_slice(value);
+/// `bytes` with each `(offset, value)` written over it.
+fn patched(bytes: &[u8], patches: &[(usize, &[u8])]) -> Vec<u8> {
+    let mut out = bytes.to_vec();
+    for (off, value) in patches {
+        out[*off..*off + value.len()].copy_from_slice(value);
+    }
+    out
 }
 
-fn nifti_err(bytes: &[u8]) -> VolumeError {
-    read_nifti(bytes, &ReadOptions::default()).expect_err("a bad file must be refused")
+fn nifti(bytes: &[u8]) -> Result<ScanFile, VolumeError> {
+    read_nifti(bytes, &ReadOptions::default())
 }
 
 #[test]
 fn nifti_truncated_header_and_data() {
     let good = small_nifti();
-    let err = nifti_err(&good[..200]);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "header",
-                needed: 348,
-                found: 200,
-                ..
-            }
-        ),
-        "{err}"
-    );
-    let err = nifti_err(&good[..2]);
-    assert!(
-        matches!(err, VolumeError::Truncated { what: "header", .. }),
-        "{err}"
-    );
-    let err = nifti_err(&good[..good.len() - 1]);
     let n = good.len() as u64;
-    assert!(
-        matches!(err, VolumeError::Truncated { what: "voxel data", needed, found, .. } if needed == n && found == n - 1),
-        "{err}"
-    );
-    let gz = gzip(&good[..good.len() - 10]);
-    let err = nifti_err(&gz);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "voxel data",
-                ..
-            }
-        ),
-        "{err}"
-    );
-    // A cut gzip stream (no trailer) reads as truncated, too.
     let gz = gzip(&good);
-    let err = nifti_err(&gz[..gz.len() / 2]);
-    assert!(matches!(err, VolumeError::Truncated { .. }), "{err}");
+    assert_refusals(&[
+        ("header cut at byte 200", nifti(&good[..200]), &|e| {
+            matches!(
+                e,
+                VolumeError::Truncated {
+                    what: "header",
+                    needed: 348,
+                    found: 200,
+                    ..
+                }
+            )
+        }),
+        ("header cut at byte 2", nifti(&good[..2]), &|e| {
+            matches!(e, VolumeError::Truncated { what: "header", .. })
+        }),
+        (
+            "last voxel byte missing",
+            nifti(&good[..good.len() - 1]),
+            &|e| matches!(e, VolumeError::Truncated { what: "voxel data", needed, found, .. } if *needed == n && *found == n - 1),
+        ),
+        (
+            "gzip of a cut file",
+            nifti(&gzip(&good[..good.len() - 10])),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::Truncated {
+                        what: "voxel data",
+                        ..
+                    }
+                )
+            },
+        ),
+        // A cut gzip stream (no trailer) reads as truncated, too.
+        (
+            "gzip stream cut in half",
+            nifti(&gz[..gz.len() / 2]),
+            &|e| matches!(e, VolumeError::Truncated { .. }),
+        ),
+    ]);
 }
 
 #[test]
 fn nifti_wrong_magic_and_header_size() {
-    let mut bytes = small_nifti();
-    set(&mut bytes, 344, b"xx1\0");
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(
-            err,
-            VolumeError::BadMagic {
-                format: "NIfTI-1",
-                ..
-            }
+    let good = small_nifti();
+    let opts = ReadOptions::default();
+    assert_refusals(&[
+        (
+            "magic xx1",
+            nifti(&patched(&good, &[(344, b"xx1\0")])),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::BadMagic {
+                        format: "NIfTI-1",
+                        ..
+                    }
+                ) && e.to_string().contains("xx1")
+            },
         ),
-        "{err}"
-    );
-    assert!(err.to_string().contains("xx1"), "{err}");
-    set(&mut bytes, 344, b"ni1\0");
-    assert!(matches!(nifti_err(&bytes), VolumeError::Unsupported { .. }));
-    let mut bytes = small_nifti();
-    set(&mut bytes, 0, &349i32.to_le_bytes());
-    let err = read_volume("scan.nii", &bytes, &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            VolumeError::BadMagic {
-                format: "NIfTI",
-                ..
-            }
+        (
+            "magic of a header/image pair",
+            nifti(&patched(&good, &[(344, b"ni1\0")])),
+            &|e| matches!(e, VolumeError::Unsupported { .. }),
         ),
-        "{err}"
-    );
-    assert!(err.to_string().contains("349"), "{err}");
-    let err = read_volume(
-        "photo.png",
-        b"\x89PNG\r\n\x1a\n0000",
-        &ReadOptions::default(),
-    )
-    .unwrap_err();
-    assert!(matches!(err, VolumeError::UnknownFormat { .. }), "{err}");
-    let err = read_volume_path("/nonexistent/scan.nii", &ReadOptions::default()).unwrap_err();
-    assert!(matches!(err, VolumeError::Io { .. }), "{err}");
+        (
+            "sizeof_hdr 349",
+            read_volume(
+                "scan.nii",
+                &patched(&good, &[(0, &349i32.to_le_bytes())]),
+                &opts,
+            ),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::BadMagic {
+                        format: "NIfTI",
+                        ..
+                    }
+                ) && e.to_string().contains("349")
+            },
+        ),
+        (
+            "a PNG",
+            read_volume("photo.png", b"\x89PNG\r\n\x1a\n0000", &opts),
+            &|e| matches!(e, VolumeError::UnknownFormat { .. }),
+        ),
+        (
+            "no such file",
+            read_volume_path("/nonexistent/scan.nii", &opts),
+            &|e| matches!(e, VolumeError::Io { .. }),
+        ),
+    ]);
 }
 
 #[test]
 fn nifti_bad_dimensions() {
+    let good = small_nifti();
     for (dim_index, value, needle) in [
         (0usize, 0i16, "dim[0] = 0"),
         (0, 9, "dim[0] = 9"),
         (2, 0, "dim[2] = 0"),
         (1, -5, "dim[1] = -5"),
     ] {
-        let mut bytes = small_nifti();
-        set(&mut bytes, 40 + 2 * dim_index, &value.to_le_bytes());
-        let err = nifti_err(&bytes);
-        assert!(matches!(err, VolumeError::BadDims { .. }), "{err}");
-        assert!(err.to_string().contains(needle), "{err}");
+        let bytes = patched(&good, &[(40 + 2 * dim_index, &value.to_le_bytes())]);
+        assert_refusals(&[(needle, nifti(&bytes), &|e| {
+            matches!(e, VolumeError::BadDims { .. }) && e.to_string().contains(needle)
+        })]);
     }
     // dim[0] = 5 with dim[5] = 2: 5D data.
-    let mut bytes = small_nifti();
-    set(&mut bytes, 40, &5i16.to_le_bytes());
-    set(&mut bytes, 50, &2i16.to_le_bytes());
-    assert!(matches!(nifti_err(&bytes), VolumeError::Unsupported { .. }));
+    let five_d = patched(
+        &good,
+        &[(40, &5i16.to_le_bytes()), (50, &2i16.to_le_bytes())],
+    );
+    assert_refusals(&[("5D", nifti(&five_d), &|e| {
+        matches!(e, VolumeError::Unsupported { .. })
+    })]);
 }
 
 #[test]
 fn nifti_too_large_is_refused_before_allocating() {
-    let mut bytes = small_nifti();
-    for axis in 1..=3 {
-        set(&mut bytes, 40 + 2 * axis, &32767i16.to_le_bytes());
-    }
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(err, VolumeError::TooLarge { needed: Some(n), limit, .. } if n > limit),
-        "{err}"
-    );
-    // The same header, gzipped, is refused before any inflating.
-    let err = nifti_err(&gzip(&bytes));
-    assert!(matches!(err, VolumeError::TooLarge { .. }), "{err}");
-    // A tighter limit.
-    let err = read_nifti(
-        &small_nifti(),
-        &ReadOptions {
-            max_bytes: 64,
-            ..ReadOptions::default()
-        },
-    )
-    .unwrap_err();
-    assert!(
-        matches!(
-            err,
-            VolumeError::TooLarge {
-                needed: Some(96),
-                limit: 64,
-                ..
-            }
-        ),
-        "{err}"
-    );
-    // NIfTI-2 dimensions whose product overflows 64 bits.
-    let dir = nibabel_data();
+    let max = 32767i16.to_le_bytes();
+    let huge = patched(&small_nifti(), &[(42, &max), (44, &max), (46, &max)]);
+    // NIfTI-2 dimensions whose product overflows 64 bits, and a negative one.
     let raw = {
-        let gz = std::fs::read(dir.join("example_nifti2.nii.gz")).unwrap();
+        let gz = std::fs::read(nibabel_data().join("example_nifti2.nii.gz")).unwrap();
         let mut out = Vec::new();
         std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&gz[..]), &mut out).unwrap();
         out
     };
-    let mut big = raw.clone();
-    for axis in 1..=3 {
-        set(&mut big, 16 + 8 * axis, &(1i64 << 40).to_le_bytes());
-    }
-    let err = read_nifti(&big, &ReadOptions::frame(0)).unwrap_err();
-    assert!(
-        matches!(err, VolumeError::TooLarge { needed: None, .. }),
-        "{err}"
-    );
-    // Negative NIfTI-2 dimension.
-    let mut neg = raw;
-    set(&mut neg, 24, &(-3i64).to_le_bytes());
-    assert!(matches!(
-        read_nifti(&neg, &ReadOptions::frame(0)),
-        Err(VolumeError::BadDims { .. })
-    ));
+    let big = (1i64 << 40).to_le_bytes();
+    let overflowing = patched(&raw, &[(24, &big), (32, &big), (40, &big)]);
+    let negative = patched(&raw, &[(24, &(-3i64).to_le_bytes())]);
+    let tight = ReadOptions {
+        max_bytes: 64,
+        ..ReadOptions::default()
+    };
+    assert_refusals(&[
+        (
+            "32767³ voxels",
+            nifti(&huge),
+            &|e| matches!(e, VolumeError::TooLarge { needed: Some(n), limit, .. } if n > limit),
+        ),
+        // The same header, gzipped, is refused before any inflating.
+        ("32767³ voxels, gzipped", nifti(&gzip(&huge)), &|e| {
+            matches!(e, VolumeError::TooLarge { .. })
+        }),
+        (
+            "a tighter limit",
+            read_nifti(&small_nifti(), &tight),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::TooLarge {
+                        needed: Some(96),
+                        limit: 64,
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            "NIfTI-2 dimensions overflowing 64 bits",
+            read_nifti(&overflowing, &ReadOptions::frame(0)),
+            &|e| matches!(e, VolumeError::TooLarge { needed: None, .. }),
+        ),
+        (
+            "negative NIfTI-2 dimension",
+            read_nifti(&negative, &ReadOptions::frame(0)),
+            &|e| matches!(e, VolumeError::BadDims { .. }),
+        ),
+    ]);
 }
 
 #[test]
@@ -1340,125 +1357,130 @@ fn nifti_non_finite_voxels_are_counted_and_located() {
     vol.data[i] = f32::NAN;
     let i = vol.index(3, 2, 1);
     vol.data[i] = f32::INFINITY;
-    let bytes = write_nifti(&vol, &WriteOptions::default()).unwrap();
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(
-            err,
-            VolumeError::NonFinite {
-                count: 2,
-                first_index: [1, 2, 1],
-                ..
-            }
-        ),
-        "{err}"
-    );
-    // Scaling that overflows f32 is caught the same way.
-    let mut bytes = small_nifti();
-    set(&mut bytes, 112, &3e38f32.to_le_bytes());
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(
-            err,
-            VolumeError::NonFinite {
-                count: 22,
-                first_index: [2, 0, 0],
-                ..
-            }
-        ),
-        "{err}"
-    );
+    let with_nan = write_nifti(&vol, &WriteOptions::default()).unwrap();
+    let overflowing_slope = patched(&small_nifti(), &[(112, &3e38f32.to_le_bytes())]);
+    assert_refusals(&[
+        ("a NaN and an infinity", nifti(&with_nan), &|e| {
+            matches!(
+                e,
+                VolumeError::NonFinite {
+                    count: 2,
+                    first_index: [1, 2, 1],
+                    ..
+                }
+            )
+        }),
+        // Scaling that overflows f32 is caught the same way.
+        ("scl_slope 3e38", nifti(&overflowing_slope), &|e| {
+            matches!(
+                e,
+                VolumeError::NonFinite {
+                    count: 22,
+                    first_index: [2, 0, 0],
+                    ..
+                }
+            )
+        }),
+    ]);
 }
 
 /// The small NIfTI with sform off and qform on, so pixdim is used.
 fn qform_nifti() -> Vec<u8> {
-    let mut bytes = small_nifti();
-    set(&mut bytes, 254, &0i16.to_le_bytes());
-    bytes
+    patched(&small_nifti(), &[(254, &0i16.to_le_bytes())])
 }
 
 #[test]
 fn nifti_bad_spacing() {
     let good = qform_nifti();
-    assert!(
-        read_nifti(&good, &ReadOptions::default())
-            .unwrap()
-            .geometry
-            .starts_with("qform")
-    );
+    assert!(nifti(&good).unwrap().geometry.starts_with("qform"));
     for (axis, value) in [(1usize, 0.0f32), (0, -1.0), (2, f32::NAN)] {
-        let mut bytes = good.clone();
-        set(&mut bytes, 76 + 4 * (axis + 1), &value.to_le_bytes());
-        let err = nifti_err(&bytes);
-        assert!(
-            matches!(err, VolumeError::BadSpacing { axis: a, .. } if a == axis),
-            "{err}"
-        );
-        assert!(
-            err.to_string().contains(&format!("{}", f64::from(value))),
-            "{err}"
-        );
+        let bytes = patched(&good, &[(76 + 4 * (axis + 1), &value.to_le_bytes())]);
+        assert_refusals(&[(
+            &format!("pixdim[{}] = {value}", axis + 1),
+            nifti(&bytes),
+            &|e| {
+                matches!(e, VolumeError::BadSpacing { axis: a, .. } if *a == axis)
+                    && e.to_string().contains(&format!("{}", f64::from(value)))
+            },
+        )]);
     }
     // An sform column of zeros.
-    let mut bytes = small_nifti();
-    for row in 0..3 {
-        set(&mut bytes, 280 + 16 * row + 4, &0f32.to_le_bytes());
-    }
-    assert!(
-        matches!(nifti_err(&bytes), VolumeError::BadSpacing { axis: 1, value, .. } if value == 0.0)
-    );
+    let zero = 0f32.to_le_bytes();
+    let bytes = patched(&small_nifti(), &[(284, &zero), (300, &zero), (316, &zero)]);
+    assert_refusals(&[(
+        "sform column 1 of zeros",
+        nifti(&bytes),
+        &|e| matches!(e, VolumeError::BadSpacing { axis: 1, value, .. } if *value == 0.0),
+    )]);
 }
 
 #[test]
 fn nifti_singular_affine_and_bad_quaternion() {
-    let mut bytes = small_nifti();
-    // Column 1 := column 0.
-    for row in 0..3 {
-        let off = 280 + 16 * row;
-        let c0: [u8; 4] = bytes[off..off + 4].try_into().unwrap();
-        set(&mut bytes, off + 4, &c0);
-    }
-    let err = nifti_err(&bytes);
-    assert!(matches!(err, VolumeError::SingularAffine { .. }), "{err}");
-    let mut bytes = qform_nifti();
-    set(&mut bytes, 256, &0.9f32.to_le_bytes());
-    set(&mut bytes, 260, &0.9f32.to_le_bytes());
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(&err, VolumeError::BadHeader { field, .. } if field == "quatern_b/c/d"),
-        "{err}"
+    let good = small_nifti();
+    // sform column 1 := column 0.
+    let column_0: Vec<[u8; 4]> = (0..3)
+        .map(|row| good[280 + 16 * row..][..4].try_into().unwrap())
+        .collect();
+    let singular = patched(
+        &good,
+        &[
+            (284, &column_0[0]),
+            (300, &column_0[1]),
+            (316, &column_0[2]),
+        ],
     );
-    let mut bytes = small_nifti();
-    set(&mut bytes, 292, &f32::INFINITY.to_le_bytes());
-    assert!(matches!(nifti_err(&bytes), VolumeError::BadHeader { field, .. } if field == "srow_x"));
+    let b = 0.9f32.to_le_bytes();
+    assert_refusals(&[
+        ("sform columns 0 and 1 equal", nifti(&singular), &|e| {
+            matches!(e, VolumeError::SingularAffine { .. })
+        }),
+        (
+            "quaternion b² + c² > 1",
+            nifti(&patched(&qform_nifti(), &[(256, &b), (260, &b)])),
+            &|e| matches!(e, VolumeError::BadHeader { field, .. } if field == "quatern_b/c/d"),
+        ),
+        (
+            "srow_x[3] infinite",
+            nifti(&patched(&good, &[(292, &f32::INFINITY.to_le_bytes())])),
+            &|e| matches!(e, VolumeError::BadHeader { field, .. } if field == "srow_x"),
+        ),
+    ]);
 }
 
 #[test]
 fn nifti_unsupported_datatype_and_bad_scaling_and_offset() {
-    let mut bytes = small_nifti();
-    set(&mut bytes, 70, &32i16.to_le_bytes());
-    let err = nifti_err(&bytes);
-    assert!(
-        matches!(err, VolumeError::UnsupportedDatatype { .. }),
-        "{err}"
-    );
-    assert!(err.to_string().contains("complex64"), "{err}");
-    set(&mut bytes, 70, &77i16.to_le_bytes());
-    assert!(nifti_err(&bytes).to_string().contains("code 77"));
-
-    let mut bytes = small_nifti();
-    set(&mut bytes, 112, &2f32.to_le_bytes());
-    set(&mut bytes, 116, &f32::NAN.to_le_bytes());
-    assert!(matches!(nifti_err(&bytes), VolumeError::BadScaling { slope, .. } if slope == 2.0));
-
+    let good = small_nifti();
+    let scaling = [
+        (112, &2f32.to_le_bytes()[..]),
+        (116, &f32::NAN.to_le_bytes()),
+    ];
+    assert_refusals(&[
+        (
+            "datatype 32",
+            nifti(&patched(&good, &[(70, &32i16.to_le_bytes())])),
+            &|e| {
+                matches!(e, VolumeError::UnsupportedDatatype { .. })
+                    && e.to_string().contains("complex64")
+            },
+        ),
+        (
+            "datatype 77",
+            nifti(&patched(&good, &[(70, &77i16.to_le_bytes())])),
+            &|e| e.to_string().contains("code 77"),
+        ),
+        (
+            "scl_inter NaN",
+            nifti(&patched(&good, &scaling)),
+            &|e| matches!(e, VolumeError::BadScaling { slope, .. } if *slope == 2.0),
+        ),
+    ]);
     for offset in [100f32, 352.5, -16.0, f32::NAN] {
-        let mut bytes = small_nifti();
-        set(&mut bytes, 108, &offset.to_le_bytes());
-        let err = nifti_err(&bytes);
-        assert!(
-            matches!(&err, VolumeError::BadHeader { field, .. } if field == "vox_offset"),
-            "{offset}: {err}"
-        );
+        let bytes = patched(&good, &[(108, &offset.to_le_bytes())]);
+        assert_refusals(&[(
+            &format!("vox_offset {offset}"),
+            nifti(&bytes),
+            &|e| matches!(e, VolumeError::BadHeader { field, .. } if field == "vox_offset"),
+        )]);
     }
 }
 
@@ -1471,7 +1493,7 @@ fn gzip_bombs_are_not_inflated_past_the_volume() {
     bomb.resize(good.len() + (8 << 20), 0);
     let gz = gzip(&bomb);
     let cut = &gz[..gz.len() - gz.len() / 4];
-    let read = read_nifti(cut, &ReadOptions::default());
+    let read = nifti(cut);
     assert!(
         matches!(&read, Ok(s) if s.volume.data == small_volume().data),
         "{:?}",
@@ -1483,37 +1505,32 @@ fn gzip_bombs_are_not_inflated_past_the_volume() {
         inflate_all.is_err(),
         "the cut stream is corrupt when fully inflated"
     );
-    // (2) A header claiming a huge volume: refused before inflating anything.
-    let mut huge = good.clone();
-    for axis in 1..=3 {
-        set(&mut huge, 40 + 2 * axis, &2000i16.to_le_bytes());
-    }
-    assert!(matches!(
-        nifti_err(&gzip(&huge)),
-        VolumeError::TooLarge { .. }
-    ));
-    // (3) A complete stream is checked to its CRC: a corrupt trailer is an error.
-    let mut gz = gzip(&good);
-    let n = gz.len();
-    gz[n - 8] ^= 0xff;
-    let err = nifti_err(&gz);
-    assert!(
-        matches!(err, VolumeError::Decompress { method: "gzip", .. }),
-        "{err}"
-    );
-    // (4) Garbage deflate data.
-    let mut gz = gzip(&good);
-    for b in gz.iter_mut().skip(12).take(40) {
+    let n = 2000i16.to_le_bytes();
+    let huge = patched(&good, &[(42, &n), (44, &n), (46, &n)]);
+    let mut bad_crc = gzip(&good);
+    let len = bad_crc.len();
+    bad_crc[len - 8] ^= 0xff;
+    let mut garbage = gzip(&good);
+    for b in garbage.iter_mut().skip(12).take(40) {
         *b = 0xff;
     }
-    let err = nifti_err(&gz);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Decompress { .. } | VolumeError::Truncated { .. }
-        ),
-        "{err}"
-    );
+    assert_refusals(&[
+        // (2) A header claiming a huge volume: refused before inflating anything.
+        ("2000³ voxels, gzipped", nifti(&gzip(&huge)), &|e| {
+            matches!(e, VolumeError::TooLarge { .. })
+        }),
+        // (3) A complete stream is checked to its CRC: a corrupt trailer is an error.
+        ("corrupt CRC", nifti(&bad_crc), &|e| {
+            matches!(e, VolumeError::Decompress { method: "gzip", .. })
+        }),
+        // (4) Garbage deflate data.
+        ("garbage deflate data", nifti(&garbage), &|e| {
+            matches!(
+                e,
+                VolumeError::Decompress { .. } | VolumeError::Truncated { .. }
+            )
+        }),
+    ]);
 
     // The same for NRRD gzip and MetaImage zlib voxel data.
     let values = ramp([4, 3, 2], 0);
@@ -1539,323 +1556,277 @@ fn gzip_members_and_zero_padding_are_read() {
     // Zero padding after the stream (nibabel, through Python's gzip, accepts it).
     let mut padded = gzip(&good);
     padded.extend_from_slice(&[0; 512]);
-    assert_eq!(
-        read_nifti(&padded, &ReadOptions::default())
-            .unwrap()
-            .volume
-            .data,
-        want
-    );
     // Several members, as bgzip writes; the header itself split across them.
     let mut members = gzip(&good[..200]);
     members.extend(gzip(&good[200..390]));
     members.extend(gzip(&good[390..]));
-    assert_eq!(
-        read_nifti(&members, &ReadOptions::default())
-            .unwrap()
-            .volume
-            .data,
-        want
-    );
+    for (what, bytes) in [("zero padding", &padded), ("three members", &members)] {
+        assert_eq!(nifti(bytes).unwrap().volume.data, want, "{what}");
+    }
     // A corrupt second member is still caught by its CRC.
     let n = members.len();
     members[n - 6] ^= 0x55;
-    let err = read_nifti(&members, &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(err, VolumeError::Decompress { method: "gzip", .. }),
-        "{err}"
-    );
+    assert_refusals(&[("corrupt member", nifti(&members), &|e| {
+        matches!(e, VolumeError::Decompress { method: "gzip", .. })
+    })]);
 }
 
 fn good_nrrd_header() -> String {
     "type: short\ndimension: 3\nsizes: 4 3 2\nendian: little\nspace: LPS\nspace directions: (1,0,0) (0,1,0) (0,0,1)\n".to_string()
 }
 
-fn nrrd_err(header: &str, payload: &[u8], gz: bool) -> VolumeError {
-    read_nrrd(&nrrd(header, payload, gz), &ReadOptions::default())
-        .expect_err("a bad NRRD must be refused")
-}
-
 #[test]
 fn nrrd_bad_input() {
+    let header = good_nrrd_header();
     let payload = encode(&ramp([4, 3, 2], 0), "short", false);
-    assert!(
-        read_nrrd(
-            &nrrd(&good_nrrd_header(), &payload, false),
-            &ReadOptions::default()
-        )
-        .is_ok()
-    );
-    let err = nrrd_err(&good_nrrd_header(), &payload[..40], false);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "voxel data",
-                ..
-            }
+    let read = |bytes: &[u8]| read_nrrd(bytes, &ReadOptions::default());
+    // The good header with one edit, and the good voxels.
+    let edited = |from: &str, to: &str| read(&nrrd(&header.replace(from, to), &payload, false));
+    assert!(read(&nrrd(&header, &payload, false)).is_ok());
+    let mut ascii = nrrd(&header, &payload, false);
+    let at = ascii.windows(3).position(|w| w == b"raw").unwrap();
+    ascii.splice(at..at + 3, b"ascii".iter().copied());
+    let nan_floats = encode(&[f64::NAN; 24], "float", false);
+    assert_refusals(&[
+        (
+            "voxels cut",
+            read(&nrrd(&header, &payload[..40], false)),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::Truncated {
+                        what: "voxel data",
+                        ..
+                    }
+                )
+            },
         ),
-        "{err}"
-    );
-    let err = nrrd_err(&good_nrrd_header(), &payload[..40], true);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "voxel data",
-                ..
-            }
+        (
+            "gzip voxels cut",
+            read(&nrrd(&header, &payload[..40], true)),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::Truncated {
+                        what: "voxel data",
+                        ..
+                    }
+                )
+            },
         ),
-        "{err}"
-    );
-    let err = read_nrrd(
-        b"NRRD0004\ntype: short\ndimension: 3\n",
-        &ReadOptions::default(),
-    )
-    .unwrap_err();
-    assert!(matches!(err, VolumeError::Truncated { .. }), "{err}");
-    let err = read_nrrd(b"NRRX0004\n\n", &ReadOptions::default()).unwrap_err();
-    assert!(matches!(err, VolumeError::BadMagic { .. }), "{err}");
-    let err = nrrd_err(
-        &good_nrrd_header().replace("type: short\n", ""),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(err, VolumeError::MissingField { field: "type", .. }),
-        "{err}"
-    );
-    let err = nrrd_err(
-        &good_nrrd_header().replace("endian: little\n", ""),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(
-            err,
-            VolumeError::MissingField {
-                field: "endian",
-                ..
-            }
+        (
+            "no blank line after the header",
+            read(b"NRRD0004\ntype: short\ndimension: 3\n"),
+            &|e| matches!(e, VolumeError::Truncated { .. }),
         ),
-        "{err}"
-    );
-    let err = nrrd_err(
-        &good_nrrd_header().replace("short", "block"),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(err, VolumeError::UnsupportedDatatype { .. }) && err.to_string().contains("block"),
-        "{err}"
-    );
-    // A detached header read from memory alone names the file its voxels are in.
-    let err = nrrd_err(
-        &format!("{}data file: x.raw\n", good_nrrd_header()),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(&err, VolumeError::MissingSidecar { format: "NRRD", name } if name == "x.raw"),
-        "{err}"
-    );
-    let mut text = nrrd(&good_nrrd_header(), &payload, false);
-    let at = text.windows(3).position(|w| w == b"raw").unwrap();
-    text.splice(at..at + 3, b"ascii".iter().copied());
-    assert!(matches!(
-        read_nrrd(&text, &ReadOptions::default()),
-        Err(VolumeError::Unsupported { .. })
-    ));
-    let err = nrrd_err(
-        &good_nrrd_header().replace("LPS", "scanner-xyz"),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(err, VolumeError::Unsupported { .. }) && err.to_string().contains("scanner-xyz"),
-        "{err}"
-    );
-    let err = nrrd_err(
-        &good_nrrd_header().replace("4 3 2", "4 0 2"),
-        &payload,
-        false,
-    );
-    assert!(matches!(err, VolumeError::BadDims { .. }), "{err}");
-    let err = nrrd_err(
-        &good_nrrd_header().replace("4 3 2", "100000 100000 100000"),
-        &payload,
-        false,
-    );
-    assert!(matches!(err, VolumeError::TooLarge { .. }), "{err}");
-    let err = nrrd_err(
-        &good_nrrd_header().replace("(0,1,0)", "(2,0,0)"),
-        &payload,
-        false,
-    );
-    assert!(matches!(err, VolumeError::SingularAffine { .. }), "{err}");
-    let err = nrrd_err(
-        &good_nrrd_header().replace("(0,0,1)", "(0,0,0)"),
-        &payload,
-        false,
-    );
-    assert!(
-        matches!(err, VolumeError::BadSpacing { axis: 2, .. }),
-        "{err}"
-    );
-    let spacings = good_nrrd_header().replace(
-        "space: LPS\nspace directions: (1,0,0) (0,1,0) (0,0,1)\n",
-        "spacings: 1 -2 1\n",
-    );
-    let err = nrrd_err(&spacings, &payload, false);
-    assert!(
-        matches!(err, VolumeError::BadSpacing { axis: 1, value, .. } if value == -2.0),
-        "{err}"
-    );
-    let err = nrrd_err(
-        &good_nrrd_header().replace("(0,1,0)", "(0,nan,0)"),
-        &payload,
-        false,
-    );
-    assert!(matches!(err, VolumeError::BadHeader { .. }), "{err}");
-    let floats = encode(&[f64::NAN; 24], "float", false);
-    let err = nrrd_err(
-        &good_nrrd_header().replace("short", "float"),
-        &floats,
-        false,
-    );
-    assert!(
-        matches!(
-            err,
-            VolumeError::NonFinite {
-                count: 24,
-                first_index: [0, 0, 0],
-                ..
-            }
+        ("magic NRRX", read(b"NRRX0004\n\n"), &|e| {
+            matches!(e, VolumeError::BadMagic { .. })
+        }),
+        ("no type", edited("type: short\n", ""), &|e| {
+            matches!(e, VolumeError::MissingField { field: "type", .. })
+        }),
+        ("no endian", edited("endian: little\n", ""), &|e| {
+            matches!(
+                e,
+                VolumeError::MissingField {
+                    field: "endian",
+                    ..
+                }
+            )
+        }),
+        ("type block", edited("short", "block"), &|e| {
+            matches!(e, VolumeError::UnsupportedDatatype { .. }) && e.to_string().contains("block")
+        }),
+        // A detached header read from memory alone names the file its voxels are in.
+        (
+            "data file without its file",
+            read(&nrrd(
+                &format!("{header}data file: x.raw\n"),
+                &payload,
+                false,
+            )),
+            &|e| matches!(e, VolumeError::MissingSidecar { format: "NRRD", name } if name == "x.raw"),
         ),
-        "{err}"
-    );
+        ("encoding ascii", read(&ascii), &|e| {
+            matches!(e, VolumeError::Unsupported { .. })
+        }),
+        ("space scanner-xyz", edited("LPS", "scanner-xyz"), &|e| {
+            matches!(e, VolumeError::Unsupported { .. }) && e.to_string().contains("scanner-xyz")
+        }),
+        ("a size of 0", edited("4 3 2", "4 0 2"), &|e| {
+            matches!(e, VolumeError::BadDims { .. })
+        }),
+        (
+            "100000³ voxels",
+            edited("4 3 2", "100000 100000 100000"),
+            &|e| matches!(e, VolumeError::TooLarge { .. }),
+        ),
+        ("parallel directions", edited("(0,1,0)", "(2,0,0)"), &|e| {
+            matches!(e, VolumeError::SingularAffine { .. })
+        }),
+        ("a zero direction", edited("(0,0,1)", "(0,0,0)"), &|e| {
+            matches!(e, VolumeError::BadSpacing { axis: 2, .. })
+        }),
+        (
+            "a negative spacing",
+            edited(
+                "space: LPS\nspace directions: (1,0,0) (0,1,0) (0,0,1)\n",
+                "spacings: 1 -2 1\n",
+            ),
+            &|e| matches!(e, VolumeError::BadSpacing { axis: 1, value, .. } if *value == -2.0),
+        ),
+        ("a NaN direction", edited("(0,1,0)", "(0,nan,0)"), &|e| {
+            matches!(e, VolumeError::BadHeader { .. })
+        }),
+        (
+            "NaN voxels",
+            read(&nrrd(&header.replace("short", "float"), &nan_floats, false)),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::NonFinite {
+                        count: 24,
+                        first_index: [0, 0, 0],
+                        ..
+                    }
+                )
+            },
+        ),
+    ]);
 }
 
 fn good_mha_fields() -> Vec<(&'static str, String)> {
     meta_fields("MET_SHORT", [4, 3, 2], DMat3::IDENTITY, DVec3::ZERO, false)
 }
 
-fn mha_err(fields: &[(&'static str, String)], payload: &[u8]) -> VolumeError {
-    let mut f = fields.to_vec();
-    f.push(("ElementDataFile", "LOCAL".into()));
-    read_metaimage(&mha(&f, payload), &ReadOptions::default())
-        .expect_err("a bad MetaImage must be refused")
-}
-
 fn with(fields: &[(&'static str, String)], key: &str, value: &str) -> Vec<(&'static str, String)> {
     fields
         .iter()
-        .map(|(k, v)| {
-            (
-                *k,
-                if *k == key {
-                    value.to_string()
-                } else {
-                    v.clone()
-                },
-            )
-        })
+        .map(|(k, v)| (*k, if *k == key { value } else { v }.to_string()))
         .collect()
+}
+
+/// `fields` and then `extra`.
+fn plus(
+    fields: &[(&'static str, String)],
+    extra: &[(&'static str, &str)],
+) -> Vec<(&'static str, String)> {
+    let extra = extra.iter().map(|(k, v)| (*k, v.to_string()));
+    fields.iter().cloned().chain(extra).collect()
 }
 
 #[test]
 fn metaimage_bad_input() {
     let payload = encode(&ramp([4, 3, 2], 0), "MET_SHORT", false);
     let good = good_mha_fields();
-    let err = mha_err(&good, &payload[..47]);
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "voxel data",
-                ..
-            }
+    let read = |bytes: &[u8]| read_metaimage(bytes, &ReadOptions::default());
+    // A LOCAL file: the fields, then the voxels.
+    let local = |fields: &[(&'static str, String)], payload: &[u8]| {
+        read(&mha(
+            &plus(fields, &[("ElementDataFile", "LOCAL")]),
+            payload,
+        ))
+    };
+    // The good fields with `key` = `value`, and the good voxels.
+    let edited = |key: &str, value: &str| local(&with(&good, key, value), &payload);
+    let compressed = |size: &[(&'static str, &str)], payload: &[u8]| {
+        local(
+            &plus(&plus(&good, &[("CompressedData", "True")]), size),
+            payload,
+        )
+    };
+    let mut floats = encode(&[1.0, f64::INFINITY, 2.0, f64::NAN], "MET_FLOAT", false);
+    floats.resize(24 * 4, 0);
+    assert_refusals(&[
+        ("voxels cut", local(&good, &payload[..47]), &|e| {
+            matches!(
+                e,
+                VolumeError::Truncated {
+                    what: "voxel data",
+                    ..
+                }
+            )
+        }),
+        ("no ElementDataFile", read(&mha(&good, &[])), &|e| {
+            matches!(
+                e,
+                VolumeError::MissingField {
+                    field: "ElementDataFile",
+                    ..
+                }
+            )
+        }),
+        ("not a MetaImage key", read(b"Hello = world\n"), &|e| {
+            matches!(e, VolumeError::BadMagic { .. })
+        }),
+        ("a size of 0", edited("DimSize", "4 0 2"), &|e| {
+            matches!(e, VolumeError::BadDims { .. })
+        }),
+        (
+            "100000³ voxels",
+            edited("DimSize", "100000 100000 100000"),
+            &|e| matches!(e, VolumeError::TooLarge { .. }),
         ),
-        "{err}"
-    );
-    let err = read_metaimage(&mha(&good, &[]), &ReadOptions::default()).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            VolumeError::MissingField {
-                field: "ElementDataFile",
-                ..
-            }
+        ("a spacing of 0", edited("ElementSpacing", "1 0 1"), &|e| {
+            matches!(e, VolumeError::BadSpacing { axis: 1, .. })
+        }),
+        (
+            "an infinite spacing",
+            edited("ElementSpacing", "1 1 inf"),
+            &|e| matches!(e, VolumeError::BadSpacing { axis: 2, .. }),
         ),
-        "{err}"
-    );
-    let err = read_metaimage(b"Hello = world\n", &ReadOptions::default()).unwrap_err();
-    assert!(matches!(err, VolumeError::BadMagic { .. }), "{err}");
-    let err = mha_err(&with(&good, "DimSize", "4 0 2"), &payload);
-    assert!(matches!(err, VolumeError::BadDims { .. }), "{err}");
-    let err = mha_err(&with(&good, "DimSize", "100000 100000 100000"), &payload);
-    assert!(matches!(err, VolumeError::TooLarge { .. }), "{err}");
-    let err = mha_err(&with(&good, "ElementSpacing", "1 0 1"), &payload);
-    assert!(
-        matches!(err, VolumeError::BadSpacing { axis: 1, .. }),
-        "{err}"
-    );
-    let err = mha_err(&with(&good, "ElementSpacing", "1 1 inf"), &payload);
-    assert!(
-        matches!(err, VolumeError::BadSpacing { axis: 2, .. }),
-        "{err}"
-    );
-    let err = mha_err(
-        &with(&good, "TransformMatrix", "1 0 0 1 0 0 0 0 1"),
-        &payload,
-    );
-    assert!(matches!(err, VolumeError::SingularAffine { .. }), "{err}");
-    let err = mha_err(&with(&good, "ElementType", "MET_FLOAT_ARRAY"), &payload);
-    assert!(
-        matches!(err, VolumeError::UnsupportedDatatype { .. })
-            && err.to_string().contains("MET_FLOAT_ARRAY"),
-        "{err}"
-    );
-    let err = mha_err(&with(&good, "ObjectType", "Mesh"), &payload);
-    assert!(matches!(err, VolumeError::Unsupported { .. }), "{err}");
-    let err = mha_err(&with(&good, "Offset", "0 nan 0"), &payload);
-    assert!(matches!(err, VolumeError::BadHeader { .. }), "{err}");
-    let mut f = good.clone();
-    f.push(("CompressedData", "True".into()));
-    f.push(("CompressedDataSize", "999999".into()));
-    let err = mha_err(&f, &zlib(&payload));
-    assert!(
-        matches!(
-            err,
-            VolumeError::Truncated {
-                what: "compressed voxel data",
-                ..
-            }
+        (
+            "parallel directions",
+            edited("TransformMatrix", "1 0 0 1 0 0 0 0 1"),
+            &|e| matches!(e, VolumeError::SingularAffine { .. }),
         ),
-        "{err}"
-    );
-    let mut f = good.clone();
-    f.push(("CompressedData", "True".into()));
-    let err = mha_err(&f, b"definitely not zlib data at all, not at all");
-    assert!(
-        matches!(err, VolumeError::Decompress { method: "zlib", .. }),
-        "{err}"
-    );
-    let floats = encode(&[1.0, f64::INFINITY, 2.0, f64::NAN], "MET_FLOAT", false);
-    let mut floats_all = floats.clone();
-    floats_all.resize(24 * 4, 0);
-    let err = mha_err(&with(&good, "ElementType", "MET_FLOAT"), &floats_all);
-    assert!(
-        matches!(
-            err,
-            VolumeError::NonFinite {
-                count: 2,
-                first_index: [1, 0, 0],
-                ..
-            }
+        (
+            "ElementType MET_FLOAT_ARRAY",
+            edited("ElementType", "MET_FLOAT_ARRAY"),
+            &|e| {
+                matches!(e, VolumeError::UnsupportedDatatype { .. })
+                    && e.to_string().contains("MET_FLOAT_ARRAY")
+            },
         ),
-        "{err}"
-    );
+        ("ObjectType Mesh", edited("ObjectType", "Mesh"), &|e| {
+            matches!(e, VolumeError::Unsupported { .. })
+        }),
+        ("a NaN offset", edited("Offset", "0 nan 0"), &|e| {
+            matches!(e, VolumeError::BadHeader { .. })
+        }),
+        (
+            "CompressedDataSize past the end",
+            compressed(&[("CompressedDataSize", "999999")], &zlib(&payload)),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::Truncated {
+                        what: "compressed voxel data",
+                        ..
+                    }
+                )
+            },
+        ),
+        (
+            "not zlib data",
+            compressed(&[], b"definitely not zlib data at all, not at all"),
+            &|e| matches!(e, VolumeError::Decompress { method: "zlib", .. }),
+        ),
+        (
+            "an infinity and a NaN",
+            local(&with(&good, "ElementType", "MET_FLOAT"), &floats),
+            &|e| {
+                matches!(
+                    e,
+                    VolumeError::NonFinite {
+                        count: 2,
+                        first_index: [1, 0, 0],
+                        ..
+                    }
+                )
+            },
+        ),
+    ]);
 }
 
 #[test]

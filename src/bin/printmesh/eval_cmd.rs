@@ -25,7 +25,7 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
     let config =
         EvalConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
     let device = Device::flex();
-    let models = config.load_models(&device)?;
+    let models = config.load_models(&device).map_err(|e| e.to_string())?;
     let start = Instant::now();
     let clock = || start.elapsed().as_secs_f64();
     let rows = evaluate(&config, &models, &device, &clock, &mut |row| {
@@ -45,7 +45,8 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
             row.metrics.self_intersections,
             row.seconds
         );
-    })?;
+    })
+    .map_err(|e| e.to_string())?;
     let title = format!(
         "{} — {} cases (`printmesh eval --config {}`)",
         config.organ.name(),

@@ -1,6 +1,7 @@
 //! `printmesh info`: what a scan file holds, as its header and voxels say.
 
 use clap::Args;
+use printmesh::volume::orientation::axis_codes;
 use printmesh::volume::{ReadOptions, read_volume_path};
 use std::path::PathBuf;
 
@@ -29,8 +30,10 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     let info = scan.info();
     let labels = scan.volume.label_values(MAX_LABELS);
     let voxel_ml = scan.volume.voxel_volume_mm3() / 1000.0;
+    let orientation: String = axis_codes(scan.volume.affine).iter().collect();
     if args.json {
         let mut value = serde_json::to_value(&info).map_err(|e| e.to_string())?;
+        value["orientation"] = orientation.into();
         value["labels"] = match &labels {
             Some(l) => l.iter().map(|&(v, n)| serde_json::json!({"value": v, "voxels": n, "ml": n as f64 * voxel_ml})).collect(),
             None => serde_json::Value::Null,
@@ -43,6 +46,10 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     }
     println!("{}", args.scan.display());
     println!("{info}");
+    println!(
+        "orientation  {orientation} (voxel axes i, j, k point to these world directions; the network \
+         sees every scan as RAS)"
+    );
     match labels {
         Some(labels) => {
             println!(

@@ -2,9 +2,12 @@
 //! voxel baseline, and plot Chamfer and normal consistency against the training size.
 
 use crate::output::write_outputs;
+use crate::train_cmd::Console;
 use burn::tensor::Device;
 use clap::Args;
-use printmesh::evaluation::low_data::{LowDataConfig, outputs, run as run_experiment};
+use printmesh::evaluation::low_data::{
+    LowDataConfig, LowDataObserver, Point, outputs, run as run_experiment,
+};
 use printmesh::mesh::export::ExportFile;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -25,14 +28,10 @@ pub fn run(args: LowDataArgs) -> Result<(), String> {
         .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
     let config =
         LowDataConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
-    if std::env::var_os("BURN_DEVICE").is_none() {
-        // As in `printmesh train`: a resumed optimiser state lands on the CPU backend.
-        // SAFETY: no other thread exists yet.
-        unsafe { std::env::set_var("BURN_DEVICE", "flex") };
-    }
     let start = Instant::now();
     let clock = || start.elapsed().as_secs_f64();
-    let points = run_experiment(&config, &Device::flex(), &clock)?;
+    let points = run_experiment(&config, &Device::flex(), &clock, &mut Console)
+        .map_err(|e| e.to_string())?;
     let command = format!("printmesh low-data --config {}", args.config.display());
     std::fs::create_dir_all(&config.output_dir)
         .map_err(|e| format!("cannot create {}: {e}", config.output_dir.display()))?;
@@ -44,4 +43,26 @@ pub fn run(args: LowDataArgs) -> Result<(), String> {
         )?;
     }
     Ok(())
+}
+
+/// The experiment's progress on stdout: each run's training as `printmesh train` prints it,
+/// announced by a line, then a line per measured point.
+impl LowDataObserver for Console {
+    fn training(&mut self, fraction: f64, cases: u64, steps: usize) {
+        println!(
+            "training on {cases} cases ({:.0}%) for {steps} steps",
+            fraction * 100.0
+        );
+    }
+
+    fn point(&mut self, p: &Point) {
+        println!(
+            "{} cases, {}: CD×1e-3 {:.3}, NC {:.3}, Dice {:.3}",
+            p.cases,
+            p.method,
+            p.chamfer * 1e3,
+            p.normal_consistency,
+            p.dice
+        );
+    }
 }

@@ -65,6 +65,7 @@ pub enum DeviceArg {
 }
 
 impl DeviceArg {
+    /// The burn device this choice names.
     pub fn device(self) -> burn::tensor::Device {
         match self {
             DeviceArg::Cpu => burn::tensor::Device::flex(),

@@ -6,10 +6,10 @@ use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{
-    Model, PartDice, defaults::weights_or_default, part_dice, reconstruct,
-};
+use printmesh::reconstruct::PartDice;
+use printmesh::reconstruct::service::{self, Request, Weights, load_model};
 use printmesh::template::Organ;
+use printmesh::volume::orientation::WorldBox;
 use printmesh::volume::{
     ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
 };
@@ -29,7 +29,7 @@ pub struct ReconstructArgs {
     #[arg(long, value_name = "W.safetensors")]
     weights: Option<PathBuf>,
     /// Organ of the shipped model to use when --weights is not given (default: the phantom's
-    /// organ, else heart).
+    /// organ, else heart). With --weights, the weights must be a model of this organ.
     #[arg(long, value_parser = |s: &str| s.parse::<Organ>())]
     organ: Option<Organ>,
     /// Output mesh; the format follows the extension: .glb .obj .ply .vtk .stl (one file per part).
@@ -52,6 +52,12 @@ pub struct ReconstructArgs {
     /// tables of results/, which report the network's own mesh.
     #[arg(long)]
     untangle: bool,
+    /// Reconstruct only inside this box, in world millimetres (RAS, as 3D Slicer and ITK-SNAP
+    /// show with RAS coordinates): x0,y0,z0,x1,y1,z1. For a scan whose field of view holds
+    /// much more than the organ (a whole chest, a whole head). Default: the whole scan.
+    #[arg(long, value_name = "x0,y0,z0,x1,y1,z1", allow_hyphen_values = true,
+          value_parser = |s: &str| WorldBox::parse(s).map_err(|e| e.to_string()))]
+    roi: Option<WorldBox>,
     /// Where the network runs (wgpu: the default GPU adapter).
     #[arg(long, value_enum, default_value = "cpu")]
     device: crate::DeviceArg,
@@ -74,28 +80,21 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         }
     }
     let t0 = Instant::now();
+    let clock = || t0.elapsed().as_secs_f64();
     let (scan, truth, phantom_organ) = load_input(&args)?;
-    let read_s = t0.elapsed().as_secs_f64();
+    let read_s = clock();
 
     let device = args.device.device();
-    let t1 = Instant::now();
-    let organ = args.organ.or(phantom_organ).unwrap_or(Organ::Heart);
-    let (bytes, source) = weights_or_default(args.weights.as_deref(), organ)?;
-    let model = Model::from_bytes(&bytes, &device).map_err(|e| format!("{source}: {e}"))?;
-    let load_s = t1.elapsed().as_secs_f64();
-    if let Some(organ) = args.organ.or(phantom_organ)
-        && args.weights.is_some()
-        && model.name() != organ.name()
-    {
-        eprintln!(
-            "note: {source} is a {} model, not {}",
-            model.name(),
-            organ.name()
-        );
-    }
+    let organ = args.organ.or(phantom_organ);
+    let weights = args.weights.as_deref().map(Weights::read).transpose();
+    let loaded = load_model(organ, weights.map_err(|e| e.to_string())?, &device, None)
+        .map_err(|e| e.to_string())?;
+    let load_s = clock() - read_s;
+    let model = &loaded.model;
     let pre = &model.meta.preprocessing;
     println!(
-        "model: {source} ({}; grid {:?}, {} decoder stages, template level {})",
+        "model: {} ({}; grid {:?}, {} decoder stages, template level {})",
+        loaded.source,
         model.name(),
         pre.grid,
         model.meta.model.decoder.stages,
@@ -107,14 +106,21 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         scan.spacing()
     );
 
-    let mut rec = reconstruct(&model, &scan, &device).map_err(|e| e.to_string())?;
-    if args.untangle {
-        let r = rec.untangle(&|| t0.elapsed().as_secs_f64());
+    let request = Request {
+        scan: &scan,
+        roi: args.roi,
+        truth: truth.as_ref(),
+        untangle: args.untangle,
+    };
+    let outcome = burn::tensor::read_sync(service::run(model, request, &device, &clock, &mut ()))
+        .map_err(|e| e.to_string())?;
+    if let Some(r) = &outcome.untangle {
         println!(
             "untangle: {} self-intersecting face pairs -> {} ({} passes, {} vertices moved)",
             r.before, r.after, r.passes, r.moved_vertices
         );
     }
+    let rec = &outcome.reconstruction;
     let fit = &rec.alignment;
     println!(
         "alignment: {:?} from {} parts, scale {:.3} (1 = the template fills the grid)",
@@ -123,14 +129,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         fit.linear.determinant().abs().cbrt()
     );
     let mesh = &rec.mesh;
-    let report = mesh.quality();
-    print_quality(mesh, &report);
-    print_part_volumes(&report);
-
-    let seg_on_scan =
-        (args.segmentation.is_some() || truth.is_some()).then(|| rec.segmentation_on_scan(&scan));
-    if let (Some(truth), Some(pred)) = (&truth, &seg_on_scan) {
-        let dice = part_dice(mesh, pred, truth)?;
+    print_quality(mesh, &outcome.quality);
+    print_part_volumes(&outcome.quality);
+    if let Some(dice) = &outcome.dice {
         let cells = |of: fn(&PartDice) -> Option<f64>| -> String {
             dice.iter()
                 .map(|d| match of(d) {
@@ -154,10 +155,10 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     println!("  {:<22} {:>9}", "step", "seconds");
     println!("  {:<22} {:>9.3}", "read scan", read_s);
     println!("  {:<22} {:>9.3}", "load model", load_s);
-    for t in &rec.timings {
+    for t in &outcome.timings {
         println!("  {:<22} {:>9.3}", t.step, t.seconds);
     }
-    println!("  {:<22} {:>9.3}", "total", t0.elapsed().as_secs_f64());
+    println!("  {:<22} {:>9.3}", "total", clock());
 
     let mut main = export(mesh, format).map_err(|e| e.to_string())?;
     if args.stages {
@@ -170,9 +171,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         }
     }
     let mut files = vec![(args.output.clone(), main)];
-    if let (Some(path), Some(seg)) = (&args.segmentation, seg_on_scan) {
+    if let Some(path) = &args.segmentation {
         let bytes = write_nifti(
-            &seg,
+            &outcome.segmentation,
             &WriteOptions {
                 gzip: path.to_string_lossy().ends_with(".gz"),
             },

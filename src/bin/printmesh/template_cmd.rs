@@ -29,7 +29,7 @@ pub struct TemplateArgs {
     json: bool,
 }
 
-fn parse_organ(s: &str) -> Result<Organ, String> {
+fn parse_organ(s: &str) -> Result<Organ, printmesh::template::UnknownOrgan> {
     s.parse()
 }
 

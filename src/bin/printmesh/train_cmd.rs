@@ -1,7 +1,10 @@
 //! `printmesh train`: the native training loop (CPU, burn's flex backend with autodiff).
 
 use clap::Args;
-use printmesh::train::{TrainConfig, checkpoint_path, train_on, write_learning_curve};
+use printmesh::train::{
+    StepLog, StepProgress, TrainConfig, TrainObserver, ValidationLog, checkpoint_path, train_on,
+    write_learning_curve,
+};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -40,15 +43,14 @@ pub fn run(args: TrainArgs) -> Result<(), String> {
             checkpoint_path(&config.output_dir).display()
         ));
     }
-    if std::env::var_os("BURN_DEVICE").is_none() && args.device == crate::DeviceArg::Cpu {
-        // burn materialises a loaded optimiser state on the default device before moving it
-        // to the parameters' device; keep it on the CPU backend the training runs on.
-        // SAFETY: no other thread exists yet (nothing has touched burn or spawned threads).
-        unsafe { std::env::set_var("BURN_DEVICE", "flex") };
-    }
     let t0 = Instant::now();
-    let trainer = train_on(config, args.resume, true, args.device.device().autodiff())
-        .map_err(|e| e.to_string())?;
+    let trainer = train_on(
+        config,
+        args.resume,
+        &mut Console,
+        args.device.device().autodiff(),
+    )
+    .map_err(|e| e.to_string())?;
     println!(
         "trained to step {} in {:.1} s; checkpoint {}",
         trainer.step,
@@ -56,4 +58,44 @@ pub fn run(args: TrainArgs) -> Result<(), String> {
         checkpoint_path(&trainer.config.output_dir).display()
     );
     Ok(())
+}
+
+/// Prints a training run's progress on stdout: a line per step (losses, time per step and the
+/// ETA) and per validation. `printmesh low-data` prints its runs through it too.
+pub struct Console;
+
+impl TrainObserver for Console {
+    fn step(&mut self, row: &StepLog, p: &StepProgress) {
+        let l = &row.losses;
+        println!(
+            "step {}/{} {}: total {:.4} (ce {:.4} dice {:.4} cd {:.5} edge {:.5} \
+             unif {:.5} nc {:.4} lap {:.5}) {:.2}s/step ETA {}",
+            p.completed,
+            p.steps,
+            row.case,
+            l.total,
+            l.cross_entropy,
+            l.dice,
+            l.chamfer,
+            l.edge,
+            l.uniformity,
+            l.normal,
+            l.laplacian,
+            p.seconds_per_step,
+            hms(p.eta_seconds)
+        );
+    }
+
+    fn validation(&mut self, v: &ValidationLog) {
+        println!(
+            "validation at step {}: total {:.4} over {} cases",
+            v.step, v.losses.total, v.cases
+        );
+    }
+}
+
+/// `h:mm:ss`, rounded to the second.
+fn hms(s: f64) -> String {
+    let s = s.max(0.0).round() as u64;
+    format!("{}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }

@@ -92,7 +92,9 @@ impl fmt::Display for MeshFormat {
 /// "_LV" etc. for the per-part STL files.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ExportFile {
+    /// Appended to the output's file stem ("" or "_<part>").
     pub suffix: String,
+    /// The file's complete contents.
     pub bytes: Vec<u8>,
 }
 
@@ -106,32 +108,67 @@ impl ExportFile {
     }
 }
 
+/// Why a mesh could not be exported or written.
 #[derive(Debug, thiserror::Error)]
 pub enum ExportError {
+    /// The output path's extension names no format printmesh writes.
     #[error(
         "cannot tell the mesh format of {}: {}; use one of {}",
         path.display(),
         describe_extension(extension),
         MeshFormat::supported_list()
     )]
-    UnsupportedExtension { path: PathBuf, extension: String },
+    UnsupportedExtension {
+        /// The output path.
+        path: PathBuf,
+        /// Its extension ("" when it has none).
+        extension: String,
+    },
+    /// A target file exists and overwriting was not asked for.
     #[error("{} already exists; pass --force to overwrite it", path.display())]
-    Exists { path: PathBuf },
+    Exists {
+        /// The existing file.
+        path: PathBuf,
+    },
+    /// Writing or renaming a file failed.
     #[error("cannot write {}: {source}", path.display())]
     Io {
+        /// The file being written.
         path: PathBuf,
+        /// The operating system's error.
         source: std::io::Error,
     },
+    /// The format cannot hold this many vertices, faces or bytes.
     #[error("the mesh is too large for {format}: {detail}")]
-    TooLarge { format: MeshFormat, detail: String },
+    TooLarge {
+        /// The format.
+        format: MeshFormat,
+        /// What is over which limit.
+        detail: String,
+    },
+    /// The mesh fails [`LabeledMesh::validate`].
     #[error("cannot export an invalid mesh: {0}")]
     InvalidMesh(#[from] MeshError),
+    /// Two files of one export would get the same name.
     #[error("two export files would both get the suffix {suffix:?}")]
-    DuplicateSuffix { suffix: String },
+    DuplicateSuffix {
+        /// The suffix they share.
+        suffix: String,
+    },
+    /// The output path ends in no file name (`/`, `..`).
     #[error("cannot write the output path {}: it names no file", path.display())]
-    NoFileName { path: PathBuf },
+    NoFileName {
+        /// The output path.
+        path: PathBuf,
+    },
+    /// An encoder failed (a bug, not a property of the mesh).
     #[error("internal error while encoding {format}: {detail}")]
-    Encode { format: MeshFormat, detail: String },
+    Encode {
+        /// The format.
+        format: MeshFormat,
+        /// The encoder's message.
+        detail: String,
+    },
 }
 
 fn describe_extension(extension: &str) -> String {

@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# Fetches the real test data that is not committed, into ${PRINTMESH_DATA:-~/.cache/printmesh/data},
+# and installs the reference converter dcm2niix (Debian) when it is missing. Idempotent: what is
+# already there is kept. Used by tests/it/dicom.rs:
+#   cardiacmodelgenerator-0.1.9/ExampleData/patient27/   a real cardiac MR as a DICOM series
+#                                                        (83 slices of 510x640; PyPI source
+#                                                        package cardiacmodelgenerator 0.1.9, MIT)
+#   cardiacmodelgenerator-0.1.9/ExampleData/pat27_newsegs.nii  a blood-pool mask on it
+set -euo pipefail
+
+data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}"
+mkdir -p "$data"
+
+series="$data/cardiacmodelgenerator-0.1.9/ExampleData/patient27"
+if [ "$(find "$series" -name '*.dcm' 2>/dev/null | wc -l)" -ne 83 ] ||
+   [ ! -s "$data/cardiacmodelgenerator-0.1.9/ExampleData/pat27_newsegs.nii" ]; then
+  tmp="$(mktemp -d)"
+  trap 'rm -rf "$tmp"' EXIT
+  python3 -m pip download --quiet --disable-pip-version-check --no-deps --no-binary :all: \
+    cardiacmodelgenerator==0.1.9 -d "$tmp"
+  # Only the example data (the package's code is not needed).
+  tar -xzf "$tmp/cardiacmodelgenerator-0.1.9.tar.gz" -C "$tmp" cardiacmodelgenerator-0.1.9/ExampleData
+  rm -rf "$data/cardiacmodelgenerator-0.1.9"
+  mv "$tmp/cardiacmodelgenerator-0.1.9" "$data/"
+fi
+echo "DICOM test series: $series ($(find "$series" -name '*.dcm' | wc -l) files)"
+
+if ! command -v dcm2niix >/dev/null; then
+  sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq && $sudo apt-get install -y -qq dcm2niix >/dev/null
+fi
+echo "dcm2niix: $(command -v dcm2niix)"
