@@ -11,6 +11,10 @@ use thiserror::Error;
 /// Why a volume could not be read, converted or written.
 #[derive(Debug, Error)]
 pub enum VolumeError {
+    /// A folder that is not one readable DICOM series (the DICOM reader says why).
+    #[error("DICOM: {0}")]
+    Dicom(#[from] super::dicom::DicomError),
+
     /// A file (the scan, or the data file its header names) could not be read or written.
     #[error("cannot read {}: {source}", path.display())]
     Io {

@@ -148,35 +148,6 @@ pub fn is_canonical(affine: DMat4) -> bool {
     })
 }
 
-/// The world direction each voxel axis points to, in nibabel's letters (`aff2axcodes`):
-/// "RAS" for a canonical scan, "LPS" for DICOM's storage order, "PIR" for a permuted one. An
-/// oblique axis takes the letter of its closest world axis; each world axis is used once.
-pub fn axis_codes(affine: DMat4) -> [char; 3] {
-    let m = DMat3::from_mat4(affine);
-    let mut codes = ['?'; 3];
-    let mut free_world = [true; 3];
-    let mut free_voxel = [true; 3];
-    // Greedy by the largest remaining direction cosine, so an oblique scan still gets a
-    // permutation of x, y, z.
-    for _ in 0..3 {
-        let mut best = (0, 0, -1.0);
-        for (v, free_v) in free_voxel.iter().enumerate() {
-            let dir = m.col(v).normalize_or_zero();
-            for (w, free_w) in free_world.iter().enumerate() {
-                if *free_v && *free_w && dir[w].abs() > best.2 {
-                    best = (v, w, dir[w].abs());
-                }
-            }
-        }
-        let (v, w, _) = best;
-        let positive = m.col(v)[w] >= 0.0;
-        codes[v] = [['L', 'R'], ['P', 'A'], ['I', 'S']][w][positive as usize];
-        free_voxel[v] = false;
-        free_world[w] = false;
-    }
-    codes
-}
-
 impl GridMapping {
     /// The network grid over `region` of `scan`, with its axes along the world's RAS axes:
     /// for a canonically stored scan exactly [`GridMapping::new`]; otherwise the grid spans
@@ -253,21 +224,6 @@ mod tests {
             0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
         ]);
         assert!(!is_canonical(permuted));
-    }
-
-    #[test]
-    fn axis_codes_name_the_storage_order() {
-        let code = |m: DMat4| axis_codes(m).iter().collect::<String>();
-        assert_eq!(code(DMat4::from_scale(DVec3::new(0.7, 0.7, 2.5))), "RAS");
-        assert_eq!(code(DMat4::from_scale(DVec3::new(-0.7, -0.7, 2.5))), "LPS");
-        // Voxel i along world −y (P), j along −z (I), k along +x (R).
-        let pir = DMat4::from_cols_array(&[
-            0.0, -1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
-        ]);
-        assert_eq!(code(pir), "PIR");
-        // 30° oblique about z: still closest to RAS.
-        let oblique = DMat4::from_rotation_z(30f64.to_radians());
-        assert_eq!(code(oblique), "RAS");
     }
 
     /// An LPS-stored scan (x and y axes reversed): the world-aligned grid visits the same

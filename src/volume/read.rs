@@ -10,6 +10,8 @@
 use super::decode::{read_file_bounded, show_bytes};
 use super::error::VolumeError;
 use super::scan::{DataFiles, Format, ReadOptions, ScanFile};
+#[cfg(not(target_arch = "wasm32"))]
+use super::dicom::{DicomOptions, read_dicom_dir};
 use super::{metaimage, nifti, nrrd};
 use std::path::Path;
 
@@ -80,18 +82,27 @@ pub fn read_volume_with(
     }
 }
 
-/// Reads a scan file; the separate data file of a MetaImage .mhd or an NRRD .nhdr is looked
-/// up beside it, by the name its header gives.
+/// Reads a scan file, or a folder holding a DICOM series; the separate data file of a
+/// MetaImage .mhd or an NRRD .nhdr is looked up beside it, by the name its header gives.
 ///
 /// # Errors
 ///
 /// `Io` when a file cannot be read, `TooLarge` when it exceeds `ReadOptions::max_bytes`
-/// (plus room for headers), otherwise as `read_volume`.
+/// (plus room for headers), `Dicom` for a folder that is not one readable series
+/// (`ReadOptions::series` picks one of several), otherwise as `read_volume`.
 pub fn read_volume_path(
     path: impl AsRef<Path>,
     opts: &ReadOptions,
 ) -> Result<ScanFile, VolumeError> {
     let path = path.as_ref();
+    #[cfg(not(target_arch = "wasm32"))]
+    if path.is_dir() {
+        let options = DicomOptions {
+            series: opts.series.clone(),
+            max_bytes: opts.max_bytes,
+        };
+        return read_dicom_dir(path, &options)?.into_scan_file();
+    }
     let bytes = read_file_bounded(path, opts.max_bytes)?;
     let name = path
         .file_name()

@@ -23,6 +23,9 @@ pub struct ReadOptions {
     /// the stored voxel bytes to decode and the f32 volume they become. Default
     /// `DEFAULT_MAX_BYTES` (2 GiB).
     pub max_bytes: u64,
+    /// Which series of a DICOM folder to read (Series Instance UID); a folder holding
+    /// several is refused without one, listing them. Default `None`.
+    pub series: Option<String>,
 }
 
 impl Default for ReadOptions {
@@ -30,6 +33,7 @@ impl Default for ReadOptions {
         Self {
             frame: None,
             max_bytes: DEFAULT_MAX_BYTES,
+            series: None,
         }
     }
 }

@@ -1,7 +1,6 @@
 //! `printmesh info`: what a scan file holds, as its header and voxels say.
 
 use clap::Args;
-use printmesh::volume::orientation::axis_codes;
 use printmesh::volume::{ReadOptions, read_volume_path};
 use std::path::PathBuf;
 
@@ -10,11 +9,16 @@ const MAX_LABELS: usize = 256;
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file.
+    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file, or a folder
+    /// holding a DICOM series.
     scan: PathBuf,
     /// Frame to read from a 4D file.
     #[arg(long)]
     frame: Option<usize>,
+    /// Which series of a DICOM folder to read (its Series Instance UID; a folder with several
+    /// lists them).
+    #[arg(long, value_name = "UID")]
+    series: Option<String>,
     /// Print JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -23,6 +27,7 @@ pub struct InfoArgs {
 pub fn run(args: InfoArgs) -> Result<(), String> {
     let opts = ReadOptions {
         frame: args.frame,
+        series: args.series.clone(),
         ..ReadOptions::default()
     };
     let scan =
@@ -30,10 +35,8 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     let info = scan.info();
     let labels = scan.volume.label_values(MAX_LABELS);
     let voxel_ml = scan.volume.voxel_volume_mm3() / 1000.0;
-    let orientation: String = axis_codes(scan.volume.affine).iter().collect();
     if args.json {
         let mut value = serde_json::to_value(&info).map_err(|e| e.to_string())?;
-        value["orientation"] = orientation.into();
         value["labels"] = match &labels {
             Some(l) => l.iter().map(|&(v, n)| serde_json::json!({"value": v, "voxels": n, "ml": n as f64 * voxel_ml})).collect(),
             None => serde_json::Value::Null,
@@ -46,10 +49,6 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     }
     println!("{}", args.scan.display());
     println!("{info}");
-    println!(
-        "orientation  {orientation} (voxel axes i, j, k point to these world directions; the network \
-         sees every scan as RAS)"
-    );
     match labels {
         Some(labels) => {
             println!(

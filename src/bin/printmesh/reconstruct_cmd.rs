@@ -18,7 +18,8 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct ReconstructArgs {
-    /// The scan (NIfTI, NRRD or MetaImage). Omit it with --phantom.
+    /// The scan: a NIfTI, NRRD or MetaImage file, or a folder holding a DICOM series. Omit it
+    /// with --phantom.
     #[arg(value_name = "SCAN", required_unless_present = "phantom")]
     scan: Option<PathBuf>,
     /// Reconstruct a built-in synthetic phantom instead of a file: ORGAN or ORGAN:SEED
@@ -64,6 +65,10 @@ pub struct ReconstructArgs {
     /// Frame to read from a 4D file.
     #[arg(long)]
     frame: Option<usize>,
+    /// Which series of a DICOM folder to read (its Series Instance UID; a folder with several
+    /// lists them).
+    #[arg(long, value_name = "UID")]
+    series: Option<String>,
     /// Replace existing output files.
     #[arg(long)]
     force: bool,
@@ -216,6 +221,7 @@ fn load_input(
             .expect("clap requires SCAN without --phantom");
         let opts = ReadOptions {
             frame: args.frame,
+            series: args.series.clone(),
             ..ReadOptions::default()
         };
         let scan = read_volume_path(path, &opts).map_err(|e| format!("{}: {e}", path.display()))?;

@@ -16,6 +16,7 @@ const ROWS: Tag = Tag(0x0028, 0x0010);
 const COLUMNS: Tag = Tag(0x0028, 0x0011);
 const SAMPLES_PER_PIXEL: Tag = Tag(0x0028, 0x0002);
 const BITS_ALLOCATED: Tag = Tag(0x0028, 0x0100);
+const PIXEL_REPRESENTATION: Tag = Tag(0x0028, 0x0103);
 const NUMBER_OF_FRAMES: Tag = Tag(0x0028, 0x0008);
 const IMAGE_POSITION: Tag = Tag(0x0020, 0x0032);
 const IMAGE_ORIENTATION: Tag = Tag(0x0020, 0x0037);
@@ -47,6 +48,8 @@ pub(super) struct Image {
     pub samples_per_pixel: u16,
     /// Bits allocated per sample.
     pub bits_allocated: u16,
+    /// Pixel Representation: samples are signed (two's complement) rather than unsigned.
+    pub signed: bool,
     /// Each frame's geometry, in frame order.
     pub frames: Vec<Frame>,
 }
@@ -80,6 +83,10 @@ impl Image {
             None => 1,
         };
         let bits_allocated = uint(name, obj.get(BITS_ALLOCATED), "Bits Allocated (0028,0100)")?;
+        let signed = match obj.get(PIXEL_REPRESENTATION) {
+            Some(e) => uint(name, Some(e), "Pixel Representation (0028,0103)")? == 1,
+            None => false,
+        };
         let frame_count = match obj.get(NUMBER_OF_FRAMES) {
             Some(e) => uint(name, Some(e), "Number of Frames (0028,0008)")?,
             None => 1,
@@ -121,6 +128,7 @@ impl Image {
             size: [cols, rows],
             samples_per_pixel,
             bits_allocated: bits_allocated as u16,
+            signed,
             frames,
         })
     }

@@ -41,8 +41,9 @@ mod stack;
 
 pub use error::{DicomError, Skipped};
 
-use crate::volume::Volume;
-use crate::volume::scan::DEFAULT_MAX_BYTES;
+use crate::volume::decode::value_range;
+use crate::volume::scan::{ByteOrder, DEFAULT_MAX_BYTES, Datatype, ScanFile};
+use crate::volume::{Volume, VolumeError};
 use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, Rescale};
 use file::{DicomFile, PixelData, Sniffed};
 use image::Image;
@@ -146,6 +147,8 @@ pub struct DicomScan {
     pub rescale: Option<(f64, f64)>,
     /// The transfer syntax of the first file, by name.
     pub transfer_syntax: String,
+    /// How the first file stores a sample (Bits Allocated, Pixel Representation).
+    pub datatype: Datatype,
     /// Files not read (not DICOM, DICOMDIR, no pixel data); other series are not listed.
     pub skipped: Vec<Skipped>,
     /// Repairs made on the way (e.g. a mislabelled encoding), one line each.
@@ -153,6 +156,47 @@ pub struct DicomScan {
 }
 
 impl DicomScan {
+    /// The scan as every other reader gives it (`read_volume_path` on a folder): format
+    /// "DICOM", the series summary as the description, repairs and skipped files as notes.
+    pub fn into_scan_file(self) -> Result<ScanFile, VolumeError> {
+        let summary = self.summary();
+        let value_range = value_range("DICOM", self.volume.dims, &self.volume.data)?;
+        let mut notes = self.notes;
+        if !self.skipped.is_empty() {
+            let names: Vec<String> = self
+                .skipped
+                .iter()
+                .take(5)
+                .map(|s| format!("{} ({})", s.name, s.reason))
+                .collect();
+            notes.push(format!(
+                "{} files skipped: {}{}",
+                self.skipped.len(),
+                names.join(", "),
+                if self.skipped.len() > 5 { ", ..." } else { "" }
+            ));
+        }
+        let big_endian = self.transfer_syntax.contains("Big Endian");
+        Ok(ScanFile {
+            shape: self.volume.dims.to_vec(),
+            format: "DICOM",
+            datatype: self.datatype,
+            byte_order: if big_endian { ByteOrder::Big } else { ByteOrder::Little },
+            compression: None,
+            frame: None,
+            scaling: self.rescale,
+            geometry: format!(
+                "Image Position / Orientation (Patient) of {} slices, {:.3} mm apart, {} \
+                 (LPS → RAS); {}",
+                self.volume.dims[2], self.slice_spacing, self.plane, self.transfer_syntax
+            ),
+            description: summary,
+            notes,
+            value_range,
+            volume: self.volume,
+        })
+    }
+
     /// One line for the user: modality, series, grid, spacing, plane and orientation.
     pub fn summary(&self) -> String {
         let s = &self.series;
@@ -491,7 +535,19 @@ fn read_set(set: FileSet<'_>, options: &DicomOptions) -> Result<DicomScan, Dicom
         .map(|s| s.rescale)
         .find(|&r| r != (1.0, 0.0));
     let transfer_syntax = members[0].file.transfer_syntax.name().to_string();
+    let first = &members[0].image;
+    let datatype = match (first.bits_allocated, first.signed) {
+        (8, false) => Datatype::U8,
+        (8, true) => Datatype::I8,
+        (16, false) => Datatype::U16,
+        (16, true) => Datatype::I16,
+        (32, false) => Datatype::U32,
+        (32, true) => Datatype::I32,
+        // 1-bit and other packings are decoded by dicom-pixeldata; report them as read.
+        _ => Datatype::F32,
+    };
     Ok(DicomScan {
+        datatype,
         orientation: volume.orientation_code(),
         plane: stack::plane(stack.normal),
         slice_spacing: stack.slice_spacing,

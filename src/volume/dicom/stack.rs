@@ -263,6 +263,7 @@ mod tests {
             size: [4, 3],
             samples_per_pixel: 1,
             bits_allocated: 16,
+            signed: true,
             frames: z
                 .iter()
                 .map(|&z| Frame {
