@@ -41,14 +41,14 @@ pub enum LowDataError {
         /// The base config's path.
         path: PathBuf,
         /// What is wrong with it.
-        source: TrainError,
+        source: Box<TrainError>,
     },
     /// Fractions of a dataset need a count of cases to take them of.
     #[error("the low-data experiment needs a synthetic training dataset")]
     NotSynthetic,
     /// A run failed to train (or resume).
     #[error(transparent)]
-    Train(#[from] TrainError),
+    Train(Box<TrainError>),
     /// A run's weights file does not load.
     #[error("{path}: {source}")]
     Weights {
@@ -60,6 +60,12 @@ pub enum LowDataError {
     /// A run's evaluation failed.
     #[error(transparent)]
     Eval(#[from] EvalError),
+}
+
+impl From<TrainError> for LowDataError {
+    fn from(e: TrainError) -> Self {
+        Self::Train(Box::new(e))
+    }
 }
 
 /// Hears about the experiment as it goes (the library never prints); also hears every
@@ -199,9 +205,9 @@ pub fn run(
         path: c.train.clone(),
         source,
     })?;
-    let base = TrainConfig::from_json(&text).map_err(|source| LowDataError::TrainConfig {
+    let base = TrainConfig::from_json(&text).map_err(|e| LowDataError::TrainConfig {
         path: c.train.clone(),
-        source,
+        source: Box::new(e),
     })?;
     let mut points = Vec::new();
     for &fraction in &c.fractions {

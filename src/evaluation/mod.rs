@@ -92,7 +92,7 @@ pub struct EvalConfig {
     #[serde(default = "default_true")]
     pub voxel_baseline: bool,
     /// Also the first model's mesh after `printmesh reconstruct --untangle` (self-intersections
-    /// smoothed away), as the method "<name> + untangle". Default false.
+    /// smoothed away), as the method `"<name> + untangle"`. Default false.
     #[serde(default)]
     pub untangled: bool,
     /// Points sampled per class and surface for Chamfer and normal consistency, in

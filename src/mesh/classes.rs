@@ -1,7 +1,9 @@
 //! The class table: the one source of truth for class ids, names, colours and kinds.
 //! It travels with every mesh, template, weights file and export.
 
+use crate::limits::{self, LimitExceeded};
 use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, HashSet};
 
 /// What a class is: a part (an organ sub-structure) or the wall shared by two parts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -75,6 +77,9 @@ pub enum ClassTableError {
     /// The named wall joins the same two parts as an earlier wall.
     #[error("wall {0}: a second wall between the same parts")]
     DuplicateWall(String),
+    /// More classes, parts or walls than [`crate::limits`] allows.
+    #[error(transparent)]
+    Limit(#[from] LimitExceeded),
 }
 
 impl ClassTable {
@@ -104,15 +109,34 @@ impl ClassTable {
     /// For every class of `self`: the class of `other` that is the same part (by name) or
     /// the same wall (between the parts of the same names), if `other` has it.
     pub fn matching(&self, other: &ClassTable) -> Vec<Option<u32>> {
+        // Maps, not scans: linear in both tables' sizes.
+        let ids: HashMap<&str, u32> = other.named_ids().collect();
+        let mut walls: HashMap<(u32, u32), u32> = HashMap::new();
+        for (w, c) in other.classes.iter().enumerate() {
+            if let ClassKind::Wall { a, b } = c.kind {
+                walls.entry((a, b)).or_insert(w as u32);
+            }
+        }
         (0..self.classes.len() as u32)
             .map(|i| match self.classes[i as usize].kind {
-                ClassKind::Part => other.id_of(&self.classes[i as usize].name),
+                ClassKind::Part => ids.get(self.classes[i as usize].name.as_str()).copied(),
                 ClassKind::Wall { .. } => {
-                    let [a, b] = self.wall_parts(i)?;
-                    other.wall_between(other.id_of(a)?, other.id_of(b)?)
+                    let [a, b] = self.wall_parts(i)?.map(|n| ids.get(n).copied());
+                    let (a, b) = (a?, b?);
+                    walls.get(&(a.min(b), a.max(b))).copied()
                 }
             })
             .collect()
+    }
+
+    /// (name, id) of every class, first id of a name kept (names are unique when valid).
+    fn named_ids(&self) -> impl Iterator<Item = (&str, u32)> {
+        let mut seen = HashSet::new();
+        self.classes
+            .iter()
+            .enumerate()
+            .filter(move |(_, c)| seen.insert(c.name.as_str()))
+            .map(|(i, c)| (c.name.as_str(), i as u32))
     }
 
     /// Ids of all part classes, in id order.
@@ -154,22 +178,25 @@ impl ClassTable {
         ids.into_iter()
     }
 
-    /// Checks the table's own consistency: unique ASCII names, walls between two distinct,
-    /// existing parts with `a < b`, at most one wall per pair.
+    /// Checks the table's own consistency: at most [`limits::MAX_PARTS`] parts and
+    /// [`limits::MAX_WALLS`] walls, unique ASCII names, walls between two distinct, existing
+    /// parts with `a < b`, at most one wall per pair. Linear time (hash sets), and the counts
+    /// are capped before anything else, so a hostile table is refused at once.
     pub fn validate(&self) -> Result<(), ClassTableError> {
+        limits::MAX_CLASSES.check("classes in the class table", self.classes.len())?;
+        let parts = self.parts_count();
+        limits::MAX_PARTS.check("parts in the class table", parts)?;
+        limits::MAX_WALLS.check("walls in the class table", self.classes.len() - parts)?;
+        let mut names: HashSet<&str> = HashSet::with_capacity(self.classes.len());
+        let mut pairs: HashSet<(u32, u32)> = HashSet::new();
         for (i, c) in self.classes.iter().enumerate() {
-            if c.name.is_empty()
-                || !c
-                    .name
-                    .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'_')
-            {
+            if !is_class_name(&c.name) {
                 return Err(ClassTableError::BadName {
                     index: i,
                     name: c.name.clone(),
                 });
             }
-            if self.classes[..i].iter().any(|o| o.name == c.name) {
+            if !names.insert(&c.name) {
                 return Err(ClassTableError::DuplicateName(c.name.clone()));
             }
             if c.colour.iter().any(|v| !(0.0..=1.0).contains(v)) {
@@ -184,11 +211,101 @@ impl ClassTable {
                         b,
                     });
                 }
-                if self.classes[..i].iter().any(|o| o.kind == c.kind) {
+                if !pairs.insert((a, b)) {
                     return Err(ClassTableError::DuplicateWall(c.name.clone()));
                 }
             }
         }
         Ok(())
+    }
+
+    fn parts_count(&self) -> usize {
+        self.classes
+            .iter()
+            .filter(|c| c.kind == ClassKind::Part)
+            .count()
+    }
+}
+
+/// Whether `name` is a valid class name: non-empty `[A-Za-z0-9_]` (names become file
+/// suffixes, glTF node names and OBJ groups).
+pub fn is_class_name(name: &str) -> bool {
+    !name.is_empty() && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_')
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn part(name: String) -> ClassInfo {
+        ClassInfo {
+            name,
+            colour: [0.5; 3],
+            kind: ClassKind::Part,
+            supervised: true,
+        }
+    }
+
+    fn wall(name: &str, a: u32, b: u32) -> ClassInfo {
+        ClassInfo {
+            kind: ClassKind::Wall { a, b },
+            ..part(name.into())
+        }
+    }
+
+    #[test]
+    fn huge_tables_are_refused_by_the_cap_before_the_per_class_checks() {
+        let table = ClassTable {
+            classes: (0..300_000).map(|i| part(format!("p{i}"))).collect(),
+        };
+        let err = table.validate().unwrap_err();
+        assert!(
+            matches!(&err, ClassTableError::Limit(e) if e.limit == limits::MAX_CLASSES),
+            "{err}"
+        );
+        assert_eq!(
+            err.to_string(),
+            "classes in the class table is 300000, the limit is 4351 \
+             (printmesh::limits::MAX_CLASSES)"
+        );
+        let table = ClassTable {
+            classes: (0..300).map(|i| part(format!("p{i}"))).collect(),
+        };
+        assert!(
+            matches!(table.validate(), Err(ClassTableError::Limit(e)) if e.limit == limits::MAX_PARTS)
+        );
+    }
+
+    #[test]
+    fn duplicates_are_found_at_any_distance() {
+        let mut classes: Vec<ClassInfo> = (0..255).map(|i| part(format!("p{i}"))).collect();
+        classes.push(wall("w", 0, 254));
+        classes.push(wall("v", 3, 4));
+        let table = ClassTable {
+            classes: classes.clone(),
+        };
+        assert_eq!(table.validate(), Ok(()));
+        assert_eq!(
+            table.matching(&table),
+            (0..257).map(Some).collect::<Vec<_>>()
+        );
+        let mut dup = classes.clone();
+        dup.push(wall("u", 0, 254));
+        assert_eq!(
+            ClassTable { classes: dup }.validate(),
+            Err(ClassTableError::DuplicateWall("u".into()))
+        );
+        let mut dup = classes.clone();
+        dup.push(wall("p0", 5, 6));
+        assert_eq!(
+            ClassTable { classes: dup }.validate(),
+            Err(ClassTableError::DuplicateName("p0".into()))
+        );
+        let mut bad = classes;
+        bad.push(wall("x", 4, 255));
+        assert!(matches!(
+            ClassTable { classes: bad }.validate(),
+            Err(ClassTableError::WallParts { a: 4, b: 255, .. })
+        ));
     }
 }

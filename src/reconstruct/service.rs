@@ -12,6 +12,7 @@ use burn::tensor::Device;
 
 use super::defaults::default_weights;
 use super::{Model, PartDice, Progress, Reconstruction, ReconstructError, Timing, part_dice};
+use crate::mesh::LabeledMesh;
 use crate::mesh::quality::QualityReport;
 use crate::mesh::untangle::UntangleReport;
 use crate::template::Organ;
@@ -212,8 +213,60 @@ pub struct Request<'a> {
     pub roi: Option<WorldBox>,
     /// Ground-truth labels on the scan's grid (label k = the model's k-th part), for Dice.
     pub truth: Option<&'a LabelVolume>,
+    /// A whole-organ mask on the scan's grid (any non-zero voxel is the organ), for a scan
+    /// whose parts are not labelled: reports how well the union of the parts covers it.
+    pub organ_mask: Option<&'a LabelVolume>,
     /// Smooth self-intersections away after the decoder ([`Reconstruction::untangle`]).
     pub untangle: bool,
+}
+
+/// How the union of the mesh's parts sits in a whole-organ mask (all on the mask's grid).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct OrganOverlap {
+    /// Dice of the union of the parts (closed surfaces voxelised) against the mask.
+    pub dice: f64,
+    /// Fraction of the union's voxels inside the mask: 1 when no part pokes out of the organ.
+    pub inside: f64,
+    /// The union's volume (mL).
+    pub mesh_ml: f64,
+    /// The mask's volume (mL).
+    pub mask_ml: f64,
+}
+
+/// [`OrganOverlap`] of `mesh` against `mask`.
+pub fn organ_overlap(
+    mesh: &LabeledMesh,
+    mask: &LabelVolume,
+) -> Result<OrganOverlap, ReconstructError> {
+    let mut union = vec![false; mask.data.len()];
+    for part in mesh.classes.parts() {
+        let inside = crate::surface::voxelise_part(mesh, part, mask.dims, mask.affine)
+            .map_err(|e| ReconstructError::Truth(e.to_string()))?;
+        for (u, i) in union.iter_mut().zip(inside) {
+            *u |= i;
+        }
+    }
+    let (mut ours, mut theirs, mut both) = (0usize, 0usize, 0usize);
+    for (&u, &m) in union.iter().zip(&mask.data) {
+        ours += u as usize;
+        theirs += (m != 0) as usize;
+        both += (u && m != 0) as usize;
+    }
+    let ml = mask.voxel_volume_mm3() / 1000.0;
+    Ok(OrganOverlap {
+        dice: if ours + theirs > 0 {
+            2.0 * both as f64 / (ours + theirs) as f64
+        } else {
+            0.0
+        },
+        inside: if ours > 0 {
+            both as f64 / ours as f64
+        } else {
+            0.0
+        },
+        mesh_ml: ours as f64 * ml,
+        mask_ml: theirs as f64 * ml,
+    })
 }
 
 /// A reconstruction and its report.
@@ -226,6 +279,8 @@ pub struct Outcome {
     pub quality: QualityReport,
     /// Dice per part against [`Request::truth`], when given.
     pub dice: Option<Vec<PartDice>>,
+    /// The parts' union against [`Request::organ_mask`], when given.
+    pub organ: Option<OrganOverlap>,
     /// What smoothing the self-intersections away did, when asked for.
     pub untangle: Option<UntangleReport>,
     /// Every step's time: the pipeline's steps, `untangle` when run, then `checks`.
@@ -242,14 +297,16 @@ pub async fn run(
     progress: &mut impl Progress,
 ) -> Result<Outcome, ServiceError> {
     let scan = request.scan;
-    if let Some(truth) = request.truth
-        && truth.dims != scan.dims
-    {
-        return Err(ReconstructError::Truth(format!(
-            "the ground truth is {:?} voxels, but the scan has {:?}",
-            truth.dims, scan.dims
-        ))
-        .into());
+    for (what, labels) in [("ground truth", request.truth), ("organ mask", request.organ_mask)] {
+        if let Some(labels) = labels
+            && labels.dims != scan.dims
+        {
+            return Err(ReconstructError::Truth(format!(
+                "the {what} is {:?} voxels, but the scan has {:?}",
+                labels.dims, scan.dims
+            ))
+            .into());
+        }
     }
     let mut reconstruction = super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
     let untangle = if request.untangle {
@@ -266,6 +323,10 @@ pub async fn run(
         Some(truth) => Some(part_dice(&reconstruction.mesh, &segmentation, truth)?),
         None => None,
     };
+    let organ = match request.organ_mask {
+        Some(mask) => Some(organ_overlap(&reconstruction.mesh, mask)?),
+        None => None,
+    };
     let mut timings = reconstruction.timings.clone();
     timings.push(Timing {
         step: "checks",
@@ -276,6 +337,7 @@ pub async fn run(
         segmentation,
         quality,
         dice,
+        organ,
         untangle,
         timings,
     })

@@ -20,6 +20,8 @@ pub mod nets;
 pub mod smooth;
 pub mod voxelise;
 
+use crate::limits::{self, LimitExceeded};
+use crate::mesh::classes::is_class_name;
 use crate::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh, MeshError};
 use crate::volume::LabelVolume;
 use glam::{DMat3, DMat4};
@@ -42,6 +44,10 @@ pub enum SurfaceError {
     /// The label spec parses but is inconsistent (names, labels, colours).
     #[error("label spec: {0}")]
     Spec(String),
+    /// More labels, or more touching pairs of labels (walls), than [`crate::limits`] allows;
+    /// refused before the surface is built.
+    #[error("{0}")]
+    Limit(#[from] LimitExceeded),
     /// No voxel has any of the spec's labels.
     #[error(
         "the label volume contains none of the spec's labels {labels:?}: nothing to extract \
@@ -162,22 +168,12 @@ impl LabelSpec {
         if self.parts.is_empty() {
             return err("no parts: list at least one label in \"parts\"".into());
         }
-        if self.parts.len() >= u16::MAX as usize {
-            return err(format!(
-                "{} parts; at most {} are supported",
-                self.parts.len(),
-                u16::MAX - 1
-            ));
-        }
+        // Before the per-part checks: the count alone decides whether this is too much work.
+        limits::MAX_SURFACE_LABELS.check("labels to mesh", self.parts.len())?;
         let mut labels = HashSet::new();
         let mut names = HashSet::new();
         for p in &self.parts {
-            if p.name.is_empty()
-                || !p
-                    .name
-                    .bytes()
-                    .all(|b| b.is_ascii_alphanumeric() || b == b'_')
-            {
+            if !is_class_name(&p.name) {
                 return err(format!(
                     "part name {:?} must be non-empty [A-Za-z0-9_]",
                     p.name
@@ -293,8 +289,10 @@ pub fn extract_with(
         });
     }
     let mut net = nets::build(labels.dims, &slots)?;
+    // Every touching pair of labels becomes a wall class: cap them before smoothing.
+    let walls = wall_classes(&net, spec.parts.len())?;
     let smoothing = smooth::smooth(&mut net, &options.smoothing, labels.affine);
-    let mesh = assemble(&net, spec, labels.affine)?;
+    let mesh = assemble(&net, spec, &walls, labels.affine)?;
     let stats = ExtractStats {
         vertices: mesh.num_vertices(),
         quads: net.quads.len(),
@@ -352,18 +350,38 @@ pub(crate) fn check_grid(dims: [usize; 3], len: usize, affine: DMat4) -> Result<
     Ok(())
 }
 
-/// Classes, triangles (shorter quad diagonal in world space) and world positions. Quads come
-/// from the net oriented from their first slot towards the second; each face is turned to
-/// point out of its part (or out of part `a` for a wall), and every face is flipped once more
-/// when the affine mirrors.
-fn assemble(net: &nets::Net, spec: &LabelSpec, affine: DMat4) -> Result<LabeledMesh, SurfaceError> {
-    let num_parts = spec.parts.len() as u32;
+/// The wall class id of every touching pair of slots `(s, t)`, `s < t`: after the parts, in
+/// pair order. Refused when there are more pairs than [`limits::MAX_WALLS`].
+fn wall_classes(
+    net: &nets::Net,
+    num_parts: usize,
+) -> Result<BTreeMap<(u16, u16), u32>, SurfaceError> {
     let mut walls: BTreeMap<(u16, u16), u32> = BTreeMap::new();
     for &[s, t] in &net.quad_slots {
         if s != 0 && t != 0 {
             walls.insert((s.min(t), s.max(t)), 0);
         }
     }
+    limits::MAX_WALLS.check(
+        "walls (touching pairs of labels) of the surface",
+        walls.len(),
+    )?;
+    for (k, id) in walls.values_mut().enumerate() {
+        *id = (num_parts + k) as u32;
+    }
+    Ok(walls)
+}
+
+/// Classes, triangles (shorter quad diagonal in world space) and world positions. Quads come
+/// from the net oriented from their first slot towards the second; each face is turned to
+/// point out of its part (or out of part `a` for a wall), and every face is flipped once more
+/// when the affine mirrors.
+fn assemble(
+    net: &nets::Net,
+    spec: &LabelSpec,
+    walls: &BTreeMap<(u16, u16), u32>,
+    affine: DMat4,
+) -> Result<LabeledMesh, SurfaceError> {
     let mut classes: Vec<ClassInfo> = spec
         .parts
         .iter()
@@ -375,9 +393,8 @@ fn assemble(net: &nets::Net, spec: &LabelSpec, affine: DMat4) -> Result<LabeledM
             supervised: true,
         })
         .collect();
-    for (k, (&(s, t), id)) in walls.iter_mut().enumerate() {
+    for &(s, t) in walls.keys() {
         let (a, b) = (s as usize - 1, t as usize - 1);
-        *id = num_parts + k as u32;
         let (ca, cb) = (spec.colour(a), spec.colour(b));
         classes.push(ClassInfo {
             name: format!("{}_{}", spec.parts[a].name, spec.parts[b].name),

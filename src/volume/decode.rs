@@ -7,7 +7,7 @@
 
 use super::error::VolumeError;
 use super::scan::{ByteOrder, DataFiles, Datatype};
-use super::{Volume, voxel_ijk};
+use super::{Volume, normalised_determinant, voxel_ijk};
 use glam::{DMat3, DMat4};
 use std::io::Read;
 use std::path::Path;
@@ -18,41 +18,238 @@ use std::path::Path;
 /// Room for headers and extensions when a whole file is read into memory by path.
 const FILE_SLACK: u64 = 64 << 20;
 
-/// A whole file, refused before reading when it is larger than the voxel limit allows.
+/// A whole file (the scan itself), read within the voxel limit plus `FILE_SLACK`: at most
+/// that many bytes are read, whatever the file reports as its length (a pipe or a /proc file
+/// reports 0). A device or socket is refused; a FIFO is read (the user named it).
 pub(crate) fn read_file_bounded(path: &Path, max_bytes: u64) -> Result<Vec<u8>, VolumeError> {
     let io = |source| VolumeError::Io {
         path: path.to_path_buf(),
         source,
     };
-    let len = std::fs::metadata(path).map_err(io)?.len();
-    let limit = max_bytes.saturating_add(FILE_SLACK);
-    if len > limit {
-        return Err(VolumeError::TooLarge {
-            format: "file",
-            what: "the file",
-            needed: Some(len),
-            limit,
+    let meta = std::fs::metadata(path).map_err(io)?;
+    if let Some(kind) = special_kind(&meta) {
+        return Err(VolumeError::NotAFile {
+            path: path.to_path_buf(),
+            kind,
         });
     }
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .map_err(io)?
-        .take(limit)
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
+    let file = std::fs::File::open(path).map_err(io)?;
+    read_bounded(file, path, meta.len(), max_bytes.saturating_add(FILE_SLACK))
+}
+
+/// What a non-regular, non-FIFO file is, or `None` for a regular file, FIFO or folder.
+fn special_kind(meta: &std::fs::Metadata) -> Option<&'static str> {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        if t.is_char_device() {
+            return Some("a character device");
+        }
+        if t.is_block_device() {
+            return Some("a block device");
+        }
+        if t.is_socket() {
+            return Some("a socket");
+        }
+    }
+    let _ = meta;
+    None
+}
+
+/// Reads at most `limit` bytes and refuses the file when more arrive (so a length of 0 from
+/// a /proc file, or an endless /dev/zero, costs at most `limit + 1` bytes); memory is grown
+/// fallibly, so a process limit gives `OutOfMemory` rather than an abort.
+fn read_bounded(
+    file: impl Read,
+    path: &Path,
+    reported_len: u64,
+    limit: u64,
+) -> Result<Vec<u8>, VolumeError> {
+    let too_large = |needed| VolumeError::TooLarge {
+        format: "file",
+        what: "the file",
+        needed: Some(needed),
+        limit,
+    };
+    if reported_len > limit {
+        return Err(too_large(reported_len));
+    }
+    let mut reader = file.take(limit.saturating_add(1));
+    let mut bytes: Vec<u8> = Vec::new();
+    let mut chunk = vec![0u8; 1 << 16];
+    // The reported length first (exact for regular files), then doubling, capped at the limit.
+    let mut want = reported_len.saturating_add(1);
+    loop {
+        if bytes.capacity() - bytes.len() < chunk.len() {
+            let target = want
+                .max(bytes.len() as u64 * 2)
+                .max(bytes.len() as u64 + chunk.len() as u64)
+                .min(limit.saturating_add(1));
+            let extra = usize::try_from(target)
+                .unwrap_or(usize::MAX)
+                .saturating_sub(bytes.len());
+            bytes
+                .try_reserve_exact(extra)
+                .map_err(|_| VolumeError::OutOfMemory {
+                    format: "file",
+                    what: "the file",
+                    bytes: target,
+                })?;
+            want = 0;
+        }
+        let n = match reader.read(&mut chunk) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(source) => {
+                return Err(VolumeError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                });
+            }
+        };
+        bytes.extend_from_slice(chunk.get(..n).unwrap_or_default());
+        if bytes.len() as u64 > limit {
+            return Err(too_large(bytes.len() as u64));
+        }
+    }
     Ok(bytes)
 }
 
-/// The data file `name` from `fetch`, or the error that names it for `format`.
+// Why a data file named by a header is refused (`VolumeError::DataFileRefused::rule`).
+
+/// Rule: the header names no file.
+pub(crate) const RULE_EMPTY: &str = "the name is empty";
+/// Rule: the name holds a NUL byte, which no file name can.
+pub(crate) const RULE_NUL: &str = "the name contains a NUL byte";
+/// Rule: an absolute name (`/…`, `\…`, `C:…`) could point anywhere on the machine.
+pub(crate) const RULE_ABSOLUTE: &str =
+    "an absolute path: a data file must be named relative to the header's folder";
+/// Rule: a `..` component could climb out of the header's folder.
+pub(crate) const RULE_PARENT: &str =
+    "a `..` component: a data file must stay inside the header's folder";
+/// Rule: the name resolves (through a symbolic link) to a place outside the folder.
+pub(crate) const RULE_ESCAPES: &str =
+    "it resolves (through a symbolic link) to a file outside the header's folder";
+/// Rule: the name is a folder.
+pub(crate) const RULE_FOLDER: &str = "it is a folder, not a regular file";
+/// Rule: a FIFO, device or socket: reading could block forever or never end.
+pub(crate) const RULE_NOT_REGULAR: &str = "it is not a regular file (a FIFO, device or socket)";
+
+/// The rule a data file's name breaks by its text alone, checked before any file is looked
+/// up (so the page's `DataFiles` callback is never asked for such a name either). Plain
+/// relative names, with sub-folders, pass.
+pub(crate) fn data_file_name_rule(name: &str) -> Option<&'static str> {
+    let bytes = name.as_bytes();
+    if name.is_empty() {
+        Some(RULE_EMPTY)
+    } else if name.contains('\0') {
+        Some(RULE_NUL)
+    } else if name.starts_with(['/', '\\'])
+        || (bytes.get(1) == Some(&b':') && bytes.first().is_some_and(u8::is_ascii_alphabetic))
+        || Path::new(name).has_root()
+    {
+        Some(RULE_ABSOLUTE)
+    } else if name.split(['/', '\\']).any(|part| part == "..") {
+        Some(RULE_PARENT)
+    } else {
+        None
+    }
+}
+
+/// The data file `name` from `fetch`, or the error that names it for `format` and `field`:
+/// a name breaking a rule is refused without asking `fetch`.
 pub(crate) fn fetch_data_file(
     format: &'static str,
+    field: &'static str,
     name: &str,
     fetch: &mut DataFiles,
 ) -> Result<Vec<u8>, VolumeError> {
-    fetch(name)?.ok_or_else(|| VolumeError::MissingSidecar {
-        format,
+    if let Some(rule) = data_file_name_rule(name) {
+        return Err(VolumeError::DataFileRefused {
+            format,
+            field,
+            name: name.to_string(),
+            rule,
+        });
+    }
+    match fetch(name) {
+        Ok(Some(bytes)) => Ok(bytes),
+        Ok(None) => Err(VolumeError::MissingSidecar {
+            format,
+            name: name.to_string(),
+        }),
+        // `read_data_file` does not know the reader: name it here.
+        Err(VolumeError::DataFileRefused { name, rule, .. }) => Err(VolumeError::DataFileRefused {
+            format,
+            field,
+            name,
+            rule,
+        }),
+        Err(e) => Err(e),
+    }
+}
+
+/// A `DataFiles` that reads a header's data files from `folder` (`read_data_file`).
+pub(crate) fn data_files_in(
+    folder: &Path,
+    max_bytes: u64,
+) -> impl FnMut(&str) -> Result<Option<Vec<u8>>, VolumeError> + '_ {
+    move |name: &str| read_data_file(folder, name, max_bytes).map(Some)
+}
+
+/// The data file `name` a header in `folder` names: resolved inside `folder` (the canonical
+/// path must stay under the canonical folder, so a symbolic link out is refused), a regular
+/// file (checked before opening, so a FIFO never blocks), and read within the byte limit.
+/// The name has passed `data_file_name_rule` (`fetch_data_file`).
+pub(crate) fn read_data_file(
+    folder: &Path,
+    name: &str,
+    max_bytes: u64,
+) -> Result<Vec<u8>, VolumeError> {
+    let refused = |rule| VolumeError::DataFileRefused {
+        format: "file",
+        field: "data file",
         name: name.to_string(),
-    })
+        rule,
+    };
+    if let Some(rule) = data_file_name_rule(name) {
+        return Err(refused(rule));
+    }
+    let folder = if folder.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        folder
+    };
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| VolumeError::Io { path, source }
+    };
+    let base = folder.canonicalize().map_err(io(folder))?;
+    let joined = folder.join(name);
+    let real = joined.canonicalize().map_err(io(&joined))?;
+    if !real.starts_with(&base) {
+        return Err(refused(RULE_ESCAPES));
+    }
+    let meta = std::fs::metadata(&real).map_err(io(&joined))?;
+    if meta.is_dir() {
+        return Err(refused(RULE_FOLDER));
+    }
+    if !meta.is_file() {
+        return Err(refused(RULE_NOT_REGULAR));
+    }
+    let file = std::fs::File::open(&real).map_err(io(&joined))?;
+    // Swapped for something else between the check and the open: refuse what was opened.
+    if !file.metadata().map_err(io(&joined))?.is_file() {
+        return Err(refused(RULE_NOT_REGULAR));
+    }
+    read_bounded(
+        file,
+        &joined,
+        meta.len(),
+        max_bytes.saturating_add(FILE_SLACK),
+    )
 }
 
 /// The first bytes of a file, printable, for error messages.
@@ -125,10 +322,14 @@ pub(crate) fn select_frame(
 // ---------------------------------------------------------------------------------------
 // Streaming the stored samples into f32.
 
-/// Bytes read past the end of compressed voxel data, so that a stream ending there has its
-/// checksum verified, while a gzip bomb (a stream far longer than its header says) is not
-/// inflated any further.
-const DRAIN_LIMIT: usize = 64 << 10;
+/// Bytes read past the wanted voxels whose decoding errors are still reported, so that a
+/// stream ending there has its checksum verified.
+const DRAIN_LIMIT: u64 = 64 << 10;
+
+/// Bytes a compressed stream may inflate past the end of the data its header implies (all
+/// frames) before it is refused as a decompression bomb: generous for padding and trailing
+/// junk, and cheap to inflate (milliseconds).
+const OVERRUN_LIMIT: u64 = 16 << 20;
 
 /// A stream of stored bytes that knows its position, so running out of bytes becomes a
 /// `Truncated` error that says how many were expected and found, and a corrupt compressed
@@ -201,20 +402,37 @@ impl<R: Read> Source<R> {
         Ok(())
     }
 
-    /// Reads at most `DRAIN_LIMIT` more bytes: a stream that ends within them has its
-    /// checksum checked by the decoder; a longer one (more frames, or a bomb) is left alone.
-    pub(crate) fn drain_a_little(&mut self) -> Result<(), VolumeError> {
-        let mut buf = [0u8; 4096];
-        let mut seen = 0;
-        while seen < DRAIN_LIMIT {
+    /// After the wanted voxels, `implied_end` being where the header says the stored data
+    /// ends: reads on, so that a stream ending within `DRAIN_LIMIT` has its checksum checked
+    /// (errors there are reported), leaves alone frames not read (more than `DRAIN_LIMIT`
+    /// of them), ignores junk that cannot be inflated further out (never used), and refuses
+    /// a stream still inflating `OVERRUN_LIMIT` bytes past `implied_end`.
+    pub(crate) fn finish(&mut self, implied_end: u64) -> Result<(), VolumeError> {
+        let checked_until = self.pos.saturating_add(DRAIN_LIMIT);
+        let refuse_at = implied_end.saturating_add(OVERRUN_LIMIT);
+        let mut buf = vec![0u8; 1 << 16];
+        loop {
+            if self.pos >= checked_until && self.pos < implied_end {
+                return Ok(());
+            }
+            if self.pos > refuse_at {
+                return Err(VolumeError::Overinflated {
+                    format: self.format,
+                    method: self.method,
+                    implied: implied_end,
+                    inflated: self.pos,
+                });
+            }
             match self.inner.read(&mut buf) {
-                Ok(0) => break,
-                Ok(n) => seen += n,
+                Ok(0) => return Ok(()),
+                Ok(n) => self.pos += n as u64,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(self.error(e, "data after the voxels", self.pos)),
+                Err(e) if self.pos < checked_until => {
+                    return Err(self.error(e, "data after the voxels", self.pos));
+                }
+                Err(_) => return Ok(()),
             }
         }
-        Ok(())
     }
 
     fn error(&self, e: std::io::Error, what: &'static str, end: u64) -> VolumeError {
@@ -308,6 +526,17 @@ impl Layout {
         u64::try_from(samples?).ok()?.checked_mul(size as u64)
     }
 
+    /// Stored bytes from the data's start to the end of the wanted frame: what decoding
+    /// inflates when the data is compressed (frames before the wanted one are inflated to be
+    /// skipped, so they count against the byte budget too).
+    pub(crate) fn inflated_bytes(&self, size: usize) -> Option<u64> {
+        if self.outer == 1 && self.frames > 1 {
+            self.decoded_bytes(size)?.checked_mul(self.frame as u64 + 1)
+        } else {
+            self.decoded_bytes(size)
+        }
+    }
+
     /// Stored bytes of all frames, i.e. the whole data block.
     pub(crate) fn stored_bytes(&self, size: usize) -> Option<u64> {
         let samples = self
@@ -379,7 +608,12 @@ pub(crate) fn decode<R: Read>(
                 .max(out.len() + arriving)
                 .max(1 << 16)
                 .min(kept);
-            out.reserve_exact(target.saturating_sub(out.len()));
+            out.try_reserve_exact(target.saturating_sub(out.len()))
+                .map_err(|_| VolumeError::OutOfMemory {
+                    format,
+                    what: "the voxels",
+                    bytes: target as u64 * 4,
+                })?;
         }
         if layout.frames == 1 {
             convert(part, samples, &mut out);
@@ -474,7 +708,6 @@ pub(crate) fn check_affine(format: &'static str, affine: DMat4) -> Result<DMat4,
         affine.y_axis.truncate(),
         affine.z_axis.truncate(),
     ];
-    let mut norm = 1.0;
     for (axis, c) in cols.iter().enumerate() {
         let len = c.length();
         if !len.is_finite() || len <= 0.0 {
@@ -484,7 +717,6 @@ pub(crate) fn check_affine(format: &'static str, affine: DMat4) -> Result<DMat4,
                 value: len,
             });
         }
-        norm *= len;
     }
     let origin = affine.w_axis.truncate();
     if !origin.is_finite() {
@@ -495,8 +727,8 @@ pub(crate) fn check_affine(format: &'static str, affine: DMat4) -> Result<DMat4,
             reason: "not finite".into(),
         });
     }
-    let det = DMat3::from_mat4(affine).determinant() / norm;
-    if det.is_nan() || det.abs() <= 1e-6 {
+    let det = normalised_determinant(DMat3::from_mat4(affine));
+    if !det.is_finite() || det.abs() <= 1e-6 {
         return Err(VolumeError::SingularAffine {
             format,
             determinant: det,

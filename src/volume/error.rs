@@ -240,6 +240,60 @@ pub enum VolumeError {
         name: String,
     },
 
+    /// A data file named by a header (NRRD `data file`, MetaImage `ElementDataFile`) that
+    /// printmesh will not open: the name leaves the header's folder (absolute, `..`, a
+    /// symbolic link out), or it is not a regular file. Refused before anything is read.
+    #[error("{format}: header field `{field}` = {name:?} is refused: {rule}")]
+    DataFileRefused {
+        /// The reader.
+        format: &'static str,
+        /// The header field, as the format spells it.
+        field: &'static str,
+        /// The name, as the header gives it.
+        name: String,
+        /// Which rule it breaks (one of the `volume::decode` rule texts).
+        rule: &'static str,
+    },
+
+    /// A scan path that is a device or socket rather than a file (FIFOs and regular files
+    /// are read, within the byte limit).
+    #[error("cannot read {}: it is {kind}, not a regular file", path.display())]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is: "a character device", "a block device", "a socket".
+        kind: &'static str,
+    },
+
+    /// Compressed data that goes on inflating well past the end its header implies (a
+    /// decompression bomb); inflating stopped there.
+    #[error(
+        "{format}: the {method} data inflates past the {implied} bytes its header implies \
+         (stopped after {inflated}): refused as a decompression bomb"
+    )]
+    Overinflated {
+        /// The reader.
+        format: &'static str,
+        /// "gzip" or "zlib".
+        method: &'static str,
+        /// Where the header says the stored data ends, counted in inflated bytes.
+        implied: u64,
+        /// Bytes inflated when the reader stopped.
+        inflated: u64,
+    },
+
+    /// Memory for the voxels or the file could not be had (the machine's, or a limit such
+    /// as `ulimit -v`); reported instead of aborting.
+    #[error("{format}: cannot allocate {bytes} bytes for {what}: not enough memory")]
+    OutOfMemory {
+        /// The reader ("file" for the file itself).
+        format: &'static str,
+        /// What the memory was for.
+        what: &'static str,
+        /// The allocation that failed.
+        bytes: u64,
+    },
+
     /// A volume the NIfTI-1 writer cannot store (too large per axis, singular affine, ...).
     #[error("cannot write NIfTI: {reason}")]
     CannotWrite {

@@ -10,8 +10,9 @@
 //! (the columns of ITK's direction matrix), as ITK's MetaImageIO reads it.
 
 use super::decode::{
-    Layout, Samples, Source, check_affine, check_budget, decode, decompressor, fetch_data_file,
-    make_volume, read_file_bounded, select_frame, show_bytes, value_range, voxel_count,
+    Layout, Samples, Source, check_affine, check_budget, data_files_in, decode, decompressor,
+    fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes, value_range,
+    voxel_count,
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
@@ -221,6 +222,15 @@ pub fn read_metaimage_with(
         voxels,
         opts.max_bytes,
     )?;
+    if compressed {
+        // Earlier frames are inflated too, only to be thrown away.
+        check_budget(
+            FORMAT,
+            layout.inflated_bytes(dt.size()),
+            voxels,
+            opts.max_bytes,
+        )?;
+    }
     let stored = layout.stored_bytes(dt.size()).unwrap_or(u64::MAX);
     let mut shape = sizes.clone();
     if channels > 1 {
@@ -243,7 +253,7 @@ pub fn read_metaimage_with(
             feature: format!("ElementDataFile = {file} (one volume split over several files)"),
         });
     } else {
-        external = fetch_data_file(FORMAT, file, fetch)?;
+        external = fetch_data_file(FORMAT, "ElementDataFile", file, fetch)?;
         let skip = match get("HeaderSize") {
             Some(n) => parse_one::<i64>("HeaderSize", n)?,
             None => 0,
@@ -290,7 +300,7 @@ pub fn read_metaimage_with(
         let (reader, method) = decompressor(data);
         let mut src = Source::new(reader, FORMAT, method);
         let values = decode(&mut src, samples, layout)?;
-        src.drain_a_little()?;
+        src.finish(stored)?;
         (values, Some(method))
     } else {
         if stored > data.len() as u64 {
@@ -323,21 +333,21 @@ pub fn read_metaimage_with(
     })
 }
 
-/// Reads an .mha, or an .mhd and the data file it names (relative to the .mhd's folder).
+/// Reads an .mha, or an .mhd and the data file it names (relative to the .mhd's folder,
+/// and refused when it leads out of it or is not a regular file).
 ///
 /// # Errors
 ///
-/// `Io` or `TooLarge` for either file, otherwise as `read_metaimage`.
+/// `Io` or `TooLarge` for either file, `DataFileRefused` for a data file outside the folder,
+/// otherwise as `read_metaimage`.
 pub fn read_metaimage_path(
     path: impl AsRef<Path>,
     opts: &ReadOptions,
 ) -> Result<ScanFile, VolumeError> {
     let path = path.as_ref();
     let bytes = read_file_bounded(path, opts.max_bytes)?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    read_metaimage_with(&bytes, opts, &mut |name: &str| {
-        read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
-    })
+    let dir = path.parent().unwrap_or(Path::new(""));
+    read_metaimage_with(&bytes, opts, &mut data_files_in(dir, opts.max_bytes))
 }
 
 fn bad(field: &str, value: &str, reason: &str) -> VolumeError {

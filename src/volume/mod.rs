@@ -43,7 +43,8 @@ pub type ImageVolume = Volume<f32>;
 pub type LabelVolume = Volume<u16>;
 
 impl<T: Copy> Volume<T> {
-    /// A volume, if `data` has exactly nx·ny·nz voxels and the affine is finite and invertible.
+    /// A volume, if `data` has exactly nx·ny·nz voxels and the affine is finite and invertible
+    /// (its voxel axes span 3D space, tested scale-free: `normalised_determinant`).
     ///
     /// # Errors
     ///
@@ -63,7 +64,8 @@ impl<T: Copy> Volume<T> {
                 needed: count,
             });
         }
-        if !affine.is_finite() || DMat3::from_mat4(affine).determinant().abs() < 1e-12 {
+        let det = normalised_determinant(DMat3::from_mat4(affine));
+        if !affine.is_finite() || !det.is_finite() || det.abs() <= 1e-12 {
             return Err(GridError::SingularAffine);
         }
         Ok(Self { dims, data, affine })
@@ -87,6 +89,11 @@ impl<T: Copy> Volume<T> {
     /// Voxel (i, j, k); panics outside the grid, as slice indexing does.
     pub fn get(&self, i: usize, j: usize, k: usize) -> T {
         self.data[self.index(i, j, k)]
+    }
+
+    /// Volume of one voxel in mm³.
+    pub fn voxel_volume_mm3(&self) -> f64 {
+        DMat3::from_mat4(self.affine).determinant().abs()
     }
 
     /// Voxel size along each voxel axis (mm): the lengths of the affine's first three columns.
@@ -172,6 +179,18 @@ impl<T: Copy> Volume<T> {
     }
 }
 
+/// det(M) / (|c0|·|c1|·|c2|): ±1 for orthogonal columns, 0 for columns that do not span 3D
+/// space, whatever their lengths — so a 10 µm voxel is as invertible as a 1 mm one. NaN for
+/// a zero or non-finite column (every comparison with it fails, so it is refused).
+pub(crate) fn normalised_determinant(m: DMat3) -> f64 {
+    let norm = m.x_axis.length() * m.y_axis.length() * m.z_axis.length();
+    if norm > 0.0 && norm.is_finite() {
+        m.determinant() / norm
+    } else {
+        f64::NAN
+    }
+}
+
 /// The orthogonal factor of the polar decomposition (the rotation or reflection closest to
 /// `m`), by Newton's iteration X ← (X + X⁻ᵀ)/2; `None` for a singular or non-finite `m`.
 pub(crate) fn polar_orthogonal(m: DMat3) -> Option<DMat3> {
@@ -211,11 +230,6 @@ impl Volume<f32> {
             }
         }
         Some(counts.into_iter().map(|(v, n)| (v as f32, n)).collect())
-    }
-
-    /// Volume of one voxel in mm³.
-    pub fn voxel_volume_mm3(&self) -> f64 {
-        DMat3::from_mat4(self.affine).determinant().abs()
     }
 
     /// The same grid as u16 labels, refusing (and naming) the first value that is not an

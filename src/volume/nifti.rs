@@ -17,7 +17,7 @@ use super::decode::{
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, Datatype, ReadOptions, ScanFile};
-use super::{Volume, polar_orthogonal};
+use super::{Volume, normalised_determinant, polar_orthogonal};
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use std::io::{Read, Write};
 use std::path::Path;
@@ -329,6 +329,12 @@ fn read_stream<R: Read>(
         });
     }
 
+    if compression.is_some() {
+        // Extensions and earlier frames are inflated too, only to be thrown away.
+        let inflated = (start - size as u64).checked_add(frame_bytes);
+        check_budget(format, inflated, voxels, opts.max_bytes)?;
+    }
+
     let scaling = scaling(format, &h)?;
     let (affine, geometry) = affine(format, &h, &shape, &mut notes)?;
     let affine = check_affine(format, affine)?;
@@ -351,7 +357,11 @@ fn read_stream<R: Read>(
     };
     let data = decode(&mut src, samples, Layout::contiguous(voxels))?;
     if compression.is_some() {
-        src.drain_a_little()?;
+        let implied = frame_bytes
+            .checked_mul(frames as u64)
+            .and_then(|n| n.checked_add(vox_offset))
+            .unwrap_or(u64::MAX);
+        src.finish(implied)?;
     }
     let range = value_range(format, dims, &data)?;
     Ok(ScanFile {
@@ -716,7 +726,8 @@ pub fn write_nifti<T: NiftiVoxel>(
         rzs.y_axis.length(),
         rzs.z_axis.length(),
     );
-    if zooms.min_element() <= 0.0 || rzs.determinant().abs() < 1e-12 {
+    let det = normalised_determinant(rzs);
+    if zooms.min_element() <= 0.0 || !det.is_finite() || det.abs() <= 1e-12 {
         return Err(cannot("the affine is singular".into()));
     }
     let qform = qform_params(rzs, zooms);

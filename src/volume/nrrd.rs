@@ -10,8 +10,9 @@
 //! file without `space` is taken as LPS, as ITK (and so 3D Slicer) reads it.
 
 use super::decode::{
-    Layout, Samples, Source, check_affine, check_budget, decode, decompressor, fetch_data_file,
-    make_volume, read_file_bounded, select_frame, show_bytes, value_range, voxel_count,
+    Layout, Samples, Source, check_affine, check_budget, data_files_in, decode, decompressor,
+    fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes, value_range,
+    voxel_count,
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
@@ -55,8 +56,10 @@ pub fn read_nrrd_with(
     };
     let mut notes = Vec::new();
 
-    let data_file = DATA_FILE_KEYS.iter().find_map(|k| get(k)).map(str::trim);
-    if let Some(file) = data_file
+    let data_file = DATA_FILE_KEYS
+        .iter()
+        .find_map(|&k| get(k).map(|v| (k, v.trim())));
+    if let Some((_, file)) = data_file
         && (file.starts_with("LIST") || file.contains('%') || file.split_whitespace().count() > 1)
     {
         return Err(VolumeError::Unsupported {
@@ -157,6 +160,13 @@ pub fn read_nrrd_with(
         voxels,
         opts.max_bytes,
     )?;
+    if compressed {
+        // The byte skip and earlier frames are inflated too, only to be thrown away.
+        let inflated = layout
+            .inflated_bytes(dt.size())
+            .and_then(|n| n.checked_add(byte_skip as u64));
+        check_budget(FORMAT, inflated, voxels, opts.max_bytes)?;
+    }
     let stored = layout.stored_bytes(dt.size()).unwrap_or(u64::MAX);
 
     let affine = check_affine(FORMAT, geometry.affine)?;
@@ -165,8 +175,8 @@ pub fn read_nrrd_with(
     let external;
     let (data, data_start) = match data_file {
         None => (bytes.get(data_start..).unwrap_or_default(), data_start),
-        Some(file) => {
-            external = fetch_data_file(FORMAT, file, fetch)?;
+        Some((field, file)) => {
+            external = fetch_data_file(FORMAT, field, file, fetch)?;
             (&external[..], 0)
         }
     };
@@ -180,7 +190,7 @@ pub fn read_nrrd_with(
         let mut src = Source::new(reader, FORMAT, method);
         src.skip(byte_skip as u64, "byte skip")?;
         let values = decode(&mut src, samples, layout)?;
-        src.drain_a_little()?;
+        src.finish((byte_skip as u64).saturating_add(stored))?;
         (values, Some(method))
     } else {
         let len = data.len() as u64;
@@ -231,18 +241,18 @@ pub fn read_nrrd_with(
     })
 }
 
-/// Reads an .nrrd, or an .nhdr and the data file it names (relative to the .nhdr's folder).
+/// Reads an .nrrd, or an .nhdr and the data file it names (relative to the .nhdr's folder,
+/// and refused when it leads out of it or is not a regular file).
 ///
 /// # Errors
 ///
-/// `Io` or `TooLarge` for either file, otherwise as `read_nrrd`.
+/// `Io` or `TooLarge` for either file, `DataFileRefused` for a data file outside the folder,
+/// otherwise as `read_nrrd`.
 pub fn read_nrrd_path(path: impl AsRef<Path>, opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
     let path = path.as_ref();
     let bytes = read_file_bounded(path, opts.max_bytes)?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    read_nrrd_with(&bytes, opts, &mut |name: &str| {
-        read_file_bounded(&dir.join(name), opts.max_bytes).map(Some)
-    })
+    let dir = path.parent().unwrap_or(Path::new(""));
+    read_nrrd_with(&bytes, opts, &mut data_files_in(dir, opts.max_bytes))
 }
 
 fn bad(field: &str, value: &str, reason: &str) -> VolumeError {

@@ -7,11 +7,11 @@
 //! anything is allocated, (2) every failure is a typed `VolumeError` naming the value, and
 //! (3) the same code reads bytes in memory and paths.
 
-use super::decode::{read_file_bounded, show_bytes};
-use super::error::VolumeError;
-use super::scan::{DataFiles, Format, ReadOptions, ScanFile};
+use super::decode::{data_files_in, read_file_bounded, show_bytes};
 #[cfg(not(target_arch = "wasm32"))]
 use super::dicom::{DicomOptions, read_dicom_dir};
+use super::error::VolumeError;
+use super::scan::{DataFiles, Format, ReadOptions, ScanFile};
 use super::{metaimage, nifti, nrrd};
 use std::path::Path;
 
@@ -64,7 +64,8 @@ pub fn read_volume(name: &str, bytes: &[u8], opts: &ReadOptions) -> Result<ScanF
 /// # Errors
 ///
 /// As `read_volume`; `MissingSidecar` when `fetch` does not have the data file, and whatever
-/// `fetch` itself returns.
+/// `fetch` itself returns. A data file name that is absolute or has a `..` component is
+/// refused (`DataFileRefused`) without asking `fetch`.
 pub fn read_volume_with(
     name: &str,
     bytes: &[u8],
@@ -83,12 +84,14 @@ pub fn read_volume_with(
 }
 
 /// Reads a scan file, or a folder holding a DICOM series; the separate data file of a
-/// MetaImage .mhd or an NRRD .nhdr is looked up beside it, by the name its header gives.
+/// MetaImage .mhd or an NRRD .nhdr is looked up beside it, by the name its header gives,
+/// and must be a regular file inside the header's folder (symbolic links resolved).
 ///
 /// # Errors
 ///
-/// `Io` when a file cannot be read, `TooLarge` when it exceeds `ReadOptions::max_bytes`
-/// (plus room for headers), `Dicom` for a folder that is not one readable series
+/// `Io` when a file cannot be read, `NotAFile` for a device, `TooLarge` when a file exceeds
+/// `ReadOptions::max_bytes` (plus room for headers), `DataFileRefused` for a data file
+/// outside the header's folder or not a regular file, `Dicom` for a folder that is not one readable series
 /// (`ReadOptions::series` picks one of several), otherwise as `read_volume`.
 pub fn read_volume_path(
     path: impl AsRef<Path>,
@@ -108,8 +111,6 @@ pub fn read_volume_path(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    read_volume_with(&name, &bytes, opts, &mut |file: &str| {
-        read_file_bounded(&dir.join(file), opts.max_bytes).map(Some)
-    })
+    let dir = path.parent().unwrap_or(Path::new(""));
+    read_volume_with(&name, &bytes, opts, &mut data_files_in(dir, opts.max_bytes))
 }

@@ -5,6 +5,8 @@ use super::{ErrorKind, js_error};
 use burn::tensor::Device;
 use wasm_bindgen::prelude::*;
 
+/// The compute device the page reconstructs on: burn's WebGPU backend, or its CPU backend
+/// (flex compiled to wasm) where the browser has no WebGPU adapter.
 #[wasm_bindgen]
 pub struct Engine {
     pub(crate) device: Device,

@@ -17,6 +17,8 @@ pub(crate) struct VolumeData {
     pub description: String,
 }
 
+/// A scan read in the page (a dropped file or a built-in phantom), with its ground truth when
+/// it has one.
 #[wasm_bindgen]
 pub struct Volume {
     pub(crate) data: Rc<VolumeData>,
@@ -24,6 +26,7 @@ pub struct Volume {
 
 #[wasm_bindgen]
 impl Volume {
+    /// The file name, or the phantom's name.
     pub fn name(&self) -> String {
         self.data.name.clone()
     }
@@ -43,10 +46,12 @@ impl Volume {
         self.data.organ.map(|o| o.name().to_string())
     }
 
+    /// Whether exact labels came with the scan (phantoms): the page then shows Dice.
     pub fn has_truth(&self) -> bool {
         self.data.truth.is_some()
     }
 
+    /// What the reader said about the file, for the page's scan panel.
     pub fn describe(&self) -> String {
         self.data.description.clone()
     }
@@ -135,8 +140,8 @@ fn load(
         return Err(e);
     }
     let opts = ReadOptions {
-        frame: None,
         max_bytes: MAX_VOLUME_BYTES,
+        ..ReadOptions::default()
     };
     let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
         // The header may give a path; dropped files have bare names.

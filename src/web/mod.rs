@@ -24,17 +24,26 @@ pub const MAX_VOLUME_BYTES: u64 = 768 << 20;
 /// What went wrong, as the page tells it (`err.name`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ErrorKind {
+    /// The scan file cannot be read.
     Volume,
+    /// A file or a model beyond what the page (or the device) handles.
     InputTooLarge,
+    /// The weights file is unusable or for another organ.
     Weights,
+    /// The pipeline failed on this scan (nothing found, non-finite values, ...).
     Reconstruct,
+    /// The compute device failed (WebGPU device lost, out of memory).
     Backend,
+    /// The mesh viewer could not draw.
     Viewer,
+    /// An export could not be written.
     Export,
+    /// A call from the page with an invalid argument.
     Argument,
 }
 
 impl ErrorKind {
+    /// The JS `Error.name` of this kind.
     pub fn name(self) -> &'static str {
         match self {
             Self::Volume => "VolumeError",
@@ -56,11 +65,13 @@ pub fn js_error(kind: ErrorKind, message: impl std::fmt::Display) -> JsValue {
     e.into()
 }
 
+/// Runs when the module loads: panics reach the console with their message.
 #[wasm_bindgen(start)]
 pub fn start() {
     console_error_panic_hook::set_once();
 }
 
+/// The crate version the bundle was built from.
 #[wasm_bindgen]
 pub fn version() -> String {
     env!("CARGO_PKG_VERSION").to_string()

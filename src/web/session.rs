@@ -25,6 +25,7 @@ pub(crate) struct SessionData {
     pub stats_json: String,
 }
 
+/// A finished reconstruction as the page sees it: statistics, stages, exports, slices.
 #[wasm_bindgen]
 pub struct Reconstruction {
     pub(crate) data: Rc<SessionData>,
@@ -139,6 +140,7 @@ async fn run(
         scan: &volume.image,
         roi: None,
         truth: volume.truth.as_ref(),
+        organ_mask: None,
         untangle,
     };
     let outcome = service::run(&loaded.model, request, device, &now_seconds, &mut progress)
@@ -195,12 +197,16 @@ fn service_error(e: ServiceError) -> JsValue {
     js_error(kind, e)
 }
 
+/// One slice of the scan rendered for the page, with the segmentation and the mesh outline.
 #[wasm_bindgen]
 pub struct SliceImage {
+    /// Pixels per row.
     #[wasm_bindgen(readonly)]
     pub width: u32,
+    /// Rows.
     #[wasm_bindgen(readonly)]
     pub height: u32,
+    /// Height / width of one pixel in mm (the scan's spacing), for drawing it undistorted.
     #[wasm_bindgen(readonly)]
     pub pixel_aspect: f64,
     rgba: Vec<u8>,
@@ -216,14 +222,17 @@ impl SliceImage {
 
 #[wasm_bindgen]
 impl Reconstruction {
+    /// Scan, mesh quality, Dice and timings as JSON (www/API.md has the fields).
     pub fn stats_json(&self) -> String {
         self.data.stats_json.clone()
     }
 
+    /// Template, aligned template, then one per decoder stage.
     pub fn stage_count(&self) -> usize {
         self.data.result.stages.len()
     }
 
+    /// "template", "aligned template", "stage 1", ...
     pub fn stage_name(&self, stage: usize) -> Result<String, JsValue> {
         Ok(self.stage(stage)?.name.clone())
     }
@@ -257,6 +266,7 @@ impl Reconstruction {
             .map_err(|e| js_error(ErrorKind::Export, e))
     }
 
+    /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
         self.data
             .volume
@@ -272,6 +282,8 @@ impl Reconstruction {
             })
     }
 
+    /// Slice `index` along voxel axis `axis`, with the segmentation overlay and the mesh's
+    /// outline where asked for.
     pub fn slice(
         &self,
         axis: usize,

@@ -39,6 +39,8 @@ struct Shown {
     classes: ClassTable,
 }
 
+/// The wgpu renderer of a labelled mesh on the page's canvas (WebGPU, or WebGL2 where the
+/// browser has no WebGPU): orbit camera, one colour per class, x-ray walls, a clip plane.
 #[wasm_bindgen]
 pub struct Viewer {
     surface: wgpu::Surface<'static>,
@@ -337,12 +339,14 @@ impl Viewer {
         Ok(())
     }
 
+    /// Shows or hides one class (a part or a wall).
     pub fn set_class_visible(&mut self, class_id: usize, visible: bool) {
         if let Some(v) = self.visible.get_mut(class_id) {
             *v = visible;
         }
     }
 
+    /// See-through parts, so the shared walls inside show.
     pub fn set_xray(&mut self, on: bool) {
         self.xray = on;
     }
@@ -353,6 +357,7 @@ impl Viewer {
         self.clip = (enabled && axis < 3).then_some((axis, fraction.clamp(0.0, 1.0), flip));
     }
 
+    /// Turns the camera by a drag of (dx, dy) pixels.
     pub fn orbit(&mut self, dx: f32, dy: f32) {
         let h = self.config.height as f32;
         if let Some(c) = &mut self.camera {
@@ -360,6 +365,7 @@ impl Viewer {
         }
     }
 
+    /// Moves the camera sideways by a drag of (dx, dy) pixels.
     pub fn pan(&mut self, dx: f32, dy: f32) {
         let h = self.config.height as f32;
         if let Some(c) = &mut self.camera {
@@ -367,12 +373,14 @@ impl Viewer {
         }
     }
 
+    /// Scales the viewing distance by `factor` (< 1 comes closer).
     pub fn zoom(&mut self, factor: f32) {
         if let Some(c) = &mut self.camera {
             c.zoom(factor);
         }
     }
 
+    /// Frames the shown mesh again.
     pub fn reset_view(&mut self) {
         if let Some(s) = &self.shown {
             self.camera = Some(OrbitCamera::framing(s.bounds.0, s.bounds.1, self.aspect()));
@@ -399,6 +407,7 @@ impl Viewer {
         }
     }
 
+    /// Draws one frame.
     pub fn render(&mut self) {
         if self.check_device().is_err() {
             return;

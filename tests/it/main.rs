@@ -9,6 +9,7 @@ mod datasets;
 mod dicom;
 mod evaluation;
 mod export_formats;
+mod hostile;
 mod losses;
 mod metrics;
 mod model;

@@ -2,6 +2,7 @@
 //! whose answers are known independently (analytic volumes, voxel counts, corner positions).
 
 use glam::{DMat3, DMat4, DVec3};
+use printmesh::limits;
 use printmesh::mesh::ClassKind;
 use printmesh::mesh::quality::QualityReport;
 use printmesh::surface::{
@@ -12,6 +13,7 @@ use printmesh::surface::{
 use printmesh::volume::LabelVolume;
 use rand::{Rng, SeedableRng};
 use std::f64::consts::PI;
+use std::process::Command;
 
 fn volume(dims: [usize; 3], affine: DMat4, f: impl Fn(DVec3) -> u16) -> LabelVolume {
     let mut data = Vec::with_capacity(dims[0] * dims[1] * dims[2]);
@@ -709,4 +711,94 @@ fn decimated_three_wedges_stay_valid() {
     );
     assert!(q.is_valid(), "{:?}", q.problems());
     assert_eq!(q.walls.len(), 3);
+}
+
+/// 512 distinct labels: refused by the labels limit before any meshing, naming it.
+#[test]
+fn a_volume_with_too_many_labels_is_refused_by_the_labels_limit() {
+    let labels = LabelVolume::new([8, 8, 8], (1..=512).collect(), DMat4::IDENTITY).unwrap();
+    let err = extract(&labels, &LabelSpec::from_volume(&labels)).unwrap_err();
+    assert!(
+        matches!(&err, SurfaceError::Limit(e) if e.limit == limits::MAX_SURFACE_LABELS),
+        "{err}"
+    );
+    assert_eq!(
+        err.to_string(),
+        "labels to mesh is 512, the limit is 255 (printmesh::limits::MAX_SURFACE_LABELS)"
+    );
+}
+
+/// 255 labels as noise: every pair touches, each pair would be a wall class. Refused by the
+/// walls limit once the net has counted the pairs, before smoothing and the class table.
+#[test]
+fn a_volume_where_too_many_labels_touch_is_refused_by_the_walls_limit() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let data: Vec<u16> = (0..24 * 24 * 24)
+        .map(|_| rng.random_range(1..=255))
+        .collect();
+    let labels = LabelVolume::new([24, 24, 24], data, DMat4::IDENTITY).unwrap();
+    let err = extract(&labels, &LabelSpec::from_volume(&labels)).unwrap_err();
+    let SurfaceError::Limit(e) = &err else {
+        panic!("expected the walls limit, got {err}");
+    };
+    assert_eq!(e.limit, limits::MAX_WALLS);
+    assert!(e.value > 4096);
+    assert!(
+        err.to_string()
+            .starts_with("walls (touching pairs of labels) of the surface is ")
+            && err
+                .to_string()
+                .ends_with(", the limit is 4096 (printmesh::limits::MAX_WALLS)"),
+        "{err}"
+    );
+}
+
+/// `printmesh surface`: a many-label volume is refused naming the limit, and a `--labels`
+/// file is read only up to MAX_SPEC_FILE_BYTES (a sparse 10 GB file is refused by its size).
+#[test]
+fn surface_cli_refuses_many_labels_and_oversize_label_specs() {
+    let dir = tempfile::tempdir().unwrap();
+    let nii = dir.path().join("many.nii.gz");
+    let v =
+        printmesh::volume::Volume::new([8, 8, 8], (1..=512u16).collect(), DMat4::IDENTITY).unwrap();
+    std::fs::write(
+        &nii,
+        printmesh::volume::write_nifti(&v, &printmesh::volume::WriteOptions { gzip: true })
+            .unwrap(),
+    )
+    .unwrap();
+    let glb = dir.path().join("s.glb");
+    let surface = |extra: &[&std::path::Path]| {
+        let run = Command::new(env!("CARGO_BIN_EXE_printmesh"))
+            .arg("surface")
+            .arg(&nii)
+            .args(extra)
+            .arg("-o")
+            .arg(&glb)
+            .output()
+            .unwrap();
+        assert!(!run.status.success());
+        String::from_utf8_lossy(&run.stderr).into_owned()
+    };
+    let stderr = surface(&[]);
+    assert!(
+        stderr.contains(
+            "labels to mesh is 512, the limit is 255 (printmesh::limits::MAX_SURFACE_LABELS)"
+        ),
+        "{stderr}"
+    );
+    let huge = dir.path().join("labels.json");
+    std::fs::File::create(&huge)
+        .unwrap()
+        .set_len(10 << 30)
+        .unwrap();
+    let stderr = surface(&[std::path::Path::new("--labels"), &huge]);
+    assert!(
+        stderr.contains(
+            "labels.json in bytes is 10737418240, the limit is 4194304 \
+             (printmesh::limits::MAX_SPEC_FILE_BYTES)"
+        ),
+        "{stderr}"
+    );
+    assert!(!glb.exists());
 }

@@ -2,10 +2,12 @@
 //! 0..=3: closed, oriented, genus-0 parts with positive volume; walls shared by exactly their
 //! two parts through the same vertex indices; no duplicated vertices; no self-intersections.
 
+use printmesh::limits;
 use printmesh::mesh::topology::Topology;
 use printmesh::mesh::{ClassKind, LabeledMesh};
-use printmesh::template::{Organ, Template};
+use printmesh::template::{Organ, Template, TemplateError, TemplateSpec};
 use std::collections::BTreeSet;
+use std::process::Command;
 
 fn each_template(check: impl Fn(Organ, u32, &LabeledMesh)) {
     for organ in Organ::ALL {
@@ -257,4 +259,79 @@ fn presets_are_placed_anatomically_in_ras() {
     assert!(lungs("MR").y > lungs("UR").y, "the middle lobe is anterior");
     let hippo = |p| centre(Organ::Hippocampus, p);
     assert!(hippo("anterior").y > hippo("posterior").y);
+}
+
+/// A cell whose "part" names a wall (the class lookup gives a wall id, which once indexed past
+/// the parts and panicked) is refused with the field and value, from the JSON a user writes
+/// and from a weights file's template alike.
+#[test]
+fn a_spec_naming_a_wall_as_a_part_is_refused_not_a_panic() {
+    let text = Organ::Heart
+        .spec_json()
+        .replacen("\"part\": \"LV\"", "\"part\": \"LV_RV\"", 1);
+    let spec = TemplateSpec::from_json(&text).unwrap();
+    let err = Template::build(spec.clone(), 2).unwrap_err();
+    assert_eq!(
+        err.to_string(),
+        "template spec: cells[0].part: \"LV_RV\" is a wall, not a part: a cell is one of the \
+         \"parts\""
+    );
+    assert_eq!(Template::from_meta(spec.clone(), 1, None).unwrap_err(), err);
+    assert_eq!(spec.class_table().unwrap_err(), err);
+}
+
+/// 300,000 parts: refused by the parts limit (checked before any per-part work), not after
+/// minutes of quadratic validation.
+#[test]
+fn a_spec_with_300k_parts_is_refused_by_the_parts_limit() {
+    let parts: Vec<String> = (0..300_000)
+        .map(|i| format!("{{\"name\": \"p{i}\", \"colour\": [0.5, 0.5, 0.5]}}"))
+        .collect();
+    let text = format!(
+        "{{\"organ\": \"many\", \"parts\": [{}], \"cells\": [], \"walls\": []}}",
+        parts.join(",")
+    );
+    let err = TemplateSpec::from_json(&text)
+        .and_then(|spec| Template::build(spec, 0))
+        .unwrap_err();
+    assert!(
+        matches!(&err, TemplateError::Limit(e) if e.limit == limits::MAX_PARTS && e.value == 300_000),
+        "{err}"
+    );
+    assert!(
+        err.to_string().contains(
+            "parts in the template spec is 300000, the limit is 255 (printmesh::limits::MAX_PARTS)"
+        ),
+        "{err}"
+    );
+}
+
+/// `template --spec` reads at most MAX_SPEC_FILE_BYTES: a (sparse) 10 GB file is refused from
+/// its size, without being read.
+#[test]
+fn an_oversize_spec_file_is_refused_without_reading_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = dir.path().join("huge.json");
+    std::fs::File::create(&spec)
+        .unwrap()
+        .set_len(10 << 30)
+        .unwrap();
+    let glb = dir.path().join("t.glb");
+    let run = Command::new(env!("CARGO_BIN_EXE_printmesh"))
+        .args(["template", "--spec"])
+        .arg(&spec)
+        .arg("-o")
+        .arg(&glb)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(
+        stderr.contains(
+            "huge.json in bytes is 10737418240, the limit is 4194304 \
+             (printmesh::limits::MAX_SPEC_FILE_BYTES)"
+        ),
+        "{stderr}"
+    );
+    assert!(!glb.exists());
 }

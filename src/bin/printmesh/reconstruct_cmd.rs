@@ -43,6 +43,11 @@ pub struct ReconstructArgs {
     /// prints Dice per part.
     #[arg(long, value_name = "LABELS")]
     truth: Option<PathBuf>,
+    /// A whole-organ mask on the scan's grid (non-zero = the organ; e.g. a blood-pool or heart
+    /// mask without chambers): prints the Dice of the union of the parts and how much of the
+    /// mesh lies inside the organ.
+    #[arg(long, value_name = "MASK")]
+    organ_mask: Option<PathBuf>,
     /// Also write every stage of the teaching view next to the mesh: the template, the
     /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
     #[arg(long)]
@@ -87,6 +92,10 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let t0 = Instant::now();
     let clock = || t0.elapsed().as_secs_f64();
     let (scan, truth, phantom_organ) = load_input(&args)?;
+    let organ_mask = match &args.organ_mask {
+        Some(path) => Some(read_labels(path, "--organ-mask")?),
+        None => None,
+    };
     let read_s = clock();
 
     let device = args.device.device();
@@ -115,6 +124,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         scan: &scan,
         roi: args.roi,
         truth: truth.as_ref(),
+        organ_mask: organ_mask.as_ref(),
         untangle: args.untangle,
     };
     let outcome = burn::tensor::read_sync(service::run(model, request, &device, &clock, &mut ()))
@@ -153,6 +163,17 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         println!(
             "  Dice per part, U-Net segmentation:               {}",
             cells(|d| d.segmentation)
+        );
+    }
+
+    if let Some(o) = &outcome.organ {
+        println!(
+            "  organ mask: union of the parts Dice {:.3}, {:.1} % of the mesh inside the organ \
+             (mesh {:.1} mL, mask {:.1} mL)",
+            o.dice,
+            o.inside * 100.0,
+            o.mesh_ml,
+            o.mask_ml
         );
     }
 
@@ -196,11 +217,6 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
 fn load_input(
     args: &ReconstructArgs,
 ) -> Result<(ImageVolume, Option<LabelVolume>, Option<Organ>), String> {
-    let read_labels = |path: &PathBuf| -> Result<LabelVolume, String> {
-        read_volume_path(path, &ReadOptions::default())
-            .and_then(|s| s.volume.to_labels())
-            .map_err(|e| format!("{}: {e}", path.display()))
-    };
     let (scan, mut truth, organ) = if let Some(spec) = &args.phantom {
         let (name, seed) = match spec.split_once(':') {
             Some((name, seed)) => (
@@ -228,16 +244,15 @@ fn load_input(
         (scan.volume, None, None)
     };
     if let Some(path) = &args.truth {
-        let t = read_labels(path)?;
-        if t.dims != scan.dims {
-            return Err(format!(
-                "--truth {}: {:?} voxels, but the scan has {:?}",
-                path.display(),
-                t.dims,
-                scan.dims
-            ));
-        }
-        truth = Some(t);
+        truth = Some(read_labels(path, "--truth")?);
     }
     Ok((scan, truth, organ))
+}
+
+/// A label volume given with `flag` (ground truth, an organ mask); its grid is checked
+/// against the scan's by the reconstruction service.
+fn read_labels(path: &PathBuf, flag: &str) -> Result<LabelVolume, String> {
+    read_volume_path(path, &ReadOptions::default())
+        .and_then(|s| s.volume.to_labels())
+        .map_err(|e| format!("{flag} {}: {e}", path.display()))
 }

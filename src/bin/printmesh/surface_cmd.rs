@@ -4,6 +4,7 @@
 use crate::output::write_outputs;
 use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
+use printmesh::limits::{MAX_SPEC_FILE_BYTES, read_text_file};
 use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::surface::{ExtractOptions, LabelSpec, extract_with};
 use printmesh::volume::{ReadOptions, read_volume_path};
@@ -46,8 +47,8 @@ pub fn run(args: SurfaceArgs) -> Result<(), String> {
         .map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
     let spec = match &args.labels_spec {
         Some(path) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            // Capped: a label spec is kilobytes, and a huge file must not be read into memory.
+            let text = read_text_file(path, MAX_SPEC_FILE_BYTES).map_err(|e| e.to_string())?;
             LabelSpec::from_json(&text).map_err(|e| format!("{}: {e}", path.display()))?
         }
         None => LabelSpec::from_volume(&labels),

@@ -3,6 +3,7 @@
 use crate::output::write_outputs;
 use crate::report::print_quality;
 use clap::Args;
+use printmesh::limits::{MAX_SPEC_FILE_BYTES, read_text_file};
 use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::template::{MAX_LEVELS, Organ, Template, TemplateSpec};
 use std::path::PathBuf;
@@ -38,8 +39,8 @@ pub fn run(args: TemplateArgs) -> Result<(), String> {
     let template = match (&args.organ, &args.spec) {
         (Some(organ), _) => Template::preset(*organ, args.subdivisions),
         (None, Some(path)) => {
-            let text = std::fs::read_to_string(path)
-                .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+            // Capped: a spec is kilobytes, and a huge file must not be read into memory.
+            let text = read_text_file(path, MAX_SPEC_FILE_BYTES).map_err(|e| e.to_string())?;
             TemplateSpec::from_json(&text).and_then(|spec| Template::build(spec, args.subdivisions))
         }
         (None, None) => unreachable!("clap requires --organ or --spec"),

@@ -7,6 +7,16 @@ use std::fmt;
 use std::path::PathBuf;
 use thiserror::Error;
 
+/// The pixel data encodings this build decodes (JPEG 2000 needs libc's allocator, which the
+/// browser build does not have).
+#[cfg(not(target_arch = "wasm32"))]
+pub const CODECS: &str =
+    "uncompressed, deflated, RLE, JPEG (baseline, extended, lossless) and JPEG 2000";
+/// The pixel data encodings this build decodes (JPEG 2000 needs libc's allocator, which the
+/// browser build does not have).
+#[cfg(target_arch = "wasm32")]
+pub const CODECS: &str = "uncompressed, deflated, RLE and JPEG (baseline, extended, lossless)";
+
 /// Why DICOM files could not be listed or read into a volume.
 #[derive(Debug, Error)]
 pub enum DicomError {
@@ -67,9 +77,9 @@ pub enum DicomError {
 
     /// A transfer syntax whose pixel data printmesh cannot decode (no pure-Rust codec).
     #[error(
-        "{file}: unsupported transfer syntax {name} ({uid}): printmesh decodes uncompressed, \
-         deflated, RLE, JPEG (baseline, extended, lossless) and JPEG 2000 pixel data; convert \
-         the series first (e.g. `gdcmconv --raw` or `dcmdjpeg`)"
+        "{file}: unsupported transfer syntax {name} ({uid}): printmesh decodes {codecs} pixel \
+         data; convert the series first (e.g. `gdcmconv --raw` or `dcmdjpeg`)",
+        codecs = CODECS
     )]
     UnsupportedTransferSyntax {
         /// The file.

@@ -14,8 +14,9 @@
 //! the rescale, `dicom-transfer-syntax-registry` / `dicom-encoding` say which transfer
 //! syntaxes decode, `dicom-core` / `dicom-dictionary-std` give tags, VRs and (for implicit
 //! VR files) which elements are sequences. Codecs, all pure Rust: `jpeg` (jpeg-decoder:
-//! JPEG baseline, extended and lossless), `rle` (built in), `openjp2` (JPEG 2000 through the
-//! `openjp2` crate, a Rust port of OpenJPEG). Left out: `rayon` (threads are not there in
+//! JPEG baseline, extended and lossless), `rle` (built in), and natively `openjp2` (JPEG 2000
+//! through the `openjp2` crate, a Rust port of OpenJPEG that calls libc's malloc, so not in
+//! the browser build). Left out: `rayon` (threads are not there in
 //! the page), and the C/C++ codecs `charls` (JPEG-LS), `openjpeg-sys` and `gdcm`: such
 //! series get `UnsupportedTransferSyntax` naming the syntax. The `deflate` feature is not
 //! needed: a deflated data set is inflated here with flate2 (already a dependency) so the

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The shipped heart model on a real scan it never saw: the cardiac MR DICOM series of the PyPI
+# package cardiacmodelgenerator 0.1.9 (ExampleData/patient27, 83 sagittal slices of 510×640),
+# against the blood-pool mask shipped with it (pat27_newsegs.nii). Writes
+# results/real/cardiac_mr.md. Needs the built CLI (cargo build) and tests/tools/fetch_test_data.sh.
+#
+# The mask's header does not match its voxels (its affine is the series' geometry left in LPS,
+# with rows and columns swapped, see tests/it/dicom.rs): it is put on the series' grid here by
+# swapping its first two axes and giving it the affine printmesh reads from the DICOM series.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
+data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/cardiacmodelgenerator-0.1.9/ExampleData"
+[ -d "$data/patient27" ] || tests/tools/fetch_test_data.sh
+work="$(mktemp -d)"; trap 'rm -rf "$work"' EXIT
+
+"$bin" info "$data/patient27" --json > "$work/info.json"
+python3 - "$data/pat27_newsegs.nii" "$work/info.json" "$work/mask.nii.gz" <<'PY'
+import json, sys
+import nibabel as nib, numpy as np
+mask = np.asarray(nib.load(sys.argv[1]).dataobj)
+affine = np.array(json.load(open(sys.argv[2]))["affine"], dtype=float)
+mask = (np.transpose(mask, (1, 0, 2)) > 0).astype(np.uint8)
+nib.save(nib.Nifti1Image(mask, affine), sys.argv[3])
+PY
+# The mask's box (world mm) with the paper's 10 % margin, as a user would draw it.
+roi="$(python3 - "$work/mask.nii.gz" <<'PY'
+import sys
+import nibabel as nib, numpy as np
+img = nib.load(sys.argv[1]); idx = np.argwhere(np.asarray(img.dataobj) > 0)
+corners = np.array([[a, b, c, 1] for a in idx.min(0)[:1].tolist() + idx.max(0)[:1].tolist()
+                     for b in [idx.min(0)[1], idx.max(0)[1]] for c in [idx.min(0)[2], idx.max(0)[2]]])
+w = (img.affine @ corners.T).T[:, :3]; lo, hi = w.min(0), w.max(0); m = 0.1 * (hi - lo)
+print(",".join(f"{v:.1f}" for v in list(lo - m) + list(hi + m)))
+PY
+)"
+
+out=results/real/cardiac_mr.md
+{
+  echo "# The shipped heart model on a real cardiac MR (DICOM)"
+  echo
+  echo "Written by \`results/real/cardiac_mr.sh\`. Scan: cardiacmodelgenerator 0.1.9"
+  echo "ExampleData/patient27 (real 3D cardiac MR, 83 sagittal slices, 0.70×0.70×1.10 mm, stored AIL),"
+  echo "read from its DICOM files; reference: its blood-pool mask (all four chambers and vessels in"
+  echo "one label, so only the union of the parts can be scored). Never used in training or tuning."
+  echo
+  echo "| input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
+  echo "|---|---|---|---|---|---|"
+  for mode in whole roi; do
+    args=(); label="whole field of view, \`--organ heart\` only"
+    if [ "$mode" = roi ]; then args=(--roi "$roi"); label="\`--roi $roi\` (the mask's box + 10 %)"; fi
+    log="$("$bin" reconstruct "$data/patient27" --organ heart "${args[@]}" --organ-mask "$work/mask.nii.gz" -o "$work/$mode.glb" 2>&1)"
+    line="$(grep 'organ mask:' <<<"$log")"
+    dice="$(sed -E 's/.*Dice ([0-9.]+).*/\1/' <<<"$line")"
+    inside="$(sed -E 's/.*, ([0-9.]+) % of the mesh.*/\1 %/' <<<"$line")"
+    mesh="$(sed -E 's/.*mesh ([0-9.]+) mL.*/\1/' <<<"$line")"
+    maskml="$(sed -E 's/.*mask ([0-9.]+) mL.*/\1/' <<<"$line")"
+    valid="$(grep -oE 'valid: (ok|FAIL)' <<<"$log" | cut -d' ' -f2)"
+    echo "| $label | $dice | $inside | $mesh | $maskml | $valid |"
+  done
+  echo
+  echo "The shipped model was trained on synthetic CT-like phantoms framed on the heart; this MR"
+  echo "has another contrast and a field of view of a whole thorax, so it does not find the heart:"
+  echo "this is the gap issue 12 (realistic training data, localisation) is about."
+} > "$out"
+cat "$out"

@@ -1,0 +1,246 @@
+//! The caps on what an input may ask for, in one place.
+//!
+//! Specs, label volumes, weights files and training configs come from users and from files
+//! of unknown origin. Each count that decides how much work or memory follows (parts,
+//! walls, cells, faces, voxels) is checked against one of these caps before that work
+//! starts, and a refusal says which cap and by how much, e.g. "parts in the template spec is
+//! 300000, the limit is 255 (printmesh::limits::MAX_PARTS)". Every value leaves ample room
+//! above the shipped models and the configs in `models/*.json` and `results/*/*.json`.
+
+use std::fmt;
+use std::io::Read;
+use std::path::Path;
+
+/// One cap: its name (the const's, for messages) and its value.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Limit {
+    /// The name of the const in this module, e.g. `"MAX_PARTS"`.
+    pub name: &'static str,
+    /// The largest value allowed (inclusive).
+    pub max: u64,
+}
+
+impl Limit {
+    /// The cap as a `usize` (saturating where `usize` is narrower than the cap).
+    pub const fn usize(self) -> usize {
+        if self.max > usize::MAX as u64 {
+            usize::MAX
+        } else {
+            self.max as usize
+        }
+    }
+
+    /// `Ok` when `value` is within the cap; otherwise the refusal, naming `what` was counted.
+    pub fn check<T: TryInto<u64>>(self, what: &str, value: T) -> Result<(), LimitExceeded> {
+        let value = value.try_into().unwrap_or(u64::MAX);
+        if value <= self.max {
+            Ok(())
+        } else {
+            Err(LimitExceeded {
+                what: what.to_string(),
+                value,
+                at_least: false,
+                limit: self,
+            })
+        }
+    }
+}
+
+/// An input asked for more than a [`Limit`] allows.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub struct LimitExceeded {
+    /// What was counted, e.g. "parts in the template spec".
+    pub what: String,
+    /// Its value (a lower bound when `at_least`).
+    pub value: u64,
+    /// Whether only a lower bound of the value is known (a stream read up to the cap).
+    pub at_least: bool,
+    /// The cap it exceeds.
+    pub limit: Limit,
+}
+
+impl fmt::Display for LimitExceeded {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let at_least = if self.at_least { "at least " } else { "" };
+        write!(
+            f,
+            "{} is {at_least}{}, the limit is {} (printmesh::limits::{})",
+            self.what, self.value, self.limit.max, self.limit.name
+        )
+    }
+}
+
+const fn limit(name: &'static str, max: u64) -> Limit {
+    Limit { name, max }
+}
+
+/// Parts of one class table (template spec, label spec, weights file). The shipped organs have
+/// 2–5; 255 is what an 8-bit label map holds beside background (TotalSegmentator's 117
+/// classes fit), and the U-Net predicts one channel per part.
+pub const MAX_PARTS: Limit = limit("MAX_PARTS", 255);
+
+/// Walls (touching pairs of parts) of one class table. The shipped organs have 1–4; real
+/// segmentations have a handful of neighbours per structure, and 4096 is 16 per part at
+/// [`MAX_PARTS`] (a noise volume, where every label touches every other, is refused).
+pub const MAX_WALLS: Limit = limit("MAX_WALLS", 4096);
+
+/// Classes (parts and walls) of one class table: [`MAX_PARTS`] + [`MAX_WALLS`].
+pub const MAX_CLASSES: Limit = limit("MAX_CLASSES", MAX_PARTS.max + MAX_WALLS.max);
+
+/// Cells of a template spec. Each cell is one part or two (split), so a valid spec has at
+/// most one cell per part; gluing is quadratic in the cells, and 255 cells build in seconds.
+pub const MAX_TEMPLATE_CELLS: Limit = limit("MAX_TEMPLATE_CELLS", MAX_PARTS.max);
+
+/// Largest |coordinate| of a cell's `at` in a template spec (construction frame, cells of
+/// edge length 2): far beyond any arrangement of [`MAX_TEMPLATE_CELLS`] cells, small enough
+/// that welding at 1e-7 keeps its precision.
+pub const MAX_CELL_COORDINATE: Limit = limit("MAX_CELL_COORDINATE", 1000);
+
+/// Subdivision levels of a template (each multiplies its faces by 4). The shipped models use
+/// level 1 and the CLI offers 0..=6; level 6 of the lungs preset is about 1M faces.
+pub const MAX_SUBDIVISION_LEVELS: Limit = limit("MAX_SUBDIVISION_LEVELS", 6);
+
+/// Faces of a built template (checked from the glued cells' faces × 4^levels before any
+/// subdivision): 4 × the largest preset at [`MAX_SUBDIVISION_LEVELS`], about 100 MB of mesh.
+pub const MAX_TEMPLATE_FACES: Limit = limit("MAX_TEMPLATE_FACES", 1 << 22);
+
+/// Labels `printmesh surface` meshes in one volume (each becomes a part): [`MAX_PARTS`].
+pub const MAX_SURFACE_LABELS: Limit = limit("MAX_SURFACE_LABELS", MAX_PARTS.max);
+
+/// Elements of the largest network tensor: grid voxels × channels (2 × U-Net base channels,
+/// or the classes, whichever is more). The shipped models: 32³ × 16 = 2^19; the benchmark's
+/// largest grid: 128³ × 16 = 2^25; the cap, 2^30 f32 values, is a 4 GiB buffer.
+/// (A const for now: the weights and training checks use their own until wired to this.)
+pub const MAX_GRID_VOXEL_CHANNELS: Limit = limit("MAX_GRID_VOXEL_CHANNELS", 1 << 30);
+
+/// Mesh-decoder stages (each on a template subdivided once more). The shipped models and
+/// training configs use 3, training allows 5; 8 is the weights format's cap.
+/// (A const for now: the weights and training checks use their own until wired to this.)
+pub const MAX_DECODER_STAGES: Limit = limit("MAX_DECODER_STAGES", 8);
+
+/// Bytes of a JSON file given on the command line (`template --spec`, `surface --labels`):
+/// the presets are 1–2 KB, a spec at [`MAX_PARTS`] and [`MAX_TEMPLATE_CELLS`] about 100 KB.
+pub const MAX_SPEC_FILE_BYTES: Limit = limit("MAX_SPEC_FILE_BYTES", 4 << 20);
+
+/// Why a capped text file could not be read ([`read_text_file`]).
+#[derive(Debug, thiserror::Error)]
+pub enum ReadTextError {
+    /// Opening or reading failed (missing file, permissions, not UTF-8).
+    #[error("cannot read {path}: {source}")]
+    Io {
+        /// The file, as given.
+        path: String,
+        /// What the system said.
+        source: std::io::Error,
+    },
+    /// The file is larger than the cap; it was not read in full.
+    #[error("{0}")]
+    TooLarge(LimitExceeded),
+}
+
+/// Reads a UTF-8 text file of at most `limit.max` bytes. The size is checked from the file's
+/// metadata before reading, and the read itself stops one byte past the cap, so neither a
+/// huge file nor an endless stream (a pipe, a device) is ever read in full.
+pub fn read_text_file(path: &Path, limit: Limit) -> Result<String, ReadTextError> {
+    let io = |source| ReadTextError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let what = format!("the size of {} in bytes", path.display());
+    let file = std::fs::File::open(path).map_err(io)?;
+    if let Ok(meta) = file.metadata()
+        && meta.is_file()
+    {
+        limit
+            .check(&what, meta.len())
+            .map_err(ReadTextError::TooLarge)?;
+    }
+    read_text_capped(file, limit, &what).map_err(|e| match e {
+        CappedRead::Io(source) => io(source),
+        CappedRead::TooLarge(e) => ReadTextError::TooLarge(e),
+    })
+}
+
+enum CappedRead {
+    Io(std::io::Error),
+    TooLarge(LimitExceeded),
+}
+
+/// At most `limit.max` bytes of `reader` as UTF-8; more is refused after reading one byte past
+/// the cap.
+fn read_text_capped(reader: impl Read, limit: Limit, what: &str) -> Result<String, CappedRead> {
+    let mut bytes = Vec::new();
+    reader
+        .take(limit.max.saturating_add(1))
+        .read_to_end(&mut bytes)
+        .map_err(CappedRead::Io)?;
+    if bytes.len() as u64 > limit.max {
+        return Err(CappedRead::TooLarge(LimitExceeded {
+            what: what.to_string(),
+            value: bytes.len() as u64,
+            at_least: true,
+            limit,
+        }));
+    }
+    String::from_utf8(bytes)
+        .map_err(|e| CappedRead::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn refusals_name_the_limit_and_the_value() {
+        assert_eq!(MAX_PARTS.check("parts", 255usize), Ok(()));
+        let e = MAX_PARTS.check("parts", 300_000usize).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "parts is 300000, the limit is 255 (printmesh::limits::MAX_PARTS)"
+        );
+        assert_eq!(MAX_CLASSES.max, 255 + 4096);
+        assert_eq!(MAX_SUBDIVISION_LEVELS.usize(), 6);
+    }
+
+    #[test]
+    fn a_stream_is_read_only_up_to_the_cap() {
+        let small = limit("SMALL", 4);
+        assert!(matches!(
+            read_text_capped(&b"abcd"[..], small, "x"),
+            Ok(s) if s == "abcd"
+        ));
+        // An endless stream: refused after 5 bytes, not read for ever.
+        let Err(CappedRead::TooLarge(e)) = read_text_capped(std::io::repeat(b'a'), small, "x")
+        else {
+            panic!("an endless stream must be refused");
+        };
+        assert_eq!(
+            e.to_string(),
+            "x is at least 5, the limit is 4 (printmesh::limits::SMALL)"
+        );
+        assert!(matches!(
+            read_text_capped(&[0xff, 0xfe][..], small, "x"),
+            Err(CappedRead::Io(_))
+        ));
+    }
+
+    #[test]
+    fn the_shipped_training_configs_fit_with_room() {
+        for text in [
+            include_str!("../models/heart.json"),
+            include_str!("../models/hippocampus.json"),
+            include_str!("../models/lungs.json"),
+            include_str!("../results/heart/data_template.train.json"),
+            include_str!("../results/heart/independent.train.json"),
+            include_str!("../results/heart/no_walls.train.json"),
+        ] {
+            let c: serde_json::Value = serde_json::from_str(text).unwrap();
+            let voxels: u64 = (0..3).map(|i| c["grid"][i].as_u64().unwrap()).product();
+            let channels = 2 * c["unet_base_channels"].as_u64().unwrap();
+            // At least 64 times the largest tensor, twice the stages, three levels more.
+            assert!(64 * voxels * channels <= MAX_GRID_VOXEL_CHANNELS.max);
+            assert!(2 * c["decoder_stages"].as_u64().unwrap() <= MAX_DECODER_STAGES.max);
+            assert!(c["template_level"].as_u64().unwrap() + 3 <= MAX_SUBDIVISION_LEVELS.max);
+        }
+    }
+}
