@@ -6,7 +6,7 @@ cd "$(dirname "$0")/.."
 cargo build --locked --bin printmesh
 for organ in "${@:-heart hippocampus lungs}"; do
   for o in $organ; do
-    ./target/debug/printmesh train --config "models/$o.json"
+    ./target/debug/printmesh train --config "models/$o.json" --force
     cp "target/train/$o/model.safetensors" "models/$o.safetensors.tmp"
     mv "models/$o.safetensors.tmp" "models/$o.safetensors"
   done

@@ -11,6 +11,7 @@
 pub mod dataset;
 #[cfg(not(target_arch = "wasm32"))]
 pub mod evaluation;
+pub mod fsutil;
 pub mod limits;
 pub mod loss;
 pub mod mesh;

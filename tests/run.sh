@@ -12,13 +12,15 @@ step "toolchain"
 rustup target add wasm32-unknown-unknown
 rustup component add rustfmt clippy
 
-step "independent checkers: Khronos glTF validator (npm); meshio, trimesh, vtk, nibabel, pynrrd, SimpleITK (PyPI); nifti_tool (Debian nifti-bin)"
+step "independent checkers: Khronos glTF validator (npm); meshio, trimesh, vtk, nibabel, pynrrd, SimpleITK (PyPI); nifti_tool (Debian nifti-bin); lavapipe (mesa-vulkan-drivers)"
 npm ci --no-audit --no-fund --loglevel=error
 python3 -m pip install --quiet --disable-pip-version-check -r tests/requirements.txt
 sudo=""; [ "$(id -u)" -eq 0 ] || sudo="sudo"
 missing=()
 command -v nifti_tool >/dev/null || missing+=(nifti-bin)
 [ -x /usr/bin/chromium ] || missing+=(chromium)
+# lavapipe (Vulkan on the CPU): the wgpu backend's tests run on it where there is no GPU.
+[ -e /usr/share/vulkan/icd.d/lvp_icd.x86_64.json ] || missing+=(mesa-vulkan-drivers)
 if [ ${#missing[@]} -gt 0 ]; then
   step "Debian packages: ${missing[*]}"
   $sudo apt-get update -qq && $sudo apt-get install -y -qq "${missing[@]}" >/dev/null

@@ -6,6 +6,6 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 cargo build --locked --bin printmesh
 for run in independent no_walls data_template; do
-  ./target/debug/printmesh train --config "results/heart/$run.train.json"
+  ./target/debug/printmesh train --config "results/heart/$run.train.json" --force
   cp "target/train/heart_$run/model.safetensors" "results/heart/$run.safetensors"
 done

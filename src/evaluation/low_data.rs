@@ -15,7 +15,8 @@ use crate::metrics::SurfaceAgreement;
 use crate::plot::{BLUE, Chart, ORANGE, Series, line_chart_png};
 use crate::reconstruct::{Model, ReconstructError};
 use crate::train::{
-    Checkpoint, TrainConfig, TrainError, TrainObserver, WEIGHTS_FILE, checkpoint_path, train,
+    Checkpoint, Start, TrainConfig, TrainError, TrainObserver, WEIGHTS_FILE, checkpoint_path,
+    run_files, train,
 };
 
 /// Why the experiment cannot go on, each naming the file or config field.
@@ -218,7 +219,13 @@ pub fn run(
             .unwrap_or(false);
         if !done {
             observer.training(fraction, n, cfg.steps);
-            train(cfg.clone(), ck.is_file(), observer)?;
+            // An interrupted run (checkpointed or not) is continued, never started over.
+            let start = if run_files(&cfg.output_dir).is_empty() {
+                Start::New
+            } else {
+                Start::Resume
+            };
+            train(cfg.clone(), start, observer)?;
         }
         let weights = cfg.output_dir.join(WEIGHTS_FILE);
         let bytes = std::fs::read(&weights).map_err(|source| LowDataError::Read {

@@ -26,10 +26,10 @@ use crate::model::align::{
     AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine_host,
 };
 use crate::template::{Template, TemplateError};
+use crate::volume::orientation::{OrientationError, WorldBox};
 use crate::volume::preprocess::{
     Crop, GridMapping, VoxelBox, labels_to_scan, normalise, resample_image,
 };
-use crate::volume::orientation::{OrientationError, WorldBox};
 use crate::volume::{ImageVolume, LabelVolume};
 use crate::weights::{self, Network, WeightsError, WeightsMeta};
 

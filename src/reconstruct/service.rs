@@ -11,7 +11,7 @@ use std::borrow::Cow;
 use burn::tensor::Device;
 
 use super::defaults::default_weights;
-use super::{Model, PartDice, Progress, Reconstruction, ReconstructError, Timing, part_dice};
+use super::{Model, PartDice, Progress, ReconstructError, Reconstruction, Timing, part_dice};
 use crate::mesh::LabeledMesh;
 use crate::mesh::quality::QualityReport;
 use crate::mesh::untangle::UntangleReport;
@@ -174,12 +174,11 @@ pub fn load_model(
         None => Weights::shipped(organ.unwrap_or(Organ::Heart))?,
     };
     let source = weights.source;
-    let model = Model::from_bytes(&weights.bytes, device).map_err(|error| {
-        ServiceError::BadWeights {
+    let model =
+        Model::from_bytes(&weights.bytes, device).map_err(|error| ServiceError::BadWeights {
             origin: source.clone(),
             error,
-        }
-    })?;
+        })?;
     if let Some(organ) = organ
         && model.name() != organ.name()
     {
@@ -297,7 +296,10 @@ pub async fn run(
     progress: &mut impl Progress,
 ) -> Result<Outcome, ServiceError> {
     let scan = request.scan;
-    for (what, labels) in [("ground truth", request.truth), ("organ mask", request.organ_mask)] {
+    for (what, labels) in [
+        ("ground truth", request.truth),
+        ("organ mask", request.organ_mask),
+    ] {
         if let Some(labels) = labels
             && labels.dims != scan.dims
         {
@@ -308,7 +310,8 @@ pub async fn run(
             .into());
         }
     }
-    let mut reconstruction = super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
+    let mut reconstruction =
+        super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
     let untangle = if request.untangle {
         progress.step("untangle").await;
         Some(reconstruction.untangle(clock))

@@ -1,19 +1,18 @@
-//! Checkpoints: one file, written atomically (temporary file in the output folder, synced,
-//! then renamed over the old one), holding the step, the data/sampling RNG state, the config,
-//! the network (burn's `ModuleRecord`, burnpack bytes) and the Adam state (burn's
-//! `OptimizerRecord`, burnpack bytes).
+//! Checkpoints: one file, written atomically ([`write_atomic`]: temporary file in the output
+//! folder, synced, renamed over the old one, folder synced), holding the step, the
+//! data/sampling RNG state, the config, the network (burn's `ModuleRecord`, burnpack bytes)
+//! and the Adam state (burn's `OptimizerRecord`, burnpack bytes).
 //!
 //! Layout: `b"PMCK0001"`, then three sections, each a little-endian `u64` length followed by
 //! its bytes: the JSON header ([`CheckpointHeader`]), the model record, the optimiser record.
 
-use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use super::TrainError;
 use super::config::TrainConfig;
+use crate::fsutil::write_atomic;
 
 const MAGIC: &[u8; 8] = b"PMCK0001";
 /// File name of the checkpoint inside the output folder.
@@ -51,29 +50,24 @@ pub fn checkpoint_path(output_dir: &Path) -> PathBuf {
 }
 
 impl Checkpoint {
-    /// Writes atomically to `output_dir/checkpoint.pmck`.
+    /// The file's bytes: magic, then the three length-prefixed sections.
+    fn to_bytes(&self) -> Vec<u8> {
+        let header = serde_json::to_vec(&self.header).expect("header serialises");
+        let mut bytes = MAGIC.to_vec();
+        for section in [&header[..], &self.model[..], &self.optimizer[..]] {
+            bytes.extend_from_slice(&(section.len() as u64).to_le_bytes());
+            bytes.extend_from_slice(section);
+        }
+        bytes
+    }
+
+    /// Writes atomically ([`write_atomic`]) to `output_dir/checkpoint.pmck`.
     pub fn write(&self, output_dir: &Path) -> Result<PathBuf, TrainError> {
         let path = checkpoint_path(output_dir);
-        let io = |e: std::io::Error| TrainError::Checkpoint {
+        write_atomic(&path, &self.to_bytes()).map_err(|e| TrainError::Checkpoint {
             path: path.clone(),
             message: e.to_string(),
-        };
-        let header = serde_json::to_vec(&self.header).expect("header serialises");
-        let mut tmp = tempfile::NamedTempFile::new_in(output_dir).map_err(io)?;
-        {
-            let f = tmp.as_file_mut();
-            f.write_all(MAGIC).map_err(io)?;
-            for section in [&header[..], &self.model[..], &self.optimizer[..]] {
-                f.write_all(&(section.len() as u64).to_le_bytes())
-                    .map_err(io)?;
-                f.write_all(section).map_err(io)?;
-            }
-            f.sync_all().map_err(io)?;
-        }
-        tmp.persist(&path).map_err(|e| io(e.error))?;
-        if let Ok(dir) = File::open(output_dir) {
-            let _ = dir.sync_all();
-        }
+        })?;
         Ok(path)
     }
 

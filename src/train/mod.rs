@@ -15,9 +15,15 @@
 //! the backend: do not initialise two trainers concurrently in one process and expect equal
 //! weights.
 //!
-//! Outputs in `output_dir`: `train_log.csv` (one row per step), `val_log.csv` (one row per
-//! validation), `checkpoint.pmck` (see [`checkpoint`]), `model.safetensors` (the weights
-//! format), `learning_curve.png` ([`crate::plot`]), `config.json`.
+//! Outputs in `output_dir` ([`RUN_FILES`]): `train_log.csv` (one row per step), `val_log.csv`
+//! (one row per validation), `checkpoint.pmck` (see [`checkpoint`]), `model.safetensors` (the
+//! weights format), `learning_curve.png` ([`crate::plot`]), `config.json`.
+//!
+//! A kill at any moment loses nothing that a resume cannot redo: every file is replaced
+//! atomically ([`write_atomic`]), the logs grow by one synced append per row (a row a kill
+//! tore is dropped on resume, with a note), and resuming cuts the logs back to the
+//! checkpoint's step, so every row appears once. A new run refuses a folder that already
+//! holds one ([`Start`]).
 //!
 //! The library never prints: a run reports its steps and validations to the
 //! [`TrainObserver`] its caller passes (`()` hears nothing; `printmesh train` prints a line
@@ -29,7 +35,7 @@ pub mod step;
 
 use std::collections::HashMap;
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::{Module, ParamGroup};
@@ -44,8 +50,8 @@ use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::dataset::{Case, DatasetError};
+use crate::fsutil::write_atomic;
 use crate::loss::{MeshIndex, supervised_classes};
-use crate::mesh::export::{ExportFile, write_export};
 use crate::model::align::{AlignConfig, TemplateMoments};
 use crate::model::{DecoderTopology, MeshDecoderConfig, UNet3dConfig};
 use crate::template::Template;
@@ -100,6 +106,19 @@ pub enum TrainError {
         path: PathBuf,
         /// The operating system's error.
         source: std::io::Error,
+    },
+    /// A new run was asked for in a folder that already holds one.
+    #[error(
+        "{} already holds a training run ({}): pass --resume to continue it, or --force to \
+         start over (removes those files and nothing else)",
+        dir.display(),
+        files.join(", ")
+    )]
+    RunExists {
+        /// The output folder.
+        dir: PathBuf,
+        /// The run's files found there ([`RUN_FILES`]).
+        files: Vec<String>,
     },
     /// The loss diverged: the run stops rather than write NaN weights.
     #[error("step {step} (case {case}): the loss is not finite ({values:?})")]
@@ -159,6 +178,21 @@ pub trait TrainObserver {
     fn step(&mut self, _row: &StepLog, _progress: &StepProgress) {}
     /// After every validation pass.
     fn validation(&mut self, _row: &ValidationLog) {}
+    /// Something the run repaired or removed before it went on: a torn log row dropped on
+    /// resume, a temporary file a kill left, the old run's files under [`Start::Force`].
+    fn note(&mut self, _text: &str) {}
+}
+
+/// How [`train`] treats a run already in the output folder (one of [`RUN_FILES`] there).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// Start a new run; refuse with [`TrainError::RunExists`] if the folder holds one.
+    New,
+    /// Continue the folder's run from its checkpoint (from step 0 if it stopped before its
+    /// first checkpoint); see [`Trainer::resume`].
+    Resume,
+    /// Remove the folder's run ([`remove_run`]: only the files a run writes) and start anew.
+    Force,
 }
 
 /// The silent observer.
@@ -186,6 +220,10 @@ pub struct Trainer {
     pub log: Vec<StepLog>,
     /// The validation passes this `Trainer` ran.
     pub validation: Vec<ValidationLog>,
+    /// A new run (not resumed) that has not yet checked its output folder for an old one.
+    fresh: bool,
+    /// What resuming repaired, told to the observer when [`Self::run`] starts.
+    notes: Vec<String>,
 }
 
 /// File name of the weights file a run writes next to its checkpoint.
@@ -270,8 +308,23 @@ impl DynOptimizer for RestoreOn {
 /// The learning curve (PNG) a run keeps up to date next to its logs.
 pub const LEARNING_CURVE: &str = "learning_curve.png";
 
+/// The run's config as it was started or last resumed.
+pub const CONFIG_FILE: &str = "config.json";
+
 const TRAIN_LOG: &str = "train_log.csv";
 const VAL_LOG: &str = "val_log.csv";
+
+/// Every file a run writes into its output folder: what makes a folder hold a run, and all
+/// that [`remove_run`] removes (with the temporary files of these that a kill left), in this
+/// order: the checkpoint first, so a removal cut short leaves a run that restarts from step 0.
+pub const RUN_FILES: [&str; 6] = [
+    CHECKPOINT_FILE,
+    WEIGHTS_FILE,
+    TRAIN_LOG,
+    VAL_LOG,
+    LEARNING_CURVE,
+    CONFIG_FILE,
+];
 
 impl Trainer {
     /// A fresh run on the CPU autodiff device (`Device::flex().autodiff()`).
@@ -351,6 +404,8 @@ impl Trainer {
             step: 0,
             log: Vec::new(),
             validation: Vec::new(),
+            fresh: true,
+            notes: Vec::new(),
             config,
         })
     }
@@ -358,7 +413,9 @@ impl Trainer {
     /// Continues the run whose checkpoint is in `config.output_dir`. The checkpoint's config
     /// must equal `config` except for `steps`, `validation_every`, `checkpoint_every` and
     /// `output_dir` (the folder may have moved).
-    /// The logs are truncated to the checkpoint's step.
+    /// The logs are cut back (atomically) to the checkpoint's step; a row a kill tore is
+    /// dropped. A run that stopped before its first checkpoint (its `config.json` must match
+    /// the same way) starts again from step 0; a folder with no run is an error.
     pub fn resume(config: TrainConfig) -> Result<Self, TrainError> {
         Self::resume_on(config, Device::flex().autodiff())
     }
@@ -366,22 +423,15 @@ impl Trainer {
     /// [`Self::resume`] on `device` (an autodiff device); the network and the Adam state are
     /// restored onto it.
     pub fn resume_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
-        let path = checkpoint_path(&config.output_dir);
-        let ck = Checkpoint::read(&path)?;
-        let mut saved = ck.header.config.clone();
-        saved.steps = config.steps;
-        saved.validation_every = config.validation_every;
-        saved.checkpoint_every = config.checkpoint_every;
-        saved.output_dir = config.output_dir.clone();
-        if saved != config {
-            return Err(TrainError::Resume(format!(
-                "{} was written with a different config (only steps, validation_every and \
-                 checkpoint_every may change); saved config:\n{}",
-                path.display(),
-                ck.header.config.to_json()
-            )));
+        let dir = config.output_dir.clone();
+        let path = checkpoint_path(&dir);
+        if path.symlink_metadata().is_err() {
+            return Self::restart_on(config, device);
         }
+        let ck = Checkpoint::read(&path)?;
+        same_run(&ck.header.config, &config, &path)?;
         let mut t = Self::new_on(config, device)?;
+        t.fresh = false;
         let ck_err = |m: String| TrainError::Checkpoint {
             path: path.clone(),
             message: m,
@@ -410,9 +460,62 @@ impl Trainer {
         rng.set_word_pos(parse("rng_word_pos", &ck.header.rng_word_pos, 10)?);
         t.rng = rng;
         t.step = ck.header.step;
-        truncate_csv(&t.config.output_dir.join(TRAIN_LOG), t.step)?;
-        truncate_csv(&t.config.output_dir.join(VAL_LOG), t.step + 1)?;
+        let kept = t.repair_logs(t.step)?;
+        if kept != t.step {
+            t.notes.push(format!(
+                "{} holds {kept} rows of the {} steps before the checkpoint",
+                dir.join(TRAIN_LOG).display(),
+                t.step
+            ));
+        }
         Ok(t)
+    }
+
+    /// [`Self::resume_on`] of a folder without a checkpoint: a run killed before its first
+    /// checkpoint has nothing to continue, so it starts again from step 0.
+    fn restart_on(config: TrainConfig, device: Device) -> Result<Self, TrainError> {
+        let dir = config.output_dir.clone();
+        if run_files(&dir).is_empty() {
+            return Err(TrainError::Resume(format!(
+                "{} holds no training run (no {CHECKPOINT_FILE}): start one without --resume",
+                dir.display()
+            )));
+        }
+        let cfg_path = dir.join(CONFIG_FILE);
+        match std::fs::read_to_string(&cfg_path) {
+            Ok(text) => {
+                let saved = TrainConfig::from_json(&text)
+                    .map_err(|e| TrainError::Resume(format!("{}: {e}", cfg_path.display())))?;
+                same_run(&saved, &config, &cfg_path)?;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => {
+                return Err(TrainError::Io {
+                    path: cfg_path,
+                    source,
+                });
+            }
+        }
+        let mut t = Self::new_on(config, device)?;
+        t.fresh = false;
+        t.notes.push(format!(
+            "{} has no {CHECKPOINT_FILE} yet (the run stopped before its first): starting \
+             again from step 0",
+            dir.display()
+        ));
+        t.repair_logs(0)?;
+        Ok(t)
+    }
+
+    /// Cuts both logs back to the rows before step `step` (validations at `step` itself
+    /// stay: they ran before that checkpoint was written); returns the training rows kept.
+    fn repair_logs(&mut self, step: usize) -> Result<usize, TrainError> {
+        let dir = &self.config.output_dir;
+        let (kept, notes) = repair_log(&dir.join(TRAIN_LOG), &train_header(), step)?;
+        self.notes.extend(notes);
+        let (_, notes) = repair_log(&dir.join(VAL_LOG), &val_header(), step + 1)?;
+        self.notes.extend(notes);
+        Ok(kept)
     }
 
     /// The training case of step `step`: epoch `e = step / n` visits the cases in a
@@ -584,11 +687,9 @@ impl Trainer {
                 message: e.to_string(),
             }
         })?;
-        write_export(&path, &[ExportFile::whole(bytes)], true).map_err(|e| {
-            TrainError::Checkpoint {
-                path: path.clone(),
-                message: e.to_string(),
-            }
+        write_atomic(&path, &bytes).map_err(|e| TrainError::Checkpoint {
+            path: path.clone(),
+            message: e.to_string(),
         })?;
         self.checkpoint()?.write(&self.config.output_dir)
     }
@@ -622,30 +723,47 @@ impl Trainer {
 
     /// Runs until `config.steps`, logging every step to `train_log.csv` and telling
     /// `observer`, validating and checkpointing as configured, and checkpointing at the end.
+    /// A new run (from [`Self::new`]) refuses with [`TrainError::RunExists`] an output folder
+    /// that already holds a run; temporary files a kill left there are removed.
     pub fn run(&mut self, observer: &mut impl TrainObserver) -> Result<(), TrainError> {
         let dir = self.config.output_dir.clone();
         let io = |path: PathBuf| move |source| TrainError::Io { path, source };
         std::fs::create_dir_all(&dir).map_err(io(dir.clone()))?;
-        let cfg_path = dir.join("config.json");
-        std::fs::write(&cfg_path, self.config.to_json()).map_err(io(cfg_path.clone()))?;
+        if self.fresh {
+            let files = run_files(&dir);
+            if !files.is_empty() {
+                return Err(TrainError::RunExists {
+                    dir,
+                    files: files.iter().map(|f| f.to_string()).collect(),
+                });
+            }
+            self.fresh = false;
+        }
+        for temp in remove_temps(&dir)? {
+            self.notes
+                .push(format!("removed {}, left by a killed run", temp.display()));
+        }
+        for note in self.notes.drain(..) {
+            observer.note(&note);
+        }
+        let cfg_path = dir.join(CONFIG_FILE);
+        write_atomic(&cfg_path, self.config.to_json().as_bytes()).map_err(io(cfg_path.clone()))?;
         let log_path = dir.join(TRAIN_LOG);
-        let mut log = open_csv(&log_path, &format!("step,case,{},seconds", names()))?;
+        let mut log = open_log(&log_path, &train_header())?;
         let val_path = dir.join(VAL_LOG);
         let start = self.step;
         let started = Instant::now();
         while self.step < self.config.steps {
             let row = self.train_step()?;
             let l = &row.losses;
-            writeln!(
-                log,
-                "{},{},{},{:.4}",
+            let line = format!(
+                "{},{},{},{:.4}\n",
                 row.step,
                 row.case,
                 l.as_array().map(|v| format!("{v:e}")).join(","),
                 row.seconds
-            )
-            .and_then(|_| log.flush())
-            .map_err(io(log_path.clone()))?;
+            );
+            append_row(&mut log, &log_path, &line)?;
             let done = self.step - start;
             let per = started.elapsed().as_secs_f64() / done as f64;
             observer.step(
@@ -661,15 +779,14 @@ impl Trainer {
             let every = |n: usize| n > 0 && now.is_multiple_of(n);
             if every(self.config.validation_every) && !self.val_cases.is_empty() {
                 let v = self.validate()?;
-                let mut f = open_csv(&val_path, &format!("step,cases,{}", names()))?;
-                writeln!(
-                    f,
-                    "{},{},{}",
+                let mut f = open_log(&val_path, &val_header())?;
+                let line = format!(
+                    "{},{},{}\n",
                     v.step,
                     v.cases,
                     v.losses.as_array().map(|x| format!("{x:e}")).join(",")
-                )
-                .map_err(io(val_path.clone()))?;
+                );
+                append_row(&mut f, &val_path, &line)?;
                 observer.validation(&v);
             }
             if every(self.config.checkpoint_every) {
@@ -689,7 +806,7 @@ impl Trainer {
 }
 
 /// Writes `dir/`[`LEARNING_CURVE`] from the run's CSV logs in `dir`.
-pub fn write_learning_curve(dir: &std::path::Path) -> Result<PathBuf, TrainError> {
+pub fn write_learning_curve(dir: &Path) -> Result<PathBuf, TrainError> {
     let totals = |name: &str| -> Vec<(usize, f64)> {
         let Ok(text) = std::fs::read_to_string(dir.join(name)) else {
             return Vec::new();
@@ -713,45 +830,133 @@ pub fn write_learning_curve(dir: &std::path::Path) -> Result<PathBuf, TrainError
     };
     let png = crate::plot::learning_curve_png(&totals(TRAIN_LOG), &totals(VAL_LOG));
     let path = dir.join(LEARNING_CURVE);
-    write_export(&path, &[ExportFile::whole(png)], true).map_err(|e| TrainError::Io {
+    write_atomic(&path, &png).map_err(|source| TrainError::Io {
         path: path.clone(),
-        source: std::io::Error::other(e.to_string()),
+        source,
     })?;
     Ok(path)
 }
 
-/// Runs (or, with `resume`, continues) the training described by `config` on the CPU,
-/// telling `observer` about every step and validation.
+/// Runs the training described by `config` on the CPU, telling `observer` about every step
+/// and validation; `start` says what to do with a run already in the output folder.
 pub fn train(
     config: TrainConfig,
-    resume: bool,
+    start: Start,
     observer: &mut impl TrainObserver,
 ) -> Result<Trainer, TrainError> {
-    train_on(config, resume, observer, Device::flex().autodiff())
+    train_on(config, start, observer, Device::flex().autodiff())
 }
 
 /// [`train`] on any autodiff device (e.g. `Device::wgpu(..).autodiff()` on a GPU).
 pub fn train_on(
     config: TrainConfig,
-    resume: bool,
+    start: Start,
     observer: &mut impl TrainObserver,
     device: Device,
 ) -> Result<Trainer, TrainError> {
-    let mut t = if resume {
-        Trainer::resume_on(config, device)?
-    } else {
-        Trainer::new_on(config, device)?
+    let mut t = match start {
+        Start::New => Trainer::new_on(config, device)?,
+        Start::Resume => Trainer::resume_on(config, device)?,
+        Start::Force => {
+            // Built first: a config that does not build must not cost the old run.
+            let t = Trainer::new_on(config, device)?;
+            for path in remove_run(&t.config.output_dir)? {
+                observer.note(&format!("removed {} (--force)", path.display()));
+            }
+            t
+        }
     };
     t.run(observer)?;
     Ok(t)
+}
+
+/// Which of [`RUN_FILES`] are in `dir` (a link counts as itself, even a dangling one).
+pub fn run_files(dir: &Path) -> Vec<&'static str> {
+    RUN_FILES
+        .into_iter()
+        .filter(|f| dir.join(f).symlink_metadata().is_ok())
+        .collect()
+}
+
+/// Removes the run in `dir`: those of [`RUN_FILES`] that are there and the temporary files
+/// of them a kill left; any other file stays. Returns what was removed.
+pub fn remove_run(dir: &Path) -> Result<Vec<PathBuf>, TrainError> {
+    let mut removed = remove_temps(dir)?;
+    for name in run_files(dir) {
+        let path = dir.join(name);
+        std::fs::remove_file(&path).map_err(|source| TrainError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        removed.push(path);
+    }
+    Ok(removed)
+}
+
+/// Removes the temporary files of [`RUN_FILES`] in `dir` ([`write_atomic`] names them
+/// `.<name>.<random>.tmp`): only a kill mid-write leaves one.
+fn remove_temps(dir: &Path) -> Result<Vec<PathBuf>, TrainError> {
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| TrainError::Io { path, source }
+    };
+    let entries = match std::fs::read_dir(dir) {
+        Ok(e) => e,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(io(dir)(e)),
+    };
+    let mut removed = Vec::new();
+    for entry in entries {
+        let name = entry.map_err(io(dir))?.file_name();
+        let name = name.to_string_lossy();
+        let ours = RUN_FILES.iter().any(|f| {
+            name.strip_prefix('.')
+                .and_then(|n| n.strip_prefix(f))
+                .is_some_and(|n| n.starts_with('.') && n.ends_with(".tmp"))
+        });
+        if ours {
+            let path = dir.join(&*name);
+            std::fs::remove_file(&path).map_err(io(&path))?;
+            removed.push(path);
+        }
+    }
+    Ok(removed)
 }
 
 fn names() -> String {
     LossValues::NAMES.join(",")
 }
 
-/// Opens a CSV for appending, writing `header` when it is new or empty.
-fn open_csv(path: &std::path::Path, header: &str) -> Result<std::fs::File, TrainError> {
+fn train_header() -> String {
+    format!("step,case,{},seconds", names())
+}
+
+fn val_header() -> String {
+    format!("step,cases,{}", names())
+}
+
+/// Errs unless `config` continues the run of `saved` (read from `file`): equal but for the
+/// fields a resume may change.
+fn same_run(saved: &TrainConfig, config: &TrainConfig, file: &Path) -> Result<(), TrainError> {
+    let mut s = saved.clone();
+    s.steps = config.steps;
+    s.validation_every = config.validation_every;
+    s.checkpoint_every = config.checkpoint_every;
+    s.output_dir = config.output_dir.clone();
+    if s == *config {
+        return Ok(());
+    }
+    Err(TrainError::Resume(format!(
+        "{} was written with a different config (only steps, validation_every and \
+         checkpoint_every may change); saved config:\n{}",
+        file.display(),
+        saved.to_json()
+    )))
+}
+
+/// Opens a CSV log for appending; a missing or empty one is first created (atomically) with
+/// `header`.
+fn open_log(path: &Path, header: &str) -> Result<std::fs::File, TrainError> {
     let io = |source| TrainError::Io {
         path: path.to_path_buf(),
         source,
@@ -759,38 +964,83 @@ fn open_csv(path: &std::path::Path, header: &str) -> Result<std::fs::File, Train
     let fresh = std::fs::metadata(path)
         .map(|m| m.len() == 0)
         .unwrap_or(true);
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
+    if fresh {
+        write_atomic(path, format!("{header}\n").as_bytes()).map_err(io)?;
+    }
+    std::fs::OpenOptions::new()
         .append(true)
         .open(path)
-        .map_err(io)?;
-    if fresh {
-        writeln!(f, "{header}").map_err(io)?;
-    }
-    Ok(f)
+        .map_err(io)
 }
 
-/// Keeps the header and the rows whose first column (a step) is below `keep_below`.
-fn truncate_csv(path: &std::path::Path, keep_below: usize) -> Result<(), TrainError> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let kept: Vec<&str> = text
-        .lines()
-        .enumerate()
-        .filter(|(i, l)| {
-            *i == 0
-                || l.split(',')
-                    .next()
-                    .and_then(|s| s.parse::<usize>().ok())
-                    .is_some_and(|s| s < keep_below)
+/// Appends one row (ending in a newline) in one write and syncs it: a kill can tear at most
+/// this row, which a resume drops, never one before it.
+fn append_row(f: &mut std::fs::File, path: &Path, line: &str) -> Result<(), TrainError> {
+    f.write_all(line.as_bytes())
+        .and_then(|_| f.sync_data())
+        .map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
         })
-        .map(|(_, l)| l)
-        .collect();
-    let mut out = kept.join("\n");
-    out.push('\n');
-    std::fs::write(path, out).map_err(|source| TrainError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+}
+
+/// Rewrites (atomically, when anything changes) a CSV log to `header` and its complete rows
+/// whose step (first column) is below `keep_below`. A last line without its newline is a row
+/// a kill tore, and any line of the wrong shape is damage: both are dropped with a note.
+/// Returns the rows kept and the notes; a missing log is left missing.
+fn repair_log(
+    path: &Path,
+    header: &str,
+    keep_below: usize,
+) -> Result<(usize, Vec<String>), TrainError> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((0, Vec::new())),
+        Err(source) => {
+            return Err(TrainError::Io {
+                path: path.to_path_buf(),
+                source,
+            });
+        }
+    };
+    let text = String::from_utf8_lossy(&bytes);
+    let cells = header.split(',').count();
+    let mut notes = Vec::new();
+    let mut lines: Vec<&str> = text.split('\n').collect();
+    let torn = lines.pop().unwrap_or_default();
+    if !torn.is_empty() {
+        notes.push(format!(
+            "{}: dropped its torn last line (cut short by a kill): {torn:?}",
+            path.display()
+        ));
+    }
+    let mut out = format!("{header}\n");
+    let mut kept = 0;
+    for (i, line) in lines.iter().enumerate().skip(1) {
+        let step = line.split(',').next().and_then(|s| s.parse::<usize>().ok());
+        match step {
+            Some(s) if line.split(',').count() == cells => {
+                if s < keep_below {
+                    out.push_str(line);
+                    out.push('\n');
+                    kept += 1;
+                }
+            }
+            _ => notes.push(format!(
+                "{}: dropped line {} (not a row of {cells} columns): {line:?}",
+                path.display(),
+                i + 1
+            )),
+        }
+    }
+    if lines.first().is_some_and(|h| *h != header) {
+        notes.push(format!("{}: header rewritten", path.display()));
+    }
+    if out != text {
+        write_atomic(path, out.as_bytes()).map_err(|source| TrainError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    }
+    Ok((kept, notes))
 }

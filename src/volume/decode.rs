@@ -78,10 +78,11 @@ fn read_bounded(
     let mut reader = file.take(limit.saturating_add(1));
     let mut bytes: Vec<u8> = Vec::new();
     let mut chunk = vec![0u8; 1 << 16];
-    // The reported length first (exact for regular files), then doubling, capped at the limit.
+    // The reported length (+1 to see the end) first, exact for regular files; then, for
+    // pipes and files that report 0, doubling, capped at the limit.
     let mut want = reported_len.saturating_add(1);
     loop {
-        if bytes.capacity() - bytes.len() < chunk.len() {
+        if bytes.capacity() == bytes.len() {
             let target = want
                 .max(bytes.len() as u64 * 2)
                 .max(bytes.len() as u64 + chunk.len() as u64)
@@ -98,7 +99,8 @@ fn read_bounded(
                 })?;
             want = 0;
         }
-        let n = match reader.read(&mut chunk) {
+        let room = (bytes.capacity() - bytes.len()).min(chunk.len());
+        let n = match reader.read(chunk.get_mut(..room).unwrap_or_default()) {
             Ok(0) => break,
             Ok(n) => n,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
@@ -240,7 +242,8 @@ pub(crate) fn read_data_file(
         return Err(refused(RULE_NOT_REGULAR));
     }
     let file = std::fs::File::open(&real).map_err(io(&joined))?;
-    // Swapped for something else between the check and the open: refuse what was opened.
+    // What was opened is checked too: a file swapped for a device after the check is
+    // refused here (a swap for a FIFO in that instant could still block the open).
     if !file.metadata().map_err(io(&joined))?.is_file() {
         return Err(refused(RULE_NOT_REGULAR));
     }

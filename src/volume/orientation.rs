@@ -15,7 +15,7 @@
 //! bit-identical to before.
 
 use super::Volume;
-use super::preprocess::{GridMapping, VoxelBox};
+use super::preprocess::{GridMapping, PreprocessError, VoxelBox};
 use glam::{DMat3, DMat4, DVec3};
 
 /// An axis-aligned box in world coordinates (RAS mm): `lo` and `hi` are opposite corners with
@@ -60,6 +60,9 @@ pub enum OrientationError {
     /// The network grid needs at least two voxels per axis.
     #[error("network grid {0:?} needs at least 2 voxels per axis")]
     Grid([usize; 3]),
+    /// The voxel region does not make a grid (empty, or not inside the scan).
+    #[error(transparent)]
+    Region(#[from] PreprocessError),
 }
 
 impl WorldBox {
@@ -138,7 +141,11 @@ impl WorldBox {
 /// diagonal voxel-to-world matrix): the scan is already stored RAS, not oblique.
 pub fn is_canonical(affine: DMat4) -> bool {
     let m = DMat3::from_mat4(affine);
-    let scale = m.x_axis.length().max(m.y_axis.length()).max(m.z_axis.length());
+    let scale = m
+        .x_axis
+        .length()
+        .max(m.y_axis.length())
+        .max(m.z_axis.length());
     let tol = 1e-9 * scale;
     (0..3).all(|c| {
         (0..3).all(|r| {
@@ -159,7 +166,7 @@ impl GridMapping {
         grid: [usize; 3],
     ) -> Result<Self, OrientationError> {
         if is_canonical(scan.affine) {
-            return Self::new(scan, region, grid).map_err(|_| OrientationError::Grid(grid));
+            return Ok(Self::new(scan, region, grid)?);
         }
         Self::of_world_box(scan, WorldBox::of_voxels(scan, region), grid)
     }
@@ -211,7 +218,13 @@ mod tests {
         let b = WorldBox::parse("10, -5,3,-10,5,30").unwrap();
         assert_eq!(b.lo, DVec3::new(-10.0, -5.0, 3.0));
         assert_eq!(b.hi, DVec3::new(10.0, 5.0, 30.0));
-        for bad in ["1,2,3,4,5", "1,2,3,4,5,6,7", "1,2,3,1,5,6", "a,2,3,4,5,6", "1,2,3,4,5,NaN"] {
+        for bad in [
+            "1,2,3,4,5",
+            "1,2,3,4,5,6,7",
+            "1,2,3,1,5,6",
+            "a,2,3,4,5,6",
+            "1,2,3,4,5,NaN",
+        ] {
             assert!(WorldBox::parse(bad).is_err(), "{bad} accepted");
         }
     }
@@ -219,7 +232,9 @@ mod tests {
     #[test]
     fn canonical_means_positive_diagonal() {
         assert!(is_canonical(DMat4::from_scale(DVec3::new(0.7, 0.7, 2.5))));
-        assert!(!is_canonical(DMat4::from_scale(DVec3::new(-0.7, -0.7, 2.5))));
+        assert!(!is_canonical(DMat4::from_scale(DVec3::new(
+            -0.7, -0.7, 2.5
+        ))));
         let permuted = DMat4::from_cols_array(&[
             0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
         ]);

@@ -162,16 +162,19 @@ fn check_full(organ: Organ, skip: &[usize], config: &AlignConfig) {
 
 #[test]
 fn heart_four_coplanar_parts_recovered() {
+    let _rng = crate::common::burn_rng_shared();
     check_full(Organ::Heart, &[], &AlignConfig::default());
 }
 
 #[test]
 fn lungs_five_parts_two_components_recovered() {
+    let _rng = crate::common::burn_rng_shared();
     check_full(Organ::Lungs, &[], &AlignConfig::default());
 }
 
 #[test]
 fn empty_class_is_ignored() {
+    let _rng = crate::common::burn_rng_shared();
     // Heart without the right atrium, every part weighted equally (so a wrongly included
     // empty class would pull the fit).
     let config = AlignConfig {
@@ -183,6 +186,7 @@ fn empty_class_is_ignored() {
 
 #[test]
 fn hippocampus_two_parts_recovered_up_to_axial_symmetry() {
+    let _rng = crate::common::burn_rng_shared();
     let (a, t) = true_affine();
     let (a0, t0, template) = recover(Organ::Hippocampus, &[], &AlignConfig::default());
     let s = &template.part_spheres;
@@ -214,6 +218,7 @@ fn hippocampus_two_parts_recovered_up_to_axial_symmetry() {
 
 #[test]
 fn all_background_gives_identity() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let template = Template::preset(Organ::Heart, 1).unwrap();
     let n = GRID.iter().product();
@@ -230,6 +235,7 @@ fn all_background_gives_identity() {
 
 #[test]
 fn single_voxel_classes_give_finite_transforms() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let template = Template::preset(Organ::Hippocampus, 1).unwrap();
     let moments = TemplateMoments::from_template(&template);
@@ -273,6 +279,7 @@ fn single_voxel_classes_give_finite_transforms() {
 
 #[test]
 fn moments_match_direct_computation_and_are_differentiable() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let (b, c, d, h, w) = (2, 3, 4, 5, 6);
     let n = d * h * w;
@@ -332,6 +339,7 @@ fn moments_match_direct_computation_and_are_differentiable() {
 
 #[test]
 fn apply_affine_matches_manual() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let a = [
         DMat3::from_cols_array(&[0.9, 0.1, -0.2, 0.05, 1.1, 0.3, -0.1, 0.2, 0.8]),
@@ -368,6 +376,7 @@ fn apply_affine_matches_manual() {
 
 #[test]
 fn template_moments_from_mesh_are_close_to_the_truncated_spheres() {
+    let _rng = crate::common::burn_rng_shared();
     // Independent check of the divergence-theorem moments: grid integration of the power
     // cells in the template frame.
     for organ in Organ::ALL {

@@ -2,7 +2,6 @@
 //! Khronos validator accepts and prints passing checks; bad arguments fail with a message and
 //! a non-zero exit; nothing existing is overwritten without --force.
 
-
 use crate::common::check_gltf;
 use printmesh::template::{Organ, Template};
 use std::path::Path;

@@ -72,3 +72,19 @@ pub fn check_gltf(name: &str, mesh: &LabeledMesh, glb: &Path) {
         report["numHints"]
     );
 }
+
+/// burn's flex device has one random generator per process, which `device.seed(..)` resets:
+/// since all integration tests share one process, a test whose result depends on a seeded
+/// initialisation (training, resume) holds this lock exclusively, and every test that draws
+/// from the generator (initialising a network) holds it shared.
+static BURN_RNG: std::sync::RwLock<()> = std::sync::RwLock::new(());
+
+/// Shared hold of [`BURN_RNG`]: this test draws random numbers from burn but needs no seed.
+pub fn burn_rng_shared() -> std::sync::RwLockReadGuard<'static, ()> {
+    BURN_RNG.read().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Exclusive hold of [`BURN_RNG`]: no other test draws from burn's generator meanwhile.
+pub fn burn_rng_exclusive() -> std::sync::RwLockWriteGuard<'static, ()> {
+    BURN_RNG.write().unwrap_or_else(|e| e.into_inner())
+}

@@ -38,6 +38,7 @@ fn config(layout: &str, root: &Path) -> DatasetConfig {
 
 #[test]
 fn mm_whs_merges_lv_myocardium_and_drops_the_great_vessels() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let raw = [
         0, 500, 205, 600, 420, 550, 820, 850, 0, 0, 0, 0, 500, 500, 205, 0, 0, 0, 600, 600, 0, 0,
@@ -65,6 +66,7 @@ fn mm_whs_merges_lv_myocardium_and_drops_the_great_vessels() {
 
 #[test]
 fn msd_hippocampus_and_missing_label_file() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     image(&dir.path().join("imagesTr/hippocampus_001.nii.gz"));
     let raw: Vec<u16> = (0..24).map(|i| (i % 3) as u16).collect();
@@ -88,6 +90,7 @@ fn msd_hippocampus_and_missing_label_file() {
 
 #[test]
 fn total_segmentator_lobe_masks_become_template_parts() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let subject = dir.path().join("s0001");
     image(&subject.join("ct.nii.gz"));
@@ -128,6 +131,7 @@ fn total_segmentator_lobe_masks_become_template_parts() {
 
 #[test]
 fn total_segmentator_heart_chambers() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let subject = dir.path().join("s0100");
     image(&subject.join("ct.nii.gz"));
@@ -149,6 +153,7 @@ fn total_segmentator_heart_chambers() {
 
 #[test]
 fn synthetic_cases_are_phantoms_and_empty_layouts_say_what_was_expected() {
+    let _rng = crate::common::burn_rng_shared();
     let config = DatasetConfig::from_json(
         r#"{"layout": {"kind": "synthetic", "organ": "hippocampus", "count": 2, "first_seed": 7}}"#,
     )

@@ -9,6 +9,7 @@ use printmesh::evaluation::{EvalConfig, VOXEL_BASELINE};
 
 #[test]
 fn eval_cli_writes_the_papers_tables() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("tables");
     let config = dir.path().join("eval.json");
@@ -84,6 +85,7 @@ fn eval_cli_writes_the_papers_tables() {
 
 #[test]
 fn configs_parse_and_bad_ones_are_named() {
+    let _rng = crate::common::burn_rng_shared();
     let root = env!("CARGO_MANIFEST_DIR");
     for organ in ["heart", "hippocampus", "lungs"] {
         let text = std::fs::read_to_string(format!("{root}/results/{organ}/eval.json")).unwrap();
@@ -108,6 +110,7 @@ fn configs_parse_and_bad_ones_are_named() {
 
 #[test]
 fn low_data_outputs_are_a_table_csv_and_readable_plots() {
+    let _rng = crate::common::burn_rng_shared();
     let points: Vec<Point> = [(0.1, 6u64), (0.5, 30), (1.0, 60)]
         .into_iter()
         .flat_map(|(f, n)| {

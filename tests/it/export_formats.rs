@@ -3,7 +3,6 @@
 //! VTK and STL (tests/tools/read_meshes.py). Needs `npm ci` at the repository root and
 //! `pip install meshio trimesh vtk`; without them the test fails and says so.
 
-
 use crate::common::{NPM_HINT, check_gltf, path_str, run_json};
 use printmesh::mesh::export::{MeshFormat, export, write_export};
 use printmesh::mesh::geometry::enclosed_volume;

@@ -12,6 +12,7 @@ use flate2::write::GzEncoder;
 use glam::{DMat4, DVec3};
 use printmesh::volume::{Volume, WriteOptions, write_nifti};
 use std::io::{Read, Write};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::OnceLock;
@@ -96,26 +97,126 @@ macro_rules! case {
 const CASES: &[Case] = &[
     case!("nrrd-parent", "parent.nhdr", ALL, Expect::Refused(PARENT)),
     case!("mhd-parent", "parent.mhd", READERS, Expect::Refused(PARENT)),
-    case!("nrrd-sub-parent", "sub_parent.nhdr", INFO, Expect::Refused(PARENT)),
-    case!("mhd-sub-parent", "sub_parent.mhd", INFO, Expect::Refused(PARENT)),
-    case!("nrrd-etc-passwd", "etc_passwd.nhdr", INFO, Expect::Refused(ABSOLUTE)),
-    case!("mhd-etc-passwd", "etc_passwd.mhd", INFO, Expect::Refused(ABSOLUTE)),
-    case!("nrrd-proc-environ", "proc_environ.nhdr", INFO, Expect::Refused(ABSOLUTE)),
-    case!("mhd-proc-environ", "proc_environ.mhd", INFO, Expect::Refused(ABSOLUTE)),
-    case!("nrrd-dev-zero", "dev_zero.nhdr", INFO, Expect::Refused(ABSOLUTE)),
-    case!("mhd-dev-zero", "dev_zero.mhd", INFO, Expect::Refused(ABSOLUTE)),
-    case!("nrrd-fifo", "fifo.nhdr", READERS, Expect::Refused(NOT_REGULAR)),
-    case!("mhd-fifo", "fifo.mhd", READERS, Expect::Refused(NOT_REGULAR)),
-    case!("nrrd-symlink-out", "symlink_out.nhdr", ALL, Expect::Refused(ESCAPES)),
-    case!("mhd-symlink-out", "symlink_out.mhd", READERS, Expect::Refused(ESCAPES)),
-    case!("nrrd-symlink-dev-zero", "symlink_dev_zero.nhdr", INFO, Expect::Refused(ESCAPES)),
-    case!("mhd-symlink-dev-zero", "symlink_dev_zero.mhd", INFO, Expect::Refused(ESCAPES)),
-    case!("nrrd-directory", "directory.nhdr", INFO, Expect::Refused(FOLDER)),
-    case!("mhd-directory", "directory.mhd", INFO, Expect::Refused(FOLDER)),
-    case!("nrrd-inside", "inside.nhdr", READERS, Expect::Reads("format       NRRD")),
-    case!("mhd-inside", "inside.mhd", READERS, Expect::Reads("format       MetaImage")),
-    case!("nrrd-symlink-inside", "symlink_inside.nhdr", INFO, Expect::Reads("format       NRRD")),
-    case!("mhd-symlink-inside", "symlink_inside.mhd", INFO, Expect::Reads("format       MetaImage")),
+    case!(
+        "nrrd-sub-parent",
+        "sub_parent.nhdr",
+        INFO,
+        Expect::Refused(PARENT)
+    ),
+    case!(
+        "mhd-sub-parent",
+        "sub_parent.mhd",
+        INFO,
+        Expect::Refused(PARENT)
+    ),
+    case!(
+        "nrrd-etc-passwd",
+        "etc_passwd.nhdr",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "mhd-etc-passwd",
+        "etc_passwd.mhd",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "nrrd-proc-environ",
+        "proc_environ.nhdr",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "mhd-proc-environ",
+        "proc_environ.mhd",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "nrrd-dev-zero",
+        "dev_zero.nhdr",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "mhd-dev-zero",
+        "dev_zero.mhd",
+        INFO,
+        Expect::Refused(ABSOLUTE)
+    ),
+    case!(
+        "nrrd-fifo",
+        "fifo.nhdr",
+        READERS,
+        Expect::Refused(NOT_REGULAR)
+    ),
+    case!(
+        "mhd-fifo",
+        "fifo.mhd",
+        READERS,
+        Expect::Refused(NOT_REGULAR)
+    ),
+    case!(
+        "nrrd-symlink-out",
+        "symlink_out.nhdr",
+        ALL,
+        Expect::Refused(ESCAPES)
+    ),
+    case!(
+        "mhd-symlink-out",
+        "symlink_out.mhd",
+        READERS,
+        Expect::Refused(ESCAPES)
+    ),
+    case!(
+        "nrrd-symlink-dev-zero",
+        "symlink_dev_zero.nhdr",
+        INFO,
+        Expect::Refused(ESCAPES)
+    ),
+    case!(
+        "mhd-symlink-dev-zero",
+        "symlink_dev_zero.mhd",
+        INFO,
+        Expect::Refused(ESCAPES)
+    ),
+    case!(
+        "nrrd-directory",
+        "directory.nhdr",
+        INFO,
+        Expect::Refused(FOLDER)
+    ),
+    case!(
+        "mhd-directory",
+        "directory.mhd",
+        INFO,
+        Expect::Refused(FOLDER)
+    ),
+    case!(
+        "nrrd-inside",
+        "inside.nhdr",
+        READERS,
+        Expect::Reads("format       NRRD")
+    ),
+    case!(
+        "mhd-inside",
+        "inside.mhd",
+        READERS,
+        Expect::Reads("format       MetaImage")
+    ),
+    case!(
+        "nrrd-symlink-inside",
+        "symlink_inside.nhdr",
+        INFO,
+        Expect::Reads("format       NRRD")
+    ),
+    case!(
+        "mhd-symlink-inside",
+        "symlink_inside.mhd",
+        INFO,
+        Expect::Reads("format       MetaImage")
+    ),
     case!(
         "nrrd-gzip-huge-skip",
         "huge_skip.nrrd",
@@ -180,9 +281,24 @@ const CASES: &[Case] = &[
         READERS,
         Expect::Refused("header field `srow_y`")
     ),
-    case!("nrrd-nan-direction", "nan_direction.nrrd", INFO, Expect::Refused("is not finite")),
-    case!("mha-nan-matrix", "nan_matrix.mha", INFO, Expect::Refused("not finite")),
-    case!("scan-dev-zero", "/dev/zero", INFO, Expect::Refused("it is a character device")),
+    case!(
+        "nrrd-nan-direction",
+        "nan_direction.nrrd",
+        INFO,
+        Expect::Refused("is not finite")
+    ),
+    case!(
+        "mha-nan-matrix",
+        "nan_matrix.mha",
+        INFO,
+        Expect::Refused("not finite")
+    ),
+    case!(
+        "scan-dev-zero",
+        "/dev/zero",
+        INFO,
+        Expect::Refused("it is a character device")
+    ),
     case!(
         "nifti-10um-voxels",
         "voxels_10um.nii.gz",
@@ -348,6 +464,8 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
+        // Its own process group, so a kill reaches the CLI under GNU time too (which forks).
+        .process_group(0)
         .spawn()
         .expect("sh");
     let collect = |mut pipe: Box<dyn Read + Send>| {
@@ -371,7 +489,8 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
         }
         if start.elapsed() > TIME_LIMIT {
             timed_out = true;
-            let _ = child.kill();
+            let group = format!("-{}", child.id());
+            let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
             break child.wait().unwrap();
         }
         std::thread::sleep(Duration::from_millis(5));

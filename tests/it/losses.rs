@@ -95,6 +95,7 @@ const MESH_LOSSES: [(&str, MeshLoss); 4] = [
 
 #[test]
 fn mesh_regularisers_match_reference() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     for mesh in reference()["meshes"].as_array().unwrap() {
         let name = mesh["name"].as_str().unwrap();
@@ -119,6 +120,7 @@ fn mesh_regularisers_match_reference() {
 
 #[test]
 fn chamfer_matches_reference() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let r = reference();
     for case in r["chamfer"].as_array().unwrap() {
@@ -161,6 +163,7 @@ fn chamfer_matches_reference() {
 
 #[test]
 fn chamfer_blocks_agree_with_one_block() {
+    let _rng = crate::common::burn_rng_shared();
     // 3000 x 3000 points: several row blocks of 1864 rows; compare with the two halves' brute force.
     let device = Device::flex();
     let n = 3000;
@@ -192,6 +195,7 @@ fn chamfer_blocks_agree_with_one_block() {
 
 #[test]
 fn surface_sampler_matches_reference() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let r = reference();
     let s = &r["sampling"];
@@ -222,6 +226,7 @@ fn surface_sampler_matches_reference() {
 
 #[test]
 fn voxel_losses_match_reference() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let r = reference();
     let f = &r["voxel"]["flat"];
@@ -261,6 +266,7 @@ fn voxel_losses_match_reference() {
 
 #[test]
 fn total_combines_as_documented() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let s = |x: f64| Tensor::<1>::from_data([x], &device);
     let stage = |k: f64| StageLosses {
@@ -291,6 +297,7 @@ fn total_combines_as_documented() {
 
 #[test]
 fn supervised_classes_follow_the_flag() {
+    let _rng = crate::common::burn_rng_shared();
     use printmesh::mesh::{ClassInfo, ClassKind, ClassTable};
     let info = |kind, supervised| ClassInfo {
         name: "x".into(),
@@ -348,6 +355,7 @@ fn check_gradient<const D: usize>(name: &str, x: &Value, f: &dyn Fn(Tensor<D>) -
 
 #[test]
 fn mesh_regulariser_gradients_match_finite_differences() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     for mesh in reference()["meshes"].as_array().unwrap() {
         let name = mesh["name"].as_str().unwrap();
@@ -364,6 +372,7 @@ fn mesh_regulariser_gradients_match_finite_differences() {
 
 #[test]
 fn chamfer_gradients_match_finite_differences() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let r = reference();
     let case = &r["chamfer"][0];
@@ -403,6 +412,7 @@ fn chamfer_gradients_match_finite_differences() {
 
 #[test]
 fn voxel_gradients_match_finite_differences() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let r = reference();
     let f = &r["voxel"]["flat"];

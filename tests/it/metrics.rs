@@ -58,6 +58,7 @@ fn part(name: &str) -> ClassInfo {
 
 #[test]
 fn overlapping_spheres_give_the_lens_volume() {
+    let _rng = crate::common::burn_rng_shared();
     // Two radius-10 spheres 12 apart: lens volume π (4r + d)(2r − d)² / 12.
     let (r, d) = (10.0f32, 12.0f32);
     let (mut p, mut t, mut c) = (Vec::new(), Vec::new(), Vec::new());
@@ -115,6 +116,7 @@ fn overlapping_spheres_give_the_lens_volume() {
 
 #[test]
 fn ground_truth_against_itself_is_perfect() {
+    let _rng = crate::common::burn_rng_shared();
     let organ = Organ::Heart;
     let p = generate(organ, 3, &PhantomOptions::default()).unwrap();
     let spec = LabelSpec::from_named(organ.parts());
@@ -166,6 +168,7 @@ fn ground_truth_against_itself_is_perfect() {
 
 #[test]
 fn proximity_finds_the_wall_between_separately_meshed_parts() {
+    let _rng = crate::common::burn_rng_shared();
     // Two radius-10 spheres 0.5 apart: faces within 2 of the other sphere lie around the
     // contact point, on both spheres; the same spheres 10 apart have no wall.
     let classes = ClassTable {

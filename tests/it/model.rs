@@ -59,6 +59,7 @@ fn reference_sample(vol: &[f32], dims: [usize; 5], p: [f64; 3], batch: usize) ->
 
 #[test]
 fn trilinear_matches_cpu_reference_on_random_volume() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let dims = [2, 3, 5, 4, 6];
@@ -130,6 +131,7 @@ fn trilinear_matches_cpu_reference_on_random_volume() {
 
 #[test]
 fn trilinear_reproduces_a_linear_ramp_and_has_point_gradients() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let (d, h, w) = (7usize, 5usize, 9usize);
     // f = 0.5 i_x - 0.25 i_y + 2 i_z + 1 in voxel units, stored [1, 1, D, H, W].
@@ -186,6 +188,7 @@ fn trilinear_reproduces_a_linear_ramp_and_has_point_gradients() {
 
 #[test]
 fn graph_conv_matches_hand_computation() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     // Path 0-1-2 plus an isolated vertex 3 (no neighbours: mean term 0).
     let lists = vec![vec![1], vec![0, 2], vec![1], vec![]];
@@ -228,6 +231,7 @@ fn graph_conv_matches_hand_computation() {
 
 #[test]
 fn neighbourhood_from_topology_matches_rows() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let t = Template::preset(Organ::Heart, 0).unwrap();
     let topo = Topology::new(t.mesh.num_vertices(), &t.mesh.triangles);
@@ -273,16 +277,19 @@ fn unet_shapes(side: usize, levels: usize) {
 
 #[test]
 fn unet_forward_shapes_16() {
+    let _rng = crate::common::burn_rng_shared();
     unet_shapes(16, 3);
 }
 
 #[test]
 fn unet_forward_shapes_32() {
+    let _rng = crate::common::burn_rng_shared();
     unet_shapes(32, 4);
 }
 
 #[test]
 fn decoder_vertex_counts_follow_template_subdivision() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let template = Template::preset(Organ::Heart, 0).unwrap();
     let stages = 3;
@@ -336,6 +343,7 @@ fn decoder_vertex_counts_follow_template_subdivision() {
 
 #[test]
 fn backward_through_unet_and_decoder_gives_finite_nonzero_gradients() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let template = Template::preset(Organ::Heart, 0).unwrap();
     let topology = DecoderTopology::new(&template.mesh, 2, &device);
@@ -414,6 +422,7 @@ fn backward_through_unet_and_decoder_gives_finite_nonzero_gradients() {
 /// up to the level-3 heart template.
 #[test]
 fn timings_at_64_cubed() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let ucfg = UNet3dConfig::new(1, 8)
         .with_levels(4)
@@ -444,10 +453,10 @@ fn timings_at_64_cubed() {
 }
 
 /// The same weights on wgpu give the flex results (needs a wgpu adapter, e.g. lavapipe from
-/// `mesa-vulkan-drivers`, or a GPU): `cargo test --test model -- --ignored`.
+/// `mesa-vulkan-drivers`, which tests/run.sh installs, or a GPU).
 #[test]
-#[ignore = "needs a wgpu adapter"]
 fn wgpu_matches_flex() {
+    let _rng = crate::common::burn_rng_shared();
     use burn::module::Module;
     use burn::tensor::DeviceKind;
     let cpu = Device::flex();
@@ -495,6 +504,7 @@ fn wgpu_matches_flex() {
 /// reaches through the trilinear sampling, and a stage without it has no such parameter.
 #[test]
 fn learned_neighbourhood_sampling_is_trained_through_the_sampling() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let template = Template::preset(Organ::Hippocampus, 0).unwrap();
     let topology = DecoderTopology::new(&template.mesh, 1, &device);

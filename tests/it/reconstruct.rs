@@ -2,7 +2,6 @@
 //! classes, world placement, mirrored scans, bad input, the written files read by independent
 //! tools); the shipped heart model checks the result on held-out phantoms.
 
-
 use std::path::Path;
 use std::process::Command;
 
@@ -80,6 +79,7 @@ fn hippocampus(seed: u64) -> (ImageVolume, printmesh::volume::LabelVolume) {
 
 #[test]
 fn a_data_based_template_travels_in_the_weights_file_and_is_what_the_decoder_deforms() {
+    let _rng = crate::common::burn_rng_shared();
     let spec = TemplateSpec::from_json(Organ::Hippocampus.spec_json()).unwrap();
     let (scan, labels) = hippocampus(5);
     let data = Template::from_labels(spec, &labels, 200).unwrap();
@@ -106,6 +106,7 @@ fn a_data_based_template_travels_in_the_weights_file_and_is_what_the_decoder_def
 
 #[test]
 fn untrained_model_gives_the_template_topology_in_the_scan_world() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     for crop in [Crop::Full, Crop::Labels] {
         let model = Model::from_bytes(&tiny_model_bytes(crop), &device).unwrap();
@@ -151,6 +152,7 @@ fn untrained_model_gives_the_template_topology_in_the_scan_world() {
 
 #[test]
 fn mirrored_scans_keep_parts_outward() {
+    let _rng = crate::common::burn_rng_shared();
     // The same voxels under an affine that mirrors x (as a file stored left-to-right would):
     // the template's parts must still enclose positive volume in the world.
     let device = Device::flex();
@@ -176,6 +178,7 @@ fn mirrored_scans_keep_parts_outward() {
 
 #[test]
 fn bad_scans_are_refused_with_the_reason() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let model = Model::from_bytes(&tiny_model_bytes(Crop::Full), &device).unwrap();
     let (mut scan, _) = hippocampus(1);
@@ -212,6 +215,7 @@ fn write(path: &Path, bytes: &[u8]) {
 
 #[test]
 fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let d = |name: &str| dir.path().join(name);
     write(&d("tiny.safetensors"), &tiny_model_bytes(Crop::Full));
@@ -310,6 +314,7 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
 /// The shipped heart model on held-out phantoms (seeds never used in training).
 #[test]
 fn shipped_heart_model_on_held_out_phantoms() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let bytes = default_weights(Organ::Heart).expect("a heart model ships");
     let model = Model::from_bytes(bytes, &device).unwrap();
@@ -350,6 +355,7 @@ fn shipped_heart_model_on_held_out_phantoms() {
 /// that find the organ (mean Dice over parts).
 #[test]
 fn shipped_hippocampus_and_lungs_models_give_valid_meshes() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     for (organ, min_mean_dice) in [(Organ::Hippocampus, 0.7), (Organ::Lungs, 0.75)] {
         let model = Model::from_bytes(default_weights(organ).unwrap(), &device).unwrap();
@@ -427,6 +433,7 @@ fn restored<T: Copy>(v: &printmesh::volume::Volume<T>, code: &str) -> printmesh:
 /// for voxel once reordered back; in every storage order the RV lies right of the LV (+x).
 #[test]
 fn every_storage_order_gives_the_same_world_mesh() {
+    let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
     let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
@@ -434,7 +441,12 @@ fn every_storage_order_gives_the_same_world_mesh() {
     let reference_seg = reference.segmentation_on_scan(&p.image);
     let voxel = p.image.spacing().min_element();
     let centroid = |mesh: &printmesh::mesh::LabeledMesh, part: &str| -> glam::DVec3 {
-        let id = mesh.classes.classes.iter().position(|c| c.name == part).unwrap() as u32;
+        let id = mesh
+            .classes
+            .classes
+            .iter()
+            .position(|c| c.name == part)
+            .unwrap() as u32;
         let mut sum = glam::DVec3::ZERO;
         let mut n = 0.0;
         for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
@@ -464,16 +476,31 @@ fn every_storage_order_gives_the_same_world_mesh() {
             "{code}: vertices up to {worst:.4} mm from the RAS mesh (voxel {voxel:.3} mm)"
         );
         let q = rec.mesh.quality();
-        assert!(q.parts.iter().all(|p| p.closed_and_oriented && p.volume > 0.0), "{code}");
+        assert!(
+            q.parts
+                .iter()
+                .all(|p| p.closed_and_oriented && p.volume > 0.0),
+            "{code}"
+        );
         let lv = centroid(&rec.mesh, "LV");
         let rv = centroid(&rec.mesh, "RV");
-        assert!(rv.x > lv.x, "{code}: RV at x {:.1}, LV at x {:.1}", rv.x, lv.x);
+        assert!(
+            rv.x > lv.x,
+            "{code}: RV at x {:.1}, LV at x {:.1}",
+            rv.x,
+            lv.x
+        );
         // The segmentation on the scan's own grid, compared voxel by voxel with the RAS one
         // after reordering it the same way (nearest-neighbour ties may fall either side).
         let seg = rec.segmentation_on_scan(&scan);
         assert_eq!((seg.dims, seg.affine), (scan.dims, scan.affine), "{code}");
         let expected = restored(&reference_seg, code);
-        let differ = seg.data.iter().zip(&expected.data).filter(|(a, b)| a != b).count();
+        let differ = seg
+            .data
+            .iter()
+            .zip(&expected.data)
+            .filter(|(a, b)| a != b)
+            .count();
         assert!(
             differ * 1000 <= seg.data.len(),
             "{code}: {differ} of {} segmentation voxels differ",
@@ -483,7 +510,11 @@ fn every_storage_order_gives_the_same_world_mesh() {
         let ref_dice = part_dice(&reference.mesh, &reference_seg, &p.labels).unwrap();
         for (d, r) in dice.iter().zip(&ref_dice) {
             let (m, rm) = (d.mesh.unwrap(), r.mesh.unwrap());
-            assert!((m - rm).abs() < 0.01, "{code} {}: mesh Dice {m:.3} vs RAS {rm:.3}", d.name);
+            assert!(
+                (m - rm).abs() < 0.01,
+                "{code} {}: mesh Dice {m:.3} vs RAS {rm:.3}",
+                d.name
+            );
         }
     }
 }

@@ -1,25 +1,27 @@
-//! The training loop on tiny configs: finite losses, overfitting one case, exact resume, and
-//! config errors. Timings are printed (run with `--nocapture`), never asserted.
+//! The training loop on tiny configs: finite losses, overfitting one case, exact resume, a
+//! new run refusing an old one (and `--force` removing only the run's files), `printmesh
+//! train` killed at random moments resuming to the uninterrupted run, and config errors. Timings are printed (run with `--nocapture`), never asserted.
 //!
 //! The tests hold one lock: `Device::seed` may be process-global, and two trainers
 //! initialising at once would interleave their random draws.
 
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
-use std::sync::Mutex;
-use std::time::Instant;
+use std::process::{Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
 
 use burn::tensor::Device;
 use glam::DVec3;
 use printmesh::template::{Organ, Template};
 use printmesh::train::{
-    Augmentation, LEARNING_CURVE, PreparedCase, StepLog, StepProgress, TrainConfig, TrainError,
-    TrainObserver, Trainer, ValidationLog, WEIGHTS_FILE, load_case, prepare_case, train,
+    Augmentation, Checkpoint, LEARNING_CURVE, PreparedCase, RUN_FILES, Start, StepLog,
+    StepProgress, TrainConfig, TrainError, TrainObserver, Trainer, ValidationLog, WEIGHTS_FILE,
+    load_case, prepare_case, train,
 };
 use printmesh::weights;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-static LOCK: Mutex<()> = Mutex::new(());
 
 /// Hippocampus phantoms on a 32³ grid, network grid 16³, one decoder stage, few points.
 fn tiny(out: &Path, count: u64, steps: usize) -> TrainConfig {
@@ -48,6 +50,7 @@ fn tiny(out: &Path, count: u64, steps: usize) -> TrainConfig {
 struct Recorder {
     steps: Vec<(StepLog, StepProgress)>,
     validations: Vec<ValidationLog>,
+    notes: Vec<String>,
 }
 
 impl TrainObserver for Recorder {
@@ -58,6 +61,20 @@ impl TrainObserver for Recorder {
     fn validation(&mut self, row: &ValidationLog) {
         self.validations.push(row.clone());
     }
+
+    fn note(&mut self, text: &str) {
+        self.notes.push(text.to_string());
+    }
+}
+
+/// The names in `dir`, sorted.
+fn names_in(dir: &Path) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    names
 }
 
 fn totals(log: &[StepLog]) -> Vec<f64> {
@@ -74,14 +91,14 @@ fn csv_rows(dir: &Path) -> Vec<Vec<String>> {
 
 #[test]
 fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
-    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = crate::common::burn_rng_exclusive();
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = tiny(dir.path(), 3, 4);
     cfg.validation_cases = 1;
     cfg.validation_every = 2;
     let t0 = Instant::now();
     let mut heard = Recorder::default();
-    let t = train(cfg, false, &mut heard).unwrap();
+    let t = train(cfg, Start::New, &mut heard).unwrap();
     println!("4 steps in {:.1} s", t0.elapsed().as_secs_f64());
     assert_eq!(t.log.len(), 4);
     // The observer heard every step and validation as they were logged.
@@ -211,6 +228,7 @@ fn on_label_boundary(p: &PreparedCase, class: u32, label: i64) -> f64 {
 
 #[test]
 fn augmentation_moves_image_labels_and_surface_together() {
+    let _rng = crate::common::burn_rng_exclusive();
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = tiny(dir.path(), 1, 1);
     cfg.grid = [32, 32, 32];
@@ -275,12 +293,12 @@ fn augmentation_moves_image_labels_and_surface_together() {
 
 #[test]
 fn overfits_one_repeated_case() {
-    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = crate::common::burn_rng_exclusive();
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = tiny(dir.path(), 1, 30);
     cfg.lr = 3e-3;
     let t0 = Instant::now();
-    let t = train(cfg, false, &mut ()).unwrap();
+    let t = train(cfg, Start::New, &mut ()).unwrap();
     let secs = t0.elapsed().as_secs_f64();
     let tot = totals(&t.log);
     let first = &t.log[0].losses;
@@ -298,18 +316,41 @@ fn overfits_one_repeated_case() {
 
 #[test]
 fn resume_continues_exactly() {
-    let _g = LOCK.lock().unwrap_or_else(|e| e.into_inner());
+    let _rng = crate::common::burn_rng_exclusive();
     // No BURN_DEVICE: the restored Adam state is made on the training device itself (see
     // `RestoreOn` in src/train/mod.rs), never on burn's default device (wgpu, which panics
     // where there is no GPU adapter).
     let straight_dir = tempfile::tempdir().unwrap();
     let split_dir = tempfile::tempdir().unwrap();
-    let straight = train(tiny(straight_dir.path(), 2, 4), false, &mut ()).unwrap();
+    let straight = train(tiny(straight_dir.path(), 2, 4), Start::New, &mut ()).unwrap();
 
-    let first = train(tiny(split_dir.path(), 2, 2), false, &mut ()).unwrap();
+    let first = train(tiny(split_dir.path(), 2, 2), Start::New, &mut ()).unwrap();
     assert_eq!(first.step, 2);
     drop(first);
-    let resumed = train(tiny(split_dir.path(), 2, 4), true, &mut ()).unwrap();
+    // What a kill leaves: a row cut short mid-append and a temporary checkpoint.
+    let log = split_dir.path().join("train_log.csv");
+    let mut text = std::fs::read_to_string(&log).unwrap();
+    text.push_str("2,hippocampus_1,1.7e0,8.5");
+    std::fs::write(&log, text).unwrap();
+    let temp = split_dir.path().join(".checkpoint.pmck.Ab12Cd.tmp");
+    std::fs::write(&temp, b"half a checkpoint").unwrap();
+    let mut heard = Recorder::default();
+    let resumed = train(tiny(split_dir.path(), 2, 4), Start::Resume, &mut heard).unwrap();
+    println!("notes: {:?}", heard.notes);
+    assert!(
+        heard.notes.iter().any(|n| n.contains("torn last line")),
+        "{:?}",
+        heard.notes
+    );
+    assert!(
+        heard
+            .notes
+            .iter()
+            .any(|n| n.contains(".checkpoint.pmck.Ab12Cd.tmp")),
+        "{:?}",
+        heard.notes
+    );
+    assert!(!temp.exists());
     assert_eq!(
         resumed.log.len(),
         2,
@@ -353,7 +394,301 @@ fn resume_continues_exactly() {
 }
 
 #[test]
+fn a_new_run_refuses_an_old_one_and_force_removes_only_its_files() {
+    let _rng = crate::common::burn_rng_exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::write(d.join("notes.txt"), b"the user's own file").unwrap();
+    drop(train(tiny(d, 2, 2), Start::New, &mut ()).unwrap());
+    let mut run: Vec<String> = RUN_FILES.iter().map(|f| f.to_string()).collect();
+    run.retain(|f| f != "val_log.csv"); // no validation in this run
+    let mut expected = run.clone();
+    expected.push("notes.txt".into());
+    expected.sort();
+    assert_eq!(names_in(d), expected);
+
+    // Without --resume or --force: refused before anything is touched, naming the folder,
+    // what is there and both flags.
+    let before: Vec<Vec<u8>> = run
+        .iter()
+        .map(|f| std::fs::read(d.join(f)).unwrap())
+        .collect();
+    let err = train(tiny(d, 2, 3), Start::New, &mut ())
+        .err()
+        .expect("refused");
+    let msg = err.to_string();
+    println!("{msg}");
+    assert!(matches!(err, TrainError::RunExists { .. }), "{msg}");
+    for part in [
+        &d.display().to_string(),
+        "checkpoint.pmck",
+        "model.safetensors",
+        "train_log.csv",
+        "config.json",
+        "--resume",
+        "--force",
+    ] {
+        assert!(msg.contains(part), "{part:?} not in {msg}");
+    }
+    let after: Vec<Vec<u8>> = run
+        .iter()
+        .map(|f| std::fs::read(d.join(f)).unwrap())
+        .collect();
+    assert!(before == after, "a refused run changed the old one");
+
+    // --force: the old run's files go, the user's stays, and the new run is a fresh one.
+    let mut heard = Recorder::default();
+    let t = train(tiny(d, 2, 2), Start::Force, &mut heard).unwrap();
+    assert_eq!(t.log.len(), 2);
+    assert_eq!(
+        heard.notes.iter().filter(|n| n.contains("--force")).count(),
+        5
+    );
+    assert_eq!(names_in(d), expected);
+    let steps: Vec<String> = csv_rows(d).iter().map(|r| r[0].clone()).collect();
+    assert_eq!(steps, ["0", "1"], "one run in the log, not two");
+    assert_eq!(
+        std::fs::read_to_string(d.join("notes.txt")).unwrap(),
+        "the user's own file"
+    );
+    drop(t);
+
+    // A run killed before its first checkpoint (here: the checkpoint removed) resumes from
+    // step 0, its log rows once each.
+    std::fs::remove_file(d.join("checkpoint.pmck")).unwrap();
+    let mut heard = Recorder::default();
+    let t = train(tiny(d, 2, 2), Start::Resume, &mut heard).unwrap();
+    assert_eq!(t.log.len(), 2);
+    assert!(
+        heard.notes.iter().any(|n| n.contains("from step 0")),
+        "{:?}",
+        heard.notes
+    );
+    assert_eq!(csv_rows(d).len(), 2);
+}
+
+/// One launch of `printmesh train` and how it ended.
+struct Launch {
+    resumed: bool,
+    killed: bool,
+    /// When the kill was sent, seconds after the launch.
+    at: f64,
+    stderr: String,
+}
+
+/// When a launch is killed.
+#[derive(Clone, Copy, Debug)]
+enum Kill {
+    /// This long after the first step line whose step is a checkpoint step, i.e. while the
+    /// run writes that checkpoint, its weights and its learning curve.
+    InCheckpoint(Duration),
+    /// This long after the launch.
+    After(Duration),
+    /// Never: the launch runs to the end.
+    Never,
+}
+
+/// Runs `printmesh train --config cfg` (with `--resume` when the folder already holds a
+/// run), killing it (SIGKILL) as `kill` says.
+fn launch(cfg: &Path, run_dir: &Path, kill: Kill) -> Launch {
+    let resumed = !printmesh::train::run_files(run_dir).is_empty();
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_printmesh"));
+    cmd.args(["train", "--config", crate::common::path_str(cfg)]);
+    if resumed {
+        cmd.arg("--resume");
+    }
+    let start = Instant::now();
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("printmesh");
+    let (tx, rx) = mpsc::channel::<String>();
+    let stdout = child.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let mut stderr = child.stderr.take().unwrap();
+    let err_reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = stderr.read_to_string(&mut text);
+        text
+    });
+    let mut at = f64::NAN;
+    let mut send_kill = |child: &mut std::process::Child, delay: Duration| {
+        std::thread::sleep(delay);
+        at = start.elapsed().as_secs_f64();
+        let _ = child.kill();
+    };
+    match kill {
+        Kill::InCheckpoint(delay) => {
+            // "step k/N ..." with k a multiple of checkpoint_every (2).
+            let checkpoint_step = |l: &str| {
+                l.strip_prefix("step ")
+                    .and_then(|r| r.split('/').next())
+                    .and_then(|k| k.parse::<usize>().ok())
+                    .is_some_and(|k| k % 2 == 0)
+            };
+            if rx.iter().any(|l| checkpoint_step(&l)) {
+                send_kill(&mut child, delay);
+            }
+        }
+        Kill::After(delay) => send_kill(&mut child, delay),
+        Kill::Never => {}
+    }
+    let status = child.wait().unwrap();
+    reader.join().unwrap();
+    let stderr = err_reader.join().unwrap();
+    use std::os::unix::process::ExitStatusExt;
+    let killed = status.signal() == Some(9);
+    assert!(killed || status.success(), "{status}: {stderr}");
+    Launch {
+        resumed,
+        killed,
+        at,
+        stderr,
+    }
+}
+
+#[test]
+fn killed_at_random_moments_a_run_resumes_to_the_uninterrupted_one() {
+    let _rng = crate::common::burn_rng_exclusive();
+    // Child processes: the lock only keeps the other training tests off the two cores, so
+    // the delays mean what they say.
+    let t0 = Instant::now();
+    let root = tempfile::tempdir().unwrap();
+    let config = |name: &str| {
+        let out = root.path().join(name);
+        let mut cfg = tiny(&out, 3, 12);
+        cfg.checkpoint_every = 2;
+        cfg.validation_every = 3;
+        cfg.validation_cases = 1;
+        let path = root.path().join(format!("{name}.json"));
+        std::fs::write(&path, cfg.to_json()).unwrap();
+        (path, out)
+    };
+    let (straight_cfg, straight) = config("straight");
+    let (killed_cfg, killed) = config("killed");
+
+    // The uninterrupted run sets the time scale of the kills.
+    let clock = Instant::now();
+    let reference = launch(&straight_cfg, &straight, Kill::Never);
+    let whole = clock.elapsed();
+    assert!(!reference.resumed && !reference.killed);
+    println!("uninterrupted: {:.2} s", whole.as_secs_f64());
+
+    // 12 kills from a seeded RNG: 3 while the run writes a checkpoint (the first of them
+    // while it writes its very first), then 9 at a uniform moment of what is left of the run
+    // (startup included), then one launch that runs to the end.
+    let mut rng = ChaCha8Rng::seed_from_u64(15);
+    let mut kills: Vec<Kill> = (0..3)
+        .map(|_| Kill::InCheckpoint(Duration::from_micros(rng.random_range(0..3000))))
+        .collect();
+    kills.extend((0..9).map(|_| Kill::After(Duration::ZERO)));
+    kills.push(Kill::Never);
+    let mut launches = Vec::new();
+    let (mut mid_write, mut before_first) = (0, 0);
+    for mut kill in kills {
+        if let Kill::After(_) = kill {
+            let done = Checkpoint::read(&killed.join("checkpoint.pmck"))
+                .map(|c| c.header.step)
+                .unwrap_or(0);
+            let left = whole.mul_f64((12 - done) as f64 / 12.0);
+            kill = Kill::After(left.mul_f64(rng.random_range(0.0..1.0)));
+        }
+        let l = launch(&killed_cfg, &killed, kill);
+        let step = Checkpoint::read(&killed.join("checkpoint.pmck"))
+            .map(|c| c.header.step.to_string())
+            .unwrap_or_else(|_| "none".into());
+        let temps: Vec<String> = names_in(&killed)
+            .into_iter()
+            .filter(|n| n.ends_with(".tmp"))
+            .collect();
+        mid_write += usize::from(!temps.is_empty());
+        before_first += usize::from(l.killed && step == "none");
+        println!(
+            "launch {} ({}): {kill:?}, {} at {:.3} s; checkpoint at step {step}; temporary \
+             files {temps:?}; notes {:?}",
+            launches.len(),
+            if l.resumed { "--resume" } else { "new" },
+            if l.killed { "killed" } else { "finished" },
+            l.at,
+            l.stderr
+                .lines()
+                .filter(|n| n.starts_with("note:"))
+                .collect::<Vec<_>>()
+        );
+        launches.push(l);
+    }
+    let made = launches.iter().filter(|l| l.killed).count();
+    println!(
+        "{made} kills ({mid_write} mid-write, {before_first} before the first checkpoint was \
+         in place), {} launches, {:.1} s in all",
+        launches.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    assert!(
+        made >= 8,
+        "only {made} of the 12 kills hit a running launch"
+    );
+    assert!(!launches.last().unwrap().killed);
+
+    // Nothing lost, nothing twice, nothing left over.
+    let mut files: Vec<String> = RUN_FILES.iter().map(|f| f.to_string()).collect();
+    files.sort();
+    assert_eq!(names_in(&killed), files, "no temporary file is left behind");
+    let a = csv_rows(&straight);
+    let b = csv_rows(&killed);
+    let steps: Vec<String> = b.iter().map(|r| r[0].clone()).collect();
+    assert_eq!(steps, (0..12).map(|s| s.to_string()).collect::<Vec<_>>());
+    for (ra, rb) in a.iter().zip(&b) {
+        // step, case and every loss term, bit for bit ({:e} prints the shortest exact form).
+        assert_eq!(ra[..10], rb[..10]);
+    }
+    for file in ["val_log.csv", "model.safetensors", "learning_curve.png"] {
+        let x = std::fs::read(straight.join(file)).unwrap();
+        let y = std::fs::read(killed.join(file)).unwrap();
+        assert!(x == y, "{file} differs from the uninterrupted run's");
+    }
+    let val = std::fs::read_to_string(killed.join("val_log.csv")).unwrap();
+    assert_eq!(
+        val.lines().count(),
+        1 + 4,
+        "validations at steps 3, 6, 9, 12: {val}"
+    );
+    let (x, y) = (
+        Checkpoint::read(&straight.join("checkpoint.pmck")).unwrap(),
+        Checkpoint::read(&killed.join("checkpoint.pmck")).unwrap(),
+    );
+    assert_eq!(x.header.step, 12);
+    assert_eq!(
+        (
+            &x.header.rng_seed,
+            x.header.rng_stream,
+            &x.header.rng_word_pos
+        ),
+        (
+            &y.header.rng_seed,
+            y.header.rng_stream,
+            &y.header.rng_word_pos
+        )
+    );
+    // The records' bytes hold random parameter ids, so they differ even between two
+    // uninterrupted runs; the weights file above compares the network, and the last launch
+    // started from a restored Adam state.
+    let mut saved =
+        TrainConfig::from_json(&std::fs::read_to_string(killed.join("config.json")).unwrap())
+            .unwrap();
+    saved.output_dir = straight.clone();
+    assert_eq!(saved, x.header.config);
+}
+
+#[test]
 fn bad_configs_give_clear_errors() {
+    let _rng = crate::common::burn_rng_exclusive();
     let msg = |json: &str| TrainConfig::from_json(json).unwrap_err().to_string();
     // Every committed config parses; a template whose parts are not the organ's is refused.
     let root = env!("CARGO_MANIFEST_DIR");

@@ -1936,3 +1936,198 @@ fn mutated_files_never_panic() {
     eprintln!("mutations: {} refused, {} read", outcomes[0], outcomes[1]);
     assert!(outcomes[0] > 0 && outcomes[1] > 0);
 }
+
+// ---------------------------------------------------------------------------------------
+// Hostile inputs at the library level (the CLI runs are in tests/it/hostile.rs).
+
+/// A detached 4×4×2 uchar header naming `name` as its data file, in both formats.
+fn detached_headers(name: &str) -> [(&'static str, Vec<u8>); 2] {
+    let nhdr = format!(
+        "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 2\nencoding: raw\nspacings: 1 1 1\ndata file: {name}\n"
+    );
+    let mhd = mha(
+        &[
+            ("NDims", "3".into()),
+            ("DimSize", "4 4 2".into()),
+            ("ElementType", "MET_UCHAR".into()),
+            ("ElementDataFile", name.into()),
+        ],
+        &[],
+    );
+    [("h.nhdr", nhdr.into_bytes()), ("h.mhd", mhd)]
+}
+
+#[test]
+fn data_file_names_leaving_the_folder_are_refused_before_fetching() {
+    for name in [
+        "../secret.raw",
+        "sub/../../secret.raw",
+        "sub\\..\\x.raw",
+        "/etc/passwd",
+        "/dev/zero",
+        "\\\\server\\share\\x.raw",
+        "C:\\x.raw",
+    ] {
+        for (file, header) in detached_headers(name) {
+            let err = read_volume_with(file, &header, &ReadOptions::default(), &mut |n| {
+                panic!("{file}: the callback was asked for {n:?}")
+            })
+            .unwrap_err();
+            assert!(
+                matches!(&err, VolumeError::DataFileRefused { name: n, .. } if n == name),
+                "{file} {name}: {err}"
+            );
+            let field = if file.ends_with(".nhdr") {
+                "`data file`"
+            } else {
+                "`ElementDataFile`"
+            };
+            assert!(err.to_string().contains(field), "{err}");
+        }
+    }
+    // Plain names, with sub-folders, still go to the callback.
+    for (file, header) in detached_headers("data/./v.raw") {
+        let scan = read_volume_with(file, &header, &ReadOptions::default(), &mut |n| {
+            assert_eq!(n, "data/./v.raw");
+            Ok(Some(vec![3u8; 32]))
+        })
+        .unwrap();
+        assert_eq!(scan.volume.data, vec![3.0; 32], "{file}");
+    }
+}
+
+#[test]
+fn data_files_by_path_stay_in_the_folder_and_are_regular() {
+    use std::os::unix::fs::symlink;
+    let root = tempdir();
+    std::fs::write(root.path().join("secret.raw"), [9u8; 32]).unwrap();
+    let dir = root.path().join("scan");
+    std::fs::create_dir_all(dir.join("sub")).unwrap();
+    std::fs::write(dir.join("sub/v.raw"), [5u8; 32]).unwrap();
+    symlink("../secret.raw", dir.join("out.raw")).unwrap();
+    symlink("sub/v.raw", dir.join("in.raw")).unwrap();
+    let fifo = Command::new("mkfifo")
+        .arg(dir.join("pipe.raw"))
+        .status()
+        .unwrap();
+    assert!(fifo.success());
+    let read = |name: &str, header: &(&str, Vec<u8>)| {
+        let path = dir.join(format!("{}_{}", name.replace(['/', '.'], "_"), header.0));
+        std::fs::write(&path, &header.1).unwrap();
+        read_volume_path(&path, &ReadOptions::default())
+    };
+    for (name, rule) in [
+        ("out.raw", "through a symbolic link"),
+        ("pipe.raw", "not a regular file"),
+        ("sub", "is a folder"),
+    ] {
+        for header in detached_headers(name) {
+            let err = read(name, &header).unwrap_err();
+            assert!(
+                matches!(&err, VolumeError::DataFileRefused { rule: r, .. } if r.contains(rule)),
+                "{name} {}: {err}",
+                header.0
+            );
+        }
+    }
+    for name in ["in.raw", "sub/v.raw", "./sub/v.raw"] {
+        for header in detached_headers(name) {
+            let scan = read(name, &header).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(scan.volume.data, vec![5.0; 32]);
+        }
+    }
+    // The scan itself may not be a device.
+    let err = read_volume_path("/dev/zero", &ReadOptions::default()).unwrap_err();
+    assert!(matches!(err, VolumeError::NotAFile { .. }), "{err}");
+}
+
+#[test]
+fn inflating_counts_against_the_budget_and_bombs_are_refused() {
+    let values = ramp([4, 3, 2], 0);
+    let payload = encode(&values, "short", false);
+    let header = "NRRD0004\ntype: short\ndimension: 3\nsizes: 4 3 2\nendian: little\nspacings: 1 1 1\nencoding: gzip\n";
+    let tight = ReadOptions {
+        max_bytes: 1000,
+        ..ReadOptions::default()
+    };
+    // A byte skip is inflated too: within the budget it reads, beyond it is refused.
+    let skipped = |skip: usize| {
+        let mut data = vec![0u8; skip];
+        data.extend_from_slice(&payload);
+        let mut bytes = format!("{header}byte skip: {skip}\n\n").into_bytes();
+        bytes.extend(gzip(&data));
+        read_nrrd(&bytes, &tight)
+    };
+    assert_eq!(skipped(900).unwrap().volume.data, ramp_f32([4, 3, 2], 0));
+    assert!(
+        matches!(
+            skipped(960),
+            Err(VolumeError::TooLarge {
+                needed: Some(1008),
+                limit: 1000,
+                ..
+            })
+        ),
+        "{:?}",
+        skipped(960).map(|s| s.volume)
+    );
+    // Earlier frames of a gzipped 4D NIfTI are inflated to be skipped: they count too.
+    let dims = [4usize, 3, 2];
+    let mut four_d = small_nifti();
+    four_d[40..44].copy_from_slice(&[4, 0, 4, 0]); // dim[0] = 4, dim[1] = 4
+    four_d[48..50].copy_from_slice(&40i16.to_le_bytes()); // 40 frames of 96 bytes
+    four_d.resize(352 + 40 * 96, 0);
+    let gz = gzip(&four_d);
+    let frame = |n| {
+        read_nifti(
+            &gz,
+            &ReadOptions {
+                frame: Some(n),
+                max_bytes: 1000,
+                ..ReadOptions::default()
+            },
+        )
+    };
+    assert_eq!(frame(9).unwrap().volume.dims, dims);
+    assert!(matches!(frame(10), Err(VolumeError::TooLarge { .. })));
+    // A stream inflating far past its voxels (here 64 MiB of zeros) is refused...
+    let mut bomb = small_nifti();
+    bomb.resize(bomb.len() + (64 << 20), 0);
+    let err = nifti(&gzip(&bomb)).unwrap_err();
+    assert!(
+        matches!(err, VolumeError::Overinflated { method: "gzip", .. }),
+        "{err}"
+    );
+    // ... while a little trailing data (padding) is not.
+    let mut padded = small_nifti();
+    padded.resize(padded.len() + (1 << 20), 0);
+    assert_eq!(
+        nifti(&gzip(&padded)).unwrap().volume.data,
+        small_volume().data
+    );
+}
+
+#[test]
+fn tiny_voxels_are_invertible_and_degenerate_affines_are_not() {
+    for spacing in [1e-2, 1e-3, 5e-5] {
+        let m =
+            rotation(DVec3::new(1.0, 2.0, 3.0), 0.4) * DMat3::from_diagonal(DVec3::splat(spacing));
+        let vol = Volume::new([4, 3, 2], vec![1.0f32; 24], affine_of(m, DVec3::ZERO))
+            .unwrap_or_else(|e| panic!("{spacing} mm: {e}"));
+        let back = read_nifti(
+            &write_nifti(&vol, &WriteOptions::default()).unwrap(),
+            &ReadOptions::default(),
+        )
+        .unwrap_or_else(|e| panic!("{spacing} mm: {e}"));
+        let s = back.volume.spacing();
+        assert!(
+            (s - DVec3::splat(spacing)).abs().max_element() < spacing * 1e-5,
+            "{s}"
+        );
+    }
+    let flat = DMat3::from_cols(DVec3::X, DVec3::Y, DVec3::new(1.0, 1.0, 0.0)) * 1e-3;
+    let nan = DMat3::from_cols(DVec3::X, DVec3::new(0.0, f64::NAN, 0.0), DVec3::Z);
+    for m in [flat, nan, DMat3::ZERO] {
+        assert!(Volume::new([1, 1, 1], vec![0u8], affine_of(m, DVec3::ZERO)).is_err());
+    }
+}

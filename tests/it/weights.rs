@@ -88,6 +88,7 @@ fn bits(t: &TensorMap) -> BTreeMap<String, (Vec<usize>, Vec<u32>)> {
 
 #[test]
 fn network_round_trips_bit_exactly() {
+    let _rng = crate::common::burn_rng_shared();
     let (meta, original, bytes) = saved(Dtype::F32);
     assert!(
         original.contains_key("unet.encoder.0.conv1.weight"),
@@ -151,6 +152,7 @@ fn network_round_trips_bit_exactly() {
 
 #[test]
 fn f16_round_trip_rounds_each_value_once() {
+    let _rng = crate::common::burn_rng_shared();
     let (meta, original, bytes) = saved(Dtype::F16);
     let (meta2, tensors) = load(&bytes).unwrap();
     assert_eq!(meta2, meta);
@@ -166,6 +168,7 @@ fn f16_round_trip_rounds_each_value_once() {
 
 #[test]
 fn f16_conversion_is_ieee() {
+    let _rng = crate::common::burn_rng_shared();
     for h in 0..=u16::MAX {
         let f = f16_to_f32(h);
         if f.is_nan() {
@@ -256,11 +259,13 @@ fn check_with_python(dtype: Dtype) {
 
 #[test]
 fn python_safetensors_reads_f32_file() {
+    let _rng = crate::common::burn_rng_shared();
     check_with_python(Dtype::F32);
 }
 
 #[test]
 fn python_safetensors_reads_f16_file() {
+    let _rng = crate::common::burn_rng_shared();
     check_with_python(Dtype::F16);
 }
 
@@ -282,6 +287,7 @@ fn parse_err(bytes: &[u8]) -> WeightsError {
 
 #[test]
 fn container_errors_name_the_problem() {
+    let _rng = crate::common::burn_rng_shared();
     use WeightsError::*;
     assert!(matches!(parse_err(&[]), ShortFile { len: 0 }));
     assert!(matches!(parse_err(&[1; 7]), ShortFile { len: 7 }));
@@ -455,6 +461,7 @@ fn with_metadata(md: &[(&str, &str)]) -> Vec<u8> {
 
 #[test]
 fn metadata_errors_name_the_problem() {
+    let _rng = crate::common::burn_rng_shared();
     use WeightsError::*;
     let good = serde_json::to_string(&meta(4)).unwrap();
     assert!(load(&with_metadata(&[(FORMAT_KEY, "1"), (META_KEY, &good)])).is_ok());
@@ -523,6 +530,7 @@ fn metadata_errors_name_the_problem() {
 
 #[test]
 fn mismatched_tensors_are_named() {
+    let _rng = crate::common::burn_rng_shared();
     use WeightsError::*;
     let (_, tensors, _) = saved(Dtype::F32);
     let other = meta(8).model.init(&device());
@@ -610,6 +618,7 @@ fn mismatched_tensors_are_named() {
 
 #[test]
 fn every_prefix_and_mutation_is_rejected_without_panic() {
+    let _rng = crate::common::burn_rng_shared();
     // A small but complete file: two tensors and the real metadata.
     let mut tensors = TensorMap::new();
     tensors.insert(
@@ -656,6 +665,7 @@ fn every_prefix_and_mutation_is_rejected_without_panic() {
 /// normalisation, and rejects what the reader rejects (checked with the `jsonschema` package).
 #[test]
 fn schema_matches_the_metadata() {
+    let _rng = crate::common::burn_rng_shared();
     let dir = tempfile::tempdir().unwrap();
     let mut files = Vec::new();
     let mut expect_ok = Vec::new();
@@ -734,6 +744,7 @@ fn schema_matches_the_metadata() {
 /// `safetensors.numpy.save_file`) are read correctly: F32, F16 with inf/NaN, empty, scalar.
 #[test]
 fn reads_files_written_by_python_safetensors() {
+    let _rng = crate::common::burn_rng_shared();
     let f32_file = std::fs::read("tests/fuzz/seeds/weights/f32.safetensors").unwrap();
     let c = container::parse(&f32_file).unwrap();
     assert_eq!(c.metadata[FORMAT_KEY], "1");

@@ -2,8 +2,8 @@
 
 use clap::Args;
 use printmesh::train::{
-    StepLog, StepProgress, TrainConfig, TrainObserver, ValidationLog, checkpoint_path, train_on,
-    write_learning_curve,
+    Start, StepLog, StepProgress, TrainConfig, TrainObserver, ValidationLog, checkpoint_path,
+    train_on, write_learning_curve,
 };
 use std::path::PathBuf;
 use std::time::Instant;
@@ -11,13 +11,19 @@ use std::time::Instant;
 #[derive(Args)]
 pub struct TrainArgs {
     /// Training config (JSON; see `printmesh::train::TrainConfig` for the fields). Writes
-    /// train_log.csv, val_log.csv, config.json and checkpoint.pmck into its `output_dir`.
+    /// train_log.csv, val_log.csv, config.json, checkpoint.pmck, model.safetensors and
+    /// learning_curve.png into its `output_dir`; refuses a folder that already holds a run
+    /// unless --resume or --force.
     #[arg(long, value_name = "CONFIG.json")]
     config: PathBuf,
-    /// Continue from `output_dir/checkpoint.pmck` (the config may change only `steps`,
-    /// `validation_every` and `checkpoint_every`).
+    /// Continue the run in `output_dir` from its checkpoint.pmck (the config may change only
+    /// `steps`, `validation_every` and `checkpoint_every`); safe after a kill at any moment.
     #[arg(long)]
     resume: bool,
+    /// Start over: first remove the run already in `output_dir` (only the files a run
+    /// writes; anything else in the folder stays).
+    #[arg(long, conflicts_with_all = ["resume", "plot"])]
+    force: bool,
     /// Only redraw output_dir/learning_curve.png from the run's CSV logs.
     #[arg(long, conflicts_with = "resume")]
     plot: bool,
@@ -37,20 +43,14 @@ pub fn run(args: TrainArgs) -> Result<(), String> {
         eprintln!("wrote {}", path.display());
         return Ok(());
     }
-    if args.resume && !checkpoint_path(&config.output_dir).is_file() {
-        return Err(format!(
-            "--resume: no checkpoint at {} (run without --resume to start)",
-            checkpoint_path(&config.output_dir).display()
-        ));
-    }
+    let start = match (args.resume, args.force) {
+        (true, _) => Start::Resume,
+        (_, true) => Start::Force,
+        _ => Start::New,
+    };
     let t0 = Instant::now();
-    let trainer = train_on(
-        config,
-        args.resume,
-        &mut Console,
-        args.device.device().autodiff(),
-    )
-    .map_err(|e| e.to_string())?;
+    let trainer = train_on(config, start, &mut Console, args.device.device().autodiff())
+        .map_err(|e| e.to_string())?;
     println!(
         "trained to step {} in {:.1} s; checkpoint {}",
         trainer.step,
@@ -91,6 +91,10 @@ impl TrainObserver for Console {
             "validation at step {}: total {:.4} over {} cases",
             v.step, v.losses.total, v.cases
         );
+    }
+
+    fn note(&mut self, text: &str) {
+        eprintln!("note: {text}");
     }
 }
 

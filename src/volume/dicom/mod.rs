@@ -182,7 +182,11 @@ impl DicomScan {
             shape: self.volume.dims.to_vec(),
             format: "DICOM",
             datatype: self.datatype,
-            byte_order: if big_endian { ByteOrder::Big } else { ByteOrder::Little },
+            byte_order: if big_endian {
+                ByteOrder::Big
+            } else {
+                ByteOrder::Little
+            },
             compression: None,
             frame: None,
             scaling: self.rescale,

@@ -1,5 +1,6 @@
 //! printmesh's volume readers, compiled on their own for fuzzing (they depend only on glam,
-//! flate2, serde and thiserror, so the fuzz build stays small).
+//! flate2, serde, thiserror and, for the DICOM module they share `VolumeError` with,
+//! dicom-rs; so the fuzz build stays small and never builds burn).
 
 #[path = "../../../src/volume/mod.rs"]
 pub mod volume;
@@ -17,6 +18,24 @@ pub fn options(data: &[u8]) -> ReadOptions {
     ReadOptions {
         frame,
         max_bytes: 64 << 20,
+        ..ReadOptions::default()
+    }
+}
+
+/// The data-file callback of the detached-header targets: serves the input itself for any
+/// name, after checking that no name leaving the header's folder (absolute, a drive, `..`)
+/// ever gets this far — the readers must refuse those without asking.
+pub fn served(
+    data: &[u8],
+) -> impl FnMut(&str) -> Result<Option<Vec<u8>>, volume::VolumeError> + '_ {
+    move |name: &str| {
+        let drive = name.as_bytes().get(1) == Some(&b':');
+        let up = name.split(['/', '\\']).any(|part| part == "..");
+        assert!(
+            !name.is_empty() && !name.starts_with(['/', '\\']) && !drive && !up,
+            "the reader asked the callback for {name:?}"
+        );
+        Ok(Some(data.to_vec()))
     }
 }
 
@@ -29,8 +48,8 @@ pub fn exercise(scan: &volume::ScanFile) {
         && let Ok(back) = volume::read_nifti(
             &bytes,
             &ReadOptions {
-                frame: None,
                 max_bytes: 1 << 30,
+                ..ReadOptions::default()
             },
         )
     {
