@@ -29,7 +29,8 @@ pub fn served(
     data: &[u8],
 ) -> impl FnMut(&str) -> Result<Option<Vec<u8>>, volume::VolumeError> + '_ {
     move |name: &str| {
-        let drive = name.as_bytes().get(1) == Some(&b':');
+        let b = name.as_bytes();
+        let drive = b.get(1) == Some(&b':') && b.first().is_some_and(u8::is_ascii_alphabetic);
         let up = name.split(['/', '\\']).any(|part| part == "..");
         assert!(
             !name.is_empty() && !name.starts_with(['/', '\\']) && !drive && !up,
