@@ -60,8 +60,8 @@ pub struct VoxelLosses {
 ///
 /// Defaults: Voxel2Mesh's weights (Chamfer 1, CE 1, Laplacian 0.1, edge 1, normal
 /// consistency 0.1), which PrIntMesh builds on; the two terms Voxel2Mesh lacks default to
-/// Dice 1 and edge uniformity 1. DESIGN.md does not give the paper's own λ values: treat these
-/// as a starting point to tune, not as the paper's numbers.
+/// Dice 1 and edge uniformity 1. The paper picks its λ by random search per dataset: treat
+/// these as a starting point to tune, not as the paper's numbers.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LossWeights {
     /// λ of [`per_class_chamfer`]. Default 1.
