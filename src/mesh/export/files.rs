@@ -3,6 +3,7 @@
 //! half-written mesh under the final name, and nothing is overwritten unless asked.
 
 use super::{ExportError, ExportFile};
+use crate::fsutil::{directory_of, temp_builder};
 use std::ffi::OsString;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -31,7 +32,8 @@ pub fn write_export(
             path: target.clone(),
             source,
         };
-        let mut temp = temp_builder()
+        // Hidden temporary names, beside the target so the rename stays on one filesystem.
+        let mut temp = temp_builder(std::ffi::OsStr::new(".printmesh-"))
             .tempfile_in(directory_of(target))
             .map_err(io_error)?;
         temp.write_all(&file.bytes)
@@ -80,27 +82,6 @@ fn target_paths(path: &Path, files: &[ExportFile]) -> Result<Vec<PathBuf>, Expor
         targets.push(path.with_file_name(name));
     }
     Ok(targets)
-}
-
-/// The directory a relative bare file name lives in is the current one.
-fn directory_of(target: &Path) -> &Path {
-    match target.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir,
-        _ => Path::new("."),
-    }
-}
-
-/// Hidden temporary names, and (on Unix) the usual 0666-minus-umask mode instead of
-/// tempfile's private 0600, so an exported mesh is as readable as any other file the user writes.
-fn temp_builder() -> tempfile::Builder<'static, 'static> {
-    let mut builder = tempfile::Builder::new();
-    builder.prefix(".printmesh-").suffix(".tmp");
-    #[cfg(unix)]
-    {
-        use std::os::unix::fs::PermissionsExt;
-        builder.permissions(std::fs::Permissions::from_mode(0o666));
-    }
-    builder
 }
 
 #[cfg(test)]
