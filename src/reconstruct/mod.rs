@@ -25,11 +25,11 @@ use crate::model::DecoderTopology;
 use crate::model::align::{
     AffineFit, AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine_host,
 };
+use crate::surface::{Connectivity, components};
 use crate::template::{Template, TemplateError};
 use crate::volume::orientation::{OrientationError, WorldBox};
-use crate::volume::preprocess::{
-    Crop, GridMapping, VoxelBox, labels_to_scan, normalise, resample_image,
-};
+use crate::volume::physical::Resampling;
+use crate::volume::preprocess::{Crop, GridMapping, VoxelBox, labels_to_scan, normalise};
 use crate::volume::{ImageVolume, LabelVolume};
 use crate::weights::{self, Network, WeightsError, WeightsMeta};
 
@@ -48,6 +48,24 @@ pub enum ReconstructError {
     /// The U-Net labelled no voxel as the organ (the organ's name).
     #[error("the network found no {0} in the scan: nothing to reconstruct")]
     NothingFound(String),
+    /// The region the first pass found is far smaller or larger than the organ ever was in
+    /// training: the organ is probably not in the scan, or the scan does not look like the
+    /// training data.
+    #[error(
+        "the {organ} was not found: the region the network marked is {size_mm:.0} mm across, \
+         the {organ} measured {:.0}–{:.0} mm in training; give the organ's box with --roi \
+         (or draw it in the page)",
+        trained_mm[0],
+        trained_mm[1]
+    )]
+    RegionImplausible {
+        /// The model's organ.
+        organ: String,
+        /// Largest side of the found region (mm).
+        size_mm: f64,
+        /// Smallest and largest organ size in training (mm).
+        trained_mm: [f64; 2],
+    },
     /// NaN or infinity came out of the named step.
     #[error("the network produced non-finite values in step {0}")]
     NonFinite(&'static str),
@@ -263,9 +281,15 @@ pub async fn reconstruct_async(
     let mut timer = Timer::new(clock);
     let pre = &model.meta.preprocessing;
     let scan_error = |e: OrientationError| ReconstructError::Scan(e.to_string());
-    let first = match roi {
-        Some(roi) => GridMapping::of_world_box(scan, roi, pre.grid),
-        None => GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid),
+    let first = match (pre.resampling, roi) {
+        (Resampling::Isotropic, _) => {
+            let whole = WorldBox::of_voxels(scan, VoxelBox::all(scan.dims));
+            pre.resampling.mapping(scan, roi.unwrap_or(whole), pre.grid)
+        }
+        (Resampling::Stretch, Some(roi)) => GridMapping::of_world_box(scan, roi, pre.grid),
+        (Resampling::Stretch, None) => {
+            GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid)
+        }
     }
     .map_err(scan_error)?;
     let mapping = match pre.crop {
@@ -273,22 +297,33 @@ pub async fn reconstruct_async(
         Crop::Labels => {
             progress.step("find region").await;
             let (seg, _) = segment(model, scan, &first, device).await?;
-            let region = foreground_box(&seg, &first, scan.dims)
-                .ok_or_else(|| ReconstructError::NothingFound(model.name().to_string()))?;
+            let not_found = || ReconstructError::NothingFound(model.name().to_string());
             timer.lap("find region");
-            match roi {
+            match (pre.resampling, roi) {
+                (Resampling::Isotropic, _) => {
+                    let found = organ_box(&seg).ok_or_else(not_found)?;
+                    check_organ_size(model, found)?;
+                    pre.resampling
+                        .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
+                }
                 // Inside a given box, the margin stays in world millimetres and may reach out
                 // of the box (the organ's wall may touch it).
-                Some(_) => GridMapping::of_world_box(
-                    scan,
-                    WorldBox::of_voxels(scan, region).with_margin(pre.crop_margin),
-                    pre.grid,
-                ),
-                None => GridMapping::world_aligned(
-                    scan,
-                    region.with_margin(pre.crop_margin, scan.dims),
-                    pre.grid,
-                ),
+                (Resampling::Stretch, Some(_)) => {
+                    let region = foreground_box(&seg, &first, scan.dims).ok_or_else(not_found)?;
+                    GridMapping::of_world_box(
+                        scan,
+                        WorldBox::of_voxels(scan, region).with_margin(pre.crop_margin),
+                        pre.grid,
+                    )
+                }
+                (Resampling::Stretch, None) => {
+                    let region = foreground_box(&seg, &first, scan.dims).ok_or_else(not_found)?;
+                    GridMapping::world_aligned(
+                        scan,
+                        region.with_margin(pre.crop_margin, scan.dims),
+                        pre.grid,
+                    )
+                }
             }
             .map_err(scan_error)?
         }
@@ -400,8 +435,12 @@ async fn segment(
     mapping: &GridMapping,
     device: &Device,
 ) -> Result<(LabelVolume, LogitsAndFeatures), ReconstructError> {
-    let mut image =
-        resample_image(scan, mapping).map_err(|e| ReconstructError::Scan(e.to_string()))?;
+    let mut image = model
+        .meta
+        .preprocessing
+        .resampling
+        .resample(scan, mapping)
+        .map_err(|e| ReconstructError::Scan(e.to_string()))?;
     normalise(&mut image, model.meta.preprocessing.normalisation);
     let [nx, ny, nz] = mapping.grid;
     let input: Tensor<5> =
@@ -421,6 +460,53 @@ async fn segment(
     let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
         .map_err(|e| ReconstructError::Scan(e.to_string()))?;
     Ok((seg, (out.logits, out.features)))
+}
+
+/// The world box (RAS mm, voxel edges) of the largest 26-connected component of the
+/// predicted organ (every part together) on a world-aligned grid: a coarse first pass marks
+/// stray voxels elsewhere too, and a box around all of them would frame half the body.
+fn organ_box(seg: &LabelVolume) -> Option<WorldBox> {
+    let organ: Vec<bool> = seg.data.iter().map(|&l| l != 0).collect();
+    let c = components(seg.dims, &organ, Connectivity::TwentySix).ok()?;
+    let largest = (0..c.sizes.len()).max_by_key(|&i| (c.sizes[i], std::cmp::Reverse(i)))?;
+    let [nx, ny, _] = seg.dims;
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for (idx, _) in c
+        .ids
+        .iter()
+        .enumerate()
+        .filter(|&(_, &id)| id == largest as u32)
+    {
+        let g = DVec3::new(
+            (idx % nx) as f64,
+            ((idx / nx) % ny) as f64,
+            (idx / (nx * ny)) as f64,
+        );
+        for corner in [g - DVec3::splat(0.5), g + DVec3::splat(0.5)] {
+            let w = seg.affine.transform_point3(corner);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+    }
+    Some(WorldBox { lo, hi })
+}
+
+/// A found region is the organ only if its largest side lies within half to twice the sizes
+/// seen in training ([`crate::weights::PreprocessingMeta::organ_size_mm`]); otherwise the
+/// first pass latched onto something else and the template would be deformed into noise.
+fn check_organ_size(model: &Model, found: WorldBox) -> Result<(), ReconstructError> {
+    let Some([lo, hi]) = model.meta.preprocessing.organ_size_mm else {
+        return Ok(());
+    };
+    let size = found.extent().max_element();
+    if size < 0.5 * lo || size > 2.0 * hi {
+        return Err(ReconstructError::RegionImplausible {
+            organ: model.name().to_string(),
+            size_mm: size,
+            trained_mm: [lo, hi],
+        });
+    }
+    Ok(())
 }
 
 /// The scan-voxel box covering every foreground voxel of a grid segmentation.

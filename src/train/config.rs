@@ -4,6 +4,7 @@ use crate::dataset::{DatasetConfig, Layout};
 use crate::loss::LossWeights;
 use crate::phantom::{OrganPhantom, PhantomOptions};
 use crate::template::{Organ, TemplateSpec};
+use crate::volume::physical::Resampling;
 use crate::volume::preprocess::{Crop, Normalisation};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -38,6 +39,17 @@ pub struct TrainConfig {
     /// `[0, 1]`: context around the organ for the U-Net. Default 0.1.
     #[serde(default = "default_margin")]
     pub crop_margin: f64,
+    /// How the region becomes the network grid: `"isotropic"` (default: the region's box grown
+    /// to one spacing in mm along every axis, anti-aliased, the scan's minimum outside it) or
+    /// `"stretch"` (the region squeezed onto the grid axis by axis, as the first shipped
+    /// models were trained).
+    #[serde(default = "default_resampling")]
+    pub resampling: Resampling,
+    /// With `crop: "labels"`, the fraction of steps (in `[0, 1]`) that show the network the
+    /// whole scan instead of the labels' box: it then also learns the coarse, localising view
+    /// that the first pass of a reconstruction gives it. Default 0.
+    #[serde(default)]
+    pub full_view_fraction: f64,
     /// Intensity normalisation before the network. Default `{"kind": "per_instance"}`
     /// (zero mean, unit std per scan), which suits MR and phantoms alike.
     #[serde(default = "default_normalisation")]
@@ -120,6 +132,9 @@ fn default_grid() -> [usize; 3] {
 fn default_margin() -> f64 {
     0.1
 }
+fn default_resampling() -> Resampling {
+    Resampling::Isotropic
+}
 fn default_normalisation() -> Normalisation {
     Normalisation::PerInstance
 }
@@ -194,6 +209,17 @@ impl TrainConfig {
         }
     }
 
+    /// How a training step sees its case: the crop (or, `full`, the whole scan) with this
+    /// config's resampling, normalisation and augmentation.
+    pub fn view(&self, full: bool) -> super::View<'_> {
+        super::View {
+            full,
+            resampling: self.resampling,
+            normalisation: self.normalisation,
+            augmentation: &self.augmentation,
+        }
+    }
+
     /// Checks the values serde cannot: every message says which field and what is allowed.
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |m: String| Err(TrainError::Config(m));
@@ -242,6 +268,16 @@ impl TrainConfig {
                 "crop_margin = {} must lie in [0, 1]",
                 self.crop_margin
             ));
+        }
+        if !(self.full_view_fraction.is_finite() && (0.0..=1.0).contains(&self.full_view_fraction))
+        {
+            return bad(format!(
+                "full_view_fraction = {} must lie in [0, 1]",
+                self.full_view_fraction
+            ));
+        }
+        if let Err(e) = self.normalisation.check() {
+            return bad(e.to_string());
         }
         self.augmentation.validate()?;
         if let Some(spec) = &self.template {

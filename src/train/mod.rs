@@ -63,8 +63,8 @@ use crate::weights::{
 pub use checkpoint::{CHECKPOINT_FILE, Checkpoint, CheckpointHeader, checkpoint_path};
 pub use config::TrainConfig;
 pub use step::{
-    Augmentation, LoadedCase, LossValues, PreparedCase, StaticParts, forward_losses, load_case,
-    prepare_case,
+    Augmentation, LoadedCase, LossValues, PreparedCase, StaticParts, View, forward_losses,
+    load_case, prepare_case,
 };
 
 /// Everything that can stop a training run, each saying what was wrong.
@@ -551,12 +551,11 @@ impl Trainer {
         let case = self.train_cases[self.case_index(step)].clone();
         let loaded = self.loaded(&case)?;
         let sample_seed = self.rng.next_u64();
-        let prepared = prepare_case(
-            &loaded,
-            self.config.normalisation,
-            &self.config.augmentation,
-            Some(&mut self.rng),
-        )?;
+        // Drawn only when full views are on, so runs without them keep their RNG stream.
+        let fraction = self.config.full_view_fraction;
+        let full =
+            fraction > 0.0 && ((self.rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64) < fraction;
+        let prepared = prepare_case(&loaded, self.config.view(full), Some(&mut self.rng))?;
         let losses = forward_losses(
             &self.net,
             &self.statics,
@@ -605,12 +604,7 @@ impl Trainer {
         let mut sum = [0f64; 8];
         for (i, case) in cases.iter().enumerate() {
             let loaded = self.loaded(case)?;
-            let prepared = prepare_case(
-                &loaded,
-                self.config.normalisation,
-                &Augmentation::default(),
-                None,
-            )?;
+            let prepared = prepare_case(&loaded, self.config.view(false), None)?;
             let v = forward_losses(
                 &self.net,
                 &self.statics,
@@ -694,6 +688,22 @@ impl Trainer {
         self.checkpoint()?.write(&self.config.output_dir)
     }
 
+    /// Smallest and largest organ size (mm, [`LoadedCase::organ_size_mm`]) over the training
+    /// cases loaded so far (after one epoch: all of them); `None` before any. Rounded to
+    /// 0.01 mm, so the weights file's JSON stores them exactly.
+    fn organ_size_range(&self) -> Option<[f64; 2]> {
+        let round = |mm: f64| (mm * 100.0).round() / 100.0;
+        let sizes = self
+            .train_cases
+            .iter()
+            .filter_map(|c| self.cache.get(&c.id))
+            .map(|l| round(l.organ_size_mm));
+        sizes.fold(None, |r, s| match r {
+            None => Some([s, s]),
+            Some([lo, hi]) => Some([lo.min(s), hi.max(s)]),
+        })
+    }
+
     /// What a weights file of this run says about the network, template and preprocessing.
     pub fn weights_meta(&self) -> WeightsMeta {
         let c = &self.config;
@@ -717,6 +727,8 @@ impl Trainer {
                 normalisation: c.normalisation,
                 crop_margin: c.crop_margin,
                 crop: c.crop,
+                resampling: c.resampling,
+                organ_size_mm: self.organ_size_range(),
             },
         }
     }

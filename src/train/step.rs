@@ -15,8 +15,10 @@ use crate::model::DecoderTopology;
 use crate::model::align::{AlignConfig, TemplateMoments, apply_affine, class_moments, fit_affine};
 use crate::phantom::OrganPhantom;
 use crate::surface::{LabelSpec, extract};
+use crate::volume::orientation::WorldBox;
+use crate::volume::physical::Resampling;
 use crate::volume::preprocess::{
-    Crop, GridMapping, Normalisation, VoxelBox, normalise, resample_image, resample_labels,
+    Crop, GridMapping, Normalisation, VoxelBox, normalise, resample_labels,
 };
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions};
 use crate::weights::Network;
@@ -43,6 +45,12 @@ pub struct LoadedCase {
     pub class_map: Vec<Option<u32>>,
     /// The network grid's place in the scan before augmentation.
     pub mapping: GridMapping,
+    /// The grid over the whole scan (what the first, localising pass of a reconstruction
+    /// sees), for the steps that train on the full view (`TrainConfig::full_view_fraction`).
+    pub full_mapping: GridMapping,
+    /// Largest side (mm) of the labels' world box: the organ's size, recorded in the weights
+    /// so a reconstruction can tell a found region that cannot be the organ.
+    pub organ_size_mm: f64,
 }
 
 /// A case ready for the network (CPU side), possibly augmented.
@@ -76,11 +84,26 @@ pub fn load_case(
     let (image, labels) = case.load(&ReadOptions::default())?;
     let labelled = VoxelBox::of_labels(&labels)
         .ok_or_else(|| err("every voxel is background: nothing to train on".into()))?;
-    let region = match config.crop {
-        Crop::Labels => labelled.with_margin(config.crop_margin, labels.dims),
-        Crop::Full => VoxelBox::all(labels.dims),
+    let labelled_world = WorldBox::of_voxels(&labels, labelled);
+    let whole = VoxelBox::all(labels.dims);
+    let place = |region: VoxelBox, world: WorldBox| match config.resampling {
+        Resampling::Stretch => {
+            GridMapping::new(&labels, region, config.grid).map_err(|e| e.to_string())
+        }
+        Resampling::Isotropic => config
+            .resampling
+            .mapping(&labels, world, config.grid)
+            .map_err(|e| e.to_string()),
     };
-    let mapping = GridMapping::new(&labels, region, config.grid).map_err(|e| err(e.to_string()))?;
+    let full_mapping = place(whole, WorldBox::of_voxels(&labels, whole)).map_err(err)?;
+    let mapping = match config.crop {
+        Crop::Labels => place(
+            labelled.with_margin(config.crop_margin, labels.dims),
+            labelled_world.with_margin(config.crop_margin),
+        )
+        .map_err(err)?,
+        Crop::Full => full_mapping,
+    };
     let parts = config.organ.parts();
     let max_label = parts.len() as u16;
     if let Some(v) = labels.data.iter().find(|&&v| v > max_label) {
@@ -99,6 +122,8 @@ pub fn load_case(
         surface,
         class_map,
         mapping,
+        full_mapping,
+        organ_size_mm: labelled_world.extent().max_element(),
     })
 }
 
@@ -157,26 +182,50 @@ impl Augmentation {
     }
 }
 
-/// Resamples a loaded case onto the network grid (augmented when `augment` is on and an RNG
-/// is given), normalises it and maps its surface into normalised network coordinates.
+/// How one step sees its case: which grid, how it is sampled and normalised, and the
+/// augmentation (drawn only when an RNG is given).
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    /// The whole scan ([`LoadedCase::full_mapping`]) instead of the training crop.
+    pub full: bool,
+    /// How the scan is resampled onto the grid.
+    pub resampling: Resampling,
+    /// The intensity normalisation.
+    pub normalisation: Normalisation,
+    /// The random rotation, scaling and intensity change.
+    pub augmentation: &'a Augmentation,
+}
+
+/// Resamples a loaded case onto the network grid as `view` says (augmented when the view's
+/// augmentation is on and an RNG is given), normalises it and maps its surface into
+/// normalised network coordinates.
 pub fn prepare_case(
     case: &LoadedCase,
-    how: Normalisation,
-    augment: &Augmentation,
+    view: View<'_>,
     rng: Option<&mut ChaCha8Rng>,
 ) -> Result<PreparedCase, TrainError> {
     let err = |m: String| TrainError::Case {
         case: case.id.clone(),
         message: m,
     };
+    let base = if view.full {
+        case.full_mapping
+    } else {
+        case.mapping
+    };
+    let augment = view.augmentation;
     let (mapping, gain, offset) = match rng {
         Some(rng) if !augment.is_off() => {
             let (linear, gain, offset) = augment.draw(rng);
-            (case.mapping.transformed(&case.labels, linear), gain, offset)
+            (base.transformed(&case.labels, linear), gain, offset)
         }
-        _ => (case.mapping, 1.0, 0.0),
+        _ => (base, 1.0, 0.0),
     };
-    let mut img = resample_image(&case.image, &mapping).map_err(|e| err(e.to_string()))?;
+    let how = view.normalisation;
+    let mut img = view
+        .resampling
+        .resample(&case.image, &mapping)
+        .map_err(|e| err(e.to_string()))?;
     normalise(&mut img, how);
     if gain != 1.0 || offset != 0.0 {
         for x in &mut img.data {

@@ -15,6 +15,7 @@ pub mod metaimage;
 pub mod nifti;
 pub mod nrrd;
 pub mod orientation;
+pub mod physical;
 pub mod preprocess;
 pub mod read;
 pub mod scan;

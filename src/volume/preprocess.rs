@@ -23,6 +23,12 @@ pub enum PreprocessError {
         /// The volume's (nx, ny, nz).
         dims: [usize; 3],
     },
+    /// Normalisation parameters that make no sense (a window with `lo >= hi`, ...).
+    #[error("normalisation: {reason}")]
+    BadNormalisation {
+        /// Which parameter is wrong and why.
+        reason: String,
+    },
     /// The resampled grid is not a valid volume (a region of one voxel along an axis gives a
     /// singular grid-to-world affine).
     #[error(transparent)]
@@ -160,11 +166,12 @@ impl GridMapping {
         self.grid_to_world * DMat4::from_scale(n * 0.5) * DMat4::from_translation(DVec3::ONE)
     }
 
-    fn volume<T: Copy>(&self, data: Vec<T>) -> Result<Volume<T>, PreprocessError> {
+    pub(super) fn volume<T: Copy>(&self, data: Vec<T>) -> Result<Volume<T>, PreprocessError> {
         Ok(Volume::new(self.grid, data, self.grid_to_world)?)
     }
 
-    fn scan_points(&self) -> impl Iterator<Item = DVec3> + '_ {
+    /// Every grid voxel's centre in scan voxel coordinates, x fastest.
+    pub(super) fn scan_points(&self) -> impl Iterator<Item = DVec3> + '_ {
         let [nx, ny, nz] = self.grid;
         (0..nz).flat_map(move |k| {
             (0..ny).flat_map(move |j| {
@@ -240,7 +247,8 @@ pub fn labels_to_scan(
     Volume { dims, data, affine }
 }
 
-fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
+/// Trilinear interpolation at continuous voxel coordinates `p`, clamped to the volume.
+pub(super) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
     let mut base = [0usize; 3];
     let mut frac = [0f64; 3];
     for a in 0..3 {
@@ -276,7 +284,8 @@ pub enum Crop {
     Full,
 }
 
-/// How intensities are normalised before the network.
+/// How intensities are normalised before the network (on the network grid, after
+/// resampling, so training and inference compute it on the same samples).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case", tag = "kind")]
 pub enum Normalisation {
@@ -289,25 +298,72 @@ pub enum Normalisation {
         /// The training set's standard deviation; 0 (or non-finite) maps everything to 0.
         std: f32,
     },
+    /// CT: Hounsfield units clipped to the window `[lo, hi]`, then mapped linearly onto
+    /// [−1, 1] (a soft-tissue window such as −200..600 HU keeps the heart's contrast and
+    /// ignores metal and air), so every scanner's calibrated values mean the same.
+    Window {
+        /// Lower end of the window (image units, HU for CT).
+        lo: f32,
+        /// Upper end of the window; must exceed `lo`.
+        hi: f32,
+    },
+    /// MR (or any modality): clipped to this volume's `lo`-th and `hi`-th percentiles, then
+    /// z-scored (nnU-Net's and SynthSeg's robust intensity normalisation: MR units are
+    /// arbitrary and a few bright voxels — fat, vessels, artefacts — would dominate a plain
+    /// z-score).
+    Percentiles {
+        /// Lower percentile, in [0, 100).
+        lo: f32,
+        /// Upper percentile, in (lo, 100].
+        hi: f32,
+    },
     /// Intensities as stored (already normalised, or a phantom).
     None,
 }
 
+impl Normalisation {
+    /// Checks the parameters are finite and ordered (a window with `lo < hi`, percentiles
+    /// with `0 ≤ lo < hi ≤ 100`, a dataset std > 0); the error says which.
+    pub fn check(&self) -> Result<(), PreprocessError> {
+        let reason = match *self {
+            Normalisation::Dataset { mean, std }
+                if !(mean.is_finite() && std.is_finite() && std > 0.0) =>
+            {
+                format!("dataset mean {mean} / std {std} must be finite, std > 0")
+            }
+            Normalisation::Window { lo, hi } if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
+                format!("window [{lo}, {hi}] must be finite with lo < hi")
+            }
+            Normalisation::Percentiles { lo, hi }
+                if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi && hi <= 100.0) =>
+            {
+                format!("percentiles [{lo}, {hi}] must satisfy 0 <= lo < hi <= 100")
+            }
+            _ => return Ok(()),
+        };
+        Err(PreprocessError::BadNormalisation { reason })
+    }
+}
+
 /// Applies the normalisation in place; a constant image (std 0) becomes all zeros.
 pub fn normalise(image: &mut ImageVolume, how: Normalisation) {
+    let data = &mut image.data;
     let (mean, std) = match how {
         Normalisation::None => return,
         Normalisation::Dataset { mean, std } => (mean as f64, std as f64),
-        Normalisation::PerInstance => {
-            let n = image.data.len().max(1) as f64;
-            let mean = image.data.iter().map(|&x| x as f64).sum::<f64>() / n;
-            let var = image
-                .data
-                .iter()
-                .map(|&x| (x as f64 - mean).powi(2))
-                .sum::<f64>()
-                / n;
-            (mean, var.sqrt())
+        Normalisation::PerInstance => mean_std(data),
+        Normalisation::Window { lo, hi } => {
+            for x in data.iter_mut() {
+                *x = x.clamp(lo, hi);
+            }
+            ((lo as f64 + hi as f64) * 0.5, (hi as f64 - lo as f64) * 0.5)
+        }
+        Normalisation::Percentiles { lo, hi } => {
+            let (lo, hi) = (percentile(data, lo), percentile(data, hi));
+            for x in data.iter_mut() {
+                *x = x.clamp(lo, hi);
+            }
+            mean_std(data)
         }
     };
     let inv = if std > 0.0 && std.is_finite() {
@@ -315,9 +371,28 @@ pub fn normalise(image: &mut ImageVolume, how: Normalisation) {
     } else {
         0.0
     };
-    for x in &mut image.data {
+    for x in data {
         *x = ((*x as f64 - mean) * inv) as f32;
     }
+}
+
+fn mean_std(data: &[f32]) -> (f64, f64) {
+    let n = data.len().max(1) as f64;
+    let mean = data.iter().map(|&x| x as f64).sum::<f64>() / n;
+    let var = data.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// The `q`-th percentile (0..=100) of `data`, by the nearest rank on the sorted values
+/// (numpy's `method="nearest"` up to ties); 0 for no data.
+fn percentile(data: &[f32], q: f32) -> f32 {
+    if data.is_empty() {
+        return 0.0;
+    }
+    let mut sorted = data.to_vec();
+    sorted.sort_unstable_by(f32::total_cmp);
+    let rank = (q.clamp(0.0, 100.0) as f64 / 100.0 * (sorted.len() - 1) as f64).round() as usize;
+    sorted[rank.min(sorted.len() - 1)]
 }
 
 #[cfg(test)]
@@ -459,5 +534,87 @@ mod tests {
             },
         );
         assert_eq!(ct.data, vec![0.0, -2.0]);
+    }
+
+    #[test]
+    fn a_ct_window_clips_and_maps_onto_minus_one_to_one() {
+        let mut ct = Volume::new(
+            [4, 1, 1],
+            vec![-1024.0f32, -200.0, 200.0, 3000.0],
+            DMat4::IDENTITY,
+        )
+        .unwrap();
+        normalise(
+            &mut ct,
+            Normalisation::Window {
+                lo: -200.0,
+                hi: 600.0,
+            },
+        );
+        assert_eq!(ct.data, vec![-1.0, -1.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn percentile_clipping_ignores_a_few_bright_outliers() {
+        // 1000 voxels 0..999 plus ten of 1e6: clipped at the 99th percentile the outliers
+        // take the clip value, and the z-score is that of the clipped values.
+        let mut data: Vec<f32> = (0..1000).map(|v| v as f32).collect();
+        data.extend([1e6f32; 10]);
+        let mut clipped = data.clone();
+        let mut sorted = data.clone();
+        sorted.sort_by(f32::total_cmp);
+        let (lo, hi) = (
+            sorted[(0.01f64 * 1009.0).round() as usize],
+            sorted[(0.99f64 * 1009.0).round() as usize],
+        );
+        assert!(hi < 1000.0);
+        for x in &mut clipped {
+            *x = x.clamp(lo, hi);
+        }
+        let n = clipped.len() as f64;
+        let mean = clipped.iter().map(|&x| x as f64).sum::<f64>() / n;
+        let std = (clipped
+            .iter()
+            .map(|&x| (x as f64 - mean).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
+        let mut img = Volume::new([1010, 1, 1], data.clone(), DMat4::IDENTITY).unwrap();
+        normalise(&mut img, Normalisation::Percentiles { lo: 1.0, hi: 99.0 });
+        for (out, x) in img.data.iter().zip(&clipped) {
+            assert!((*out as f64 - (*x as f64 - mean) / std).abs() < 1e-5);
+        }
+        // A plain z-score lets the outliers squash the anatomy into a sliver near -0.1.
+        let mut plain = Volume::new([1010, 1, 1], data, DMat4::IDENTITY).unwrap();
+        normalise(&mut plain, Normalisation::PerInstance);
+        assert!((plain.data[999] - plain.data[0]).abs() < 0.02);
+        assert!((img.data[999] - img.data[0]).abs() > 3.0);
+    }
+
+    #[test]
+    fn bad_normalisation_parameters_are_named() {
+        for bad in [
+            Normalisation::Window { lo: 5.0, hi: 5.0 },
+            Normalisation::Window {
+                lo: f32::NAN,
+                hi: 5.0,
+            },
+            Normalisation::Percentiles { lo: -1.0, hi: 99.0 },
+            Normalisation::Percentiles {
+                lo: 50.0,
+                hi: 101.0,
+            },
+            Normalisation::Dataset {
+                mean: 0.0,
+                std: 0.0,
+            },
+        ] {
+            assert!(bad.check().is_err(), "{bad:?}");
+        }
+        assert!(
+            Normalisation::Percentiles { lo: 0.5, hi: 99.5 }
+                .check()
+                .is_ok()
+        );
     }
 }

@@ -24,6 +24,7 @@ pub use error::WeightsError;
 use crate::mesh::ClassTable;
 use crate::model::{MeshDecoder, MeshDecoderConfig, UNet3d, UNet3dConfig};
 use crate::template::TemplateSpec;
+use crate::volume::physical::Resampling;
 use crate::volume::preprocess::{Crop, Normalisation};
 
 /// `__metadata__` key holding the format version.
@@ -117,6 +118,15 @@ pub struct PreprocessingMeta {
     /// at inference a first pass on the whole scan finds it) or `"full"` (the whole scan).
     #[serde(default)]
     pub crop: Crop,
+    /// How a region becomes the grid; files written before physical preprocessing lack the
+    /// field and mean `"stretch"`.
+    #[serde(default)]
+    pub resampling: Resampling,
+    /// Smallest and largest organ size over the training cases (mm, the largest side of the
+    /// labels' box without margin). A region found in a scan far outside this range is not
+    /// the organ; files without it skip that check.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub organ_size_mm: Option<[f64; 2]>,
 }
 
 impl UNetMeta {
@@ -276,14 +286,21 @@ impl WeightsMeta {
             });
         }
         self.check_consistency()?;
-        if let Normalisation::Dataset { mean, std } = self.preprocessing.normalisation
-            && !(mean.is_finite() && std.is_finite() && std > 0.0)
+        if let Some([lo, hi]) = self.preprocessing.organ_size_mm
+            && !(lo.is_finite() && hi.is_finite() && 0.0 < lo && lo <= hi)
         {
             return Err(WeightsError::MetadataOutOfRange {
-                field: "preprocessing.normalisation",
-                reason: format!("dataset mean {mean} / std {std} must be finite, std > 0"),
+                field: "preprocessing.organ_size_mm",
+                reason: format!("[{lo}, {hi}] must be finite with 0 < lo <= hi"),
             });
         }
+        self.preprocessing
+            .normalisation
+            .check()
+            .map_err(|e| WeightsError::MetadataOutOfRange {
+                field: "preprocessing.normalisation",
+                reason: e.to_string(),
+            })?;
         Ok(())
     }
 

@@ -14,6 +14,7 @@ use printmesh::reconstruct::{
 };
 use printmesh::template::data::TemplateMesh;
 use printmesh::template::{Organ, Template, TemplateSpec};
+use printmesh::volume::physical::Resampling;
 use printmesh::volume::preprocess::{Crop, Normalisation};
 use printmesh::volume::{ImageVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti};
 use printmesh::weights::{
@@ -57,6 +58,8 @@ fn tiny_model_bytes_with(crop: Crop, mesh: Option<TemplateMesh>) -> Vec<u8> {
             normalisation: Normalisation::PerInstance,
             crop_margin: 0.1,
             crop,
+            resampling: Default::default(),
+            organ_size_mm: None,
         },
     };
     let device = Device::flex();
@@ -436,6 +439,58 @@ fn every_storage_order_gives_the_same_world_mesh() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    storage_orders_agree(&model, &device);
+}
+
+/// The same with physical preprocessing (an isotropic box in mm, anti-aliased) and the
+/// two-pass localisation (`crop: labels`): the region the first pass finds, its margin and
+/// the isotropic box are all placed in world millimetres, so they too ignore storage order.
+#[test]
+fn every_storage_order_gives_the_same_world_mesh_through_isotropic_localisation() {
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let mut model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    model.meta.preprocessing.resampling = Resampling::Isotropic;
+    model.meta.preprocessing.crop = Crop::Labels;
+    storage_orders_agree(&model, &device);
+}
+
+/// A first pass that marks a region far smaller or larger than the organ was in training
+/// is reported as "not found", naming the sizes, instead of deforming the template into it.
+#[test]
+fn a_found_region_of_implausible_size_is_not_the_organ() {
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let mut model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    model.meta.preprocessing.resampling = Resampling::Isotropic;
+    model.meta.preprocessing.crop = Crop::Labels;
+    let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
+    // Whatever region the first pass marks lies inside the scan (a few hundred mm at most):
+    // plausible for a model whose training organs measured 1 mm to 10 m, not for one whose
+    // organs all measured 10 to 20 m.
+    let fov = p.image.spacing() * glam::DVec3::from_array(p.image.dims.map(|n| n as f64));
+    model.meta.preprocessing.organ_size_mm = Some([1.0, 1e4]);
+    reconstruct(&model, &p.image, &device).expect("a region of any sane size is accepted");
+    model.meta.preprocessing.organ_size_mm = Some([1e4, 2e4]);
+    match reconstruct(&model, &p.image, &device) {
+        Err(e @ ReconstructError::RegionImplausible { size_mm, .. }) => {
+            assert!(
+                size_mm > 0.0 && size_mm <= fov.max_element() * 2.0,
+                "{size_mm} mm, field of view {fov}"
+            );
+            let text = e.to_string();
+            assert!(
+                text.contains("was not found") && text.contains("--roi"),
+                "{text}"
+            );
+        }
+        other => panic!("expected RegionImplausible, got {:?}", other.map(|_| ())),
+    }
+}
+
+fn storage_orders_agree(model: &Model, device: &Device) {
+    let model = model;
+    let device = device.clone();
     let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
     let reference = reconstruct(&model, &p.image, &device).unwrap();
     let reference_seg = reference.segmentation_on_scan(&p.image);

@@ -16,9 +16,11 @@ use glam::DVec3;
 use printmesh::template::{Organ, Template};
 use printmesh::train::{
     Augmentation, Checkpoint, LEARNING_CURVE, PreparedCase, RUN_FILES, Start, StepLog,
-    StepProgress, TrainConfig, TrainError, TrainObserver, Trainer, ValidationLog, WEIGHTS_FILE,
-    load_case, prepare_case, train,
+    StepProgress, TrainConfig, TrainError, TrainObserver, Trainer, ValidationLog, View,
+    WEIGHTS_FILE, load_case, prepare_case, train,
 };
+use printmesh::volume::physical::Resampling;
+use printmesh::volume::preprocess::Crop;
 use printmesh::weights;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -173,6 +175,28 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
     let (meta, tensors) = weights::load(&bytes).unwrap();
     assert_eq!(meta, t.weights_meta());
     assert_eq!(meta.preprocessing.grid, [16, 16, 16]);
+    assert_eq!(meta.preprocessing.resampling, Resampling::Isotropic);
+    // The organ sizes recorded are the labels' boxes of the training cases, measured here
+    // from the phantoms themselves.
+    let sizes: Vec<f64> = t
+        .config
+        .dataset()
+        .cases()
+        .unwrap()
+        .iter()
+        .take(2)
+        .map(|c| labels_box_mm(&c.load(&Default::default()).unwrap().1))
+        .collect();
+    let [lo, hi] = meta
+        .preprocessing
+        .organ_size_mm
+        .expect("organ sizes recorded");
+    let (want_lo, want_hi) = (sizes[0].min(sizes[1]), sizes[0].max(sizes[1]));
+    // (stored rounded to 0.01 mm)
+    assert!(
+        (lo - want_lo).abs() <= 0.005 && (hi - want_hi).abs() <= 0.005,
+        "{lo} {hi} vs {sizes:?}"
+    );
     assert_eq!(
         meta.model.unet.classes, 3,
         "background + 2 hippocampus parts"
@@ -226,6 +250,76 @@ fn on_label_boundary(p: &PreparedCase, class: u32, label: i64) -> f64 {
     hits as f64 / total as f64
 }
 
+/// Largest side (mm) of the world box of a label volume's foreground voxel centres.
+fn labels_box_mm(labels: &printmesh::volume::LabelVolume) -> f64 {
+    let [nx, ny, _] = labels.dims;
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for (i, &l) in labels.data.iter().enumerate() {
+        if l != 0 {
+            let v = DVec3::new(
+                (i % nx) as f64,
+                ((i / nx) % ny) as f64,
+                (i / (nx * ny)) as f64,
+            );
+            let w = labels.affine.transform_point3(v);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+    }
+    (hi - lo).max_element()
+}
+
+/// A `crop: labels` step on the full view sees the whole scan on an isotropic grid: the
+/// grid's world box holds every voxel centre of the scan, its spacing is the same along x,
+/// y and z, and the organ fills less of it than of the crop.
+#[test]
+fn a_full_view_shows_the_whole_scan_on_an_isotropic_grid() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 1, 1);
+    cfg.crop = Crop::Labels;
+    let template = Template::preset(Organ::Hippocampus, 0).unwrap();
+    let case = cfg.dataset().cases().unwrap().remove(0);
+    let loaded = load_case(&case, &cfg, &template.mesh.classes).unwrap();
+    let m = loaded.full_mapping.grid_to_world;
+    let steps = [m.x_axis, m.y_axis, m.z_axis].map(|c| c.truncate());
+    for (a, c) in steps.iter().enumerate() {
+        // World-aligned: the grid's axis a is the world's axis a.
+        assert!((c.length() - c[a].abs()).abs() < 1e-9, "axis {a}: {c:?}");
+        assert!(
+            (c.length() - steps[0].length()).abs() < 1e-9,
+            "spacings {steps:?}"
+        );
+    }
+    let n = DVec3::from_array(cfg.grid.map(|n| (n - 1) as f64));
+    let (g0, g1) = (m.transform_point3(DVec3::ZERO), m.transform_point3(n));
+    let (glo, ghi) = (g0.min(g1), g0.max(g1));
+    let image = &loaded.image;
+    for corner in 0..8 {
+        let v = DVec3::from_array(std::array::from_fn(|a| {
+            if corner >> a & 1 == 1 {
+                (image.dims[a] - 1) as f64
+            } else {
+                0.0
+            }
+        }));
+        let w = image.affine.transform_point3(v);
+        assert!(
+            w.cmpge(glo - 1e-9).all() && w.cmple(ghi + 1e-9).all(),
+            "corner {w} outside"
+        );
+    }
+    let foreground = |p: &PreparedCase| p.labels.iter().filter(|&&l| l != 0).count();
+    let crop = prepare_case(&loaded, cfg.view(false), None).unwrap();
+    let full = prepare_case(&loaded, cfg.view(true), None).unwrap();
+    assert!(
+        foreground(&full) * 2 < foreground(&crop),
+        "full view {} organ voxels, crop {}",
+        foreground(&full),
+        foreground(&crop)
+    );
+    assert!((loaded.organ_size_mm - labels_box_mm(&loaded.labels)).abs() < 1e-9);
+}
+
 #[test]
 fn augmentation_moves_image_labels_and_surface_together() {
     let _rng = crate::common::burn_rng_exclusive();
@@ -240,9 +334,25 @@ fn augmentation_moves_image_labels_and_surface_together() {
         scale: 0.2,
         intensity: 0.3,
     };
-    let plain = prepare_case(&loaded, cfg.normalisation, &strong, None).unwrap();
+    let plain = prepare_case(
+        &loaded,
+        View {
+            augmentation: &strong,
+            ..cfg.view(false)
+        },
+        None,
+    )
+    .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let moved = prepare_case(&loaded, cfg.normalisation, &strong, Some(&mut rng)).unwrap();
+    let moved = prepare_case(
+        &loaded,
+        View {
+            augmentation: &strong,
+            ..cfg.view(false)
+        },
+        Some(&mut rng),
+    )
+    .unwrap();
     assert_ne!(
         plain.labels, moved.labels,
         "the augmentation changed nothing"
@@ -276,7 +386,15 @@ fn augmentation_moves_image_labels_and_surface_together() {
     );
     // A second draw from the same seed is the same augmentation (reproducible runs).
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let again = prepare_case(&loaded, cfg.normalisation, &strong, Some(&mut rng)).unwrap();
+    let again = prepare_case(
+        &loaded,
+        View {
+            augmentation: &strong,
+            ..cfg.view(false)
+        },
+        Some(&mut rng),
+    )
+    .unwrap();
     assert_eq!(again.image, moved.image);
     assert!(
         strong.validate().is_ok()

@@ -56,6 +56,8 @@ fn meta(base_channels: usize) -> WeightsMeta {
             },
             crop_margin: 0.1,
             crop: Crop::Full,
+            resampling: Default::default(),
+            organ_size_mm: None,
         },
     }
 }
