@@ -22,6 +22,7 @@
 
 use glam::{DMat3, DVec3};
 
+use super::body::{Body, ChestAnchors, Torso};
 use super::image::{Modality, Tissue};
 use super::shape::{Aabb, Capsule, Ellipsoid, Rng, frame};
 use super::{Grid, OrganModel, Spec, separate};
@@ -41,6 +42,9 @@ const LV: u16 = 1;
 const RV: u16 = 2;
 const LA: u16 = 3;
 const RA: u16 = 4;
+
+/// Radius of the spine (vertebral body) cylinder; its outer 3 mm are cortical bone.
+const SPINE_R: f64 = 20.0;
 
 /// One sampled heart (all lengths mm, local cardiac frame).
 pub struct Heart {
@@ -336,7 +340,7 @@ impl Heart {
             return Tissue::ArterialBlood;
         }
         let s = dxy(self.spine);
-        if s <= 20.0 * 20.0 {
+        if s <= SPINE_R * SPINE_R {
             return if s >= 17.0 * 17.0 {
                 Tissue::Bone
             } else {
@@ -394,6 +398,21 @@ impl OrganModel for Heart {
             return hit;
         }
         (0, self.surroundings(q, w))
+    }
+
+    /// A torso whose back lies behind the spine and whose front starts at the chest wall line,
+    /// with the ribs counted from the diaphragm (all in patient axes, as the surroundings).
+    fn body(&self, rng: &mut Rng, extent: &Aabb) -> Option<Body> {
+        Some(Body::Torso(Torso::sample(
+            rng,
+            &ChestAnchors {
+                spine: (self.spine.x, self.spine.y),
+                spine_r: SPINE_R,
+                chest_wall_y: self.chest_wall_y,
+                diaphragm_z: self.diaphragm_z,
+                organ: *extent,
+            },
+        )))
     }
 
     fn finish(&self, grid: &Grid, labels: &mut [u16], tissue: &mut [u8]) -> usize {

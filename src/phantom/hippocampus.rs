@@ -14,6 +14,7 @@
 
 use glam::{DMat3, DVec3};
 
+use super::body::{Body, Head, HeadAnchors};
 use super::image::{Modality, Tissue};
 use super::shape::{Aabb, Ellipsoid, Rng, SplineField, dmath};
 use super::{OrganModel, Spec};
@@ -53,6 +54,11 @@ pub struct Hippocampus {
     /// Smooth random scalar (x component) that folds the surrounding cortex: grey matter
     /// where it is high, CSF-filled sulci where it is higher still.
     texture: SplineField,
+    /// The region the texture's random lattice covers; beyond it the lattice would only repeat
+    /// its edge, so a body outline reflects points back into it (`classify_in_body`).
+    texture_box: Aabb,
+    /// +1 for a left hippocampus (the midline at larger x), −1 for a right one.
+    medial: f64,
     bounds: Aabb,
 }
 
@@ -175,6 +181,8 @@ impl Hippocampus {
             amygdala,
             horn_thickness,
             texture,
+            texture_box: around,
+            medial,
             bounds,
         }
     }
@@ -241,6 +249,39 @@ impl OrganModel for Hippocampus {
     }
 
     fn classify(&self, q: DVec3, _w: DVec3) -> (u16, Tissue) {
+        self.classify_at(q, false)
+    }
+
+    /// As `classify`, but the cortical folding beyond its lattice mirrors the folding inside,
+    /// so a whole brain is folded alike (the same inside the lattice).
+    fn classify_in_body(&self, q: DVec3, _w: DVec3) -> (u16, Tissue) {
+        self.classify_at(q, true)
+    }
+
+    /// A head around the hippocampus, holding it and the grey matter next to it (amygdala,
+    /// parahippocampal gyrus ~7 mm below) in its brain.
+    fn body(&self, rng: &mut Rng, _extent: &Aabb) -> Option<Body> {
+        let mut keep_inside: Vec<(DVec3, f64)> = self
+            .nodes
+            .iter()
+            .map(|nd| (nd.p, nd.a.max(nd.h) + 8.0))
+            .collect();
+        keep_inside.push((self.amygdala.c, self.amygdala.r.max_element() + 3.0));
+        Some(Body::Head(Head::sample(
+            rng,
+            &HeadAnchors {
+                centre: self.bounds.centre(),
+                medial: self.medial,
+                keep_inside,
+            },
+        )))
+    }
+}
+
+impl Hippocampus {
+    /// Label and tissue at canonical point `q`; `fold` reflects texture look-ups outside the
+    /// texture's lattice back into it.
+    fn classify_at(&self, q: DVec3, fold: bool) -> (u16, Tissue) {
         let nr = self.nearest(q);
         if nr.f <= 1.0 {
             let label = if (q - self.cut_point).dot(self.cut_normal) < 0.0 {
@@ -274,7 +315,12 @@ impl OrganModel for Hippocampus {
             return (0, Tissue::GreyMatter);
         }
         if gap > 4.0 {
-            let t = self.texture.eval(q).x;
+            let at = if fold {
+                mirror_into(q, &self.texture_box)
+            } else {
+                q
+            };
+            let t = self.texture.eval(at).x;
             if t > 0.6 {
                 return (0, Tissue::Csf);
             }
@@ -283,5 +329,54 @@ impl OrganModel for Hippocampus {
             }
         }
         (0, Tissue::WhiteMatter)
+    }
+}
+
+/// `p` reflected into `b` along each axis (a triangle wave, so continuous); `p` itself, bit for
+/// bit, where it lies inside.
+fn mirror_into(p: DVec3, b: &Aabb) -> DVec3 {
+    if b.contains(p) {
+        return p;
+    }
+    let fold = |x: f64, lo: f64, hi: f64| {
+        if x >= lo && x <= hi {
+            return x;
+        }
+        let len = hi - lo;
+        let t = (x - lo).rem_euclid(2.0 * len);
+        lo + if t > len { 2.0 * len - t } else { t }
+    };
+    DVec3::new(
+        fold(p.x, b.min.x, b.max.x),
+        fold(p.y, b.min.y, b.max.y),
+        fold(p.z, b.min.z, b.max.z),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mirroring_is_the_identity_inside_and_continuous_outside() {
+        let b = Aabb {
+            min: DVec3::new(-10.0, 0.0, 5.0),
+            max: DVec3::new(10.0, 4.0, 6.0),
+        };
+        let inside = DVec3::new(0.1 + 1e-13, 3.999, 5.5);
+        assert_eq!(mirror_into(inside, &b).to_array(), inside.to_array());
+        // Reflected at the faces: just outside maps just inside, one box length out maps to the
+        // opposite face, and every image lies in the box.
+        let p = mirror_into(DVec3::new(10.5, -1.0, 6.25), &b);
+        assert!((p - DVec3::new(9.5, 1.0, 5.75)).length() < 1e-12, "{p}");
+        let q = mirror_into(DVec3::new(30.0, 8.0, 7.0), &b);
+        assert!((q - DVec3::new(-10.0, 0.0, 5.0)).length() < 1e-12, "{q}");
+        for i in -400..400 {
+            let x = i as f64 * 0.37;
+            let m = mirror_into(DVec3::new(x, x, x), &b);
+            assert!(b.contains(m), "{x} → {m}");
+            let n = mirror_into(DVec3::new(x + 0.01, x + 0.01, x + 0.01), &b);
+            assert!((m - n).abs().max_element() <= 0.01 + 1e-9, "jump at {x}");
+        }
     }
 }

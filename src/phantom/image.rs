@@ -4,6 +4,14 @@
 //! Order matters and follows the physics: the point-spread function blurs the object, the coil
 //! sensitivity (bias) multiplies the signal, and thermal noise is added last, so noise is white
 //! with exactly the requested standard deviation.
+//!
+//! Besides that scanner model, a case can be drawn with a random appearance
+//! ([`synthesize_random`]), as SynthSeg does (Billot et al. 2023, "SynthSeg: Segmentation of
+//! brain MRI scans of any contrast and resolution without retraining"): every tissue gets a
+//! random mean and texture, and blur, bias, noise and a gamma curve are random too. A network
+//! that has seen such contrasts cannot rely on one modality's intensities and has to learn
+//! shapes, which is what carries over to real scans of whatever contrast. Both live here
+//! because both are the one concept "tissue map → image".
 
 use serde::{Deserialize, Serialize};
 
@@ -192,27 +200,7 @@ pub(crate) fn synthesize(
     }
 
     if params.bias > 0.0 {
-        let lo = DVec3::new(axes[0][0], axes[1][0], axes[2][0]);
-        let hi = DVec3::new(
-            axes[0][dims[0] - 1],
-            axes[1][dims[1] - 1],
-            axes[2][dims[2] - 1],
-        );
-        let region = Aabb {
-            min: lo.min(hi),
-            max: lo.max(hi),
-        };
-        // Knots half a field of view apart: the coil profile varies over the whole image only.
-        let step = (region.max - region.min).max_element().max(1.0) * 0.5;
-        // B-spline averaging shrinks iid control values to ~1/3 of their spread, so controls
-        // get 3× the requested standard deviation of the log gain.
-        let field = SplineField::random(rng_bias, region, step, params.bias * 3.0);
-        let plane = dims[0] * dims[1];
-        field.for_each_slice(axes, |k, slice| {
-            for (v, d) in img[k * plane..(k + 1) * plane].iter_mut().zip(slice) {
-                *v *= dmath::exp(d.x);
-            }
-        });
+        apply_bias(&mut img, dims, axes, rng_bias, params.bias);
     }
 
     let sigma = params.noise;
@@ -241,6 +229,129 @@ pub(crate) fn synthesize(
         }
     }
     img.into_iter().map(|v| v as f32).collect()
+}
+
+/// Multiplies `img` by a smooth random gain exp(g), g a B-spline field over the field of view
+/// whose standard deviation is about `strength` (the coil sensitivity profile of MRI).
+fn apply_bias(img: &mut [f64], dims: [usize; 3], axes: [&[f64]; 3], rng: &mut Rng, strength: f64) {
+    let lo = DVec3::new(axes[0][0], axes[1][0], axes[2][0]);
+    let hi = DVec3::new(
+        axes[0][dims[0] - 1],
+        axes[1][dims[1] - 1],
+        axes[2][dims[2] - 1],
+    );
+    let region = Aabb {
+        min: lo.min(hi),
+        max: lo.max(hi),
+    };
+    // Knots half a field of view apart: the coil profile varies over the whole image only.
+    let step = (region.max - region.min).max_element().max(1.0) * 0.5;
+    // B-spline averaging shrinks iid control values to ~1/3 of their spread, so controls
+    // get 3× the requested standard deviation of the log gain.
+    let field = SplineField::random(rng, region, step, strength * 3.0);
+    let plane = dims[0] * dims[1];
+    field.for_each_slice(axes, |k, slice| {
+        for (v, d) in img[k * plane..(k + 1) * plane].iter_mut().zip(slice) {
+            *v *= dmath::exp(d.x);
+        }
+    });
+}
+
+/// The parameters of one case's random appearance ([`synthesize_random`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct RandomAppearance {
+    /// Mean intensity of every tissue, indexed by its `u8` value, in [0, 1000].
+    pub mean: [f64; Tissue::ALL.len()],
+    /// Within-tissue texture standard deviation, in [0, 25].
+    pub texture: [f64; Tissue::ALL.len()],
+    /// Blur σ (voxels) per voxel axis, in [0.3, 2].
+    pub blur_voxels: [f64; 3],
+    /// Bias field strength, in [0, 0.3].
+    pub bias: f64,
+    /// Noise standard deviation, in [0, 25].
+    pub noise: f64,
+    /// Exponent of the final gamma curve, exp(N(0, 0.25²)).
+    pub gamma: f64,
+}
+
+impl RandomAppearance {
+    /// Draws every parameter from `rng`, in a fixed order.
+    pub fn sample(rng: &mut Rng) -> Self {
+        let mut mean = [0.0; Tissue::ALL.len()];
+        let mut texture = [0.0; Tissue::ALL.len()];
+        for t in 0..Tissue::ALL.len() {
+            mean[t] = rng.range(0.0, 1000.0);
+            texture[t] = rng.range(0.0, 25.0);
+        }
+        let blur_voxels = [
+            rng.range(0.3, 2.0),
+            rng.range(0.3, 2.0),
+            rng.range(0.3, 2.0),
+        ];
+        let bias = rng.range(0.0, 0.3);
+        let noise = rng.range(0.0, 25.0);
+        let gamma = dmath::exp(0.25 * rng.normal());
+        Self {
+            mean,
+            texture,
+            blur_voxels,
+            bias,
+            noise,
+            gamma,
+        }
+    }
+}
+
+/// A SynthSeg-style image (see the module note) for a tissue map: per-voxel Gaussian texture
+/// around each tissue's mean, blur with its own σ per axis, a bias field, Gaussian noise, then
+/// min–max rescaling to [0, 1], the gamma curve and scaling to [0, 1000]. Streams: `texture`
+/// for the per-voxel texture, `bias` for the field, `noise` for the noise, so the parameters
+/// (drawn before, in `app`) and each random layer are independent.
+pub(crate) fn synthesize_random(
+    tissue: &[u8],
+    dims: [usize; 3],
+    axes: [&[f64]; 3],
+    app: &RandomAppearance,
+    rngs: (&mut Rng, &mut Rng, &mut Rng),
+) -> Vec<f32> {
+    let (rng_texture, rng_bias, rng_noise) = rngs;
+    let mut img: Vec<f64> = tissue
+        .iter()
+        .map(|&t| {
+            let t = (t as usize).min(Tissue::ALL.len() - 1);
+            app.mean[t] + app.texture[t] * rng_texture.normal()
+        })
+        .collect();
+    let mut tmp = vec![0.0; img.len()];
+    for (axis, &sigma) in app.blur_voxels.iter().enumerate() {
+        blur_axis(&img, &mut tmp, dims, axis, &gaussian_kernel(sigma));
+        std::mem::swap(&mut img, &mut tmp);
+    }
+    if app.bias > 0.0 {
+        apply_bias(&mut img, dims, axes, rng_bias, app.bias);
+    }
+    if app.noise > 0.0 {
+        for v in img.iter_mut() {
+            *v += app.noise * rng_noise.normal();
+        }
+    }
+    let (lo, hi) = img
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    let span = hi - lo;
+    img.into_iter()
+        .map(|v| {
+            let x = if span > 0.0 { (v - lo) / span } else { 0.0 };
+            let y = if x > 0.0 {
+                dmath::exp(app.gamma * dmath::ln(x))
+            } else {
+                0.0
+            };
+            (1000.0 * y) as f32
+        })
+        .collect()
 }
 
 /// Normalised Gaussian taps out to 3σ.
@@ -313,6 +424,43 @@ mod tests {
                 && dst[spike + 1] > 0.0
                 && dst[spike + 9] == 0.0
         );
+    }
+
+    #[test]
+    fn random_appearance_spans_its_ranges() {
+        let mut rng = Rng::new(1, 8);
+        let apps: Vec<RandomAppearance> = (0..200)
+            .map(|_| RandomAppearance::sample(&mut rng))
+            .collect();
+        for a in &apps {
+            assert!(a.mean.iter().all(|m| (0.0..1000.0).contains(m)));
+            assert!(a.texture.iter().all(|s| (0.0..25.0).contains(s)));
+            assert!(a.blur_voxels.iter().all(|s| (0.3..2.0).contains(s)));
+            assert!((0.0..0.3).contains(&a.bias) && (0.0..25.0).contains(&a.noise));
+            assert!(a.gamma > 0.4 && a.gamma < 2.2, "{}", a.gamma);
+        }
+        // log γ ~ N(0, 0.25²).
+        let lg: Vec<f64> = apps.iter().map(|a| a.gamma.ln()).collect();
+        let m = lg.iter().sum::<f64>() / lg.len() as f64;
+        let sd = (lg.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / lg.len() as f64).sqrt();
+        assert!(m.abs() < 0.06 && (sd - 0.25).abs() < 0.05, "{m} {sd}");
+
+        // The image spans [0, 1000] exactly and keeps tissues apart on average.
+        let dims = [12, 10, 8];
+        let tissue: Vec<u8> = (0..960).map(|i| if i % 12 < 6 { 2 } else { 7 }).collect();
+        let axes: [Vec<f64>; 3] = [0, 1, 2].map(|a| (0..dims[a]).map(|i| i as f64 * 2.0).collect());
+        let app = apps[0];
+        let (mut a, mut b, mut c) = (Rng::new(1, 9), Rng::new(1, 10), Rng::new(1, 11));
+        let img = synthesize_random(
+            &tissue,
+            dims,
+            [&axes[0], &axes[1], &axes[2]],
+            &app,
+            (&mut a, &mut b, &mut c),
+        );
+        let lo = img.iter().cloned().fold(f32::INFINITY, f32::min);
+        let hi = img.iter().cloned().fold(f32::NEG_INFINITY, f32::max);
+        assert_eq!((lo, hi), (0.0, 1000.0));
     }
 
     #[test]

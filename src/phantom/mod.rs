@@ -8,7 +8,12 @@
 //!    spacing whose field of view holds the organ, optional axis flips in the affine;
 //! 3. shape variation — a smooth low-frequency random displacement (B-spline, a few mm) applied
 //!    to every sample point, so parts deform together and their shared walls stay shared;
-//! 4. image — tissue classes → intensities, blur, bias, noise (`image.rs`).
+//! 4. image — tissue classes → intensities, blur, bias, noise (`image.rs`), or, with
+//!    `random_appearance`, a SynthSeg-style random contrast (also `image.rs`).
+//!
+//! With `context` > 1 the field of view is larger than the organ, the organ sits at a random
+//! place in it, and a body outline (torso or head, `body.rs`) closes the organ's surroundings
+//! with skin, fat, muscle, ribs or skull and air outside.
 //!
 //! World coordinates are RAS+ millimetres as NIfTI/nibabel define them: +x is the patient's
 //! RIGHT, +y anterior, +z superior (so the left lung and the left ventricle lie at smaller x).
@@ -17,6 +22,7 @@
 //! Everything is deterministic: ChaCha8 streams and only IEEE-exact f64 arithmetic in a fixed
 //! order (see `shape.rs`), so a seed gives the same bytes on every platform.
 
+mod body;
 mod heart;
 mod hippocampus;
 mod image;
@@ -89,7 +95,8 @@ pub struct PhantomOptions {
     /// margins for pose and deformation) fills 87–100 % of the field of view, so it scales as
     /// 1/grid (at 96³: heart ~1.9–2.1 mm, lungs ~3.7–4.1 mm; at 48³ hippocampus ~1.1–1.4 mm),
     /// and slices (third axis) thicker by a random factor: heart 1.2–2×, lungs 1–1.5×,
-    /// hippocampus 1–1.4×. The anatomy in world space does not depend on the grid.
+    /// hippocampus 1–1.4×; with `context` > 1 the field of view is that much larger and the
+    /// voxels with it. The anatomy in world space does not depend on the grid.
     pub spacing: Option<[f64; 3]>,
     /// The image's modality. Default: CT for heart and lungs, MRI for the hippocampus.
     pub modality: Option<Modality>,
@@ -117,6 +124,41 @@ pub struct PhantomOptions {
     /// The anatomy in world coordinates is unchanged; only the voxel order and affine are.
     /// Default: no flips.
     pub flip_axes: [bool; 3],
+    /// How much body to show around the organ: 1 (the default) gives a field of view that the
+    /// organ fills (see `spacing`) and surroundings that go on to its edges; above 1, the case
+    /// is a piece of a body, as a real scan is. Per axis the field of view is then the organ's
+    /// (with its margins for pose and deformation) times a factor drawn uniformly in
+    /// [1, context], the organ lies at a uniformly random place in it, and a body outline
+    /// closes its surroundings, with air outside:
+    /// - heart: a torso, an elliptic cylinder with subcutaneous fat (8–25 mm), muscle
+    ///   (thicker behind the spine) and a rib cage (12 oblique ribs ~9 mm thick, 20–28 mm
+    ///   apart, cortical bone around marrow; sternum in front) around the thoracic cavity,
+    ///   which keeps the phantom's lung, spine, aorta and liver. Its back lies behind the
+    ///   spine and its front before the chest wall line, so the antero-posterior semi-axis
+    ///   follows from the heart phantom (~130–150 mm); left-right 130–180 mm, at least 1.15×
+    ///   that, widened where the heart needs room;
+    /// - hippocampus: a head, an ellipsoid (~70–80 × 85–100 × 65–75 mm semi-axes) of scalp
+    ///   (4–8 mm, fat over muscle), skull (5–8 mm, tables around marrow diploe), CSF and a
+    ///   cortical grey ribbon over the brain, placed so the hippocampus lies in the medial
+    ///   temporal lobe (25–30 mm from the midline, 15–22 mm below and a little in front of the
+    ///   head's centre);
+    /// - lungs: the phantom already has a body outline, chest wall, ribs and sternum; only the
+    ///   field of view and the placement change.
+    ///
+    /// The labels are the same shapes as with context 1 (only background tissue changes); with
+    /// `spacing` given, the field of view is what the grid gives (it must still hold the
+    /// organ) and the organ lies at a random place in it. Range [1, 4].
+    pub context: f64,
+    /// Probability that a case's image is drawn with a random appearance instead of the
+    /// modality's scanner model, as SynthSeg does (Billot et al. 2023): every tissue class a
+    /// mean intensity uniform in [0, 1000] and a per-voxel Gaussian texture of standard
+    /// deviation uniform in [0, 25]; blur σ uniform in [0.3, 2] voxels per axis; a bias field
+    /// of strength uniform in [0, 0.3]; Gaussian noise of standard deviation uniform in
+    /// [0, 25]; then the image is rescaled to [0, 1] by its minimum and maximum, raised to the
+    /// power exp(N(0, 0.25²)) and scaled to [0, 1000]. `noise`, `blur`, `bias` and
+    /// `intensity_jitter` do not apply to such a case; labels and tissues are unchanged.
+    /// [`Phantom::random_appearance`] tells which a case got. Default 0 (never); range [0, 1].
+    pub random_appearance: f64,
 }
 
 impl Default for PhantomOptions {
@@ -133,6 +175,8 @@ impl Default for PhantomOptions {
             max_rotation_deg: None,
             max_translation_mm: None,
             flip_axes: [false; 3],
+            context: 1.0,
+            random_appearance: 0.0,
         }
     }
 }
@@ -151,6 +195,10 @@ pub struct Phantom {
     pub parts: Vec<(u16, &'static str)>,
     /// The image's modality.
     pub modality: Modality,
+    /// Whether the image was drawn with a random (SynthSeg-style) appearance, see
+    /// [`PhantomOptions::random_appearance`]; then its values lie in [0, 1000] whatever the
+    /// modality.
+    pub random_appearance: bool,
 }
 
 /// What was wrong with a request.
@@ -246,6 +294,18 @@ pub(crate) trait OrganModel {
     /// the canonical origin, with the random pose's translation but not its rotation (for
     /// surroundings that do not turn with the organ, like the spine).
     fn classify(&self, q: DVec3, w: DVec3) -> (u16, Tissue);
+    /// `classify` when a body outline surrounds the organ: the same labels and, near the organ,
+    /// the same tissue; surroundings that are only modelled near the organ (the hippocampus'
+    /// cortical folding) may be extended further. Default: `classify`.
+    fn classify_in_body(&self, q: DVec3, w: DVec3) -> (u16, Tissue) {
+        self.classify(q, w)
+    }
+    /// The body outline around the organ (`PhantomOptions::context` > 1), drawn from `rng`;
+    /// `extent` is the box of the labelled parts in patient axes (as `extent` gives it for the
+    /// pose). Default: none (the organ's surroundings already end in a body, or go on).
+    fn body(&self, _rng: &mut Rng, _extent: &Aabb) -> Option<body::Body> {
+        None
+    }
     /// Voxel-level fix-ups (enforced gaps, fissure lines); returns voxels relabelled.
     fn finish(&self, _grid: &Grid, _labels: &mut [u16], _tissue: &mut [u8]) -> usize {
         0
@@ -386,6 +446,8 @@ pub(crate) fn generate_with_stats(
             check_range("spacing", v, 0.01, 100.0)?;
         }
     }
+    let context = check_range("context", options.context, 1.0, 4.0)?;
+    let random_appearance = check_range("random_appearance", options.random_appearance, 0.0, 1.0)?;
 
     let r = Resolved {
         modality,
@@ -396,8 +458,12 @@ pub(crate) fn generate_with_stats(
         deformation,
         max_rot,
         max_trans,
+        context,
+        random_appearance,
     };
-    // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own.
+    // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own (1–5);
+    // context placement (6), the body outline (7) and the random appearance (8–11) are drawn
+    // only when asked for, so that cases without them keep their bytes.
     let mut rng = Rng::new(seed, 0);
     match organ {
         Organ::Heart => build(
@@ -438,6 +504,8 @@ struct Resolved {
     deformation: f64,
     max_rot: f64,
     max_trans: f64,
+    context: f64,
+    random_appearance: f64,
 }
 
 fn build<O: OrganModel>(
@@ -473,6 +541,16 @@ fn build<O: OrganModel>(
     let sigma = spec.deform_sigma * r.deformation;
     let needed = (half + t.abs() + DVec3::splat(3.0 * sigma + spec.margin_mm)) * 2.0;
     let n = DVec3::new(dims[0] as f64, dims[1] as f64, dims[2] as f64);
+    // Context: a larger field of view (when the spacing is not given) and a random place in it.
+    let mut rng_context = (r.context > 1.0).then(|| Rng::new(seed, 6));
+    let wanted = match rng_context.as_mut() {
+        Some(rng) => DVec3::new(
+            needed.x * rng.range(1.0, r.context),
+            needed.y * rng.range(1.0, r.context),
+            needed.z * rng.range(1.0, r.context),
+        ),
+        None => needed,
+    };
     let spacing = match options.spacing {
         Some(s) => {
             let s = DVec3::from_array(s);
@@ -487,13 +565,25 @@ fn build<O: OrganModel>(
             s
         }
         None => {
-            let in_plane = (needed.x / n.x).max(needed.y / n.y) * zoom;
-            DVec3::new(in_plane, in_plane, (in_plane * ratio).max(needed.z / n.z))
+            let in_plane = (wanted.x / n.x).max(wanted.y / n.y) * zoom;
+            DVec3::new(in_plane, in_plane, (in_plane * ratio).max(wanted.z / n.z))
         }
     };
 
-    // Voxel centres: the volume is centred at organ_centre − t.
-    let vol_centre = organ_centre - t;
+    // Voxel centres: the volume is centred at organ_centre − t, moved with context so that the
+    // organ's `needed` box lies anywhere in the field of view.
+    let vol_centre = match rng_context.as_mut() {
+        Some(rng) => {
+            let slack = (spacing * n - needed).max(DVec3::ZERO) * 0.5;
+            let offset = DVec3::new(
+                rng.around(0.0, slack.x),
+                rng.around(0.0, slack.y),
+                rng.around(0.0, slack.z),
+            );
+            organ_centre - t - offset
+        }
+        None => organ_centre - t,
+    };
     let sign = options.flip_axes.map(|f| if f { -1.0 } else { 1.0 });
     let axes: [Vec<f64>; 3] = [0, 1, 2].map(|a| {
         (0..dims[a])
@@ -519,6 +609,9 @@ fn build<O: OrganModel>(
     };
     let mut rng_def = Rng::new(seed, 2);
     let field = SplineField::random(&mut rng_def, organ_box, spec.deform_step, sigma);
+    let body = (r.context > 1.0)
+        .then(|| anatomy.body(&mut Rng::new(seed, 7), &extent))
+        .flatten();
     let total = grid.len();
     let mut labels = vec![0u16; total];
     let mut tissue = vec![0u8; total];
@@ -531,7 +624,13 @@ fn build<O: OrganModel>(
                 let p = DVec3::new(ax[i], ay[j], az[k]);
                 let w = p + slice[i + dims[0] * j] - organ_centre + pivot;
                 let q = rt * w;
-                let (l, ts) = anatomy.classify(q, w);
+                let (l, ts) = match &body {
+                    None => anatomy.classify(q, w),
+                    Some(b) => match anatomy.classify_in_body(q, w) {
+                        (0, ts) => (0, b.tissue(q, w, ts)),
+                        hit => hit,
+                    },
+                };
                 let idx = i + dims[0] * j + plane * k;
                 labels[idx] = l;
                 tissue[idx] = ts as u8;
@@ -561,14 +660,32 @@ fn build<O: OrganModel>(
         bias: r.bias,
         jitter: r.jitter,
     };
-    let (mut c1, mut c2, mut c3) = (Rng::new(seed, 3), Rng::new(seed, 4), Rng::new(seed, 5));
-    let img = image::synthesize(
-        &tissue,
-        dims,
-        [ax, ay, az],
-        &params,
-        (&mut c1, &mut c2, &mut c3),
-    );
+    // Random appearance: stream 8 decides, then draws the parameters; 9–11 are its layers.
+    let appearance = (r.random_appearance > 0.0)
+        .then(|| {
+            let mut rng = Rng::new(seed, 8);
+            (rng.unit() < r.random_appearance).then(|| image::RandomAppearance::sample(&mut rng))
+        })
+        .flatten();
+    let img = if let Some(app) = &appearance {
+        let (mut c1, mut c2, mut c3) = (Rng::new(seed, 9), Rng::new(seed, 10), Rng::new(seed, 11));
+        image::synthesize_random(
+            &tissue,
+            dims,
+            [ax, ay, az],
+            app,
+            (&mut c1, &mut c2, &mut c3),
+        )
+    } else {
+        let (mut c1, mut c2, mut c3) = (Rng::new(seed, 3), Rng::new(seed, 4), Rng::new(seed, 5));
+        image::synthesize(
+            &tissue,
+            dims,
+            [ax, ay, az],
+            &params,
+            (&mut c1, &mut c2, &mut c3),
+        )
+    };
 
     let image =
         Volume::new(dims, img, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
@@ -583,6 +700,7 @@ fn build<O: OrganModel>(
             tissue,
             parts: organ.parts().to_vec(),
             modality: r.modality,
+            random_appearance: appearance.is_some(),
         },
         Stats { fixed, islands },
     ))

@@ -1019,6 +1019,41 @@ fn bad_options_are_errors_with_messages() {
             },
             "field of view",
         ),
+        (
+            PhantomOptions {
+                context: 0.5,
+                ..Default::default()
+            },
+            "`context`",
+        ),
+        (
+            PhantomOptions {
+                context: 5.0,
+                ..Default::default()
+            },
+            "`context`",
+        ),
+        (
+            PhantomOptions {
+                context: f64::NAN,
+                ..Default::default()
+            },
+            "`context`",
+        ),
+        (
+            PhantomOptions {
+                random_appearance: 1.5,
+                ..Default::default()
+            },
+            "`random_appearance`",
+        ),
+        (
+            PhantomOptions {
+                random_appearance: -0.1,
+                ..Default::default()
+            },
+            "`random_appearance`",
+        ),
     ];
     for organ in Organ::ALL {
         for (opts, needle) in &bad {
@@ -1096,9 +1131,15 @@ fn options_round_trip_through_json() {
         modality: Some(Modality::Mri),
         noise: Some(5.0),
         flip_axes: [true, false, true],
+        context: 2.5,
+        random_appearance: 0.25,
         ..Default::default()
     };
     let json = serde_json::to_string(&opts).unwrap();
+    assert!(
+        json.contains(r#""context":2.5"#) && json.contains(r#""random_appearance":0.25"#),
+        "{json}"
+    );
     let back: PhantomOptions = serde_json::from_str(&json).unwrap();
     assert_eq!(back, opts);
     let partial: PhantomOptions = serde_json::from_str(r#"{"noise": 12.0}"#).unwrap();
@@ -1109,6 +1150,8 @@ fn options_round_trip_through_json() {
             ..Default::default()
         }
     );
+    // Options written before `context` and `random_appearance` existed keep their meaning.
+    assert_eq!((partial.context, partial.random_appearance), (1.0, 0.0));
 }
 
 #[test]
@@ -1127,4 +1170,460 @@ fn voxels_larger_than_the_organ_are_an_error() {
         );
         assert!(e.to_string().contains("too coarse"), "{e}");
     }
+}
+
+/// Voxel index ranges (first, last) of the labelled voxels per axis.
+fn label_box(p: &Phantom) -> [(usize, usize); 3] {
+    let [nx, ny, _] = p.labels.dims;
+    let mut b = [(usize::MAX, 0usize); 3];
+    for (idx, &l) in p.labels.data.iter().enumerate() {
+        if l == 0 {
+            continue;
+        }
+        let ijk = [idx % nx, (idx / nx) % ny, idx / (nx * ny)];
+        for a in 0..3 {
+            b[a] = (b[a].0.min(ijk[a]), b[a].1.max(ijk[a]));
+        }
+    }
+    b
+}
+
+/// Mean over the axes of the fraction of the field of view the labels' bounding box spans.
+fn label_fill(p: &Phantom) -> f64 {
+    let b = label_box(p);
+    (0..3)
+        .map(|a| (b[a].1 - b[a].0 + 1) as f64 / p.labels.dims[a] as f64)
+        .sum::<f64>()
+        / 3.0
+}
+
+fn tissue_at(p: &Phantom, i: usize, j: usize, k: usize) -> Tissue {
+    Tissue::from_u8(p.tissue.get(i, j, k)).expect("valid tissue code")
+}
+
+/// How many of the 8 corner voxels of the grid are air.
+fn air_corners(p: &Phantom) -> usize {
+    let [nx, ny, nz] = p.labels.dims;
+    (0..8)
+        .filter(|c| {
+            let (i, j, k) = (
+                if c & 1 == 0 { 0 } else { nx - 1 },
+                if c & 2 == 0 { 0 } else { ny - 1 },
+                if c & 4 == 0 { 0 } else { nz - 1 },
+            );
+            tissue_at(p, i, j, k) == Tissue::Air
+        })
+        .count()
+}
+
+/// Tissues met (runs merged) walking along x at the labels' centroid row, from a grid end
+/// that is air to the first labelled voxel; `None` if neither end of the row is air.
+fn walk_in_from_air(p: &Phantom) -> Option<Vec<Tissue>> {
+    let [nx, ny, _] = p.labels.dims;
+    let (mut s, mut n) = ([0usize; 3], 0usize);
+    for (idx, &l) in p.labels.data.iter().enumerate() {
+        if l != 0 {
+            s[0] += idx % nx;
+            s[1] += (idx / nx) % ny;
+            s[2] += idx / (nx * ny);
+            n += 1;
+        }
+    }
+    let (j, k) = (s[1] / n, s[2] / n);
+    let from_low = tissue_at(p, 0, j, k) == Tissue::Air;
+    let from_high = tissue_at(p, nx - 1, j, k) == Tissue::Air;
+    let order: Vec<usize> = if from_low {
+        (0..nx).collect()
+    } else if from_high {
+        (0..nx).rev().collect()
+    } else {
+        return None;
+    };
+    let mut seq: Vec<Tissue> = Vec::new();
+    for i in order {
+        if p.labels.get(i, j, k) != 0 {
+            return Some(seq);
+        }
+        let t = tissue_at(p, i, j, k);
+        if seq.last() != Some(&t) {
+            seq.push(t);
+        }
+    }
+    panic!("the row through the labels' centroid holds no label");
+}
+
+/// Axial slices holding two bone voxels more than `mm` apart in-plane: the heart phantom's only
+/// bone without context is its spine, a vertical cylinder 40 mm across, so such a slice shows
+/// a rib or the sternum.
+fn slices_with_bone_apart(p: &Phantom, mm: f64) -> usize {
+    let [nx, ny, nz] = p.labels.dims;
+    let sp = p.labels.spacing();
+    (0..nz)
+        .filter(|&k| {
+            let bone: Vec<(f64, f64)> = (0..nx * ny)
+                .filter(|&ij| tissue_at(p, ij % nx, ij / nx, k) == Tissue::Bone)
+                .map(|ij| ((ij % nx) as f64 * sp.x, (ij / nx) as f64 * sp.y))
+                .collect();
+            bone.iter().any(|a| {
+                bone.iter()
+                    .any(|b| (a.0 - b.0) * (a.0 - b.0) + (a.1 - b.1) * (a.1 - b.1) > mm * mm)
+            })
+        })
+        .count()
+}
+
+#[test]
+fn context_shows_the_heart_in_a_torso() {
+    // The random field of view: the organ fills clearly less of it, and stays whole.
+    let (mut fill_1, mut fill_ctx) = (0.0, 0.0);
+    for seed in 0..4 {
+        let grid = Some([96, 96, 96]);
+        let base = make(
+            Organ::Heart,
+            seed,
+            &PhantomOptions {
+                grid,
+                ..Default::default()
+            },
+        );
+        let p = make(
+            Organ::Heart,
+            seed,
+            &PhantomOptions {
+                grid,
+                context: 2.5,
+                ..Default::default()
+            },
+        );
+        let what = format!("heart seed {seed} context 2.5");
+        let m = measure(&p);
+        check_common(&p, &m, &what);
+        let (a, b) = (label_fill(&base), label_fill(&p));
+        let sp = p.labels.spacing();
+        println!(
+            "{what}: labels span {:.0} % of the field of view per axis ({:.0} % without context), spacing [{:.2} {:.2} {:.2}] mm, {} air corners",
+            100.0 * b,
+            100.0 * a,
+            sp.x,
+            sp.y,
+            sp.z,
+            air_corners(&p)
+        );
+        fill_1 += a / 4.0;
+        fill_ctx += b / 4.0;
+        // Without context the chest goes on to the edges: no air, no rib.
+        assert!(!base.tissue.data.contains(&(Tissue::Air as u8)), "{what}");
+        assert_eq!(slices_with_bone_apart(&base, 100.0), 0, "{what}");
+    }
+    assert!(
+        fill_ctx < 0.6 && fill_ctx < 0.75 * fill_1,
+        "labels span {fill_ctx:.2} of the field of view with context, {fill_1:.2} without"
+    );
+
+    // A field of view larger than any torso (432 mm): at most one corner of each axial end can
+    // lie inside the body, and a row through the heart meets skin fat, then muscle.
+    for seed in 0..4 {
+        let p = make(
+            Organ::Heart,
+            seed,
+            &PhantomOptions {
+                grid: Some([96, 96, 96]),
+                spacing: Some([4.5, 4.5, 4.5]),
+                context: 2.5,
+                ..Default::default()
+            },
+        );
+        let what = format!("heart seed {seed} in 432 mm");
+        let m = measure(&p);
+        check_common(&p, &m, &what);
+        let corners = air_corners(&p);
+        assert!(corners >= 6, "{what}: {corners} air corners");
+        let seq = walk_in_from_air(&p).unwrap_or_else(|| panic!("{what}: no air at either end"));
+        println!("{what}: {corners} air corners; from the side: {seq:?}");
+        assert_eq!(
+            &seq[..3],
+            &[Tissue::Air, Tissue::Fat, Tissue::Muscle],
+            "{what}: {seq:?}"
+        );
+        assert!(
+            seq.contains(&Tissue::Lung),
+            "{what}: no lung beside the heart"
+        );
+        let ribs = slices_with_bone_apart(&p, 100.0);
+        let bone = p
+            .tissue
+            .data
+            .iter()
+            .filter(|&&t| t == Tissue::Bone as u8)
+            .count();
+        let marrow = p
+            .tissue
+            .data
+            .iter()
+            .filter(|&&t| t == Tissue::Marrow as u8)
+            .count();
+        println!("{what}: {ribs} slices with ribs, {bone} bone and {marrow} marrow voxels");
+        assert!(
+            ribs >= 10,
+            "{what}: {ribs} slices with bone beyond the spine"
+        );
+    }
+}
+
+#[test]
+fn context_shows_the_hippocampus_in_a_head() {
+    for seed in 0..4 {
+        // 256 mm per axis: more than any head, so at most one grid corner lies in it.
+        let p = make(
+            Organ::Hippocampus,
+            seed,
+            &PhantomOptions {
+                grid: Some([64, 64, 64]),
+                spacing: Some([4.0, 4.0, 4.0]),
+                context: 2.0,
+                ..Default::default()
+            },
+        );
+        let what = format!("hippocampus seed {seed} in 256 mm");
+        let m = measure(&p);
+        check_common(&p, &m, &what);
+        let count = |t: Tissue| p.tissue.data.iter().filter(|&&x| x == t as u8).count();
+        let (air, bone) = (count(Tissue::Air), count(Tissue::Bone));
+        let corners = air_corners(&p);
+        println!(
+            "{what}: {corners} air corners, {air} air, {bone} bone, {} white matter voxels",
+            count(Tissue::WhiteMatter)
+        );
+        assert!(corners >= 7, "{what}: {corners} air corners");
+        // A skull: a shell 5–8 mm thick (bone tables round the diploe) about a brain ~150 ×
+        // 180 × 130 mm covers thousands of 4 mm voxels; the organ lies anywhere in the field
+        // of view, so part of the head may lie outside it.
+        assert!(bone > 500, "{what}: {bone} bone voxels");
+        // The head is ~2 L of the 16.8 L field of view.
+        assert!(air > p.tissue.len() / 2, "{what}: {air} air voxels");
+        assert!(
+            count(Tissue::WhiteMatter) > 3000,
+            "{what}: too little brain"
+        );
+        // From the air beside the head to the hippocampus: scalp, then the skull.
+        let seq = walk_in_from_air(&p).unwrap_or_else(|| panic!("{what}: no air at either end"));
+        println!("{what}: from the side: {seq:?}");
+        let skull = seq
+            .iter()
+            .position(|&t| t == Tissue::Bone)
+            .unwrap_or_else(|| panic!("{what}: no skull on the way in: {seq:?}"));
+        assert_eq!(seq[0], Tissue::Air, "{what}");
+        assert!(
+            seq[1..skull]
+                .iter()
+                .all(|t| [Tissue::Fat, Tissue::Muscle].contains(t)),
+            "{what}: {seq:?}"
+        );
+        assert!(
+            seq[skull..]
+                .iter()
+                .any(|t| [Tissue::GreyMatter, Tissue::WhiteMatter].contains(t)),
+            "{what}: no brain inside the skull: {seq:?}"
+        );
+    }
+}
+
+#[test]
+fn context_does_not_change_the_labels() {
+    // Same seed and spacing, a larger grid with context: the parts are the same shapes in the
+    // same world place, only sampled on another lattice (and the organ elsewhere in the grid).
+    for (organ, spacing, grid) in [
+        (Organ::Heart, [2.2, 2.2, 3.0], [96, 96, 96]),
+        (Organ::Hippocampus, [1.2, 1.2, 1.5], [48, 48, 48]),
+    ] {
+        let base = make(
+            organ,
+            2,
+            &PhantomOptions {
+                grid: Some(grid),
+                spacing: Some(spacing),
+                ..Default::default()
+            },
+        );
+        let wide = make(
+            organ,
+            2,
+            &PhantomOptions {
+                grid: Some(grid.map(|n| n * 2)),
+                spacing: Some(spacing),
+                context: 3.0,
+                ..Default::default()
+            },
+        );
+        let (a, b) = (measure(&base), measure(&wide));
+        check_common(&wide, &b, &format!("{organ:?} with context"));
+        let moved = (0..3)
+            .map(|ax| (label_box(&base)[ax].0 as f64 - label_box(&wide)[ax].0 as f64).abs())
+            .sum::<f64>();
+        assert!(moved > 3.0, "{organ:?}: the organ did not move in the grid");
+        for l in 1..=a.parts {
+            let d = a.centroid[l].distance(b.centroid[l]);
+            let r = a.ml(l) / b.ml(l);
+            println!("{organ:?} part {l}: centroid moved {d:.2} mm, volume ratio {r:.3}");
+            assert!(
+                d < 1.0 && (r - 1.0).abs() < 0.05,
+                "{organ:?} part {l}: centroid moved {d:.2} mm, volume ratio {r:.3}"
+            );
+        }
+        // Labelled voxels keep the organ's own tissue classes in the same proportions.
+        for t in [
+            Tissue::Myocardium,
+            Tissue::ArterialBlood,
+            Tissue::GreyMatter,
+        ] {
+            let n = |p: &Phantom| {
+                (0..p.labels.len())
+                    .filter(|&i| p.labels.data[i] != 0 && p.tissue.data[i] == t as u8)
+                    .count() as f64
+                    * p.labels.spacing().element_product()
+            };
+            let (x, y) = (n(&base), n(&wide));
+            assert!(
+                (x - y).abs() <= 0.05 * x.max(y),
+                "{organ:?}: {} {x:.0} vs {y:.0} mm³ in the labels",
+                t.name()
+            );
+        }
+    }
+    // Lungs: their own chest wall and body outline, now with air beside them.
+    let p = make(
+        Organ::Lungs,
+        1,
+        &PhantomOptions {
+            grid: Some([64, 64, 64]),
+            context: 2.0,
+            ..Default::default()
+        },
+    );
+    check_common(&p, &measure(&p), "lungs with context");
+    assert!(p.tissue.data.contains(&(Tissue::Air as u8)));
+}
+
+/// Mean image value of each tissue holding at least 200 voxels: (tissue, mean).
+fn tissue_means(p: &Phantom) -> Vec<(Tissue, f64)> {
+    Tissue::ALL
+        .iter()
+        .filter_map(|&t| {
+            let v: Vec<f64> = (0..p.image.len())
+                .filter(|&i| p.tissue.data[i] == t as u8)
+                .map(|i| p.image.data[i] as f64)
+                .collect();
+            (v.len() >= 200).then(|| (t, mean(&v)))
+        })
+        .collect()
+}
+
+/// The tissues sorted by their mean intensity.
+fn rank(means: &[(Tissue, f64)]) -> Vec<Tissue> {
+    let mut m = means.to_vec();
+    m.sort_by(|a, b| a.1.total_cmp(&b.1));
+    m.into_iter().map(|(t, _)| t).collect()
+}
+
+#[test]
+fn random_appearance_draws_new_contrasts_on_the_same_anatomy() {
+    for organ in [Organ::Heart, Organ::Hippocampus] {
+        let grid = Some([40, 40, 40]);
+        let random = PhantomOptions {
+            grid,
+            random_appearance: 1.0,
+            ..Default::default()
+        };
+        let nominal = PhantomOptions {
+            grid,
+            ..Default::default()
+        };
+        let mut orders = Vec::new();
+        for seed in [3, 4] {
+            let (r, n) = (make(organ, seed, &random), make(organ, seed, &nominal));
+            let what = format!("{organ:?} seed {seed}");
+            assert!(r.random_appearance && !n.random_appearance, "{what}");
+            assert_eq!(r.labels, n.labels, "{what}: labels changed");
+            assert_eq!(r.tissue, n.tissue, "{what}: tissues changed");
+            assert_eq!(r.image.affine, n.image.affine, "{what}");
+            let lo = r.image.data.iter().cloned().fold(f32::INFINITY, f32::min);
+            let hi = r
+                .image
+                .data
+                .iter()
+                .cloned()
+                .fold(f32::NEG_INFINITY, f32::max);
+            assert_eq!((lo, hi), (0.0, 1000.0), "{what}: range");
+            let means = tissue_means(&r);
+            let nominal_order: Vec<Tissue> = rank(
+                &means
+                    .iter()
+                    .map(|&(t, _)| (t, t.nominal(n.modality)))
+                    .collect::<Vec<_>>(),
+            );
+            println!(
+                "{what}: random means {:?}",
+                means
+                    .iter()
+                    .map(|(t, m)| format!("{} {m:.0}", t.name()))
+                    .collect::<Vec<_>>()
+            );
+            assert!(means.len() >= 3, "{what}: {means:?}");
+            // Tissues brighter or darker than the modality's table says.
+            assert_ne!(
+                rank(&means),
+                nominal_order,
+                "{what}: the nominal contrast order"
+            );
+            orders.push((rank(&means), means));
+        }
+        assert_ne!(
+            orders[0].0, orders[1].0,
+            "{organ:?}: two seeds, one contrast order"
+        );
+        let diff = orders[0]
+            .1
+            .iter()
+            .filter_map(|(t, a)| {
+                let b = orders[1].1.iter().find(|(u, _)| u == t)?.1;
+                Some((a - b).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(diff > 100.0, "{organ:?}: means differ by at most {diff:.0}");
+    }
+
+    // With probability 0.5, about half the cases are random; the others are the scanner image
+    // of today, bit for bit.
+    let grid = Some([24, 24, 24]);
+    let mut random_cases = 0;
+    for seed in 0..24 {
+        let half = make(
+            Organ::Hippocampus,
+            seed,
+            &PhantomOptions {
+                grid,
+                random_appearance: 0.5,
+                ..Default::default()
+            },
+        );
+        let plain = make(
+            Organ::Hippocampus,
+            seed,
+            &PhantomOptions {
+                grid,
+                ..Default::default()
+            },
+        );
+        assert_eq!(half.labels, plain.labels);
+        if half.random_appearance {
+            random_cases += 1;
+            assert_ne!(half.image, plain.image, "seed {seed}");
+        } else {
+            assert!(half == plain, "seed {seed}: not today's image");
+        }
+    }
+    assert!(
+        (5..=19).contains(&random_cases),
+        "{random_cases} of 24 random at p = 0.5"
+    );
 }

@@ -489,10 +489,8 @@ fn a_found_region_of_implausible_size_is_not_the_organ() {
 }
 
 fn storage_orders_agree(model: &Model, device: &Device) {
-    let model = model;
-    let device = device.clone();
     let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
-    let reference = reconstruct(&model, &p.image, &device).unwrap();
+    let reference = reconstruct(model, &p.image, device).unwrap();
     let reference_seg = reference.segmentation_on_scan(&p.image);
     let voxel = p.image.spacing().min_element();
     let centroid = |mesh: &printmesh::mesh::LabeledMesh, part: &str| -> glam::DVec3 {
@@ -517,7 +515,7 @@ fn storage_orders_agree(model: &Model, device: &Device) {
     for code in ["RAS", "LPS", "LAS", "PIR"] {
         let scan = restored(&p.image, code);
         let labels = restored(&p.labels, code);
-        let rec = reconstruct(&model, &scan, &device).unwrap();
+        let rec = reconstruct(model, &scan, device).unwrap();
         assert_eq!(rec.mesh.triangles, reference.mesh.triangles, "{code}");
         let worst = rec
             .mesh

@@ -30,6 +30,15 @@ pub struct PhantomArgs {
     /// Image modality (default: CT for heart and lungs, MRI for hippocampus).
     #[arg(long, value_enum)]
     modality: Option<ModalityArg>,
+    /// Body around the organ: the field of view grows by a random factor in [1, CONTEXT] per
+    /// axis, the organ lies anywhere in it, inside a torso or head with air around (1..=4;
+    /// default 1: the organ fills the field of view).
+    #[arg(long, default_value_t = 1.0)]
+    context: f64,
+    /// Probability (0..=1) that a case gets a random SynthSeg-style contrast instead of the
+    /// modality's (default 0).
+    #[arg(long, default_value_t = 0.0)]
+    random_appearance: f64,
     /// Replace existing files.
     #[arg(long)]
     force: bool,
@@ -50,6 +59,8 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
             ModalityArg::Ct => Modality::Ct,
             ModalityArg::Mri => Modality::Mri,
         }),
+        context: args.context,
+        random_appearance: args.random_appearance,
         ..PhantomOptions::default()
     };
     let organ = args.organ;
