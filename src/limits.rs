@@ -109,13 +109,12 @@ pub const MAX_SURFACE_LABELS: Limit = limit("MAX_SURFACE_LABELS", MAX_PARTS.max)
 
 /// Elements of the largest network tensor: grid voxels × channels (2 × U-Net base channels,
 /// or the classes, whichever is more). The shipped models: 32³ × 16 = 2^19; the benchmark's
-/// largest grid: 128³ × 16 = 2^25; the cap, 2^30 f32 values, is a 4 GiB buffer.
-/// (A const for now: the weights and training checks use their own until wired to this.)
+/// largest grid: 128³ × 16 = 2^25; the cap, 2^30 f32 values, is a 4 GiB buffer. Checked on
+/// weights files and training configs.
 pub const MAX_GRID_VOXEL_CHANNELS: Limit = limit("MAX_GRID_VOXEL_CHANNELS", 1 << 30);
 
 /// Mesh-decoder stages (each on a template subdivided once more). The shipped models and
 /// training configs use 3, training allows 5; 8 is the weights format's cap.
-/// (A const for now: the weights and training checks use their own until wired to this.)
 pub const MAX_DECODER_STAGES: Limit = limit("MAX_DECODER_STAGES", 8);
 
 /// Bytes of a JSON file given on the command line (`template --spec`, `surface --labels`):

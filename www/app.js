@@ -13,7 +13,8 @@ import { downloadAll, baseName } from './ui/download.js';
 
 const EXPORT_FORMATS = ['glb', 'obj', 'stl', 'vtk'];
 // A scan is one file, or a MetaImage header and its data file; a few more are tolerated.
-const MAX_DROPPED_FILES = 4;
+// A DICOM series is one file per slice: a few thousand at most (a thin-slice whole-body CT).
+const MAX_DROPPED_FILES = 4096;
 
 const app = {
   pm: null,
@@ -128,19 +129,28 @@ function selectOrgan(organ) {
   if ([...sel.options].some((o) => o.value === organ)) sel.value = organ;
 }
 
-// One file, or a MetaImage .mhd with its data file (the engine picks the header and the file
-// it names; others are ignored).
+// One file, a MetaImage .mhd or NRRD .nhdr with its data file (the engine picks the header and
+// the file it names; others are ignored), or the files of a DICOM series (a dropped or chosen
+// folder).
 async function openVolumeFiles(files) {
   const names = files.map((f) => f.name);
+  const what = files.length > 3 ? `${names[0]} and ${files.length - 1} more files` : names.join(' + ');
   await runAction('loading', async () => {
     if (files.length > MAX_DROPPED_FILES) {
-      throw namedError('Argument', `${files.length} files dropped: open one scan at a time (a MetaImage .mhd with its data file is two).`);
+      throw namedError('Argument', `${files.length} files dropped: open one scan at a time (one DICOM series, or a header with its data file).`);
+    }
+    const total = files.reduce((n, f) => n + f.size, 0);
+    if (total > app.limits.max_file_bytes) {
+      throw namedError(
+        'InputTooLarge',
+        `the ${files.length} files hold ${(total / 1e6).toFixed(0)} MB; the page reads up to ${(app.limits.max_file_bytes / 1e6).toFixed(0)} MB at once (drop one series, or use the command-line printmesh).`,
+      );
     }
     const bytes = [];
     for (const f of files) bytes.push(await readFileBytes(f, app.limits.max_file_bytes));
     const vol = files.length === 1 ? app.pm.load_volume(names[0], bytes[0]) : app.pm.load_volume_files(names, bytes);
     setVolume(vol);
-  }, `opening ${names.join(' + ')}`);
+  }, `opening ${what}`);
 }
 
 async function loadPhantom() {
@@ -214,7 +224,8 @@ async function reconstruct() {
 }
 
 function reconstructOnce(organ) {
-  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback(), byId('untangle').checked);
+  const roi = byId('roi').value.trim() || null;
+  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback(), byId('untangle').checked, roi);
 }
 
 async function adoptReconstruction(rec, stats) {

@@ -239,6 +239,17 @@ impl TrainConfig {
         if self.unet_base_channels == 0 {
             return bad("unet_base_channels must be >= 1".into());
         }
+        let voxels = self.grid.iter().map(|&n| n as u64).product::<u64>();
+        let channels = (2 * self.unet_base_channels).max(self.organ.parts().len() + 1) as u64;
+        if let Err(e) = crate::limits::MAX_GRID_VOXEL_CHANNELS.check(
+            "elements of the largest network tensor (grid voxels × channels)",
+            voxels.saturating_mul(channels),
+        ) {
+            return bad(format!(
+                "grid {:?} with unet_base_channels {}: {e}",
+                self.grid, self.unet_base_channels
+            ));
+        }
         if self.decoder_stages == 0 || self.decoder_stages > 5 {
             return bad(format!(
                 "decoder_stages = {} must lie in 1..=5",

@@ -4,6 +4,7 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
+use crate::volume::dicom::{DicomError, DicomOptions, read_dicom_files};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
@@ -82,10 +83,12 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
     load(file_name, bytes, Vec::new())
 }
 
-/// Reads a scan given as several files dropped together: a header and the data file it names
-/// — a MetaImage .mhd (`ElementDataFile`, e.g. `scan.raw`, `scan.zraw`) or an NRRD .nhdr
-/// (`data file`, e.g. `scan.raw.gz`) — in any order; files the header does not name are
-/// ignored. One file alone reads as [`load_volume`].
+/// Reads a scan given as several files dropped together: a DICOM series (the files of a
+/// folder; when they hold several series, the one with the most slices, and the description
+/// says so), or a header and the data file it names — a MetaImage .mhd (`ElementDataFile`,
+/// e.g. `scan.raw`, `scan.zraw`) or an NRRD .nhdr (`data file`, e.g. `scan.raw.gz`) — in any
+/// order; files the header does not name are ignored. One file alone reads as
+/// [`load_volume`] (a single DICOM file is one slice, which is not a volume).
 #[wasm_bindgen]
 pub fn load_volume_files(
     names: Vec<String>,
@@ -105,15 +108,73 @@ pub fn load_volume_files(
         return Err(e);
     }
     // The header is the file to read; every other file can only be its data.
-    let header = files
-        .iter()
-        .position(|(n, _)| {
-            let n = n.to_ascii_lowercase();
-            n.ends_with(".mhd") || n.ends_with(".nhdr")
-        })
-        .unwrap_or(0);
+    let header = files.iter().position(|(n, _)| {
+        let n = n.to_ascii_lowercase();
+        n.ends_with(".mhd") || n.ends_with(".nhdr")
+    });
+    if header.is_none() && files.len() > 1 && files.iter().any(|(_, b)| looks_like_dicom(b)) {
+        return load_dicom(&files);
+    }
+    let header = header.unwrap_or(0);
     let (name, bytes) = files.swap_remove(header);
     load(&name, &bytes, files)
+}
+
+/// The "DICM" magic after the 128-byte preamble (or, in files written without one, at the
+/// start).
+fn looks_like_dicom(bytes: &[u8]) -> bool {
+    bytes.get(128..132) == Some(b"DICM") || bytes.get(..4) == Some(b"DICM")
+}
+
+/// A DICOM series among `files`: the only one, or the one with the most slices.
+fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
+    let total: u64 = files.iter().map(|(_, b)| b.len() as u64).sum();
+    if total > MAX_VOLUME_BYTES {
+        return Err(js_error(
+            ErrorKind::InputTooLarge,
+            format!(
+                "the {} files dropped hold {} MB, more than the {} MB the page handles; drop \
+                 one series, or use the command-line printmesh",
+                files.len(),
+                total >> 20,
+                MAX_VOLUME_BYTES >> 20
+            ),
+        ));
+    }
+    let dicom_error = |e: DicomError| js_error(ErrorKind::Volume, format!("DICOM: {e}"));
+    let mut options = DicomOptions {
+        max_bytes: MAX_VOLUME_BYTES,
+        ..DicomOptions::default()
+    };
+    let mut choice = String::new();
+    let scan = match read_dicom_files(files, &options) {
+        Err(DicomError::SeveralSeries { series }) => {
+            let largest = series
+                .iter()
+                .max_by_key(|s| (s.slices, std::cmp::Reverse(s.uid.clone())))
+                .ok_or_else(|| dicom_error(DicomError::SeveralSeries { series: vec![] }))?;
+            choice = format!(
+                "; the largest of {} series dropped (drop one series' files for another)",
+                series.len()
+            );
+            options.series = Some(largest.uid.clone());
+            read_dicom_files(files, &options)
+        }
+        other => other,
+    }
+    .map_err(dicom_error)?;
+    let name = format!("DICOM series ({} files)", scan.series.files);
+    let summary = scan.summary();
+    let image = scan.volume;
+    Ok(Volume {
+        data: Rc::new(VolumeData {
+            description: describe(&image, &format!("{summary}{choice}")),
+            name,
+            image,
+            truth: None,
+            organ: None,
+        }),
+    })
 }
 
 fn too_large(file_name: &str, len: usize) -> Option<JsValue> {

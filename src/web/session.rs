@@ -11,6 +11,7 @@ use crate::template::Organ;
 use crate::view::colour::srgb8;
 use crate::view::slices::{Outline, Overlay, Window, render_slice};
 use crate::view::summary::{MeshSummary, summarise};
+use crate::volume::orientation::WorldBox;
 use crate::volume::{LabelVolume, WriteOptions, write_nifti};
 use serde::Serialize;
 use std::rc::Rc;
@@ -78,8 +79,9 @@ impl Progress for JsProgress {
     }
 }
 
-/// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`.
-/// Resolves to a [`Reconstruction`]; rejects with a typed error.
+/// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`; with
+/// `roi` ("x0,y0,z0,x1,y1,z1", world mm, RAS, as the command line's `--roi`) only inside that
+/// box. Resolves to a [`Reconstruction`]; rejects with a typed error.
 #[wasm_bindgen]
 pub fn reconstruct(
     engine: &Engine,
@@ -88,6 +90,7 @@ pub fn reconstruct(
     weights: Option<Vec<u8>>,
     on_progress: Option<js_sys::Function>,
     untangle: Option<bool>,
+    roi: Option<String>,
 ) -> js_sys::Promise {
     let device = engine.device.clone();
     let backend = engine.backend();
@@ -97,12 +100,19 @@ pub fn reconstruct(
     wasm_bindgen_futures::future_to_promise(async move {
         let engine = (&device, backend.as_str(), max_buffer_bytes);
         let untangle = untangle.unwrap_or(false);
+        let roi = match roi.as_deref().map(str::trim).filter(|t| !t.is_empty()) {
+            Some(text) => Some(
+                WorldBox::parse(text)
+                    .map_err(|e| js_error(ErrorKind::Argument, format!("region: {e}")))?,
+            ),
+            None => None,
+        };
         run(
             engine,
             volume,
             &organ,
             weights,
-            untangle,
+            (untangle, roi),
             JsProgress(on_progress),
         )
         .await
@@ -120,7 +130,7 @@ async fn run(
     volume: Rc<VolumeData>,
     organ: &str,
     weights: Option<Vec<u8>>,
-    untangle: bool,
+    (untangle, roi): (bool, Option<WorldBox>),
     mut progress: JsProgress,
 ) -> Result<SessionData, JsValue> {
     let start = now_seconds();
@@ -138,7 +148,7 @@ async fn run(
     let load_seconds = now_seconds() - t_load;
     let request = Request {
         scan: &volume.image,
-        roi: None,
+        roi,
         truth: volume.truth.as_ref(),
         organ_mask: None,
         untangle,

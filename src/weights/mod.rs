@@ -199,8 +199,8 @@ pub mod limits {
     pub const BASE_CHANNELS: usize = 256;
     /// Largest `model.decoder.feature_channels`.
     pub const FEATURE_CHANNELS: usize = 8192;
-    /// Largest `model.decoder.stages`.
-    pub const STAGES: usize = 8;
+    /// Largest `model.decoder.stages` ([`crate::limits::MAX_DECODER_STAGES`]).
+    pub const STAGES: usize = crate::limits::MAX_DECODER_STAGES.usize();
     /// Largest `model.decoder.hidden`.
     pub const HIDDEN: usize = 1024;
     /// Largest `model.decoder.graph_convs`.
@@ -278,6 +278,18 @@ impl WeightsMeta {
                 });
             }
         }
+        // The largest tensor a forward pass makes must be a buffer a device can hold.
+        let grid = self.preprocessing.grid;
+        let elements = self.model.unet.largest_tensor_bytes(grid) / 4;
+        crate::limits::MAX_GRID_VOXEL_CHANNELS
+            .check(
+                "elements of the largest network tensor (grid voxels × channels)",
+                elements,
+            )
+            .map_err(|e| WeightsError::MetadataOutOfRange {
+                field: "preprocessing.grid",
+                reason: e.to_string(),
+            })?;
         let m = self.preprocessing.crop_margin;
         if !(m.is_finite() && (0.0..=1.0).contains(&m)) {
             return Err(WeightsError::MetadataOutOfRange {

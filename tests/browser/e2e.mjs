@@ -19,7 +19,7 @@ import validator from 'gltf-validator';
 import { execFile } from 'node:child_process';
 import { mkdtemp, mkdir, readFile, rm, writeFile, readdir } from 'node:fs/promises';
 import { existsSync } from 'node:fs';
-import { tmpdir } from 'node:os';
+import { homedir, tmpdir } from 'node:os';
 import { join, resolve, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { randomBytes } from 'node:crypto';
@@ -830,6 +830,46 @@ async function runMode(mode, ctx) {
       check(mode, 'MetaImage pair: GLB = native reconstruction of the same phantom as NIfTI', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
     });
 
+    // ---- a DICOM series, chosen as a folder (one file per slice), through the real reader
+    if (runExtra && ctx.native.dicom) await section(mode, 'DICOM folder section', async () => {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-folder', ctx.dicomDir);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const e = await errorText(page);
+      const infoD = await page.locator('#volume-info').textContent().catch(() => '');
+      if (!check(mode, 'load the DICOM folder patient27 via #volume-folder', l.state !== 'error' && /DICOM MRI? series/.test(infoD) && /510×640×83 voxels/.test(infoD), `${l.sequence.join(' → ')} in ${fmt(l.seconds, 1)} s: "${l.state === 'error' ? e.text : infoD}"`)) return;
+      await page.selectOption('#organ-select', 'heart');
+      const r = await reconstruct(page);
+      const eb = await errorText(page);
+      if (!check(mode, 'reconstruct the DICOM series with organ heart', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s${r.state === 'done' ? '' : `: ${eb.text}`}`)) return;
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom.glb')).catch((err) => ({ err }));
+      if (glb.err) {
+        check(mode, 'DICOM: GLB export', false, String(glb.err));
+        return;
+      }
+      const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.dicom);
+      check(mode, 'DICOM: GLB = native reconstruction of the same folder', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      if (!ctx.native.dicomRoi) return;
+      // The region typed into the page: the same box as the command line's --roi.
+      await page.fill('#roi', ctx.dicomRoi);
+      const rr = await reconstruct(page);
+      const er = await errorText(page);
+      if (!check(mode, `reconstruct the DICOM series inside the region ${ctx.dicomRoi}`, rr.state === 'done', `${rr.sequence.join(' → ')} in ${fmt(rr.seconds, 1)} s${rr.state === 'done' ? '' : `: ${er.text}`}`)) return;
+      const glbRoi = await download(page, '#export-glb', join(modeOut, 'page_dicom_roi.glb')).catch((err) => ({ err }));
+      if (glbRoi.err) {
+        check(mode, 'DICOM region: GLB export', false, String(glbRoi.err));
+        return;
+      }
+      const cmpRoi = compareGlbs(parseGlb(glbRoi.bytes), ctx.native.dicomRoi);
+      check(mode, 'DICOM region: GLB = native reconstruct --roi', cmpRoi.structureOk && cmpRoi.maxD < TOL_MAX_MM && cmpRoi.meanD < TOL_MEAN_MM && cmpRoi.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmpRoi.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmpRoi.maxD.toExponential(3)} mm, mean ${cmpRoi.meanD.toExponential(3)} mm`);
+      // A malformed region is refused with the box's own message, not a silent whole-scan run.
+      await page.fill('#roi', '1,2,3');
+      const rb = await reconstruct(page);
+      const ebad = await errorText(page);
+      check(mode, 'a malformed region is an Argument error naming the box format', rb.state === 'error' && /x0,y0,z0,x1,y1,z1/.test(ebad.text), `${rb.state}: ${ebad.text}`);
+      await page.fill('#roi', '');
+    });
+
     await hygiene();
     return summary;
   } catch (e) {
@@ -881,6 +921,21 @@ async function main(ctx) {
   const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
+  // A real DICOM series (the cardiac MR of cardiacmodelgenerator, tests/tools/fetch_test_data.sh):
+  // the page reads its folder and must give the native mesh of the same folder.
+  ctx.dicomDir = join(process.env.PRINTMESH_DATA || join(homedir(), '.cache', 'printmesh', 'data'), 'cardiacmodelgenerator-0.1.9', 'ExampleData', 'patient27');
+  if (existsSync(ctx.dicomDir)) {
+    const dcm = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', '-o', join(nat, 'native_dicom.glb'), '--force']);
+    check('native', 'reconstruct the DICOM folder patient27 --organ heart', dcm.code === 0, `${fmt(dcm.seconds, 2)} s${dcm.code ? ': ' + dcm.stderr.trim() : ''}`);
+    if (dcm.code === 0) ctx.native.dicom = parseGlb(await readFile(join(nat, 'native_dicom.glb')));
+    // The heart's box (world mm) with a margin, as a user would type it into the page.
+    ctx.dicomRoi = '-6.0,-136.9,-64.6,102.2,-48.3,54.3';
+    const dcmRoi = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
+    check('native', `reconstruct the DICOM folder with --roi ${ctx.dicomRoi}`, dcmRoi.code === 0, `${fmt(dcmRoi.seconds, 2)} s${dcmRoi.code ? ': ' + dcmRoi.stderr.trim() : ''}`);
+    if (dcmRoi.code === 0) ctx.native.dicomRoi = parseGlb(await readFile(join(nat, 'native_dicom_roi.glb')));
+  } else {
+    info('native', `no DICOM test series at ${ctx.dicomDir} (tests/tools/fetch_test_data.sh fetches it): the DICOM section is skipped`);
+  }
   // The same phantom as MetaImage .mhd + .raw, written by SimpleITK (an independent writer):
   // the page must read the pair dropped together, and name the .raw when given the .mhd alone.
   ctx.mhdPath = join(phDir, 'heart_1.mhd');

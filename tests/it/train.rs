@@ -840,6 +840,15 @@ fn bad_configs_give_clear_errors() {
         grid.contains("divisible by 2^(unet_levels-1) = 4"),
         "{grid}"
     );
+    let huge = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x",
+            "grid": [1024, 1024, 1024], "unet_base_channels": 64}"#);
+    assert!(huge.contains("MAX_GRID_VOXEL_CHANNELS"), "{huge}");
+    let fraction =
+        msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "full_view_fraction": 1.5}"#);
+    assert!(fraction.contains("full_view_fraction = 1.5"), "{fraction}");
+    let window = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x",
+            "normalisation": {"kind": "window", "lo": 600, "hi": -200}}"#);
+    assert!(window.contains("window [600, -200]"), "{window}");
     let lr = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x", "lr": -1}"#);
     assert!(lr.contains("lr = -1"), "{lr}");
     let mismatch = msg(r#"{"organ": "heart", "steps": 1, "output_dir": "x",

@@ -9,6 +9,7 @@ use std::process::Command;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use printmesh::template::{Organ, TemplateSpec};
+use printmesh::volume::physical::Resampling;
 use printmesh::volume::preprocess::{Crop, Normalisation};
 use printmesh::weights::container::{self, f16_to_f32, f32_to_f16};
 use printmesh::weights::{
@@ -525,6 +526,29 @@ fn metadata_errors_name_the_problem() {
             ..
         })
     ));
+    // Each side of the grid is allowed, but together with the channels the largest tensor
+    // would be 1024³ × 512 elements (2 TiB): refused before a model is built.
+    let mut m = meta(4);
+    m.preprocessing.grid = [1024, 1024, 1024];
+    m.model.unet.base_channels = 256;
+    m.model.decoder.feature_channels = m.model.unet.config().feature_channels().iter().sum();
+    match m.validate() {
+        Err(
+            e @ MetadataOutOfRange {
+                field: "preprocessing.grid",
+                ..
+            },
+        ) => {
+            assert!(e.to_string().contains("MAX_GRID_VOXEL_CHANNELS"), "{e}")
+        }
+        other => panic!("expected the tensor-size limit, got {other:?}"),
+    }
+    let mut m = meta(4);
+    m.preprocessing.organ_size_mm = Some([50.0, 10.0]);
+    assert_eq!(field_of(&m), "preprocessing.organ_size_mm");
+    let mut m = meta(4);
+    m.preprocessing.normalisation = Normalisation::Percentiles { lo: 99.0, hi: 1.0 };
+    assert_eq!(field_of(&m), "preprocessing.normalisation");
     let mut m = meta(4);
     m.preprocessing.crop_margin = f64::NAN;
     assert!(save_tensors(&TensorMap::new(), &m, Dtype::F32).is_err());
@@ -684,6 +708,11 @@ fn schema_matches_the_metadata() {
             mean: 0.5,
             std: 2.0,
         },
+        Normalisation::Window {
+            lo: -200.0,
+            hi: 600.0,
+        },
+        Normalisation::Percentiles { lo: 0.5, hi: 99.5 },
     ];
     for (i, organ) in Organ::ALL.into_iter().enumerate() {
         let mut m = meta(4);
@@ -692,6 +721,8 @@ fn schema_matches_the_metadata() {
         m.model.unet.classes = m.template.classes.parts().count() + 1;
         m.preprocessing.normalisation = norms[i];
         m.preprocessing.crop = [Crop::Labels, Crop::Full][i % 2];
+        m.preprocessing.resampling = [Resampling::Isotropic, Resampling::Stretch][i % 2];
+        m.preprocessing.organ_size_mm = (i % 2 == 0).then_some([90.5, 160.25]);
         m.validate().unwrap();
         write(
             &format!("{}.json", organ.name()),

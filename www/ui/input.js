@@ -26,6 +26,7 @@ export async function readFileBytes(file, maxBytes) {
  */
 export function initInput({ onVolumeFiles, onWeightsFile, canAccept }) {
   const volumeInput = byId('volume-file');
+  const folderInput = byId('volume-folder');
   const weightsInput = byId('weights-file');
   const overlay = byId('drop-overlay');
 
@@ -33,6 +34,12 @@ export function initInput({ onVolumeFiles, onWeightsFile, canAccept }) {
     const files = Array.from(volumeInput.files ?? []);
     // Reset so that choosing the same file again fires `change` again.
     volumeInput.value = '';
+    if (files.length) onVolumeFiles(files);
+  });
+  folderInput.addEventListener('change', () => {
+    // A chosen folder (a DICOM series): every file in it and its subfolders.
+    const files = Array.from(folderInput.files ?? []).filter((f) => !isHidden(f.name));
+    folderInput.value = '';
     if (files.length) onVolumeFiles(files);
   });
   weightsInput.addEventListener('change', () => {
@@ -70,14 +77,47 @@ export function initInput({ onVolumeFiles, onWeightsFile, canAccept }) {
     e.preventDefault();
     hide();
     if (!canAccept()) return;
-    // A weights file and a scan may be dropped together: the weights are taken first.
-    const files = Array.from(e.dataTransfer.files ?? []);
-    const weights = files.find((f) => isWeightsFile(f.name));
-    const scan = files.filter((f) => !isWeightsFile(f.name));
-    const done = weights ? onWeightsFile(weights) : null;
-    if (scan.length) Promise.resolve(done).then(() => onVolumeFiles(scan));
+    // A weights file and a scan may be dropped together: the weights are taken first. A
+    // dropped folder (a DICOM series) gives the files inside it; the entries must be taken
+    // before this handler returns, the files may be read later.
+    const entries = Array.from(e.dataTransfer.items ?? [])
+      .map((item) => item.webkitGetAsEntry?.())
+      .filter(Boolean);
+    const dropped = Array.from(e.dataTransfer.files ?? []);
+    const listed = entries.some((entry) => entry.isDirectory) ? filesOfEntries(entries) : Promise.resolve(dropped);
+    listed.then((files) => {
+      const weights = files.find((f) => isWeightsFile(f.name));
+      const scan = files.filter((f) => !isWeightsFile(f.name) && !isHidden(f.name));
+      const done = weights ? onWeightsFile(weights) : null;
+      if (scan.length) Promise.resolve(done).then(() => onVolumeFiles(scan));
+    });
   });
   window.addEventListener('blur', hide);
+}
+
+/** Files the OS keeps beside a series (.DS_Store, Thumbs.db) are not part of it. */
+function isHidden(name) {
+  return name.startsWith('.') || name === 'Thumbs.db';
+}
+
+/** Every file under the dropped entries (folders walked recursively), as File objects. */
+async function filesOfEntries(entries) {
+  const files = [];
+  const walk = async (entry) => {
+    if (entry.isFile) {
+      files.push(await new Promise((resolve, reject) => entry.file(resolve, reject)));
+    } else if (entry.isDirectory) {
+      const reader = entry.createReader();
+      // readEntries returns the children in batches until an empty one.
+      for (;;) {
+        const batch = await new Promise((resolve, reject) => reader.readEntries(resolve, reject));
+        if (!batch.length) break;
+        for (const child of batch) await walk(child);
+      }
+    }
+  };
+  for (const entry of entries) await walk(entry);
+  return files;
 }
 
 /** Clears the weights picker (back to the shipped model). */
