@@ -54,7 +54,7 @@ pub enum ReconstructError {
     #[error(
         "the {organ} was not found: the region the network marked is {size_mm:.0} mm across, \
          the {organ} measured {:.0}–{:.0} mm in training; give the organ's box with --roi \
-         (or draw it in the page)",
+         (in the page: the Region field)",
         trained_mm[0],
         trained_mm[1]
     )]

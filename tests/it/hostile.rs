@@ -10,7 +10,10 @@
 use flate2::Compression;
 use flate2::write::GzEncoder;
 use glam::{DMat4, DVec3};
+use printmesh::reconstruct::defaults::default_weights;
+use printmesh::template::Organ;
 use printmesh::volume::{Volume, WriteOptions, write_nifti};
+use printmesh::weights::META_KEY;
 use std::io::{Read, Write};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -39,6 +42,10 @@ enum Cli {
     Surface,
     /// `printmesh reconstruct INPUT -o out.glb ARGS` (reads the scan before the model).
     Reconstruct,
+    /// `printmesh reconstruct --phantom heart --weights INPUT -o out.glb ARGS`: a weights file.
+    Weights,
+    /// `printmesh train --config INPUT ARGS`: a training config.
+    Train,
 }
 
 /// What a case must give.
@@ -68,6 +75,9 @@ struct Case {
 const INFO: &[Cli] = &[Cli::Info];
 const ALL: &[Cli] = &[Cli::Info, Cli::Surface, Cli::Reconstruct];
 const READERS: &[Cli] = &[Cli::Info, Cli::Surface];
+const WEIGHTS: &[Cli] = &[Cli::Weights];
+const TRAIN: &[Cli] = &[Cli::Train];
+const TENSOR_LIMIT: &str = "MAX_GRID_VOXEL_CHANNELS";
 
 const PARENT: &str = "is refused: a `..` component";
 const ABSOLUTE: &str = "is refused: an absolute path";
@@ -300,6 +310,30 @@ const CASES: &[Case] = &[
         Expect::Refused("it is a character device")
     ),
     case!(
+        "weights-huge-tensors",
+        "huge.safetensors",
+        Some(make_huge_weights),
+        &[],
+        WEIGHTS,
+        Expect::Refused(TENSOR_LIMIT)
+    ),
+    case!(
+        "weights-truncated",
+        "truncated.safetensors",
+        Some(make_truncated_weights),
+        &[],
+        WEIGHTS,
+        Expect::Refused("lie outside the")
+    ),
+    case!(
+        "config-huge-grid",
+        "huge.train.json",
+        Some(make_huge_config),
+        &[],
+        TRAIN,
+        Expect::Refused(TENSOR_LIMIT)
+    ),
+    case!(
         "nifti-10um-voxels",
         "voxels_10um.nii.gz",
         Some(make_10um),
@@ -440,9 +474,19 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
         Cli::Info => vec!["info".into(), input.into()],
         Cli::Surface => vec!["surface".into(), input.into(), "-o".into(), out.into()],
         Cli::Reconstruct => vec!["reconstruct".into(), input.into(), "-o".into(), out.into()],
+        Cli::Weights => vec![
+            "reconstruct".into(),
+            "--phantom".into(),
+            "heart".into(),
+            "--weights".into(),
+            input.into(),
+            "-o".into(),
+            out.into(),
+        ],
+        Cli::Train => vec!["train".into(), "--config".into(), input.into()],
     };
     argv.extend(args.iter().map(Into::into));
-    if !matches!(cli, Cli::Info) {
+    if !matches!(cli, Cli::Info | Cli::Train) {
         argv.push("--force".into());
     }
     // GNU time reports the peak resident memory exactly; without it, /proc is sampled.
@@ -511,6 +555,46 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
         wall,
         peak_kib,
     }
+}
+
+/// The shipped heart model with its metadata claiming a 1024³ grid and 256 base channels:
+/// every field within its own range, but the largest tensor 1024³ × 512 f32 (2 TiB). Must be
+/// refused from the metadata, before a network is built.
+fn make_huge_weights(dir: &Path) {
+    let bytes = default_weights(Organ::Heart).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    let meta = header["__metadata__"][META_KEY]
+        .as_str()
+        .unwrap()
+        .to_string();
+    let mut meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
+    meta["preprocessing"]["grid"] = serde_json::json!([1024, 1024, 1024]);
+    meta["model"]["unet"]["base_channels"] = serde_json::json!(256);
+    header["__metadata__"][META_KEY] = serde_json::Value::String(meta.to_string());
+    let header = serde_json::to_vec(&header).unwrap();
+    let mut out = (header.len() as u64).to_le_bytes().to_vec();
+    out.extend(header);
+    out.extend(&bytes[8 + n..]);
+    std::fs::write(dir.join("huge.safetensors"), out).unwrap();
+}
+
+/// The shipped heart model cut in the middle of its tensor data.
+fn make_truncated_weights(dir: &Path) {
+    let bytes = default_weights(Organ::Heart).unwrap();
+    std::fs::write(dir.join("truncated.safetensors"), &bytes[..bytes.len() / 2]).unwrap();
+}
+
+/// A training config whose grid and channels each pass their own range but together make a
+/// 1024³ × 128 tensor.
+fn make_huge_config(dir: &Path) {
+    let out = dir.join("run");
+    let json = format!(
+        r#"{{"organ": "heart", "steps": 1, "grid": [1024, 1024, 1024],
+            "unet_base_channels": 64, "output_dir": {:?}}}"#,
+        out.to_str().unwrap()
+    );
+    std::fs::write(dir.join("huge.train.json"), json).unwrap();
 }
 
 /// GNU time, for the peak resident memory of each run.
