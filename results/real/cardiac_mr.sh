@@ -7,7 +7,13 @@
 # The mask's header does not match its voxels (its affine is the series' geometry left in LPS,
 # with rows and columns swapped, see tests/it/dicom.rs): it is put on the series' grid here by
 # swapping its first two axes and giving it the affine printmesh reads from the DICOM series.
+#
+#   results/real/cardiac_mr.sh [WEIGHTS.safetensors...]   one row per weights and mode (default:
+#                                                         the shipped model)
 set -euo pipefail
+weights=()  # made absolute before the cd below
+for w in "$@"; do weights+=("$(realpath -m -- "$w")"); done
+[ $# -gt 0 ] || weights=("")
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/cardiacmodelgenerator-0.1.9/ExampleData"
@@ -44,19 +50,26 @@ out=results/real/cardiac_mr.md
   echo "read from its DICOM files; reference: its blood-pool mask (all four chambers and vessels in"
   echo "one label, so only the union of the parts can be scored). Never used in training or tuning."
   echo
-  echo "| input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
-  echo "|---|---|---|---|---|---|"
+  echo "| model | input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
+  echo "|---|---|---|---|---|---|---|"
+  for w in "${weights[@]}"; do
+  wargs=(); name="shipped"
+  if [ -n "$w" ]; then wargs=(--weights "$w"); name="\`$(realpath --relative-to=. "$w")\`"; fi
   for mode in whole roi; do
     args=(); label="whole field of view, \`--organ heart\` only"
     if [ "$mode" = roi ]; then args=(--roi "$roi"); label="\`--roi $roi\` (the mask's box + 10 %)"; fi
-    log="$("$bin" reconstruct "$data/patient27" --organ heart "${args[@]}" --organ-mask "$work/mask.nii.gz" -o "$work/$mode.glb" 2>&1)"
+    if ! log="$("$bin" reconstruct "$data/patient27" --organ heart "${wargs[@]}" "${args[@]}" --organ-mask "$work/mask.nii.gz" -o "$work/$mode.glb" 2>&1)"; then
+      echo "| $name | $label | failed: $(grep -m1 '^error' <<<"$log" | sed 's/|/\\|/g') | | | | |"
+      continue
+    fi
     line="$(grep 'organ mask:' <<<"$log")"
     dice="$(sed -E 's/.*Dice ([0-9.]+).*/\1/' <<<"$line")"
     inside="$(sed -E 's/.*, ([0-9.]+) % of the mesh.*/\1 %/' <<<"$line")"
     mesh="$(sed -E 's/.*mesh ([0-9.]+) mL.*/\1/' <<<"$line")"
     maskml="$(sed -E 's/.*mask ([0-9.]+) mL.*/\1/' <<<"$line")"
     valid="$(grep -oE 'valid: (ok|FAIL)' <<<"$log" | cut -d' ' -f2)"
-    echo "| $label | $dice | $inside | $mesh | $maskml | $valid |"
+    echo "| $name | $label | $dice | $inside | $mesh | $maskml | $valid |"
+  done
   done
   echo
   echo "The shipped model was trained on synthetic CT-like phantoms framed on the heart; this MR"
