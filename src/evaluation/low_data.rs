@@ -250,13 +250,22 @@ pub fn run(
             seed: 0,
             output_dir: c.output_dir.clone(),
         };
-        let rows = evaluate(
+        let evaluation = evaluate(
             &eval,
             &[("printmesh".into(), model)],
             device,
             clock,
             &mut |_| {},
         )?;
+        // Every point of the curve averages over the same cases: a miss stops the experiment.
+        if let Some(f) = evaluation.failures.first() {
+            return Err(EvalError::Case {
+                case: f.case.clone(),
+                source: f.message.clone().into(),
+            }
+            .into());
+        }
+        let rows = evaluation.rows;
         for method in ["printmesh", VOXEL_BASELINE] {
             let (chamfer, normal_consistency, dice) = summarise(&rows, method);
             let point = Point {

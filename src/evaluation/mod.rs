@@ -209,17 +209,43 @@ pub struct Row {
     pub seconds: f64,
 }
 
-/// Runs every method on every case; `progress` hears about each finished row.
+/// A method that gave no mesh on a case: its model's first pass did not find the organ
+/// ([`ReconstructError::NothingFound`], [`ReconstructError::RegionImplausible`]). A
+/// localising model that misses is a result to report, not a reason to stop the evaluation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Failure {
+    /// The case's id.
+    pub case: String,
+    /// The method's name (the model's, and the methods derived from it).
+    pub method: String,
+    /// What the reconstruction said.
+    pub message: String,
+}
+
+/// Everything an evaluation measured: a row per method and case that gave a mesh, and the
+/// cases where a method found no organ.
+#[derive(Clone, Debug)]
+pub struct Evaluation {
+    /// One row per (case, method) with a mesh, in case order.
+    pub rows: Vec<Row>,
+    /// One entry per (case, method) without one.
+    pub failures: Vec<Failure>,
+}
+
+/// Runs every method on every case; `progress` hears about each finished row. A model that
+/// finds no organ on a case is recorded in [`Evaluation::failures`] (with the methods derived
+/// from it) and the evaluation goes on; any other error stops it.
 pub fn evaluate(
     config: &EvalConfig,
     models: &[(String, Model)],
     device: &Device,
     clock: &dyn Fn() -> f64,
     progress: &mut dyn FnMut(&Row),
-) -> Result<Vec<Row>, EvalError> {
+) -> Result<Evaluation, EvalError> {
     let cases = config.dataset().cases()?;
     let spec = LabelSpec::from_named(config.organ.parts());
     let mut rows = Vec::new();
+    let mut failures = Vec::new();
     for case in &cases {
         let (image, labels) = case
             .load(&ReadOptions::default())
@@ -253,7 +279,28 @@ pub fn evaluate(
         };
         for (k, (name, model)) in models.iter().enumerate() {
             let t0 = clock();
-            let rec = reconstruct(model, &image, device).map_err(EvalError::in_case(&case.id))?;
+            let rec = match reconstruct(model, &image, device) {
+                Ok(rec) => rec,
+                Err(
+                    e @ (ReconstructError::NothingFound(_)
+                    | ReconstructError::RegionImplausible { .. }),
+                ) => {
+                    let mut methods = vec![name.clone()];
+                    if k == 0 && config.untangled {
+                        methods.push(format!("{name} + untangle"));
+                    }
+                    if k == 0 && config.voxel_baseline {
+                        methods.push(VOXEL_BASELINE.to_string());
+                    }
+                    failures.extend(methods.into_iter().map(|method| Failure {
+                        case: case.id.clone(),
+                        method,
+                        message: e.to_string(),
+                    }));
+                    continue;
+                }
+                Err(e) => return Err(EvalError::in_case(&case.id)(e)),
+            };
             let seconds = clock() - t0;
             push(name, &rec.mesh, seconds)?;
             if k == 0 && config.untangled {
@@ -270,5 +317,5 @@ pub fn evaluate(
             }
         }
     }
-    Ok(rows)
+    Ok(Evaluation { rows, failures })
 }

@@ -1,7 +1,7 @@
 //! The evaluation's tables: markdown shaped like the paper's (Tab. 1/4/5 surface agreement per
 //! wall and part, Tab. 2 Dice per part, Tab. 3 topology) and CSV with every number.
 
-use super::Row;
+use super::{Failure, Row};
 use std::fmt::Write;
 
 fn mean_std(values: &[f64]) -> Option<(f64, f64)> {
@@ -31,15 +31,52 @@ fn methods(rows: &[Row]) -> Vec<&str> {
     out
 }
 
-/// Markdown tables over all rows (mean ± std over cases).
-pub fn markdown(rows: &[Row], title: &str) -> String {
+/// Markdown tables over all rows (mean ± std over the cases each method reconstructed), and
+/// the cases where a method found no organ.
+pub fn markdown(rows: &[Row], failures: &[Failure], title: &str) -> String {
     let methods = methods(rows);
     fn of<'a>(rows: &'a [Row], m: &'a str) -> impl Iterator<Item = &'a Row> + 'a {
         rows.iter().filter(move |r| r.method == m)
     }
-    let cases = rows.iter().filter(|r| r.method == methods[0]).count();
+    let mut ids: Vec<&str> = rows.iter().map(|r| r.case.as_str()).collect();
+    ids.extend(failures.iter().map(|f| f.case.as_str()));
+    ids.sort_unstable();
+    ids.dedup();
+    let cases = ids.len();
     let mut s = String::new();
-    let _ = writeln!(s, "# {title}\n\n{cases} cases; mean ± std over cases.\n");
+    if failures.is_empty() {
+        let _ = writeln!(s, "# {title}\n\n{cases} cases; mean ± std over cases.\n");
+    } else {
+        let _ = writeln!(
+            s,
+            "# {title}\n\n{cases} cases; mean ± std over the cases each method reconstructed \
+             (see \"Organ not found\" for the others).\n"
+        );
+        let _ = writeln!(
+            s,
+            "## Organ not found\n\nCases where the model's first pass found no organ, or a \
+             region far from the organ's size in training: no mesh, so they are not in the \
+             tables below.\n\n| method | cases | not found on | first message |\n|---|---|---|---|"
+        );
+        let mut failed: Vec<&str> = Vec::new();
+        for f in failures {
+            if !failed.contains(&f.method.as_str()) {
+                failed.push(&f.method);
+            }
+        }
+        for m in failed {
+            let on: Vec<&Failure> = failures.iter().filter(|f| f.method == m).collect();
+            let names: Vec<&str> = on.iter().map(|f| f.case.as_str()).collect();
+            let _ = writeln!(
+                s,
+                "| {m} | {} of {cases} | {} | {} |",
+                on.len(),
+                names.join(", "),
+                on[0].message.replace('|', "\\|")
+            );
+        }
+        let _ = writeln!(s);
+    }
     let Some(first) = rows.first() else {
         return s;
     };

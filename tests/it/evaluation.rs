@@ -161,3 +161,76 @@ fn low_data_outputs_are_a_table_csv_and_readable_plots() {
         }
     }
 }
+
+/// A localising model that finds no organ on a case is a reported result, not an aborted
+/// evaluation: the case is listed under "Organ not found" for it and for the methods derived
+/// from it, and the other model's rows are all there.
+#[test]
+fn a_model_that_finds_no_organ_is_reported_and_the_evaluation_goes_on() {
+    use burn::tensor::Device;
+    use printmesh::evaluation::{evaluate, report};
+    use printmesh::reconstruct::{Model, defaults::default_weights};
+    use printmesh::template::Organ;
+    use printmesh::volume::physical::Resampling;
+    use printmesh::volume::preprocess::Crop;
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let config = EvalConfig::from_json(
+        r#"{"organ": "heart",
+            "dataset": {"layout": {"kind": "synthetic", "organ": "heart", "count": 2, "first_seed": 1005}},
+            "models": [{"name": "localiser"}, {"name": "shipped"}],
+            "points_per_class": 200, "output_dir": "unused"}"#,
+    )
+    .unwrap();
+    let shipped = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    let mut blind = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    // No region a first pass can find in a phantom is 10 to 20 m across.
+    blind.meta.preprocessing.resampling = Resampling::Isotropic;
+    blind.meta.preprocessing.crop = Crop::Labels;
+    blind.meta.preprocessing.organ_size_mm = Some([1e4, 2e4]);
+    let models = vec![
+        ("localiser".to_string(), blind),
+        ("shipped".to_string(), shipped),
+    ];
+    let ev = evaluate(&config, &models, &device, &|| 0.0, &mut |_| {}).unwrap();
+    let failed: Vec<(&str, &str)> = ev
+        .failures
+        .iter()
+        .map(|f| (f.case.as_str(), f.method.as_str()))
+        .collect();
+    assert_eq!(
+        failed,
+        [
+            ("heart_1005", "localiser"),
+            ("heart_1005", VOXEL_BASELINE),
+            ("heart_1006", "localiser"),
+            ("heart_1006", VOXEL_BASELINE)
+        ]
+    );
+    assert!(
+        ev.failures
+            .iter()
+            .all(|f| f.message.contains("was not found"))
+    );
+    let shipped_rows: Vec<&str> = ev
+        .rows
+        .iter()
+        .filter(|r| r.method == "shipped")
+        .map(|r| r.case.as_str())
+        .collect();
+    assert_eq!(shipped_rows, ["heart_1005", "heart_1006"]);
+    assert_eq!(ev.rows.len(), 2, "only the shipped model's rows");
+    let tables = report::markdown(&ev.rows, &ev.failures, "test");
+    assert!(
+        tables.contains("2 cases; mean ± std over the cases each method reconstructed"),
+        "{tables}"
+    );
+    assert!(
+        tables.contains("| localiser | 2 of 2 | heart_1005, heart_1006 |"),
+        "{tables}"
+    );
+    assert!(
+        tables.contains(&format!("| {VOXEL_BASELINE} | 2 of 2 |")),
+        "{tables}"
+    );
+}

@@ -28,7 +28,7 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
     let models = config.load_models(&device).map_err(|e| e.to_string())?;
     let start = Instant::now();
     let clock = || start.elapsed().as_secs_f64();
-    let rows = evaluate(&config, &models, &device, &clock, &mut |row| {
+    let evaluation = evaluate(&config, &models, &device, &clock, &mut |row| {
         let cd: Vec<f64> = row
             .metrics
             .classes
@@ -53,9 +53,12 @@ pub fn run(args: EvalArgs) -> Result<(), String> {
         config.dataset().layout.name(),
         args.config.display()
     );
-    let tables = report::markdown(&rows, &title);
+    for f in &evaluation.failures {
+        println!("{} {:<22} not found: {}", f.case, f.method, f.message);
+    }
+    let tables = report::markdown(&evaluation.rows, &evaluation.failures, &title);
     println!("\n{tables}");
-    let (classes, cases) = report::csv(&rows);
+    let (classes, cases) = report::csv(&evaluation.rows);
     std::fs::create_dir_all(&config.output_dir)
         .map_err(|e| format!("cannot create {}: {e}", config.output_dir.display()))?;
     for (name, text) in [
