@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked --bin printmesh
-for organ in "${@:-heart hippocampus lungs}"; do
+for organ in "${@:-heart heart_localiser hippocampus lungs}"; do
   for o in $organ; do
     ./target/debug/printmesh train --config "models/$o.json" --force
     cp "target/train/$o/model.safetensors" "models/$o.safetensors.tmp"

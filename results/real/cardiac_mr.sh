@@ -8,11 +8,13 @@
 # with rows and columns swapped, see tests/it/dicom.rs): it is put on the series' grid here by
 # swapping its first two axes and giving it the affine printmesh reads from the DICOM series.
 #
-#   results/real/cardiac_mr.sh [WEIGHTS.safetensors...]   one row per weights and mode (default:
-#                                                         the shipped model)
+#   results/real/cardiac_mr.sh [WEIGHTS.safetensors | shipped ...]   one row per weights and
+#                                 mode (default, and the word `shipped`: the shipped model)
 set -euo pipefail
 weights=()  # made absolute before the cd below
-for w in "$@"; do weights+=("$(realpath -m -- "$w")"); done
+for w in "$@"; do
+  if [ "$w" = shipped ]; then weights+=(""); else weights+=("$(realpath -m -- "$w")"); fi
+done
 [ $# -gt 0 ] || weights=("")
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
@@ -48,7 +50,9 @@ out=results/real/cardiac_mr.md
   echo "Written by \`results/real/cardiac_mr.sh\`. Scan: cardiacmodelgenerator 0.1.9"
   echo "ExampleData/patient27 (real 3D cardiac MR, 83 sagittal slices, 0.70×0.70×1.10 mm, stored AIL),"
   echo "read from its DICOM files; reference: its blood-pool mask (all four chambers and vessels in"
-  echo "one label, so only the union of the parts can be scored). Never used in training or tuning."
+  echo "one label, so only the union of the parts can be scored). Never used in training; used in"
+  echo "tuning once: it showed that a box the user gives is best searched by the fine model itself,"
+  echo "not by the localiser (results/heart/body/README.md)."
   echo
   echo "| model | input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
   echo "|---|---|---|---|---|---|---|"
@@ -58,7 +62,7 @@ out=results/real/cardiac_mr.md
   for mode in whole roi; do
     args=(); label="whole field of view, \`--organ heart\` only"
     if [ "$mode" = roi ]; then args=(--roi "$roi"); label="\`--roi $roi\` (the mask's box + 10 %)"; fi
-    if ! log="$("$bin" reconstruct "$data/patient27" --organ heart "${wargs[@]}" "${args[@]}" --organ-mask "$work/mask.nii.gz" -o "$work/$mode.glb" 2>&1)"; then
+    if ! log="$("$bin" reconstruct "$data/patient27" --organ heart "${wargs[@]}" "${args[@]}" --organ-mask "$work/mask.nii.gz" -o "$work/$mode.glb" --force 2>&1)"; then
       echo "| $name | $label | failed: $(grep -m1 '^error' <<<"$log" | sed 's/|/\\|/g') | | | | |"
       continue
     fi
@@ -72,8 +76,11 @@ out=results/real/cardiac_mr.md
   done
   done
   echo
-  echo "The shipped model was trained on synthetic CT-like phantoms framed on the heart; this MR"
-  echo "has another contrast and a field of view of a whole thorax, so it does not find the heart:"
-  echo "this is the gap issue 12 (realistic training data, localisation) is about."
+  echo "The shipped heart model is a fine model trained on the heart's box in body phantoms (physical"
+  echo "preprocessing, 20 % random contrasts) with a localiser trained on whole fields of view for the"
+  echo "first pass (models/README.md); \`previous.safetensors\` is the model shipped before it, trained on"
+  echo "CT-like phantoms whose heart fills the field of view. Given the heart's box, the fine model finds"
+  echo "the blood pool of this MR; on the whole field, the localiser does not find the heart in it (it"
+  echo "has only seen phantoms): localisation on real scans is still open (issue 12)."
 } > "$out"
 cat "$out"

@@ -6,14 +6,16 @@
 # about 15 s). Writes results/real/rodero_heart.md. Needs the built CLI (cargo build) and Python 3
 # (numpy, nibabel, meshio: installed into the user site when missing).
 #
-#   results/real/rodero_heart.sh [WEIGHTS.safetensors...]
+#   results/real/rodero_heart.sh [WEIGHTS.safetensors | shipped ...]
 #
 # One table row per weights (default: the shipped model) and mode: the whole field of view, and
 # `--roi` = the heart mask's world box + 10 % (as results/real/cardiac_mr.sh draws it).
 # PRINTMESH_BIN overrides the CLI; RODERO_CASE=DIR builds (and keeps) the case in DIR.
 set -euo pipefail
 given=("$@"); weights=()  # weights paths made absolute before the cd below
-for w in "$@"; do weights+=("$(realpath -m -- "$w")"); done
+for w in "$@"; do
+  if [ "$w" = shipped ]; then weights+=(""); else weights+=("$(realpath -m -- "$w")"); fi
+done
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 work="$(mktemp -d)"; trap 'rm -rf "$work"' EXIT

@@ -23,6 +23,7 @@ use crate::mesh::LabeledMesh;
 use crate::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
+use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
 use crate::reconstruct::{Model, ReconstructError, reconstruct};
 use crate::surface::{LabelSpec, extract};
@@ -183,7 +184,12 @@ impl EvalConfig {
             .into_iter()
             .map(|entry| {
                 let bytes = Weights::read_or_shipped(entry.weights.as_deref(), self.organ)?.bytes;
-                match Model::from_bytes(&bytes, device) {
+                // The shipped model comes with its shipped localiser, as on the command line.
+                let model = Model::from_bytes(&bytes, device).and_then(|m| match entry.weights {
+                    None => with_shipped_localiser(m, device),
+                    Some(_) => Ok(m),
+                });
+                match model {
                     Ok(model) => Ok((entry.name, model)),
                     Err(source) => Err(EvalError::Model {
                         name: entry.name,

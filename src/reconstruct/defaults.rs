@@ -7,6 +7,7 @@ use crate::template::Organ;
 static HEART: &[u8] = include_bytes!("../../models/heart.safetensors");
 static HIPPOCAMPUS: &[u8] = include_bytes!("../../models/hippocampus.safetensors");
 static LUNGS: &[u8] = include_bytes!("../../models/lungs.safetensors");
+static HEART_LOCALISER: &[u8] = include_bytes!("../../models/heart_localiser.safetensors");
 
 /// The shipped weights file of `organ`, if one ships.
 pub fn default_weights(organ: Organ) -> Option<&'static [u8]> {
@@ -15,4 +16,14 @@ pub fn default_weights(organ: Organ) -> Option<&'static [u8]> {
         Organ::Hippocampus => HIPPOCAMPUS,
         Organ::Lungs => LUNGS,
     })
+}
+
+/// The shipped localiser of `organ`, if one ships: a model trained on whole fields of view
+/// that finds the organ's box for the first pass of [`default_weights`]' model, which was
+/// trained on the organ's box only (`crate::reconstruct::Model::localiser`).
+pub fn default_localiser(organ: Organ) -> Option<&'static [u8]> {
+    match organ {
+        Organ::Heart => Some(HEART_LOCALISER),
+        Organ::Hippocampus | Organ::Lungs => None,
+    }
 }

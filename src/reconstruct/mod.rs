@@ -91,6 +91,12 @@ pub struct Model {
     pub moments: TemplateMoments,
     /// How the template is aligned (affine from class moments).
     pub align: AlignConfig,
+    /// For a model trained on the organ's box (`crop: labels`): another model of the same
+    /// organ, trained on whole fields of view, that runs the first, localising pass when no
+    /// box is given (inside a box the user gives, this model's own first pass finds the
+    /// organ: the box is the neighbourhood it was trained on). `None`: this model runs both
+    /// passes.
+    pub localiser: Option<Box<Model>>,
 }
 
 impl Model {
@@ -110,7 +116,59 @@ impl Model {
             net,
             template,
             topology,
+            localiser: None,
         })
+    }
+
+    /// This model with `localiser` running its first pass ([`Model::localiser`]).
+    ///
+    /// # Errors
+    ///
+    /// `Weights` when the localiser is of another organ or predicts other parts.
+    pub fn with_localiser(mut self, localiser: Model) -> Result<Self, ReconstructError> {
+        let parts = |m: &Model| {
+            m.template
+                .spec
+                .parts
+                .iter()
+                .map(|p| p.name.clone())
+                .collect::<Vec<_>>()
+        };
+        if localiser.name() != self.name() || parts(&localiser) != parts(&self) {
+            return Err(ReconstructError::Weights(
+                WeightsError::MetadataOutOfRange {
+                    field: "template.spec",
+                    reason: format!(
+                        "the localiser is a {} model with parts {:?}, the model a {} one with parts {:?}",
+                        localiser.name(),
+                        parts(&localiser),
+                        self.name(),
+                        parts(&self)
+                    ),
+                },
+            ));
+        }
+        self.localiser = Some(Box::new(localiser));
+        Ok(self)
+    }
+
+    /// The network grid of `model`'s first look at `scan`: the whole scan or `roi`.
+    fn first_mapping(
+        &self,
+        scan: &ImageVolume,
+        roi: Option<WorldBox>,
+    ) -> Result<GridMapping, OrientationError> {
+        let pre = &self.meta.preprocessing;
+        match (pre.resampling, roi) {
+            (Resampling::Isotropic, _) => {
+                let whole = WorldBox::of_voxels(scan, VoxelBox::all(scan.dims));
+                pre.resampling.mapping(scan, roi.unwrap_or(whole), pre.grid)
+            }
+            (Resampling::Stretch, Some(roi)) => GridMapping::of_world_box(scan, roi, pre.grid),
+            (Resampling::Stretch, None) => {
+                GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid)
+            }
+        }
     }
 
     /// Name of the template (the organ), as its spec says.
@@ -281,23 +339,20 @@ pub async fn reconstruct_async(
     let mut timer = Timer::new(clock);
     let pre = &model.meta.preprocessing;
     let scan_error = |e: OrientationError| ReconstructError::Scan(e.to_string());
-    let first = match (pre.resampling, roi) {
-        (Resampling::Isotropic, _) => {
-            let whole = WorldBox::of_voxels(scan, VoxelBox::all(scan.dims));
-            pre.resampling.mapping(scan, roi.unwrap_or(whole), pre.grid)
-        }
-        (Resampling::Stretch, Some(roi)) => GridMapping::of_world_box(scan, roi, pre.grid),
-        (Resampling::Stretch, None) => {
-            GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid)
-        }
-    }
-    .map_err(scan_error)?;
     let mapping = match pre.crop {
-        Crop::Full => first,
+        Crop::Full => model.first_mapping(scan, roi).map_err(scan_error)?,
         Crop::Labels => {
             progress.step("find region").await;
-            let (seg, _) = segment(model, scan, &first, device).await?;
             let not_found = || ReconstructError::NothingFound(model.name().to_string());
+            // Without a box from the user, a localiser (trained on whole fields of view) finds
+            // the organ; inside a user's box, the model's own first pass does (the box is the
+            // neighbourhood it was trained on).
+            let finder = match (&model.localiser, roi) {
+                (Some(localiser), None) => localiser,
+                _ => model,
+            };
+            let first = finder.first_mapping(scan, roi).map_err(scan_error)?;
+            let (seg, _) = segment(finder, scan, &first, device).await?;
             timer.lap("find region");
             match (pre.resampling, roi) {
                 (Resampling::Isotropic, _) => {

@@ -10,7 +10,7 @@ use std::borrow::Cow;
 
 use burn::tensor::Device;
 
-use super::defaults::default_weights;
+use super::defaults::{default_localiser, default_weights};
 use super::{Model, PartDice, Progress, ReconstructError, Reconstruction, Timing, part_dice};
 use crate::mesh::LabeledMesh;
 use crate::mesh::quality::QualityReport;
@@ -152,6 +152,30 @@ impl Weights<'static> {
     }
 }
 
+/// The shipped model of `organ` with its shipped localiser, if one ships
+/// ([`crate::reconstruct::Model::localiser`]): what `printmesh reconstruct --organ ORGAN`
+/// and the page run.
+///
+/// # Errors
+///
+/// `NoShippedModel` when none ships; `BadWeights` for a shipped file that does not load (a
+/// broken build).
+pub fn shipped_model(organ: Organ, device: &Device) -> Result<Model, ServiceError> {
+    load_model(Some(organ), None, device, None).map(|loaded| loaded.model)
+}
+
+/// `model` with the shipped localiser of its organ attached, when one ships.
+pub(crate) fn with_shipped_localiser(
+    model: Model,
+    device: &Device,
+) -> Result<Model, ReconstructError> {
+    let organ: Option<Organ> = model.name().parse().ok();
+    match organ.and_then(default_localiser) {
+        Some(bytes) => model.with_localiser(Model::from_bytes(bytes, device)?),
+        None => Ok(model),
+    }
+}
+
 /// A model loaded for a request, with where it came from.
 pub struct LoadedModel {
     /// The network, template and decoder topology.
@@ -169,6 +193,7 @@ pub fn load_model(
     device: &Device,
     max_buffer_bytes: Option<u64>,
 ) -> Result<LoadedModel, ServiceError> {
+    let shipped = weights.is_none();
     let weights = match weights {
         Some(w) => w,
         None => Weights::shipped(organ.unwrap_or(Organ::Heart))?,
@@ -179,6 +204,14 @@ pub fn load_model(
             origin: source.clone(),
             error,
         })?;
+    let model = if shipped {
+        with_shipped_localiser(model, device).map_err(|error| ServiceError::BadWeights {
+            origin: source.clone(),
+            error,
+        })?
+    } else {
+        model
+    };
     if let Some(organ) = organ
         && model.name() != organ.name()
     {

@@ -18,7 +18,7 @@ fn eval_cli_writes_the_papers_tables() {
         format!(
             r#"{{"organ": "heart",
                 "dataset": {{"layout": {{"kind": "synthetic", "organ": "heart", "count": 1, "first_seed": 1005}}}},
-                "points_per_class": 3000, "output_dir": {out:?}}}"#
+                "points_per_class": 3000, "untangled": true, "output_dir": {out:?}}}"#
         ),
     )
     .unwrap();
@@ -48,7 +48,7 @@ fn eval_cli_writes_the_papers_tables() {
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    assert_eq!(rows.len(), 2 * 8, "{classes}");
+    assert_eq!(rows.len(), 3 * 8, "{classes}"); // printmesh, + untangle, voxel baseline
     let value = |method: &str, class: &str, col: usize| -> Option<f64> {
         let row = rows.iter().find(|r| r[1] == method && r[2] == class)?;
         row[col].parse().ok()
@@ -62,18 +62,22 @@ fn eval_cli_writes_the_papers_tables() {
     }
     let cases = std::fs::read_to_string(out.join("cases.csv")).unwrap();
     let header: Vec<&str> = cases.lines().next().unwrap().split(',').collect();
-    let ours: Vec<&str> = cases
-        .lines()
-        .find(|l| l.contains(",printmesh,"))
-        .unwrap()
-        .split(',')
-        .collect();
+    let row = |method: &str| -> Vec<&str> {
+        cases
+            .lines()
+            .find(|l| l.contains(&format!(",{method},")))
+            .unwrap()
+            .split(',')
+            .collect()
+    };
+    let (ours, untangled) = (row("printmesh"), row("printmesh + untangle"));
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    // Shared walls: no voxel lies inside two chambers.
-    assert_eq!(
-        ours[col("intersection_percent")].parse::<f64>().unwrap(),
-        0.0
-    );
+    // Shared walls: no voxel lies inside two chambers once the few places where the deformed
+    // template folds through itself are smoothed away; the raw mesh's folds put at most a
+    // trace of voxels in two chambers.
+    let overlap = |r: &[&str]| r[col("intersection_percent")].parse::<f64>().unwrap();
+    assert_eq!(overlap(&untangled), 0.0);
+    assert!(overlap(&ours) < 0.05, "{}", overlap(&ours));
     assert_eq!(ours[col("watertight_parts")], "4");
     // Nothing is overwritten without --force.
     let again = Command::new(env!("CARGO_BIN_EXE_printmesh"))
@@ -182,7 +186,7 @@ fn a_model_that_finds_no_organ_is_reported_and_the_evaluation_goes_on() {
             "points_per_class": 200, "output_dir": "unused"}"#,
     )
     .unwrap();
-    let shipped = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    let shipped = printmesh::reconstruct::service::shipped_model(Organ::Heart, &device).unwrap();
     let mut blind = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
     // No region a first pass can find in a phantom is 10 to 20 m across.
     blind.meta.preprocessing.resampling = Resampling::Isotropic;

@@ -9,6 +9,7 @@ use burn::tensor::Device;
 use glam::DMat4;
 use printmesh::mesh::export::{MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
+use printmesh::reconstruct::service::shipped_model;
 use printmesh::reconstruct::{
     Model, ReconstructError, defaults::default_weights, part_dice, reconstruct,
 };
@@ -319,8 +320,11 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
 fn shipped_heart_model_on_held_out_phantoms() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
-    let bytes = default_weights(Organ::Heart).expect("a heart model ships");
-    let model = Model::from_bytes(bytes, &device).unwrap();
+    let model = shipped_model(Organ::Heart, &device).expect("a heart model ships");
+    assert!(
+        model.localiser.is_some(),
+        "the shipped heart model comes with its localiser"
+    );
     let mut clean = 0;
     let seeds = 1000..1004u64;
     for seed in seeds.clone() {
@@ -342,9 +346,12 @@ fn shipped_heart_model_on_held_out_phantoms() {
             "seed {seed}: Dice LV/RV/LA/RA mesh {mesh:.3?}, U-Net {unet:.3?}, self-intersecting pairs {}",
             q.self_intersecting_pairs
         );
+        // The shipped heart model is trained on hearts inside a torso (models/README.md); on
+        // these phantoms, whose heart fills the field of view, it finds every chamber with a
+        // little less overlap than the previous model, trained on them, did (> 0.7 / 0.75).
         for (d, (m, u)) in dice.iter().zip(mesh.iter().zip(&unet)) {
-            assert!(*m > 0.7, "seed {seed}: {} mesh Dice {m}", d.name);
-            assert!(*u > 0.75, "seed {seed}: {} U-Net Dice {u}", d.name);
+            assert!(*m > 0.6, "seed {seed}: {} mesh Dice {m}", d.name);
+            assert!(*u > 0.7, "seed {seed}: {} U-Net Dice {u}", d.name);
         }
         clean += (q.self_intersecting_pairs == 0) as usize;
     }
@@ -438,21 +445,30 @@ fn restored<T: Copy>(v: &printmesh::volume::Volume<T>, code: &str) -> printmesh:
 fn every_storage_order_gives_the_same_world_mesh() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
-    let model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    let model = shipped_model(Organ::Heart, &device).unwrap();
     storage_orders_agree(&model, &device);
 }
 
-/// The same with physical preprocessing (an isotropic box in mm, anti-aliased) and the
-/// two-pass localisation (`crop: labels`): the region the first pass finds, its margin and
-/// the isotropic box are all placed in world millimetres, so they too ignore storage order.
+/// The same for the model's own two passes (no localiser), and for the previous kind of
+/// model (the whole scan stretched onto the grid, one pass): the region the first pass finds,
+/// its margin and the isotropic box are all placed in world millimetres, so they too ignore
+/// storage order, as the stretched grid along RAS does.
 #[test]
-fn every_storage_order_gives_the_same_world_mesh_through_isotropic_localisation() {
+fn every_storage_order_gives_the_same_world_mesh_without_a_localiser_and_stretched() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
-    let mut model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
-    model.meta.preprocessing.resampling = Resampling::Isotropic;
-    model.meta.preprocessing.crop = Crop::Labels;
+    let model = Model::from_bytes(default_weights(Organ::Heart).unwrap(), &device).unwrap();
+    assert_eq!(model.meta.preprocessing.resampling, Resampling::Isotropic);
+    assert_eq!(model.meta.preprocessing.crop, Crop::Labels);
     storage_orders_agree(&model, &device);
+    let bytes = std::fs::read(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/results/heart/previous.safetensors"
+    ))
+    .unwrap();
+    let previous = Model::from_bytes(&bytes, &device).unwrap();
+    assert_eq!(previous.meta.preprocessing.resampling, Resampling::Stretch);
+    storage_orders_agree(&previous, &device);
 }
 
 /// A first pass that marks a region far smaller or larger than the organ was in training

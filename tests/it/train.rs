@@ -812,6 +812,7 @@ fn bad_configs_give_clear_errors() {
     let root = env!("CARGO_MANIFEST_DIR");
     for path in [
         "models/heart.json",
+        "models/heart_localiser.json",
         "models/hippocampus.json",
         "models/lungs.json",
         "results/heart/independent.train.json",

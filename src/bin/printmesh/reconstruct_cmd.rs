@@ -6,8 +6,8 @@ use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::PartDice;
 use printmesh::reconstruct::service::{self, Request, Weights, load_model};
+use printmesh::reconstruct::{Model, PartDice};
 use printmesh::template::Organ;
 use printmesh::volume::orientation::WorldBox;
 use printmesh::volume::{
@@ -29,6 +29,12 @@ pub struct ReconstructArgs {
     /// Weights file (see weights_format/). Default: the shipped model of --organ.
     #[arg(long, value_name = "W.safetensors")]
     weights: Option<PathBuf>,
+    /// Localiser weights: a model of the same organ trained on whole fields of view that finds
+    /// the organ's box for the first pass of a model trained on boxes (`crop: labels`), when no
+    /// --roi is given. Default: the shipped localiser with the shipped model, none with
+    /// --weights.
+    #[arg(long, value_name = "W.safetensors")]
+    localiser: Option<PathBuf>,
     /// Organ of the shipped model to use when --weights is not given (default: the phantom's
     /// organ, else heart). With --weights, the weights must be a model of this organ.
     #[arg(long, value_parser = |s: &str| s.parse::<Organ>())]
@@ -101,8 +107,18 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     let device = args.device.device();
     let organ = args.organ.or(phantom_organ);
     let weights = args.weights.as_deref().map(Weights::read).transpose();
-    let loaded = load_model(organ, weights.map_err(|e| e.to_string())?, &device, None)
+    let mut loaded = load_model(organ, weights.map_err(|e| e.to_string())?, &device, None)
         .map_err(|e| e.to_string())?;
+    if let Some(path) = &args.localiser {
+        let bytes = Weights::read(path).map_err(|e| e.to_string())?.bytes;
+        let localiser =
+            Model::from_bytes(&bytes, &device).map_err(|e| format!("{}: {e}", path.display()))?;
+        loaded.model.localiser = None;
+        loaded.model = loaded
+            .model
+            .with_localiser(localiser)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+    }
     let load_s = clock() - read_s;
     let model = &loaded.model;
     let pre = &model.meta.preprocessing;
