@@ -25,16 +25,7 @@ start=$SECONDS
 python3 tests/tools/rodero_case.py "$case" > "$work/case.log"
 build_s=$((SECONDS - start))
 # The heart mask's box (world mm) with the paper's 10 % margin, as a user would draw it.
-roi="$(python3 - "$case/heart_mask.nii.gz" <<'PY'
-import sys
-import nibabel as nib, numpy as np
-img = nib.load(sys.argv[1]); idx = np.argwhere(np.asarray(img.dataobj) > 0)
-corners = np.array([[a, b, c, 1] for a in idx.min(0)[:1].tolist() + idx.max(0)[:1].tolist()
-                     for b in [idx.min(0)[1], idx.max(0)[1]] for c in [idx.min(0)[2], idx.max(0)[2]]])
-w = (img.affine @ corners.T).T[:, :3]; lo, hi = w.min(0), w.max(0); m = 0.1 * (hi - lo)
-print(",".join(f"{v:.1f}" for v in list(lo - m) + list(hi + m)))
-PY
-)"
+roi="$(python3 tests/tools/mask_box.py "$case/heart_mask.nii.gz")"
 
 [ $# -gt 0 ] || { weights=(""); given=("shipped"); }
 n=0

@@ -334,25 +334,13 @@ fn augmentation_moves_image_labels_and_surface_together() {
         scale: 0.2,
         intensity: 0.3,
     };
-    let plain = prepare_case(
-        &loaded,
-        View {
-            augmentation: &strong,
-            ..cfg.view(false)
-        },
-        None,
-    )
-    .unwrap();
+    let view = View {
+        augmentation: &strong,
+        ..cfg.view(false)
+    };
+    let plain = prepare_case(&loaded, view, None).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let moved = prepare_case(
-        &loaded,
-        View {
-            augmentation: &strong,
-            ..cfg.view(false)
-        },
-        Some(&mut rng),
-    )
-    .unwrap();
+    let moved = prepare_case(&loaded, view, Some(&mut rng)).unwrap();
     assert_ne!(
         plain.labels, moved.labels,
         "the augmentation changed nothing"
@@ -386,15 +374,7 @@ fn augmentation_moves_image_labels_and_surface_together() {
     );
     // A second draw from the same seed is the same augmentation (reproducible runs).
     let mut rng = ChaCha8Rng::seed_from_u64(3);
-    let again = prepare_case(
-        &loaded,
-        View {
-            augmentation: &strong,
-            ..cfg.view(false)
-        },
-        Some(&mut rng),
-    )
-    .unwrap();
+    let again = prepare_case(&loaded, view, Some(&mut rng)).unwrap();
     assert_eq!(again.image, moved.image);
     assert!(
         strong.validate().is_ok()
