@@ -92,10 +92,10 @@ pub struct Model {
     /// How the template is aligned (affine from class moments).
     pub align: AlignConfig,
     /// For a model trained on the organ's box (`crop: labels`): another model of the same
-    /// organ, trained on whole fields of view, that runs the first, localising pass when no
-    /// box is given (inside a box the user gives, this model's own first pass finds the
-    /// organ: the box is the neighbourhood it was trained on). `None`: this model runs both
-    /// passes.
+    /// organ, trained on whole fields of view, that finds where the organ is when no box is
+    /// given; a box of the organ's size in training is put there, and this model's own first
+    /// pass finds the organ inside it, as it does inside a box the user gives. `None`: this
+    /// model's first pass looks at the whole scan.
     pub localiser: Option<Box<Model>>,
 }
 
@@ -345,14 +345,33 @@ pub async fn reconstruct_async(
             progress.step("find region").await;
             let not_found = || ReconstructError::NothingFound(model.name().to_string());
             // Without a box from the user, a localiser (trained on whole fields of view) finds
-            // the organ; inside a user's box, the model's own first pass does (the box is the
-            // neighbourhood it was trained on).
-            let finder = match (&model.localiser, roi) {
-                (Some(localiser), None) => localiser,
-                _ => model,
+            // where the organ is, and a box of the organ's size in training (+ the margin) is
+            // put there — its centre is more reliable than the extent of a coarse pass's
+            // marks. Inside that box, or a box the user gives, the model's own first pass
+            // finds the organ (the box is the neighbourhood it was trained on).
+            let roi = match (&model.localiser, roi) {
+                (Some(localiser), None) => {
+                    let first = localiser.first_mapping(scan, None).map_err(scan_error)?;
+                    let (seg, _) = segment(localiser, scan, &first, device).await?;
+                    let found = organ_box(&seg).ok_or_else(not_found)?;
+                    check_organ_size(model, found)?;
+                    Some(match pre.organ_size_mm {
+                        Some([lo, hi]) => {
+                            let c = (found.lo + found.hi) * 0.5;
+                            let half = DVec3::splat((lo + hi) * 0.25);
+                            WorldBox {
+                                lo: c - half,
+                                hi: c + half,
+                            }
+                            .with_margin(pre.crop_margin)
+                        }
+                        None => found.with_margin(pre.crop_margin),
+                    })
+                }
+                _ => roi,
             };
-            let first = finder.first_mapping(scan, roi).map_err(scan_error)?;
-            let (seg, _) = segment(finder, scan, &first, device).await?;
+            let first = model.first_mapping(scan, roi).map_err(scan_error)?;
+            let (seg, _) = segment(model, scan, &first, device).await?;
             timer.lap("find region");
             match (pre.resampling, roi) {
                 (Resampling::Isotropic, _) => {

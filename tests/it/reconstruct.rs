@@ -346,12 +346,9 @@ fn shipped_heart_model_on_held_out_phantoms() {
             "seed {seed}: Dice LV/RV/LA/RA mesh {mesh:.3?}, U-Net {unet:.3?}, self-intersecting pairs {}",
             q.self_intersecting_pairs
         );
-        // The shipped heart model is trained on hearts inside a torso (models/README.md); on
-        // these phantoms, whose heart fills the field of view, it finds every chamber with a
-        // little less overlap than the previous model, trained on them, did (> 0.7 / 0.75).
         for (d, (m, u)) in dice.iter().zip(mesh.iter().zip(&unet)) {
-            assert!(*m > 0.6, "seed {seed}: {} mesh Dice {m}", d.name);
-            assert!(*u > 0.7, "seed {seed}: {} U-Net Dice {u}", d.name);
+            assert!(*m > 0.7, "seed {seed}: {} mesh Dice {m}", d.name);
+            assert!(*u > 0.75, "seed {seed}: {} U-Net Dice {u}", d.name);
         }
         clean += (q.self_intersecting_pairs == 0) as usize;
     }
