@@ -238,6 +238,31 @@ fn phantom_info_and_surface() {
     let bytes = std::fs::read(&mesh).unwrap();
     assert_eq!(&bytes[..4], b"glTF");
 
+    // An 8-bit image (every value 0..=255 present, as in the DICOM MR of tests/it/dicom.rs) is
+    // an image, not a 256-label map; 200 sparse labels are labels.
+    for (name, values, is_labels) in [
+        (
+            "ramp_u8.nii",
+            (0..256u32).map(|v| v as f32).collect::<Vec<_>>(),
+            false,
+        ),
+        (
+            "sparse_labels.nii",
+            (0..200u32).map(|v| (v * 7) as f32).collect(),
+            true,
+        ),
+    ] {
+        let n = values.len();
+        let vol = printmesh::volume::Volume::new([n, 1, 1], values, glam::DMat4::IDENTITY).unwrap();
+        let path = dir.path().join(name);
+        printmesh::volume::write_nifti_path(&path, &vol).unwrap();
+        let info = printmesh(&["info", arg(&path)]);
+        let out = text(&info.stdout);
+        assert!(info.status.success(), "{}", text(&info.stderr));
+        assert_eq!(out.contains("(a label map)"), is_labels, "{name}: {out}");
+        assert_eq!(out.contains("an image)"), !is_labels, "{name}: {out}");
+    }
+
     let bad = dir.path().join("broken.nii");
     std::fs::write(
         &bad,

@@ -7,6 +7,24 @@ use std::path::PathBuf;
 /// Label maps have few distinct integer values; more than this is an image.
 const MAX_LABELS: usize = 256;
 
+/// An 8-bit scan (a DICOM MR, a PNG-derived stack) also has at most 256 integer values, but
+/// they fill its range: more than this many distinct values covering at least
+/// [`DENSE_FRACTION`] of min..=max is an image. Label maps with many labels stay label maps
+/// (TotalSegmentator's 117 structures are 118 values, under this count).
+const MANY_VALUES: usize = 128;
+/// See [`MANY_VALUES`].
+const DENSE_FRACTION: f64 = 0.9;
+
+/// Whether integer `values` (sorted, with voxel counts) are the intensities of an image
+/// rather than labels: many of them, filling their range.
+fn fills_a_range(values: &[(f32, usize)]) -> bool {
+    let (Some(first), Some(last)) = (values.first(), values.last()) else {
+        return false;
+    };
+    let span = (last.0 as f64 - first.0 as f64) + 1.0;
+    values.len() > MANY_VALUES && values.len() as f64 >= DENSE_FRACTION * span
+}
+
 #[derive(Args)]
 pub struct InfoArgs {
     /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file, or a folder
@@ -33,7 +51,10 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
     let scan =
         read_volume_path(&args.scan, &opts).map_err(|e| format!("{}: {e}", args.scan.display()))?;
     let info = scan.info();
-    let labels = scan.volume.label_values(MAX_LABELS);
+    let labels = scan
+        .volume
+        .label_values(MAX_LABELS)
+        .filter(|values| !fills_a_range(values));
     let voxel_ml = scan.volume.voxel_volume_mm3() / 1000.0;
     if args.json {
         let mut value = serde_json::to_value(&info).map_err(|e| e.to_string())?;
@@ -63,7 +84,8 @@ pub fn run(args: InfoArgs) -> Result<(), String> {
             }
         }
         None => println!(
-            "labels       none (non-integer values or more than {MAX_LABELS} distinct values: an image)"
+            "labels       none (non-integer values, more than {MAX_LABELS} distinct values, or over \
+             {MANY_VALUES} integers filling their range: an image)"
         ),
     }
     Ok(())
