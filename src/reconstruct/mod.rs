@@ -152,23 +152,25 @@ impl Model {
         Ok(self)
     }
 
-    /// The network grid of `model`'s first look at `scan`: the whole scan or `roi`.
+    /// The network grid of this model's first look at `scan`: the whole scan or `roi`.
     fn first_mapping(
         &self,
         scan: &ImageVolume,
         roi: Option<WorldBox>,
-    ) -> Result<GridMapping, OrientationError> {
+    ) -> Result<GridMapping, ReconstructError> {
         let pre = &self.meta.preprocessing;
+        let whole = VoxelBox::all(scan.dims);
         match (pre.resampling, roi) {
-            (Resampling::Isotropic, _) => {
-                let whole = WorldBox::of_voxels(scan, VoxelBox::all(scan.dims));
-                pre.resampling.mapping(scan, roi.unwrap_or(whole), pre.grid)
-            }
-            (Resampling::Stretch, Some(roi)) => GridMapping::of_world_box(scan, roi, pre.grid),
-            (Resampling::Stretch, None) => {
-                GridMapping::world_aligned(scan, VoxelBox::all(scan.dims), pre.grid)
-            }
+            // Stretched over the whole scan, a canonically stored scan keeps the voxel-box
+            // mapping (bit-identical results for the models trained that way).
+            (Resampling::Stretch, None) => GridMapping::world_aligned(scan, whole, pre.grid),
+            (resampling, roi) => resampling.mapping(
+                scan,
+                roi.unwrap_or_else(|| WorldBox::of_voxels(scan, whole)),
+                pre.grid,
+            ),
         }
+        .map_err(scan_error)
     }
 
     /// Name of the template (the organ), as its spec says.
@@ -338,75 +340,28 @@ pub async fn reconstruct_async(
     }
     let mut timer = Timer::new(clock);
     let pre = &model.meta.preprocessing;
-    let scan_error = |e: OrientationError| ReconstructError::Scan(e.to_string());
     let mapping = match pre.crop {
-        Crop::Full => model.first_mapping(scan, roi).map_err(scan_error)?,
+        Crop::Full => model.first_mapping(scan, roi)?,
         Crop::Labels => {
             progress.step("find region").await;
-            let not_found = || ReconstructError::NothingFound(model.name().to_string());
-            // Without a box from the user, a localiser (trained on whole fields of view) finds
-            // where the organ is, and a box of the organ's size in training (+ the margin) is
-            // put there — its centre is more reliable than the extent of a coarse pass's
-            // marks. Inside that box, or a box the user gives, the model's own first pass
-            // finds the organ (the box is the neighbourhood it was trained on).
+            // Without a box from the user, the localiser (if any) says where to look; inside
+            // that box, or the user's, the model's own first pass finds the organ (the box is
+            // the neighbourhood it was trained on).
             let roi = match (&model.localiser, roi) {
-                (Some(localiser), None) => {
-                    let first = localiser.first_mapping(scan, None).map_err(scan_error)?;
-                    let (seg, _) = segment(localiser, scan, &first, device).await?;
-                    let found = organ_box(&seg).ok_or_else(not_found)?;
-                    check_organ_size(model, found)?;
-                    Some(match pre.organ_size_mm {
-                        Some([lo, hi]) => {
-                            let c = (found.lo + found.hi) * 0.5;
-                            let half = DVec3::splat((lo + hi) * 0.25);
-                            WorldBox {
-                                lo: c - half,
-                                hi: c + half,
-                            }
-                            .with_margin(pre.crop_margin)
-                        }
-                        None => found.with_margin(pre.crop_margin),
-                    })
-                }
+                (Some(localiser), None) => Some(localise(model, localiser, scan, device).await?),
                 _ => roi,
             };
-            let first = model.first_mapping(scan, roi).map_err(scan_error)?;
+            let first = model.first_mapping(scan, roi)?;
             let (seg, _) = segment(model, scan, &first, device).await?;
             timer.lap("find region");
-            match (pre.resampling, roi) {
-                (Resampling::Isotropic, _) => {
-                    let found = organ_box(&seg).ok_or_else(not_found)?;
-                    check_organ_size(model, found)?;
-                    pre.resampling
-                        .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
-                }
-                // Inside a given box, the margin stays in world millimetres and may reach out
-                // of the box (the organ's wall may touch it).
-                (Resampling::Stretch, Some(_)) => {
-                    let region = foreground_box(&seg, &first, scan.dims).ok_or_else(not_found)?;
-                    GridMapping::of_world_box(
-                        scan,
-                        WorldBox::of_voxels(scan, region).with_margin(pre.crop_margin),
-                        pre.grid,
-                    )
-                }
-                (Resampling::Stretch, None) => {
-                    let region = foreground_box(&seg, &first, scan.dims).ok_or_else(not_found)?;
-                    GridMapping::world_aligned(
-                        scan,
-                        region.with_margin(pre.crop_margin, scan.dims),
-                        pre.grid,
-                    )
-                }
-            }
-            .map_err(scan_error)?
+            crop_mapping(model, scan, &seg, &first, roi)?
         }
     };
     progress.step("preprocess + u-net").await;
     let (segmentation, logits_features) = segment(model, scan, &mapping, device).await?;
     timer.lap("preprocess + u-net");
     if segmentation.data.iter().all(|&l| l == 0) {
-        return Err(ReconstructError::NothingFound(model.name().to_string()));
+        return Err(not_found(model));
     }
     let (logits, features) = logits_features;
 
@@ -534,6 +489,81 @@ async fn segment(
     let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
         .map_err(|e| ReconstructError::Scan(e.to_string()))?;
     Ok((seg, (out.logits, out.features)))
+}
+
+fn scan_error(e: OrientationError) -> ReconstructError {
+    ReconstructError::Scan(e.to_string())
+}
+
+fn not_found(model: &Model) -> ReconstructError {
+    ReconstructError::NothingFound(model.name().to_string())
+}
+
+/// Where `localiser` (trained on whole fields of view) finds `model`'s organ in `scan`: a box
+/// of the organ's mean size in training (+ the crop margin) centred on the region it marks —
+/// the centre of a coarse pass's marks is more reliable than their extent. Marks spanning a
+/// region far from the organ's size are "not found".
+async fn localise(
+    model: &Model,
+    localiser: &Model,
+    scan: &ImageVolume,
+    device: &Device,
+) -> Result<WorldBox, ReconstructError> {
+    let pre = &model.meta.preprocessing;
+    let first = localiser.first_mapping(scan, None)?;
+    let (seg, _) = segment(localiser, scan, &first, device).await?;
+    let found = organ_box(&seg).ok_or_else(|| not_found(model))?;
+    check_organ_size(model, found)?;
+    let sized = match pre.organ_size_mm {
+        Some([lo, hi]) => {
+            let (centre, half) = ((found.lo + found.hi) * 0.5, DVec3::splat((lo + hi) * 0.25));
+            WorldBox {
+                lo: centre - half,
+                hi: centre + half,
+            }
+        }
+        None => found,
+    };
+    Ok(sized.with_margin(pre.crop_margin))
+}
+
+/// The grid of a `crop: labels` model's final pass: the organ its first pass (`seg` on
+/// `first`, inside `roi` when given) found, with the crop margin.
+fn crop_mapping(
+    model: &Model,
+    scan: &ImageVolume,
+    seg: &LabelVolume,
+    first: &GridMapping,
+    roi: Option<WorldBox>,
+) -> Result<GridMapping, ReconstructError> {
+    let pre = &model.meta.preprocessing;
+    match (pre.resampling, roi) {
+        (Resampling::Isotropic, _) => {
+            let found = organ_box(seg).ok_or_else(|| not_found(model))?;
+            check_organ_size(model, found)?;
+            pre.resampling
+                .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
+        }
+        // Inside a given box, the margin stays in world millimetres and may reach out of the
+        // box (the organ's wall may touch it).
+        (Resampling::Stretch, Some(_)) => {
+            let region = foreground_box(seg, first, scan.dims).ok_or_else(|| not_found(model))?;
+            GridMapping::of_world_box(
+                scan,
+                WorldBox::of_voxels(scan, region).with_margin(pre.crop_margin),
+                pre.grid,
+            )
+        }
+        (Resampling::Stretch, None) => {
+            let region = foreground_box(seg, first, scan.dims).ok_or_else(|| not_found(model))?;
+            GridMapping::world_aligned(
+                scan,
+                region.with_margin(pre.crop_margin, scan.dims),
+                pre.grid,
+            )
+        }
+    }
+    .map_err(scan_error)
 }
 
 /// The world box (RAS mm, voxel edges) of the largest 26-connected component of the

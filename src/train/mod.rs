@@ -553,8 +553,7 @@ impl Trainer {
         let sample_seed = self.rng.next_u64();
         // Drawn only when full views are on, so runs without them keep their RNG stream.
         let fraction = self.config.full_view_fraction;
-        let full =
-            fraction > 0.0 && ((self.rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64) < fraction;
+        let full = fraction > 0.0 && step::unit_interval(&mut self.rng) < fraction;
         let prepared = prepare_case(&loaded, self.config.view(full), Some(&mut self.rng))?;
         let losses = forward_losses(
             &self.net,

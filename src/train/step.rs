@@ -86,22 +86,25 @@ pub fn load_case(
         .ok_or_else(|| err("every voxel is background: nothing to train on".into()))?;
     let labelled_world = WorldBox::of_voxels(&labels, labelled);
     let whole = VoxelBox::all(labels.dims);
-    let place = |region: VoxelBox, world: WorldBox| match config.resampling {
-        Resampling::Stretch => {
-            GridMapping::new(&labels, region, config.grid).map_err(|e| e.to_string())
+    // Stretched grids keep the voxel-box mapping the first models were trained with;
+    // isotropic ones are placed on world boxes, as at inference.
+    let place = |region: VoxelBox, world: WorldBox| {
+        match config.resampling {
+            Resampling::Stretch => {
+                GridMapping::new(&labels, region, config.grid).map_err(|e| e.to_string())
+            }
+            Resampling::Isotropic => Resampling::Isotropic
+                .mapping(&labels, world, config.grid)
+                .map_err(|e| e.to_string()),
         }
-        Resampling::Isotropic => config
-            .resampling
-            .mapping(&labels, world, config.grid)
-            .map_err(|e| e.to_string()),
+        .map_err(err)
     };
-    let full_mapping = place(whole, WorldBox::of_voxels(&labels, whole)).map_err(err)?;
+    let full_mapping = place(whole, WorldBox::of_voxels(&labels, whole))?;
     let mapping = match config.crop {
         Crop::Labels => place(
             labelled.with_margin(config.crop_margin, labels.dims),
             labelled_world.with_margin(config.crop_margin),
-        )
-        .map_err(err)?,
+        )?,
         Crop::Full => full_mapping,
     };
     let parts = config.organ.parts();
@@ -125,6 +128,11 @@ pub fn load_case(
         full_mapping,
         organ_size_mm: labelled_world.extent().max_element(),
     })
+}
+
+/// A uniform draw in [0, 1) from the top 53 bits of one `u64` (exact in f64).
+pub(super) fn unit_interval(rng: &mut impl RngCore) -> f64 {
+    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
 }
 
 /// Random rotation, scaling and intensity change of one training step (all off by default).
@@ -168,7 +176,7 @@ impl Augmentation {
 
     /// Draws one step's parameters: (world-space linear map, intensity gain, offset).
     fn draw(&self, rng: &mut impl RngCore) -> (DMat3, f32, f32) {
-        let mut uniform = || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0;
+        let mut uniform = || unit_interval(rng) * 2.0 - 1.0;
         let axis = DVec3::new(uniform(), uniform(), uniform());
         let angle = (self.rotation_deg * uniform()).to_radians();
         let scale = 1.0 + self.scale * uniform();

@@ -103,6 +103,7 @@ pub fn read_volume_path(
         let options = DicomOptions {
             series: opts.series.clone(),
             max_bytes: opts.max_bytes,
+            ..DicomOptions::default()
         };
         return read_dicom_dir(path, &options)?.into_scan_file();
     }

@@ -139,7 +139,7 @@ pub type DataFiles<'a> = dyn FnMut(&str) -> Result<Option<Vec<u8>>, VolumeError>
 pub struct ScanFile {
     /// The voxels as f32 (after scaling) with their voxel → RAS mm affine.
     pub volume: Volume<f32>,
-    /// "NIfTI-1", "NIfTI-2", "NRRD" or "MetaImage".
+    /// "NIfTI-1", "NIfTI-2", "NRRD", "MetaImage" or "DICOM".
     pub format: &'static str,
     /// The stored type, before scaling.
     pub datatype: Datatype,

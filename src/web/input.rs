@@ -4,7 +4,7 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
-use crate::volume::dicom::{DicomError, DicomOptions, read_dicom_files};
+use crate::volume::dicom::{DicomOptions, looks_like_dicom, read_dicom_files};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
@@ -120,12 +120,6 @@ pub fn load_volume_files(
     load(&name, &bytes, files)
 }
 
-/// The "DICM" magic after the 128-byte preamble (or, in files written without one, at the
-/// start).
-fn looks_like_dicom(bytes: &[u8]) -> bool {
-    bytes.get(128..132) == Some(b"DICM") || bytes.get(..4) == Some(b"DICM")
-}
-
 /// A DICOM series among `files`: the only one, or the one with the most slices.
 fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
     let total: u64 = files.iter().map(|(_, b)| b.len() as u64).sum();
@@ -141,28 +135,17 @@ fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
             ),
         ));
     }
-    let dicom_error = |e: DicomError| js_error(ErrorKind::Volume, format!("DICOM: {e}"));
-    let mut options = DicomOptions {
+    let options = DicomOptions {
         max_bytes: MAX_VOLUME_BYTES,
+        largest_series: true,
         ..DicomOptions::default()
     };
-    let mut choice = String::new();
-    let scan = match read_dicom_files(files, &options) {
-        Err(DicomError::SeveralSeries { series }) => {
-            let largest = series
-                .iter()
-                .max_by_key(|s| (s.slices, std::cmp::Reverse(s.uid.clone())))
-                .ok_or_else(|| dicom_error(DicomError::SeveralSeries { series: vec![] }))?;
-            choice = format!(
-                "; the largest of {} series dropped (drop one series' files for another)",
-                series.len()
-            );
-            options.series = Some(largest.uid.clone());
-            read_dicom_files(files, &options)
-        }
-        other => other,
-    }
-    .map_err(dicom_error)?;
+    let scan = read_dicom_files(files, &options)
+        .map_err(|e| js_error(ErrorKind::Volume, format!("DICOM: {e}")))?;
+    let choice = match scan.series_in_files {
+        1 => String::new(),
+        n => format!("; the largest of {n} series dropped (drop one series' files for another)"),
+    };
     let name = format!("DICOM series ({} files)", scan.series.files);
     let summary = scan.summary();
     let image = scan.volume;

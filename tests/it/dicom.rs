@@ -441,7 +441,7 @@ fn body_offset(b: &[u8]) -> usize {
 /// naming `ts` (which may name a compression the pixels do not have).
 fn reencode(b: &[u8], ts: &str) -> Vec<u8> {
     use dicom_encoding::transfer_syntax::TransferSyntaxIndex;
-    use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+    use dicom_object::InMemDicomObject;
     use dicom_transfer_syntax_registry::TransferSyntaxRegistry;
     let implicit = TransferSyntaxRegistry.get(IMPLICIT_VR_LE).unwrap();
     let explicit = TransferSyntaxRegistry.get(EXPLICIT_VR_LE).unwrap();
@@ -453,10 +453,21 @@ fn reencode(b: &[u8], ts: &str) -> Vec<u8> {
         e.write_all(&body).unwrap();
         body = e.finish().unwrap();
     }
-    let meta = FileMetaTableBuilder::new()
+    part10(
+        ts,
+        "1.2.840.10008.5.1.4.1.1.7",
+        "1.2.826.0.1.3680043.10.1",
+        body,
+    )
+}
+
+/// A DICOM Part 10 file: the 128-byte preamble, "DICM", a meta group naming `ts`, the SOP
+/// class and instance, then `body` (a data set already written in `ts`).
+fn part10(ts: &str, sop_class: &str, sop_instance: &str, body: Vec<u8>) -> Vec<u8> {
+    let meta = dicom_object::FileMetaTableBuilder::new()
         .transfer_syntax(ts)
-        .media_storage_sop_class_uid("1.2.840.10008.5.1.4.1.1.7")
-        .media_storage_sop_instance_uid("1.2.826.0.1.3680043.10.1")
+        .media_storage_sop_class_uid(sop_class)
+        .media_storage_sop_instance_uid(sop_instance)
         .build()
         .unwrap();
     let mut out = vec![0u8; 128];
@@ -493,7 +504,7 @@ fn multi_frame(files: &[(String, Vec<u8>)]) -> Vec<u8> {
     use dicom_core::value::{DataSetSequence, PrimitiveValue};
     use dicom_core::{DataElement, Tag, VR};
     use dicom_encoding::transfer_syntax::TransferSyntaxIndex;
-    use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+    use dicom_object::InMemDicomObject;
     use dicom_transfer_syntax_registry::TransferSyntaxRegistry;
     const POSITION: Tag = Tag(0x0020, 0x0032);
     const ORIENTATION: Tag = Tag(0x0020, 0x0037);
@@ -558,17 +569,12 @@ fn multi_frame(files: &[(String, Vec<u8>)]) -> Vec<u8> {
         TransferSyntaxRegistry.get(EXPLICIT_VR_LE).unwrap(),
     )
     .unwrap();
-    let meta = FileMetaTableBuilder::new()
-        .transfer_syntax(EXPLICIT_VR_LE)
-        .media_storage_sop_class_uid("1.2.840.10008.5.1.4.1.1.4.1")
-        .media_storage_sop_instance_uid("1.2.826.0.1.3680043.10.2")
-        .build()
-        .unwrap();
-    let mut out = vec![0u8; 128];
-    out.extend(b"DICM");
-    meta.write(&mut out).unwrap();
-    out.extend(body);
-    out
+    part10(
+        EXPLICIT_VR_LE,
+        "1.2.840.10008.5.1.4.1.1.4.1",
+        "1.2.826.0.1.3680043.10.2",
+        body,
+    )
 }
 
 /// Sets Rows (and Columns when given) of an implicit VR file in place.
@@ -771,6 +777,16 @@ fn several_series_are_listed_and_one_is_chosen_by_uid() {
     assert_eq!(chosen.volume.dims, [510, 640, 3]);
     let rest = read_dicom_dir(dir.path(), &DicomOptions::series("")).unwrap();
     assert_eq!(rest.volume.dims, [510, 640, 80]);
+    // As the page reads a dropped folder: the series with the most slices, and a note.
+    let largest = DicomOptions {
+        largest_series: true,
+        ..DicomOptions::default()
+    };
+    let page = read_dicom_dir(dir.path(), &largest).unwrap();
+    assert_eq!(page.volume.dims, [510, 640, 80]);
+    assert_eq!(page.volume.data, rest.volume.data);
+    assert_eq!((page.series_in_files, rest.series_in_files), (2, 2));
+    assert_eq!(scan().series_in_files, 1);
     let e = read_err(dir.path(), &DicomOptions::series("1.2.3"));
     assert!(
         matches!(&e, DicomError::SeriesNotFound { uid, available } if uid == "1.2.3" && available.len() == 2)

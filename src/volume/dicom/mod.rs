@@ -57,6 +57,10 @@ pub struct DicomOptions {
     /// without a choice is `DicomError::SeveralSeries`, which lists them). Files without a
     /// Series Instance UID form one series whose uid is "".
     pub series: Option<String>,
+    /// With no `series` chosen and several present, read the one with the most slices (ties:
+    /// the smaller uid) instead of refusing (`DicomScan::series_in_files` tells): for the page,
+    /// where a dropped folder may hold a localiser series beside the volume. Default false.
+    pub largest_series: bool,
     /// Refuse a read whose files, decoded pixels or f32 volume exceed this many bytes,
     /// before allocating them. Default `DEFAULT_MAX_BYTES` (2 GiB), as for the other formats.
     pub max_bytes: u64,
@@ -66,6 +70,7 @@ impl Default for DicomOptions {
     fn default() -> Self {
         Self {
             series: None,
+            largest_series: false,
             max_bytes: DEFAULT_MAX_BYTES,
         }
     }
@@ -154,6 +159,9 @@ pub struct DicomScan {
     pub skipped: Vec<Skipped>,
     /// Repairs made on the way (e.g. a mislabelled encoding), one line each.
     pub notes: Vec<String>,
+    /// How many series the files held (more than 1 only with a chosen `series` or
+    /// `largest_series`).
+    pub series_in_files: usize,
 }
 
 impl DicomScan {
@@ -232,6 +240,12 @@ impl DicomScan {
             self.orientation,
         )
     }
+}
+
+/// Whether `bytes` start like a DICOM file: the "DICM" magic after the 128-byte preamble, or
+/// at the very start for files written without one.
+pub fn looks_like_dicom(bytes: &[u8]) -> bool {
+    file::magic_end(bytes).is_some()
 }
 
 /// Lists the series among in-memory files (name, bytes), e.g. the files dropped on the page.
@@ -440,12 +454,19 @@ fn read_set(set: FileSet<'_>, options: &DicomOptions) -> Result<DicomScan, Dicom
                 available: set.series(),
             })?,
         None if groups.len() == 1 => 0,
+        None if options.largest_series => (0..groups.len())
+            .max_by(|&a, &b| {
+                let (sa, sb) = (&groups[a].0, &groups[b].0);
+                sa.slices.cmp(&sb.slices).then(sb.uid.cmp(&sa.uid))
+            })
+            .expect("several groups"),
         None => {
             return Err(DicomError::SeveralSeries {
                 series: set.series(),
             });
         }
     };
+    let several = groups.len();
     let (series, members) = groups.swap_remove(at);
     let images: Vec<(&str, &Image)> = members.iter().map(|e| (e.name, &e.image)).collect();
     let stack = stack::stack(&series.uid, &images)?;
@@ -559,6 +580,7 @@ fn read_set(set: FileSet<'_>, options: &DicomOptions) -> Result<DicomScan, Dicom
         rescale,
         transfer_syntax,
         notes: set.notes(),
+        series_in_files: several,
         skipped: set.skipped.clone(),
         series,
         volume,
