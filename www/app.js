@@ -8,6 +8,7 @@ import { ProgressList } from './ui/progress.js';
 import { View3D } from './ui/view3d.js';
 import { Legend } from './ui/legend.js';
 import { SliceViews } from './ui/slices.js';
+import { RegionTool } from './ui/region.js';
 import { showMetrics } from './ui/metrics.js';
 import { downloadAll, baseName } from './ui/download.js';
 
@@ -46,6 +47,7 @@ window.printmeshApp = {
 const progress = new ProgressList();
 let legend;
 let slices;
+let region;
 
 // ---------------------------------------------------------------- controls enabled/disabled
 
@@ -69,9 +71,9 @@ function refreshControls() {
   }
   setDisabled('reset-view', !hasViewer);
   legend.setDisabled(busy || !hasViewer);
-  for (const id of ['slice-index-0', 'slice-index-1', 'slice-index-2', 'slice-seg', 'slice-outline']) {
-    setDisabled(id, busy || !hasRec);
-  }
+  // The slices show the loaded scan, or its reconstruction with the overlays.
+  for (const id of ['slice-index-0', 'slice-index-1', 'slice-index-2']) setDisabled(id, busy || !slices.source);
+  for (const id of ['slice-seg', 'slice-outline']) setDisabled(id, busy || !slices.isRec);
   for (const f of EXPORT_FORMATS) setDisabled(`export-${f}`, busy || !hasRec);
   setDisabled('export-seg', busy || !hasRec);
   document.body.classList.toggle('busy', busy);
@@ -121,6 +123,9 @@ function setVolume(vol) {
   info.title = vol.has_truth() ? `${vol.name()} — a phantom with exact labels (Dice is reported)` : vol.name();
   const organ = vol.organ();
   if (organ) selectOrgan(organ);
+  // The scan itself on the slice views (the region is drawn on it), until it is reconstructed.
+  slices.setVolume(vol);
+  region.volumeChanged();
   if (old && old !== vol) old.free?.();
 }
 
@@ -360,6 +365,7 @@ async function start() {
   initErrors();
   legend = new Legend((id, on) => app.view?.apply((v) => v.set_class_visible(id, on), 'class visibility'));
   slices = new SliceViews((err, ctx) => showError(err, ctx));
+  region = new RegionTool(slices, { getVolume: () => app.volume, canEdit: () => !app.busy });
   wireControls();
   refreshControls();
   window.addEventListener('unhandledrejection', (e) => showError(e.reason, 'unexpected'));

@@ -46,8 +46,11 @@ done
 
 out=results/real/rodero_heart.md
 python3 - "$work" "$case" "$roi" "$build_s" > "$out" <<'PY'
-import json, os, re, struct, sys
+import json, os, re, sys
 import nibabel as nib, numpy as np
+
+sys.path.insert(0, "tests/tools")
+from glb_parts import part_centroids  # noqa: E402
 
 work, case, roi, build_s = sys.argv[1:5]
 PARTS = ["LV", "RV", "LA", "RA"]
@@ -62,42 +65,6 @@ def order(c):
                                    ("LA posterior of LV", c["LA"][1] < c["LV"][1]),
                                    ("RA right of LA", c["RA"][0] > c["LA"][0])) if not ok]
     return "yes" if not fails else "no (" + "; ".join(fails) + " fails)"
-
-
-def glb_centroids(path):
-    """Area-weighted centroid (world mm, RAS) of each part's closed surface in a printmesh GLB:
-    the part's own faces and the walls it shares (a wall node's extras name its two parts)."""
-    data = open(path, "rb").read()
-    jlen = struct.unpack("<I", data[12:16])[0]
-    gltf = json.loads(data[20:20 + jlen])
-    binary = data[20 + jlen + 8:]
-
-    def accessor(i):
-        a = gltf["accessors"][i]
-        view = gltf["bufferViews"][a["bufferView"]]
-        dtype = {5126: np.float32, 5125: np.uint32}[a["componentType"]]
-        width = {"VEC3": 3, "SCALAR": 1}[a["type"]]
-        start = view.get("byteOffset", 0) + a.get("byteOffset", 0)
-        return np.frombuffer(binary, dtype, a["count"] * width, start).reshape(-1, width)
-
-    faces = {p: [] for p in PARTS}
-    positions = None
-    for node in gltf["nodes"]:
-        extras = node.get("extras", {})
-        prim = gltf["meshes"][node["mesh"]]["primitives"][0]
-        positions = accessor(prim["attributes"]["POSITION"]).astype(float)
-        tri = accessor(prim["indices"]).reshape(-1, 3)
-        for p in (extras.get("parts") or [node["name"]]):
-            if p in faces:
-                faces[p].append(tri)
-    out = {}
-    for p, tris in faces.items():
-        if tris:
-            t = np.concatenate(tris)
-            a, b, c = (positions[t[:, k]] for k in range(3))
-            area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-            out[p] = ((a + b + c) / 3 * area[:, None]).sum(0) / area.sum()
-    return out
 
 
 def seg_centroids(path):
@@ -141,7 +108,7 @@ for n, line in enumerate(open(os.path.join(work, "runs.tsv"))):
     valid = (v.group(1) + (f" ({'; '.join(failing)})" if failing else "")) if v else "–"
     glb = os.path.join(work, f"run{n}.glb")
     seg = os.path.join(work, f"run{n}.seg.nii.gz")
-    mesh_c = glb_centroids(glb) if os.path.exists(glb) else {}
+    mesh_c = part_centroids(glb, PARTS) if os.path.exists(glb) else {}
     mesh_order = order(mesh_c) if mesh_c else "–"
     seg_order = order(seg_centroids(seg)) if os.path.exists(seg) else "–"
     off = " / ".join(f"{np.linalg.norm(mesh_c[p] - truth[p]):.0f}" if p in mesh_c else "–"

@@ -4,7 +4,8 @@
 //! Slices follow the scan's voxel axes (no resampling, so every pixel is a voxel): axis 0 fixes
 //! i (columns j, rows k), axis 1 fixes j (columns i, rows k), axis 2 fixes k (columns i, rows
 //! j); the row axis points up (row 0 is its last index), so a RAS-stored scan shows superior up
-//! and anterior up in the axial view.
+//! and anterior up in the axial view. [`SlicePlane`] is that layout, the one mapping between
+//! image pixels and voxels (the rendering here and the regions of [`super::region`] use it).
 
 use crate::mesh::LabeledMesh;
 use crate::volume::{ImageVolume, LabelVolume};
@@ -109,12 +110,65 @@ pub enum SliceError {
     },
 }
 
-/// (columns axis, rows axis) of a slice along `axis`.
-fn plane_axes(axis: usize) -> (usize, usize) {
-    match axis {
-        0 => (1, 2),
-        1 => (0, 2),
-        _ => (0, 1),
+/// How the slices along one voxel axis are laid out as images: which voxel axes the columns
+/// and rows follow, and the image size.
+///
+/// Image coordinates are continuous pixels: `(0, 0)` is the top-left corner of the image,
+/// x grows to the right and y downwards, and pixel `(u, row)` covers `[u, u + 1) × [row, row +
+/// 1)`. The columns follow voxel axis `cols` in increasing order; the rows follow voxel axis
+/// `rows` upwards (row 0 shows its last index). So the centre of pixel `(u, row)` is the centre
+/// of voxel `u` along `cols` and `height - 1 - row` along `rows`; there is no other flip, and
+/// a pixel is one voxel (its height / width on screen is the spacing of `rows` / `cols`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlicePlane {
+    /// The voxel axis the slice fixes (0 = i, 1 = j, 2 = k).
+    pub axis: usize,
+    /// The voxel axis along the image's columns (left to right).
+    pub cols: usize,
+    /// The voxel axis along the image's rows (bottom to top).
+    pub rows: usize,
+    /// Pixels per row: the scan's voxels along `cols`.
+    pub width: usize,
+    /// Rows: the scan's voxels along `rows`.
+    pub height: usize,
+}
+
+impl SlicePlane {
+    /// The layout of slices along `axis` of a scan of `dims` voxels.
+    pub fn new(dims: [usize; 3], axis: usize) -> Result<Self, SliceError> {
+        let (cols, rows) = match axis {
+            0 => (1, 2),
+            1 => (0, 2),
+            2 => (0, 1),
+            _ => return Err(SliceError::Axis(axis)),
+        };
+        Ok(Self {
+            axis,
+            cols,
+            rows,
+            width: dims[cols],
+            height: dims[rows],
+        })
+    }
+
+    /// The voxel (i, j, k) that pixel `(u, row)` of slice `index` shows.
+    pub fn voxel(&self, index: usize, u: usize, row: usize) -> [usize; 3] {
+        let mut ijk = [0; 3];
+        ijk[self.axis] = index;
+        ijk[self.cols] = u;
+        ijk[self.rows] = self.height - 1 - row;
+        ijk
+    }
+
+    /// The continuous voxel coordinates (along `cols`, along `rows`) of image point `(x, y)`.
+    pub fn voxel_coords(&self, x: f64, y: f64) -> (f64, f64) {
+        (x - 0.5, self.height as f64 - 0.5 - y)
+    }
+
+    /// The image point of continuous voxel coordinates `(c, r)` (along `cols`, `rows`): the
+    /// inverse of [`SlicePlane::voxel_coords`].
+    pub fn image_point(&self, c: f64, r: f64) -> (f64, f64) {
+        (c + 0.5, self.height as f64 - 0.5 - r)
     }
 }
 
@@ -129,9 +183,7 @@ pub fn render_slice(
     overlay: Option<&Overlay>,
     outline: Option<&Outline>,
 ) -> Result<SliceImage, SliceError> {
-    if axis > 2 {
-        return Err(SliceError::Axis(axis));
-    }
+    let plane = SlicePlane::new(scan.dims, axis)?;
     if index >= scan.dims[axis] {
         return Err(SliceError::Index {
             index,
@@ -147,14 +199,10 @@ pub fn render_slice(
             scan: scan.dims,
         });
     }
-    let (cu, cv) = plane_axes(axis);
-    let (width, height) = (scan.dims[cu], scan.dims[cv]);
+    let (width, height) = (plane.width, plane.height);
     let voxel = |u: usize, row: usize| {
-        let mut ijk = [0; 3];
-        ijk[axis] = index;
-        ijk[cu] = u;
-        ijk[cv] = height - 1 - row;
-        scan.index(ijk[0], ijk[1], ijk[2])
+        let [i, j, k] = plane.voxel(index, u, row);
+        scan.index(i, j, k)
     };
     let mut rgba = vec![255u8; width * height * 4];
     for row in 0..height {
@@ -182,10 +230,10 @@ pub fn render_slice(
         width,
         height,
         rgba,
-        pixel_aspect: spacing(scan, cv) / spacing(scan, cu),
+        pixel_aspect: spacing(scan, plane.rows) / spacing(scan, plane.cols),
     };
     if let Some(outline) = outline {
-        draw_outline(&mut image, scan, axis, index, outline);
+        draw_outline(&mut image, scan, &plane, index, outline);
     }
     Ok(image)
 }
@@ -199,7 +247,7 @@ fn spacing(scan: &ImageVolume, axis: usize) -> f64 {
 fn draw_outline(
     image: &mut SliceImage,
     scan: &ImageVolume,
-    axis: usize,
+    plane: &SlicePlane,
     index: usize,
     outline: &Outline,
 ) {
@@ -210,19 +258,17 @@ fn draw_outline(
         .iter()
         .map(|p| to_voxel.transform_point3(p.as_dvec3()))
         .collect();
-    let (cu, cv) = plane_axes(axis);
-    let plane = index as f64;
-    let top = (image.height - 1) as f64;
+    let at = index as f64;
     for (f, tri) in outline.mesh.triangles.iter().enumerate() {
         let p = tri.map(|v| voxels[v as usize]);
-        let d = p.map(|q| q[axis] - plane);
+        let d = p.map(|q| q[plane.axis] - at);
         let mut crossings = Vec::with_capacity(2);
         for e in 0..3 {
             let (a, b) = (e, (e + 1) % 3);
             if (d[a] < 0.0) != (d[b] < 0.0) {
                 let t = d[a] / (d[a] - d[b]);
                 let q = p[a] + (p[b] - p[a]) * t;
-                crossings.push((q[cu], top - q[cv]));
+                crossings.push(plane.image_point(q[plane.cols], q[plane.rows]));
             }
         }
         if let [a, b] = crossings[..] {
@@ -233,13 +279,14 @@ fn draw_outline(
     }
 }
 
-/// A one-pixel line (DDA), clipped to the image.
+/// A one-pixel line (DDA) between two image points, clipped to the image.
 fn draw_line(image: &mut SliceImage, a: (f64, f64), b: (f64, f64), colour: [u8; 3]) {
     let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as usize;
     for s in 0..=steps {
         let t = s as f64 / steps as f64;
         let (x, y) = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        let (x, y) = (x.round(), y.round());
+        // The pixel the point lies in.
+        let (x, y) = (x.floor(), y.floor());
         if x >= 0.0 && y >= 0.0 && (x as usize) < image.width && (y as usize) < image.height {
             let p = (y as usize * image.width + x as usize) * 4;
             image.rgba[p..p + 3].copy_from_slice(&colour);

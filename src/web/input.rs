@@ -4,8 +4,10 @@
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
+use crate::view::slices::Window;
 use crate::volume::dicom::{DicomOptions, looks_like_dicom, read_dicom_files};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
+use std::cell::OnceCell;
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 
@@ -16,6 +18,33 @@ pub(crate) struct VolumeData {
     pub truth: Option<LabelVolume>,
     pub organ: Option<Organ>,
     pub description: String,
+    /// The grey window of every slice shown of this scan (its own and a reconstruction's),
+    /// computed once, on first use.
+    window: OnceCell<Window>,
+}
+
+impl VolumeData {
+    fn new(
+        name: String,
+        description: String,
+        image: ImageVolume,
+        truth: Option<LabelVolume>,
+        organ: Option<Organ>,
+    ) -> Self {
+        Self {
+            name,
+            image,
+            truth,
+            organ,
+            description,
+            window: OnceCell::new(),
+        }
+    }
+
+    /// The slices' grey window (1st–99th percentile of the scan).
+    pub fn window(&self) -> Window {
+        *self.window.get_or_init(|| Window::of(&self.image))
+    }
 }
 
 /// A scan read in the page (a dropped file or a built-in phantom), with its ground truth when
@@ -150,13 +179,13 @@ fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
     let summary = scan.summary();
     let image = scan.volume;
     Ok(Volume {
-        data: Rc::new(VolumeData {
-            description: describe(&image, &format!("{summary}{choice}")),
+        data: Rc::new(VolumeData::new(
             name,
+            describe(&image, &format!("{summary}{choice}")),
             image,
-            truth: None,
-            organ: None,
-        }),
+            None,
+            None,
+        )),
     })
 }
 
@@ -221,13 +250,13 @@ fn load(
     })?;
     let image = scan.volume;
     Ok(Volume {
-        data: Rc::new(VolumeData {
-            description: describe(&image, &format!("{file_name} ({})", scan.format)),
-            name: file_name.to_string(),
+        data: Rc::new(VolumeData::new(
+            file_name.to_string(),
+            describe(&image, &format!("{file_name} ({})", scan.format)),
             image,
-            truth: None,
-            organ: None,
-        }),
+            None,
+            None,
+        )),
     })
 }
 
@@ -241,12 +270,12 @@ pub fn phantom_volume(organ: &str, seed: u32) -> Result<Volume, JsValue> {
         .map_err(|e| js_error(ErrorKind::Argument, e))?;
     let name = format!("{}_phantom_{seed}", organ.name());
     Ok(Volume {
-        data: Rc::new(VolumeData {
-            description: describe(&p.image, &format!("{} phantom, seed {seed}", organ.name())),
+        data: Rc::new(VolumeData::new(
             name,
-            image: p.image,
-            truth: Some(p.labels),
-            organ: Some(organ),
-        }),
+            describe(&p.image, &format!("{} phantom, seed {seed}", organ.name())),
+            p.image,
+            Some(p.labels),
+            Some(organ),
+        )),
     })
 }

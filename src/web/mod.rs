@@ -3,6 +3,7 @@
 //! - [`engine`]: the compute device: burn's WebGPU backend, or its CPU backend when the browser
 //!   has no WebGPU adapter.
 //! - [`input`]: volumes from dropped files or built-in phantoms.
+//! - [`scan_view`]: a scan's slices before reconstruction and the region drawn on them.
 //! - [`session`]: a reconstruction and what the page reads from it (statistics, exports,
 //!   slices).
 //! - [`viewer`]: the wgpu renderer of the labelled mesh, WGSL from shaders/.
@@ -11,6 +12,7 @@
 
 pub mod engine;
 pub mod input;
+pub mod scan_view;
 pub mod session;
 pub mod viewer;
 

@@ -9,7 +9,7 @@ use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_mod
 use crate::reconstruct::{self, Progress, ReconstructError};
 use crate::template::Organ;
 use crate::view::colour::srgb8;
-use crate::view::slices::{Outline, Overlay, Window, render_slice};
+use crate::view::slices::{self, Outline, Overlay, render_slice};
 use crate::view::summary::{MeshSummary, summarise};
 use crate::volume::orientation::WorldBox;
 use crate::volume::{LabelVolume, WriteOptions, write_nifti};
@@ -22,7 +22,6 @@ pub(crate) struct SessionData {
     pub result: reconstruct::Reconstruction,
     pub volume: Rc<VolumeData>,
     pub segmentation: LabelVolume,
-    pub window: Window,
     pub stats_json: String,
 }
 
@@ -182,7 +181,6 @@ async fn run(
     let stats_json = serde_json::to_string(&stats)
         .map_err(|e| js_error(ErrorKind::Reconstruct, format!("statistics: {e}")))?;
     Ok(SessionData {
-        window: Window::of(&volume.image),
         result: outcome.reconstruction,
         volume,
         segmentation: outcome.segmentation,
@@ -220,6 +218,17 @@ pub struct SliceImage {
     #[wasm_bindgen(readonly)]
     pub pixel_aspect: f64,
     rgba: Vec<u8>,
+}
+
+impl From<slices::SliceImage> for SliceImage {
+    fn from(img: slices::SliceImage) -> Self {
+        Self {
+            width: img.width as u32,
+            height: img.height as u32,
+            pixel_aspect: img.pixel_aspect,
+            rgba: img.rgba,
+        }
+    }
 }
 
 #[wasm_bindgen]
@@ -323,19 +332,14 @@ impl Reconstruction {
         };
         let img = render_slice(
             &d.volume.image,
-            d.window,
+            d.volume.window(),
             axis,
             index,
             show_segmentation.then_some(&overlay),
             show_outline.then_some(&outline),
         )
         .map_err(|e| js_error(ErrorKind::Argument, e))?;
-        Ok(SliceImage {
-            width: img.width as u32,
-            height: img.height as u32,
-            pixel_aspect: img.pixel_aspect,
-            rgba: img.rgba,
-        })
+        Ok(img.into())
     }
 }
 

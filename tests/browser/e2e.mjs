@@ -84,6 +84,40 @@ const TOL_MAX_MM = 0.5;
 const TOL_MEAN_MM = 0.01;
 const TOL_FRACTION_WITHIN_005 = 0.99;
 
+// The region section: a box drawn on the slice views of the heart phantom stored LPS (as
+// DICOM-derived files are: voxel axes i → left, j → posterior, k → superior). The slice views
+// follow the voxel axes (www/API.md): axis 0 shows columns j and rows k, axis 1 columns i and
+// rows k, axis 2 columns i and rows j, the row axis pointing up (image row 0 = its last voxel).
+// Two drags, from voxel centre to voxel centre (inclusive ranges): on the axial view (axis 2)
+// i 8..85 × j 8..85, then on the sagittal view (axis 0) j 10..88 × k 14..76, which replaces j
+// and sets k (the whole scan until then). So the region is i 8..85, j 10..88, k 14..76.
+const PLANE_AXES = [[1, 2], [0, 2], [0, 1]]; // [columns axis, rows axis] of the slices along each axis
+const REGION_DRAGS = [
+  { axis: 2, cols: [8, 85], rows: [8, 85] },
+  { axis: 0, cols: [10, 88], rows: [14, 76] },
+];
+const REGION_VOXELS = { lo: [8, 10, 14], hi: [85, 88, 76] };
+// nibabel (independent of printmesh's reader): stores the phantom LPS, and prints the file's
+// axis codes, shape, spacing, the region's world box (the 8 corner voxel centres through the
+// file's affine, their bounding box, one decimal: the text the page must write into #roi) and
+// the middle axial slice's voxels (to check the slice view shows the scan the right way round).
+const REGION_PY = `
+import sys, json, itertools
+import nibabel as nib, numpy as np
+src, dst, lo, hi = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), json.loads(sys.argv[4])
+img = nib.load(src)
+o = nib.orientations
+nib.save(img.as_reoriented(o.ornt_transform(o.io_orientation(img.affine), o.axcodes2ornt(('L', 'P', 'S')))), dst)
+f = nib.load(dst)
+corners = np.array([[x, y, z, 1.0] for x, y, z in itertools.product(*zip(lo, hi))])
+w = (f.affine @ corners.T).T[:, :3]
+fmt = lambda v: '0.0' if f'{v:.1f}' == '-0.0' else f'{v:.1f}'
+data = np.asarray(f.dataobj, dtype=np.float64)
+k = (data.shape[2] - 1) // 2
+print(json.dumps({'codes': ''.join(o.aff2axcodes(f.affine)), 'shape': list(f.shape), 'zooms': [float(z) for z in f.header.get_zooms()[:3]],
+                  'roi': ','.join(fmt(v) for v in [*w.min(0), *w.max(0)]), 'axial_index': k, 'axial': data[:, :, k].tolist()}))
+`;
+
 // --------------------------------------------------------------------------------------------
 // Checks and printing
 
@@ -427,6 +461,206 @@ async function closeBrowser(context, userDir) {
   if (context) await Promise.race([context.close().catch(() => {}), sleep(10_000)]);
   const killed = await killBrowserOf(userDir);
   if (killed) console.log(`     (killed ${killed} leftover Chromium processes of ${userDir})`);
+}
+
+// --------------------------------------------------------------------------------------------
+// The region drawn on the slice views
+
+/** Resolves after the page has painted twice (the slice views draw in requestAnimationFrame). */
+function painted(page) {
+  return page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(() => setTimeout(r, 50)))));
+}
+
+/**
+ * Where the slice image lies on canvas `#slice-<axis>`, worked out here from the scan's size and
+ * spacing (the page fits the image, centred, keeping the pixel aspect): CSS px of the canvas's
+ * box, image size, and the image-pixel → page mapping.
+ */
+async function sliceGeometry(page, axis, shape, zooms) {
+  const canvas = page.locator(`#slice-${axis}`);
+  await canvas.scrollIntoViewIfNeeded();
+  const box = await canvas.boundingBox();
+  const [c, r] = PLANE_AXES[axis];
+  const w = shape[c];
+  const h = shape[r];
+  const aspect = zooms[r] / zooms[c];
+  const s = Math.min(box.width / w, box.height / (h * aspect));
+  const ox = (box.width - w * s) / 2;
+  const oy = (box.height - h * aspect * s) / 2;
+  // Image pixel coordinates (x right, y down, pixel (u, row) covers [u, u+1) × [row, row+1)).
+  const toPage = (x, y) => [box.x + ox + x * s, box.y + oy + y * aspect * s];
+  // The image row of voxel index `v` along the rows axis (which points up).
+  const rowOf = (v) => h - 1 - v;
+  return { box, w, h, c, r, toPage, rowOf };
+}
+
+/** Drags on `#slice-<axis>` from the centre of one voxel to the centre of another. */
+async function dragVoxels(page, geo, cols, rows) {
+  const [x0, y0] = geo.toPage(cols[0] + 0.5, geo.rowOf(rows[1]) + 0.5);
+  const [x1, y1] = geo.toPage(cols[1] + 0.5, geo.rowOf(rows[0]) + 0.5);
+  await page.mouse.move(x0, y0);
+  await page.mouse.down();
+  await page.mouse.move((x0 + x1) / 2, (y0 + y1) / 3, { steps: 4 });
+  await page.mouse.move(x1, y1, { steps: 6 });
+  await page.mouse.up();
+}
+
+/**
+ * The slice canvases' pixels: per view its size, a hash of its RGB, the count and bounding box
+ * of the region outline's yellow pixels, and (with `withBytes`) the RGBA itself.
+ */
+function canvasPixels(page, withBytes = false) {
+  return page.evaluate((withBytes) => [0, 1, 2].map((i) => {
+    const c = document.getElementById(`slice-${i}`);
+    const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+    let n = 0;
+    let x0 = Infinity;
+    let y0 = Infinity;
+    let x1 = -Infinity;
+    let y1 = -Infinity;
+    let hash = 0;
+    for (let p = 0; p < d.length; p += 4) {
+      hash = (Math.imul(hash, 31) + (d[p] << 16 | d[p + 1] << 8 | d[p + 2])) | 0;
+      // The outline's yellow; the scan is grey (r = g = b), dimmed or not.
+      if (d[p] > 170 && d[p + 1] > 130 && d[p + 2] < 100 && d[p] - d[p + 2] > 100) {
+        const x = (p / 4) % c.width;
+        const y = Math.floor(p / 4 / c.width);
+        n++;
+        x0 = Math.min(x0, x);
+        y0 = Math.min(y0, y);
+        x1 = Math.max(x1, x + 1);
+        y1 = Math.max(y1, y + 1);
+      }
+    }
+    return { width: c.width, height: c.height, dpr: window.devicePixelRatio || 1, yellow: n, bbox: [x0, y0, x1, y1], hash, bytes: withBytes ? Array.from(d) : null };
+  }), withBytes);
+}
+
+/** Pearson correlation of two equally long arrays. */
+function correlation(a, b) {
+  const n = a.length;
+  const ma = a.reduce((s, v) => s + v, 0) / n;
+  const mb = b.reduce((s, v) => s + v, 0) / n;
+  let sab = 0;
+  let saa = 0;
+  let sbb = 0;
+  for (let i = 0; i < n; i++) {
+    sab += (a[i] - ma) * (b[i] - mb);
+    saa += (a[i] - ma) ** 2;
+    sbb += (b[i] - mb) ** 2;
+  }
+  return sab / Math.sqrt(saa * sbb);
+}
+
+async function regionSection(page, mode, ctx, modeOut) {
+  const R = ctx.region;
+  const [nx, ny, nz] = R.shape;
+  await page.fill('#roi', '');
+  const k = await stateCount(page);
+  await page.setInputFiles('#volume-file', ctx.lpsPath);
+  const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+  const e = await errorText(page);
+  const infoL = await page.locator('#volume-info').textContent().catch(() => '');
+  if (!check(mode, 'region: load heart_1_lps.nii.gz (stored LPS)', l.state !== 'error' && /LPS/.test(infoL), `${l.sequence.join(' → ')}: "${l.state === 'error' ? e.text : infoL}"`)) return;
+  await page.selectOption('#organ-select', 'heart');
+
+  // The scan on the slice views before any reconstruction of it: the axial view at the middle
+  // slice against nibabel's voxels (columns i, rows j upwards), and the same picture rotated by
+  // 180° (what a view ignoring the LPS storage would show) for contrast.
+  await page.evaluate((v) => {
+    const el = document.getElementById('slice-index-2');
+    el.value = String(v);
+    el.dispatchEvent(new Event('input', { bubbles: true }));
+  }, R.axial_index);
+  await painted(page);
+  const seg = await page.locator('#slice-seg').isDisabled();
+  const axial = await sliceGeometry(page, 2, R.shape, R.zooms);
+  const px = (await canvasPixels(page, true))[2];
+  const got = [];
+  const want = [];
+  const rotated = [];
+  const scale = px.width / axial.box.width;
+  for (let j = 2; j < ny - 2; j += 3) {
+    for (let i = 2; i < nx - 2; i += 3) {
+      const [cx, cy] = axial.toPage(i + 0.5, axial.rowOf(j) + 0.5);
+      const x = Math.floor((cx - axial.box.x) * scale);
+      const y = Math.floor((cy - axial.box.y) * scale);
+      got.push(px.bytes[(y * px.width + x) * 4]);
+      want.push(R.axial[i][j]);
+      rotated.push(R.axial[nx - 1 - i][ny - 1 - j]);
+    }
+  }
+  const rho = correlation(got, want);
+  const rhoRot = correlation(got, rotated);
+  check(mode, 'region: the slice views show the loaded scan before reconstructing (axial slice = nibabel\'s voxels, columns i, rows j up)', seg && rho > 0.95 && rho > rhoRot + 0.1, `overlay toggles disabled ${seg}; correlation with nibabel's slice ${R.axial_index}: ${fmt(rho)} (rotated 180°: ${fmt(rhoRot)}), ${got.length} pixels`);
+
+  // Two drags: axial, then sagittal.
+  for (const d of REGION_DRAGS) {
+    await dragVoxels(page, await sliceGeometry(page, d.axis, R.shape, R.zooms), d.cols, d.rows);
+  }
+  await painted(page);
+  const roi = await page.inputValue('#roi');
+  const said = (await page.textContent('#roi-status')) ?? '';
+  check(mode, 'region: two drags (axial, then sagittal) write nibabel\'s box of the voxels into #roi', roi === R.roi, `#roi "${roi}", nibabel "${R.roi}"`);
+  check(mode, 'region: #roi-status announces the region drawn', /sagittal view/.test(said) && said.includes(R.roi.split(',')[0]), `"${said.trim()}"`);
+
+  // The box on all three views: where the region's voxels are, by this test's own mapping.
+  const drawn = await canvasPixels(page);
+  const where = [];
+  let placed = true;
+  for (const axis of [0, 1, 2]) {
+    const g = await sliceGeometry(page, axis, R.shape, R.zooms);
+    const { lo, hi } = REGION_VOXELS;
+    const [ax, ay] = g.toPage(lo[g.c], g.rowOf(hi[g.r]));
+    const [bx, by] = g.toPage(hi[g.c] + 1, g.rowOf(lo[g.r]) + 1);
+    const sc = drawn[axis].width / g.box.width;
+    const expect = [(ax - g.box.x) * sc, (ay - g.box.y) * sc, (bx - g.box.x) * sc, (by - g.box.y) * sc];
+    const bb = drawn[axis].bbox;
+    const off = Math.max(...bb.map((v, n) => Math.abs(v - expect[n])));
+    placed = placed && drawn[axis].yellow > 100 && off <= 2.5 * drawn[axis].dpr;
+    where.push(`view ${axis}: ${drawn[axis].yellow} px, box ${bb.map((v) => fmt(v, 0)).join(',')} vs ${expect.map((v) => fmt(v, 1)).join(',')}`);
+  }
+  check(mode, 'region: the box is outlined on all three views, over its voxels (within 2.5 px)', placed, where.join('; '));
+
+  // The text field is the source of truth: Clear empties both, typing draws, Escape clears.
+  const yellowOf = async () => (await canvasPixels(page)).map((v) => v.yellow);
+  await page.click('#roi-clear');
+  await painted(page);
+  const cleared = [await page.inputValue('#roi'), await yellowOf()];
+  await page.fill('#roi', R.roi);
+  await painted(page);
+  const typed = await yellowOf();
+  await page.locator('#slice-1').focus();
+  await page.keyboard.press('Escape');
+  await painted(page);
+  const escaped = [await page.inputValue('#roi'), await yellowOf()];
+  check(mode, 'region: "Clear region" and Escape empty #roi and the views; a typed box is drawn', cleared[0] === '' && cleared[1].every((n) => n === 0) && typed.every((n) => n > 100) && escaped[0] === '' && escaped[1].every((n) => n === 0), `clear: "${cleared[0]}" ${cleared[1].join('/')} px; typed: ${typed.join('/')} px; Escape: "${escaped[0]}" ${escaped[1].join('/')} px`);
+
+  // Reconstruct inside the typed box (the drawn one's text) and compare with the CLI's --roi.
+  await page.fill('#roi', R.roi);
+  await painted(page);
+  const before = await canvasPixels(page);
+  const rr = await reconstruct(page);
+  const er = await errorText(page);
+  if (!check(mode, `region: reconstruct heart_1_lps.nii.gz inside ${R.roi}`, rr.state === 'done', `${rr.sequence.join(' → ')} in ${fmt(rr.seconds, 1)} s${rr.state === 'done' ? '' : `: ${er.text}`}`)) return;
+  const glb = await download(page, '#export-glb', join(modeOut, 'page_lps_roi.glb')).catch((err) => ({ err }));
+  if (glb.err) {
+    check(mode, 'region: GLB export', false, String(glb.err));
+  } else {
+    const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.lpsRoi);
+    check(mode, 'region: GLB = native reconstruct --roi with the same text', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+  }
+  // After it, the box stays drawn over the reconstruction's slices; with the overlays off the
+  // views are exactly what they were before (same image, place and aspect: nothing jumped).
+  await page.uncheck('#slice-seg');
+  await page.uncheck('#slice-outline');
+  await painted(page);
+  const after = await canvasPixels(page);
+  const same = after.map((v, i) => v.width === before[i].width && v.height === before[i].height && v.hash === before[i].hash);
+  check(mode, 'region: after reconstructing, the box stays drawn and the views do not move (overlays off: pixels identical)', same.every(Boolean) && after.every((v) => v.yellow > 100), `identical ${same.join('/')}, outline ${after.map((v) => v.yellow).join('/')} px`);
+  await page.check('#slice-seg');
+  await page.check('#slice-outline');
+  await page.fill('#roi', '');
 }
 
 /** Runs one part of a mode; an exception fails that part only. */
@@ -796,6 +1030,9 @@ async function runMode(mode, ctx) {
       }
     });
 
+    // ---- a region drawn on the slice views, then reconstructed inside it
+    if (runExtra && ctx.region && native.lpsRoi) await section(mode, 'region section', () => regionSection(page, mode, ctx, modeOut));
+
     // ---- a MetaImage pair (.mhd + .raw, picked together) through the real reader
     if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage and NRRD pair section', async () => {
       if (existsSync(ctx.nhdrPath)) {
@@ -946,6 +1183,20 @@ async function main(ctx) {
   ctx.nrrdDataPath = join(phDir, 'heart_1.raw.gz');
   const itkN = await run('python3', ['-c', `import SimpleITK as s; s.WriteImage(s.ReadImage(${JSON.stringify(ctx.phantomPath)}), ${JSON.stringify(ctx.nhdrPath)}, useCompression=True)`]);
   check('native', 'SimpleITK writes the phantom as heart_1.nhdr + heart_1.raw.gz (detached NRRD)', itkN.code === 0 && existsSync(ctx.nhdrPath) && existsSync(ctx.nrrdDataPath), itkN.code ? itkN.stderr.trim().split('\n').pop() : '');
+  // The region section's scan (the phantom stored LPS by nibabel), the box its drags select
+  // (computed by nibabel from the file's affine) and the native mesh inside that box.
+  ctx.lpsPath = join(phDir, 'heart_1_lps.nii.gz');
+  const py = await run('python3', ['-c', REGION_PY, ctx.phantomPath, ctx.lpsPath, JSON.stringify(REGION_VOXELS.lo), JSON.stringify(REGION_VOXELS.hi)]);
+  try {
+    ctx.region = py.code === 0 ? JSON.parse(py.stdout) : null;
+  } catch {
+    ctx.region = null;
+  }
+  if (check('native', 'nibabel stores the phantom LPS and computes the drawn region\'s box', ctx.region?.codes === 'LPS', ctx.region ? `${ctx.region.codes} ${ctx.region.shape.join('×')}, region i ${REGION_VOXELS.lo[0]}..${REGION_VOXELS.hi[0]}, j ${REGION_VOXELS.lo[1]}..${REGION_VOXELS.hi[1]}, k ${REGION_VOXELS.lo[2]}..${REGION_VOXELS.hi[2]} → ${ctx.region.roi}` : py.stderr.trim().split('\n').pop())) {
+    const lpsRoi = await run(BIN, ['reconstruct', ctx.lpsPath, '--organ', 'heart', `--roi=${ctx.region.roi}`, '-o', join(nat, 'native_lps_roi.glb'), '--force']);
+    check('native', `reconstruct heart_1_lps.nii.gz --roi=${ctx.region.roi}`, lpsRoi.code === 0, `${fmt(lpsRoi.seconds, 2)} s${lpsRoi.code ? ': ' + lpsRoi.stderr.trim() : ''}`);
+    if (lpsRoi.code === 0) ctx.native.lpsRoi = parseGlb(await readFile(join(nat, 'native_lps_roi.glb')));
+  }
   const nIssues = await validateGlb(await readFile(join(nat, 'native.glb')));
   check('native', 'glTF validator: native GLB has 0 errors', nIssues.numErrors === 0, `${nIssues.numErrors} errors, ${nIssues.numWarnings} warnings`);
 

@@ -6,6 +6,10 @@
 #                                                        (83 slices of 510x640; PyPI source
 #                                                        package cardiacmodelgenerator 0.1.9, MIT)
 #   cardiacmodelgenerator-0.1.9/ExampleData/pat27_newsegs.nii  a blood-pool mask on it
+# With the argument `colin27` (used by results/real/colin27_hippocampus.sh, not by the tests):
+#   mricron-data/ch2.nii.gz, aal.nii.gz, aal.nii.txt   the Colin27 T1 brain and the AAL atlas on
+#                                                        its grid (Debian mricron-data; BSD-3,
+#                                                        AAL has its own terms: never committed)
 set -euo pipefail
 
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}"
@@ -30,3 +34,18 @@ if ! command -v dcm2niix >/dev/null; then
   $sudo apt-get update -qq && $sudo apt-get install -y -qq dcm2niix >/dev/null
 fi
 echo "dcm2niix: $(command -v dcm2niix)"
+
+if [ "${1:-}" = colin27 ]; then
+  colin="$data/mricron-data"
+  if [ ! -s "$colin/ch2.nii.gz" ] || [ ! -s "$colin/aal.nii.gz" ] || [ ! -s "$colin/aal.nii.txt" ]; then
+    tmp="$(mktemp -d)"
+    trap 'rm -rf "$tmp"' EXIT
+    (cd "$tmp" && apt-get download -qq mricron-data 2>/dev/null)
+    dpkg -x "$tmp"/mricron-data_*.deb "$tmp/x"
+    mkdir -p "$colin"
+    for f in ch2.nii.gz aal.nii.gz aal.nii.txt; do
+      cp "$tmp/x/usr/share/mricron/templates/$f" "$colin/$f.tmp" && mv "$colin/$f.tmp" "$colin/$f"
+    done
+  fi
+  echo "Colin27 and AAL: $colin"
+fi

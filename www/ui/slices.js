@@ -1,5 +1,8 @@
-// The three slice views (#slice-0/1/2: sagittal, coronal, axial) of a reconstruction:
-// the scan's slice with the segmentation overlay and the mesh's outline (rec.slice()).
+// The three slice views (#slice-0/1/2: sagittal, coronal, axial, along the scan's voxel axes):
+// the loaded scan alone (volume.slice()) until it is reconstructed, then the reconstruction's
+// slices with the segmentation overlay and the mesh's outline (rec.slice()). Both render the
+// same grey image, orientation and pixel aspect, so nothing moves when the overlays appear.
+// Something else (the region, www/ui/region.js) may draw on top through `overlay`.
 import { byId } from './dom.js';
 
 export const AXES = [
@@ -11,7 +14,13 @@ export const AXES = [
 export class SliceViews {
   constructor(onError) {
     this.onError = onError;
-    this.rec = null;
+    this.source = null; // a Volume or a Reconstruction (both have slice_count and slice)
+    this.isRec = false;
+    this.dims = null; // slice counts of the shown source
+    // (view, axis, ctx, toCanvas) after each blit: draws on top of the slice.
+    this.overlay = null;
+    // (axis, index) → extra words for the canvas's aria-label.
+    this.describe = null;
     this.views = AXES.map((axis, i) => ({
       ...axis,
       canvas: byId(`slice-${i}`),
@@ -19,6 +28,8 @@ export class SliceViews {
       label: byId(`slice-label-${i}`),
       offscreen: document.createElement('canvas'),
       image: null, // { width, height, aspect } of the last drawn slice
+      fit: null, // where the image lies in the canvas: { x, y, w, h } in device pixels
+      count: 0,
       pending: 0,
     }));
     this.seg = byId('slice-seg');
@@ -34,37 +45,56 @@ export class SliceViews {
     // Refit on size / devicePixelRatio changes (no wasm call: the offscreen image is kept).
     const ro = new ResizeObserver((entries) => {
       for (const e of entries) {
-        const v = this.views.find((x) => x.canvas === e.target);
-        if (v) this.#blit(v);
+        const i = this.views.findIndex((x) => x.canvas === e.target);
+        if (i >= 0) this.#blit(this.views[i], i);
       }
     });
     for (const v of this.views) ro.observe(v.canvas);
   }
 
-  /** Shows a reconstruction's slices (each axis at its middle) or clears the views. */
+  /** Shows a scan alone (a Volume), before it is reconstructed; null clears the views. */
+  setVolume(volume) {
+    this.#setSource(volume, false);
+  }
+
+  /** Shows a reconstruction's slices (with the overlays); null clears the views. */
   setReconstruction(rec) {
-    this.rec = rec;
-    this.views.forEach((v, i) => {
-      if (!rec) {
-        v.image = null;
-        v.input.max = '0';
-        v.input.value = '0';
-        v.label.textContent = `${v.name} (${v.letter})`;
-        this.#blit(v);
-        return;
-      }
-      let n = 0;
+    this.#setSource(rec, true);
+  }
+
+  /**
+   * Each axis at its middle, except when the new source has the same slice counts as the
+   * shown one (the reconstruction of the scan on view): then the sliders stay where they are.
+   */
+  #setSource(source, isRec) {
+    this.source = source;
+    this.isRec = !!source && isRec;
+    const counts = this.views.map((v, i) => {
+      if (!source) return 0;
       try {
-        n = rec.slice_count(i);
+        return source.slice_count(i);
       } catch (err) {
         this.onError(err, `${v.name} slice count`);
+        return 0;
       }
+    });
+    const same = this.dims && counts.every((n, i) => n === this.dims[i]);
+    this.dims = source ? counts : null;
+    this.views.forEach((v, i) => {
+      const n = counts[i];
+      v.count = n;
       v.input.min = '0';
       v.input.max = String(Math.max(0, n - 1));
-      v.input.value = String(Math.max(0, Math.floor((n - 1) / 2)));
-      v.count = n;
+      if (!source) {
+        v.image = null;
+        v.input.value = '0';
+        v.label.textContent = `${v.name} (${v.letter})`;
+        this.#blit(v, i);
+      } else if (!same) {
+        v.input.value = String(Math.max(0, Math.floor((n - 1) / 2)));
+      }
     });
-    this.drawAll();
+    if (source) this.drawAll();
   }
 
   drawAll() {
@@ -81,15 +111,51 @@ export class SliceViews {
     });
   }
 
-  #render(v, axis) {
-    if (!this.rec) return;
-    const index = Number(v.input.value) || 0;
-    const last = Math.max(0, (v.count ?? 1) - 1);
+  /** Draws the shown slices again with the current overlay (no wasm rendering). */
+  refreshOverlay() {
+    this.views.forEach((v, i) => {
+      this.#label(v, i);
+      this.#blit(v, i);
+    });
+  }
+
+  /** The slice index shown along axis `i`. */
+  index(i) {
+    return Number(this.views[i].input.value) || 0;
+  }
+
+  /**
+   * The slice image's pixel coordinates (top-left origin, y down; may lie outside the image)
+   * of a point given in the page's client coordinates over canvas `i`, or null when no slice
+   * is shown there. The inverse of the fit #blit draws the image with.
+   */
+  imagePoint(i, clientX, clientY) {
+    const v = this.views[i];
+    if (!v.image || !v.fit) return null;
+    const r = v.canvas.getBoundingClientRect();
+    const sx = v.canvas.width / Math.max(1, r.width);
+    const sy = v.canvas.height / Math.max(1, r.height);
+    const x = (clientX - r.left) * sx;
+    const y = (clientY - r.top) * sy;
+    return { x: ((x - v.fit.x) * v.image.width) / v.fit.w, y: ((y - v.fit.y) * v.image.height) / v.fit.h };
+  }
+
+  #label(v, axis) {
+    if (!this.source) return;
+    const index = this.index(axis);
+    const last = Math.max(0, v.count - 1);
     v.label.textContent = `${v.name} (${v.letter}) · ${index} / ${last}`;
-    v.canvas.setAttribute('aria-label', `${v.name} slice ${index} of 0–${last}`);
+    const extra = this.describe?.(axis, index);
+    v.canvas.setAttribute('aria-label', `${v.name} slice ${index} of 0–${last}${extra ? `; ${extra}` : ''}`);
+  }
+
+  #render(v, axis) {
+    if (!this.source) return;
+    const index = this.index(axis);
+    this.#label(v, axis);
     let img = null;
     try {
-      img = this.rec.slice(axis, index, this.seg.checked, this.outline.checked);
+      img = this.isRec ? this.source.slice(axis, index, this.seg.checked, this.outline.checked) : this.source.slice(axis, index);
       const w = img.width;
       const h = img.height;
       const rgba = img.rgba();
@@ -105,11 +171,11 @@ export class SliceViews {
     } finally {
       img?.free?.();
     }
-    this.#blit(v);
+    this.#blit(v, axis);
   }
 
   /** Scales the offscreen slice into the visible canvas: fit, centred, pixel aspect kept. */
-  #blit(v) {
+  #blit(v, axis) {
     const c = v.canvas;
     const dpr = window.devicePixelRatio || 1;
     const r = c.getBoundingClientRect();
@@ -120,13 +186,30 @@ export class SliceViews {
     const ctx = c.getContext('2d');
     ctx.fillStyle = '#000';
     ctx.fillRect(0, 0, cw, ch);
+    v.fit = null;
     if (!v.image) return;
     const { width: w, height: h, aspect } = v.image;
     const s = Math.min(cw / w, ch / (h * aspect));
-    const dw = w * s;
-    const dh = h * aspect * s;
+    const fit = {
+      x: Math.round((cw - w * s) / 2),
+      y: Math.round((ch - h * aspect * s) / 2),
+      w: Math.round(w * s),
+      h: Math.round(h * aspect * s),
+    };
     ctx.imageSmoothingEnabled = false;
-    ctx.drawImage(v.offscreen, Math.round((cw - dw) / 2), Math.round((ch - dh) / 2), Math.round(dw), Math.round(dh));
+    ctx.drawImage(v.offscreen, fit.x, fit.y, fit.w, fit.h);
+    v.fit = fit;
+    if (this.overlay) {
+      const toCanvas = (x, y) => [fit.x + (x * fit.w) / w, fit.y + (y * fit.h) / h];
+      ctx.save();
+      try {
+        this.overlay(v, axis, ctx, toCanvas);
+      } catch (err) {
+        this.onError(err, `${v.name} region`);
+      } finally {
+        ctx.restore();
+      }
+    }
   }
 
   /** Whether any slice is showing (for tests and CSS). */

@@ -1,0 +1,116 @@
+//! What the page shows of a scan before (and under) a reconstruction: its slices, and the
+//! region drawn on them (the box the reconstruction is limited to, `reconstruct`'s `roi`).
+//!
+//! The page only converts between its canvas and the slice image's pixels (the fit it draws
+//! the image with); image pixels ↔ voxels ↔ world millimetres are [`crate::view::region`]'s.
+
+use super::input::Volume;
+use super::session::SliceImage;
+use super::{ErrorKind, js_error};
+use crate::view::region::{self, format_box};
+use crate::view::slices::render_slice;
+use crate::volume::orientation::WorldBox;
+use crate::volume::preprocess::VoxelBox;
+use wasm_bindgen::prelude::*;
+
+#[wasm_bindgen]
+impl Volume {
+    /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
+    pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
+        self.data.image.dims.get(axis).copied().ok_or_else(|| {
+            js_error(
+                ErrorKind::Argument,
+                format!("slice axis {axis}: use 0, 1 or 2"),
+            )
+        })
+    }
+
+    /// Slice `index` along voxel axis `axis`: the scan alone, in grey, exactly as a
+    /// reconstruction of it shows it under its overlays (same window, layout and pixel aspect).
+    pub fn slice(&self, axis: usize, index: usize) -> Result<SliceImage, JsValue> {
+        let d = &self.data;
+        render_slice(&d.image, d.window(), axis, index, None, None)
+            .map(SliceImage::from)
+            .map_err(|e| js_error(ErrorKind::Argument, e))
+    }
+
+    /// The region a rectangle dragged on a slice along `axis` selects: `x0, y0, x1, y1` are
+    /// two opposite corners in the slice image's pixels (top-left origin, y down; any order).
+    /// The region's ranges along the image's two voxel axes come from the rectangle; along
+    /// `axis` from `current` (`[i0, j0, k0, i1, j1, k1]`, a region's `voxels`), or the whole
+    /// scan. `undefined` when the rectangle touches fewer than two voxels along either axis
+    /// (a click) or misses the image; else a region object (see [`Volume::region_from_text`]).
+    pub fn region_from_drag(
+        &self,
+        axis: usize,
+        x0: f64,
+        y0: f64,
+        x1: f64,
+        y1: f64,
+        current: Option<Vec<u32>>,
+    ) -> Result<JsValue, JsValue> {
+        let current = current.map(|v| self.voxel_box(&v)).transpose()?;
+        let region = region::drag(self.data.image.dims, axis, [x0, y0, x1, y1], current)
+            .map_err(|e| js_error(ErrorKind::Argument, e))?;
+        Ok(region.map_or(JsValue::UNDEFINED, |r| self.region_object(r)))
+    }
+
+    /// The region a box typed as `reconstruct`'s `roi` takes (`"x0,y0,z0,x1,y1,z1"`, world
+    /// mm, RAS): the scan's voxels inside it, clipped to the scan. Throws `ArgumentError` for
+    /// malformed text; `undefined` when the box misses the scan. A region object is
+    /// `{ voxels: Uint32Array [i0, j0, k0, i1, j1, k1] (inclusive), world: Float64Array [x0,
+    /// y0, z0, x1, y1, z1] (mm), text }`: `world` is the axis-aligned box of the corner voxels'
+    /// centres (on an oblique scan, the world box that contains the voxel box) and `text` is
+    /// it rounded to 0.1 mm, for the `roi` field.
+    pub fn region_from_text(&self, text: &str) -> Result<JsValue, JsValue> {
+        let world = WorldBox::parse(text.trim())
+            .map_err(|e| js_error(ErrorKind::Argument, format!("region: {e}")))?;
+        Ok(region::voxel_box(&self.data.image, world)
+            .map_or(JsValue::UNDEFINED, |r| self.region_object(r)))
+    }
+
+    /// Where a region (its `voxels`) lies on the slices along `axis`: `[x0, y0, x1, y1]` in
+    /// the slice image's pixels, the outer edges of its voxels (`x0 < x1`, `y0 < y1`).
+    pub fn region_slice_rect(&self, axis: usize, voxels: Vec<u32>) -> Result<Vec<f64>, JsValue> {
+        let r = self.voxel_box(&voxels)?;
+        region::slice_rect(self.data.image.dims, axis, r)
+            .map(|rect| rect.to_vec())
+            .map_err(|e| js_error(ErrorKind::Argument, e))
+    }
+}
+
+impl Volume {
+    /// `[i0, j0, k0, i1, j1, k1]` from the page as a voxel box of this scan.
+    fn voxel_box(&self, v: &[u32]) -> Result<VoxelBox, JsValue> {
+        let dims = self.data.image.dims;
+        let ok = v.len() == 6 && (0..3).all(|a| v[a] <= v[a + 3] && (v[a + 3] as usize) < dims[a]);
+        if !ok {
+            return Err(js_error(
+                ErrorKind::Argument,
+                format!("region voxels {v:?}: want [i0, j0, k0, i1, j1, k1] inside {dims:?}"),
+            ));
+        }
+        Ok(VoxelBox {
+            lo: std::array::from_fn(|a| v[a] as usize),
+            hi: std::array::from_fn(|a| v[a + 3] as usize),
+        })
+    }
+
+    /// `{ voxels, world, text }` of a region.
+    fn region_object(&self, r: VoxelBox) -> JsValue {
+        let world = region::world_box(&self.data.image, r);
+        let voxels: Vec<u32> = r.lo.iter().chain(&r.hi).map(|&i| i as u32).collect();
+        let corners: Vec<f64> = world
+            .lo
+            .to_array()
+            .into_iter()
+            .chain(world.hi.to_array())
+            .collect();
+        let o = js_sys::Object::new();
+        let set = |k: &str, v: JsValue| js_sys::Reflect::set(&o, &k.into(), &v);
+        let _ = set("voxels", js_sys::Uint32Array::from(&voxels[..]).into());
+        let _ = set("world", js_sys::Float64Array::from(&corners[..]).into());
+        let _ = set("text", format_box(&world).into());
+        o.into()
+    }
+}
