@@ -107,6 +107,29 @@ pub const MAX_TEMPLATE_FACES: Limit = limit("MAX_TEMPLATE_FACES", 1 << 22);
 /// Labels `printmesh surface` meshes in one volume (each becomes a part): [`MAX_PARTS`].
 pub const MAX_SURFACE_LABELS: Limit = limit("MAX_SURFACE_LABELS", MAX_PARTS.max);
 
+/// Voxels of a label volume `printmesh surface` meshes (and [`crate::surface::extract`]
+/// takes): 2^28, a 512 × 512 × 1024 CT segmentation. What scales with the volume is then at
+/// most 1.6 GB: `surface` holds 6 bytes a voxel at its peak (the scan as f32 with its u16
+/// labels; then the labels with their u16 slots; 800 MB measured for 512³ u8 labels around
+/// a small surface), so a scan at the readers' 2 GiB budget (2^29 f32 voxels), which needed
+/// 4 GiB, is refused from its header: the CLI reads label volumes with a budget of this many
+/// f32 voxels, so nothing larger is read or inflated.
+pub const MAX_SURFACE_VOXELS: Limit = limit("MAX_SURFACE_VOXELS", 1 << 28);
+
+/// Faces of the surface `printmesh surface` builds (voxel faces between different labels,
+/// each two triangles), counted in one pass over the voxels before anything is built. The
+/// CLI holds about 700 bytes a face at its peak (the net, smoothing, the triangles, the mesh
+/// and its export; measured: 680 B a face on a 64³ checkerboard of 0.79M faces, 540 on a
+/// 256³ ball of three labels with 0.27M), so up to 6 GB and minutes of work at the cap. A
+/// checkerboard or noise volume, each of whose voxel faces is a face, is refused from 2.8M
+/// voxels on.
+pub const MAX_SURFACE_FACES: Limit = limit("MAX_SURFACE_FACES", 1 << 23);
+
+/// Cases of a synthetic dataset in a training config (`dataset.layout.count`): each is listed
+/// before training (about 200 bytes), so a count of 10^12 asked for 216 TB at once. The
+/// shipped configs use 64; 65536 phantoms would take weeks to train on.
+pub const MAX_DATASET_CASES: Limit = limit("MAX_DATASET_CASES", 1 << 16);
+
 /// Elements of the largest network tensor: grid voxels × channels (2 × U-Net base channels,
 /// or the classes, whichever is more). The shipped models: 32³ × 16 = 2^19; the benchmark's
 /// largest grid: 128³ × 16 = 2^25; the cap, 2^30 f32 values, is a 4 GiB buffer. Checked on
@@ -117,8 +140,9 @@ pub const MAX_GRID_VOXEL_CHANNELS: Limit = limit("MAX_GRID_VOXEL_CHANNELS", 1 <<
 /// training configs use 3, training allows 5; 8 is the weights format's cap.
 pub const MAX_DECODER_STAGES: Limit = limit("MAX_DECODER_STAGES", 8);
 
-/// Bytes of a JSON file given on the command line (`template --spec`, `surface --labels`):
-/// the presets are 1–2 KB, a spec at [`MAX_PARTS`] and [`MAX_TEMPLATE_CELLS`] about 100 KB.
+/// Bytes of a JSON file given on the command line (`template --spec`, `surface --labels`,
+/// the `--config` of `train`, `eval` and `low-data`): the presets are 1–2 KB, the shipped
+/// training configs 1–3 KB, a spec at [`MAX_PARTS`] and [`MAX_TEMPLATE_CELLS`] about 100 KB.
 pub const MAX_SPEC_FILE_BYTES: Limit = limit("MAX_SPEC_FILE_BYTES", 4 << 20);
 
 /// Why a capped text file could not be read ([`read_text_file`]).
@@ -137,10 +161,19 @@ pub enum ReadTextError {
     TooLarge(LimitExceeded),
 }
 
-/// Reads a UTF-8 text file of at most `limit.max` bytes. The size is checked from the file's
-/// metadata before reading, and the read itself stops one byte past the cap, so neither a
-/// huge file nor an endless stream (a pipe, a device) is ever read in full.
+/// Reads a UTF-8 text file of at most `limit.max` bytes ([`read_file`], then UTF-8).
 pub fn read_text_file(path: &Path, limit: Limit) -> Result<String, ReadTextError> {
+    let bytes = read_file(path, limit)?;
+    String::from_utf8(bytes).map_err(|e| ReadTextError::Io {
+        path: path.display().to_string(),
+        source: std::io::Error::new(std::io::ErrorKind::InvalidData, e),
+    })
+}
+
+/// Reads a file of at most `limit.max` bytes. The size is checked from the file's metadata
+/// before reading, and the read itself stops one byte past the cap, so neither a huge file
+/// nor an endless stream (a pipe, a device) is ever read in full.
+pub fn read_file(path: &Path, limit: Limit) -> Result<Vec<u8>, ReadTextError> {
     let io = |source| ReadTextError::Io {
         path: path.display().to_string(),
         source,
@@ -154,7 +187,7 @@ pub fn read_text_file(path: &Path, limit: Limit) -> Result<String, ReadTextError
             .check(&what, meta.len())
             .map_err(ReadTextError::TooLarge)?;
     }
-    read_text_capped(file, limit, &what).map_err(|e| match e {
+    read_capped(file, limit, &what).map_err(|e| match e {
         CappedRead::Io(source) => io(source),
         CappedRead::TooLarge(e) => ReadTextError::TooLarge(e),
     })
@@ -165,9 +198,8 @@ enum CappedRead {
     TooLarge(LimitExceeded),
 }
 
-/// At most `limit.max` bytes of `reader` as UTF-8; more is refused after reading one byte past
-/// the cap.
-fn read_text_capped(reader: impl Read, limit: Limit, what: &str) -> Result<String, CappedRead> {
+/// At most `limit.max` bytes of `reader`; more is refused after reading one byte past the cap.
+fn read_capped(reader: impl Read, limit: Limit, what: &str) -> Result<Vec<u8>, CappedRead> {
     let mut bytes = Vec::new();
     reader
         .take(limit.max.saturating_add(1))
@@ -181,8 +213,7 @@ fn read_text_capped(reader: impl Read, limit: Limit, what: &str) -> Result<Strin
             limit,
         }));
     }
-    String::from_utf8(bytes)
-        .map_err(|e| CappedRead::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))
+    Ok(bytes)
 }
 
 #[cfg(test)]
@@ -205,22 +236,36 @@ mod tests {
     fn a_stream_is_read_only_up_to_the_cap() {
         let small = limit("SMALL", 4);
         assert!(matches!(
-            read_text_capped(&b"abcd"[..], small, "x"),
-            Ok(s) if s == "abcd"
+            read_capped(&b"abcd"[..], small, "x"),
+            Ok(s) if s == b"abcd"
         ));
         // An endless stream: refused after 5 bytes, not read for ever.
-        let Err(CappedRead::TooLarge(e)) = read_text_capped(std::io::repeat(b'a'), small, "x")
-        else {
+        let Err(CappedRead::TooLarge(e)) = read_capped(std::io::repeat(b'a'), small, "x") else {
             panic!("an endless stream must be refused");
         };
         assert_eq!(
             e.to_string(),
             "x is at least 5, the limit is 4 (printmesh::limits::SMALL)"
         );
+    }
+
+    #[test]
+    fn text_files_are_capped_and_must_be_utf8() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.json");
+        std::fs::write(&path, b"abcde").unwrap();
+        let small = limit("SMALL", 4);
+        let Err(ReadTextError::TooLarge(e)) = read_text_file(&path, small) else {
+            panic!("a file over the cap must be refused");
+        };
+        assert_eq!(e.value, 5);
+        assert!(!e.at_least, "a regular file's size is known exactly");
+        std::fs::write(&path, [0xff, 0xfe]).unwrap();
         assert!(matches!(
-            read_text_capped(&[0xff, 0xfe][..], small, "x"),
-            Err(CappedRead::Io(_))
+            read_text_file(&path, small),
+            Err(ReadTextError::Io { .. })
         ));
+        assert_eq!(read_file(&path, small).unwrap(), [0xff, 0xfe]);
     }
 
     #[test]
@@ -240,6 +285,8 @@ mod tests {
             assert!(64 * voxels * channels <= MAX_GRID_VOXEL_CHANNELS.max);
             assert!(2 * c["decoder_stages"].as_u64().unwrap() <= MAX_DECODER_STAGES.max);
             assert!(c["template_level"].as_u64().unwrap() + 3 <= MAX_SUBDIVISION_LEVELS.max);
+            let cases = c["dataset"]["layout"]["count"].as_u64().unwrap_or(16);
+            assert!(64 * cases <= MAX_DATASET_CASES.max);
         }
     }
 }

@@ -23,7 +23,7 @@ pub mod voxelise;
 use crate::limits::{self, LimitExceeded};
 use crate::mesh::classes::is_class_name;
 use crate::mesh::{ClassInfo, ClassKind, ClassTable, LabeledMesh, MeshError};
-use crate::volume::LabelVolume;
+use crate::volume::{LabelVolume, affine_is_invertible};
 use glam::{DMat3, DMat4};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashSet};
@@ -44,8 +44,8 @@ pub enum SurfaceError {
     /// The label spec parses but is inconsistent (names, labels, colours).
     #[error("label spec: {0}")]
     Spec(String),
-    /// More labels, or more touching pairs of labels (walls), than [`crate::limits`] allows;
-    /// refused before the surface is built.
+    /// More labels, voxels, faces or touching pairs of labels (walls) than [`crate::limits`]
+    /// allows; refused before the surface is built.
     #[error("{0}")]
     Limit(#[from] LimitExceeded),
     /// No voxel has any of the spec's labels.
@@ -277,6 +277,9 @@ pub fn extract_with(
 ) -> Result<Extraction, SurfaceError> {
     spec.validate()?;
     check_grid(labels.dims, labels.data.len(), labels.affine)?;
+    // The memory that scales with the volume (the slots below, the caller's labels) is
+    // decided here; what scales with the surface, by the count of faces before the net.
+    limits::MAX_SURFACE_VOXELS.check("voxels of the label volume", labels.data.len())?;
     let table = spec.slot_table();
     let slots: Vec<u16> = labels.data.iter().map(|&v| table[v as usize]).collect();
     let mut present = vec![false; spec.parts.len() + 1];
@@ -288,9 +291,18 @@ pub fn extract_with(
             labels: spec.parts.iter().map(|p| p.label).collect(),
         });
     }
+    let count = count_surface(labels.dims, &slots, spec.parts.len());
+    limits::MAX_SURFACE_FACES.check(
+        "faces of the surface (voxel faces between different labels)",
+        count.faces,
+    )?;
+    // Every touching pair of labels becomes a wall class.
+    limits::MAX_WALLS.check(
+        "walls (touching pairs of labels) of the surface",
+        count.walls,
+    )?;
     let mut net = nets::build(labels.dims, &slots)?;
-    // Every touching pair of labels becomes a wall class: cap them before smoothing.
-    let walls = wall_classes(&net, spec.parts.len())?;
+    let walls = wall_classes(&net, spec.parts.len());
     let smoothing = smooth::smooth(&mut net, &options.smoothing, labels.affine);
     let mesh = assemble(&net, spec, &walls, labels.affine)?;
     let stats = ExtractStats {
@@ -329,7 +341,8 @@ pub fn data_template(
     )
 }
 
-/// Dims and data agree, the affine is finite and invertible, and indices fit the net's types.
+/// Dims and data agree, the affine is finite and invertible (scale-free, as for every
+/// volume: [`affine_is_invertible`]), and indices fit the net's types.
 pub(crate) fn check_grid(dims: [usize; 3], len: usize, affine: DMat4) -> Result<(), SurfaceError> {
     let count = dims.iter().try_fold(1usize, |n, &d| n.checked_mul(d));
     if dims.contains(&0) || count != Some(len) {
@@ -342,7 +355,7 @@ pub(crate) fn check_grid(dims: [usize; 3], len: usize, affine: DMat4) -> Result<
             "dimensions {dims:?} are too large"
         )));
     }
-    if !affine.is_finite() || DMat3::from_mat4(affine).determinant().abs() < 1e-12 {
+    if !affine_is_invertible(affine) {
         return Err(SurfaceError::Grid(
             "the voxel-to-world affine is not finite and invertible".into(),
         ));
@@ -350,26 +363,71 @@ pub(crate) fn check_grid(dims: [usize; 3], len: usize, affine: DMat4) -> Result<
     Ok(())
 }
 
+/// What [`nets::build`] will make of `slots`, counted without building it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct SurfaceCount {
+    /// Faces of the net: face-adjacent voxel pairs (the grid's outside being slot 0) with
+    /// different slots.
+    faces: u64,
+    /// Distinct pairs of touching non-zero slots: the wall classes.
+    walls: usize,
+}
+
+/// One pass over the voxels (no allocation beyond a table of slot pairs): the figures that
+/// decide the net's size, checked against the limits before it is built.
+fn count_surface(dims: [usize; 3], slots: &[u16], parts: usize) -> SurfaceCount {
+    let side = parts + 1;
+    let mut touching = vec![false; side * side];
+    let mut count = SurfaceCount { faces: 0, walls: 0 };
+    let mut meet = |s: u16, t: u16| {
+        if s != t {
+            count.faces += 1;
+            if s != 0 && t != 0 {
+                let (a, b) = (s.min(t) as usize, s.max(t) as usize);
+                count.walls += usize::from(!std::mem::replace(&mut touching[a * side + b], true));
+            }
+        }
+    };
+    let [nx, ny, nz] = dims;
+    let strides = [1, nx, nx * ny];
+    let mut i = 0;
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                let s = slots[i];
+                for (axis, at) in [x, y, z].into_iter().enumerate() {
+                    // The face below (only at the grid's lower side: inside, it is the face
+                    // above of the voxel below) and the face above.
+                    if at == 0 {
+                        meet(0, s);
+                    }
+                    let t = if at + 1 < dims[axis] {
+                        slots[i + strides[axis]]
+                    } else {
+                        0
+                    };
+                    meet(s, t);
+                }
+                i += 1;
+            }
+        }
+    }
+    count
+}
+
 /// The wall class id of every touching pair of slots `(s, t)`, `s < t`: after the parts, in
-/// pair order. Refused when there are more pairs than [`limits::MAX_WALLS`].
-fn wall_classes(
-    net: &nets::Net,
-    num_parts: usize,
-) -> Result<BTreeMap<(u16, u16), u32>, SurfaceError> {
+/// pair order (their number was checked against [`limits::MAX_WALLS`] by [`count_surface`]).
+fn wall_classes(net: &nets::Net, num_parts: usize) -> BTreeMap<(u16, u16), u32> {
     let mut walls: BTreeMap<(u16, u16), u32> = BTreeMap::new();
     for &[s, t] in &net.quad_slots {
         if s != 0 && t != 0 {
             walls.insert((s.min(t), s.max(t)), 0);
         }
     }
-    limits::MAX_WALLS.check(
-        "walls (touching pairs of labels) of the surface",
-        walls.len(),
-    )?;
     for (k, id) in walls.values_mut().enumerate() {
         *id = (num_parts + k) as u32;
     }
-    Ok(walls)
+    walls
 }
 
 /// Classes, triangles (shorter quad diagonal in world space) and world positions. Quads come
@@ -504,6 +562,97 @@ mod tests {
         v.affine = DMat4::IDENTITY;
         v.affine.x_axis.x = f64::NAN;
         assert!(matches!(extract(&v, &spec), Err(SurfaceError::Grid(_))));
+    }
+
+    #[test]
+    fn invertibility_is_scale_free() {
+        // A 2³ cube of label 1 in 4³ voxels, meshed at 1 mm and at 50 nm (a voxel of
+        // 1.25e-13 mm³, below any absolute determinant threshold of 1e-12): the same mesh,
+        // scaled.
+        let data: Vec<u16> = (0..64)
+            .map(|i: usize| {
+                u16::from(
+                    [i % 4, (i / 4) % 4, i / 16]
+                        .iter()
+                        .all(|c| (1..3).contains(c)),
+                )
+            })
+            .collect();
+        let spec = LabelSpec::from_labels([1]);
+        let mm = LabelVolume::new([4, 4, 4], data.clone(), DMat4::IDENTITY).unwrap();
+        let s = 5e-5;
+        let tiny = LabelVolume::new([4, 4, 4], data, DMat4::from_scale(glam::DVec3::splat(s)));
+        let tiny = tiny.expect("50 nm voxels are a valid volume");
+        let (a, b) = (extract(&mm, &spec).unwrap(), extract(&tiny, &spec).unwrap());
+        assert_eq!(a.triangles, b.triangles);
+        for (p, q) in a.positions.iter().zip(&b.positions) {
+            assert!(
+                (*p * s as f32 - *q).abs().max_element() <= 1e-6 * s as f32,
+                "{p} {q}"
+            );
+        }
+        // Axes that do not span 3D space are refused at any scale.
+        let mut flat = mm.clone();
+        flat.affine.z_axis = flat.affine.x_axis;
+        assert!(matches!(extract(&flat, &spec), Err(SurfaceError::Grid(_))));
+    }
+
+    #[test]
+    fn the_surface_is_counted_as_the_net_builds_it() {
+        // Random volumes of up to 5 labels (slots), odd shapes: faces and walls counted in
+        // one pass agree with the net.
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 33) as usize
+        };
+        for dims in [[1, 1, 1], [3, 1, 2], [5, 4, 3], [7, 6, 5]] {
+            for parts in [1usize, 2, 5] {
+                let n = dims.iter().product();
+                let slots: Vec<u16> = (0..n).map(|_| (next() % (parts + 1)) as u16).collect();
+                let count = count_surface(dims, &slots, parts);
+                let net = nets::build(dims, &slots).unwrap();
+                assert_eq!(count.faces, net.quads.len() as u64, "{dims:?} {parts}");
+                assert_eq!(
+                    count.walls,
+                    wall_classes(&net, parts).len(),
+                    "{dims:?} {parts}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn many_walls_and_faces_are_refused_before_the_net() {
+        // 200 labels in noise: nearly every pair touches, far over MAX_WALLS.
+        let n = 24;
+        let mut seed = 1u64;
+        let data: Vec<u16> = (0..n * n * n)
+            .map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                1 + ((seed >> 33) % 200) as u16
+            })
+            .collect();
+        let v = LabelVolume::new([n, n, n], data, DMat4::IDENTITY).unwrap();
+        let Err(SurfaceError::Limit(e)) = extract(&v, &LabelSpec::from_volume(&v)) else {
+            panic!("200 labels in noise must be refused");
+        };
+        assert_eq!(e.limit, limits::MAX_WALLS);
+        assert!(e.value > 10_000, "{e}");
+        // A checkerboard of 146³ voxels: each of its 9.3M voxel faces is a face.
+        let n = 146;
+        let data = (0..n * n * n)
+            .map(|i| ((i % n + (i / n) % n + i / (n * n)) % 2) as u16)
+            .collect();
+        let v = LabelVolume::new([n, n, n], data, DMat4::IDENTITY).unwrap();
+        let Err(SurfaceError::Limit(e)) = extract(&v, &LabelSpec::from_labels([1])) else {
+            panic!("a 146³ checkerboard must be refused");
+        };
+        assert_eq!(e.limit, limits::MAX_SURFACE_FACES);
+        // Every voxel of label 1 has six faces, and half of the voxels are label 1.
+        assert_eq!(e.value, 6 * (n * n * n / 2) as u64);
     }
 
     #[test]

@@ -182,6 +182,18 @@ impl TrainConfig {
         Ok(config)
     }
 
+    /// Parses and validates a config from the bytes of its file, as `printmesh train
+    /// --config` reads it: at most [`crate::limits::MAX_SPEC_FILE_BYTES`], UTF-8, then
+    /// [`Self::from_json`].
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, TrainError> {
+        crate::limits::MAX_SPEC_FILE_BYTES
+            .check("the size of the training config in bytes", bytes.len())
+            .map_err(|e| TrainError::Config(e.to_string()))?;
+        let text = std::str::from_utf8(bytes)
+            .map_err(|e| TrainError::Config(format!("the config is not UTF-8 text: {e}")))?;
+        Self::from_json(text)
+    }
+
     /// Pretty JSON that [`Self::from_json`] reads back (the run's `config.json`).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("a TrainConfig always serialises")
@@ -256,6 +268,15 @@ impl TrainConfig {
                 self.decoder_stages
             ));
         }
+        // Stage s of the decoder works on the template subdivided s more times: its last mesh
+        // is the template at level template_level + decoder_stages - 1, capped as templates are.
+        let last = (self.template_level as u64).saturating_add(self.decoder_stages as u64 - 1);
+        if let Err(e) = crate::limits::MAX_SUBDIVISION_LEVELS.check(
+            "subdivision levels of the last decoder stage (template_level + decoder_stages - 1)",
+            last,
+        ) {
+            return bad(e.to_string());
+        }
         if self.graph_convs < 2 || self.decoder_hidden == 0 {
             return bad("graph_convs must be >= 2 and decoder_hidden >= 1".into());
         }
@@ -292,6 +313,9 @@ impl TrainConfig {
         }
         self.augmentation.validate()?;
         if let Some(spec) = &self.template {
+            // First the spec's own checks: its counts are capped before its names are listed.
+            spec.validate()
+                .map_err(|e| TrainError::Config(format!("template: {e}")))?;
             let names: Vec<&str> = spec.parts.iter().map(|p| p.name.as_str()).collect();
             let organ: Vec<&str> = self.organ.parts().iter().map(|p| p.1).collect();
             if names != organ {
@@ -329,6 +353,10 @@ impl TrainConfig {
             }
             if *count == 0 {
                 return bad("dataset.layout.count must be >= 1".into());
+            }
+            // The cases are listed before training: a count is memory.
+            if let Err(e) = crate::limits::MAX_DATASET_CASES.check("dataset.layout.count", *count) {
+                return bad(e.to_string());
             }
         }
         if self.output_dir.as_os_str().is_empty() {

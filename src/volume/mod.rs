@@ -65,8 +65,7 @@ impl<T: Copy> Volume<T> {
                 needed: count,
             });
         }
-        let det = normalised_determinant(DMat3::from_mat4(affine));
-        if !affine.is_finite() || !det.is_finite() || det.abs() <= 1e-12 {
+        if !affine_is_invertible(affine) {
             return Err(GridError::SingularAffine);
         }
         Ok(Self { dims, data, affine })
@@ -178,6 +177,14 @@ impl<T: Copy> Volume<T> {
     pub fn with_data<U: Copy>(&self, data: Vec<U>) -> Result<Volume<U>, GridError> {
         Volume::new(self.dims, data, self.affine)
     }
+}
+
+/// Whether a voxel → world affine is finite and invertible, tested scale-free
+/// (`normalised_determinant` above 1e-12): what [`Volume::new`] requires of every volume, so
+/// a 50 nm voxel is as usable as a 1 mm one, and axes that do not span 3D space are refused.
+pub fn affine_is_invertible(affine: DMat4) -> bool {
+    let det = normalised_determinant(DMat3::from_mat4(affine));
+    affine.is_finite() && det.is_finite() && det.abs() > 1e-12
 }
 
 /// det(M) / (|c0|·|c1|·|c2|): ±1 for orthogonal columns, 0 for columns that do not span 3D

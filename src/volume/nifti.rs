@@ -17,7 +17,7 @@ use super::decode::{
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, Datatype, ReadOptions, ScanFile};
-use super::{Volume, normalised_determinant, polar_orthogonal};
+use super::{Volume, affine_is_invertible, polar_orthogonal};
 use glam::{DMat3, DMat4, DVec3, DVec4};
 use std::io::{Read, Write};
 use std::path::Path;
@@ -726,8 +726,7 @@ pub fn write_nifti<T: NiftiVoxel>(
         rzs.y_axis.length(),
         rzs.z_axis.length(),
     );
-    let det = normalised_determinant(rzs);
-    if zooms.min_element() <= 0.0 || !det.is_finite() || det.abs() <= 1e-12 {
+    if zooms.min_element() <= 0.0 || !affine_is_invertible(a) {
         return Err(cannot("the affine is singular".into()));
     }
     let qform = qform_params(rzs, zooms);

@@ -46,6 +46,8 @@ enum Cli {
     Weights,
     /// `printmesh train --config INPUT ARGS`: a training config.
     Train,
+    /// `printmesh template --spec INPUT -o out.glb ARGS`: a template spec.
+    Template,
 }
 
 /// What a case must give.
@@ -77,6 +79,8 @@ const ALL: &[Cli] = &[Cli::Info, Cli::Surface, Cli::Reconstruct];
 const READERS: &[Cli] = &[Cli::Info, Cli::Surface];
 const WEIGHTS: &[Cli] = &[Cli::Weights];
 const TRAIN: &[Cli] = &[Cli::Train];
+const TEMPLATE: &[Cli] = &[Cli::Template];
+const SURFACE: &[Cli] = &[Cli::Surface];
 const TENSOR_LIMIT: &str = "MAX_GRID_VOXEL_CHANNELS";
 
 const PARENT: &str = "is refused: a `..` component";
@@ -85,6 +89,11 @@ const ESCAPES: &str = "is refused: it resolves (through a symbolic link) to a fi
 const NOT_REGULAR: &str = "is refused: it is not a regular file (a FIFO, device or socket)";
 const FOLDER: &str = "is refused: it is a folder, not a regular file";
 const OVER_BUDGET: &str = "over the limit of 2147483648 bytes";
+const WALL_AS_PART: &str = r#"cells[0].part: "LV_RV" is a wall, not a part"#;
+/// The reader's budget in `surface`: MAX_SURFACE_VOXELS voxels as f32.
+const SURFACE_BUDGET: &str = "over the limit of 1073741824 bytes (raise ReadOptions::max_bytes \
+    if the file is genuine); `surface` reads at most 1073741824 bytes, 268435456 voxels as f32 \
+    (printmesh::limits::MAX_SURFACE_VOXELS)";
 
 macro_rules! case {
     ($name:literal, $input:literal, $commands:expr, $expect:expr) => {
@@ -232,8 +241,16 @@ const CASES: &[Case] = &[
         "huge_skip.nrrd",
         Some(make_huge_skip_nrrd),
         &[],
-        READERS,
+        INFO,
         Expect::Refused(OVER_BUDGET)
+    ),
+    case!(
+        "nrrd-gzip-huge-skip-surface",
+        "huge_skip.nrrd",
+        Some(make_huge_skip_nrrd),
+        &[],
+        SURFACE,
+        Expect::Refused(SURFACE_BUDGET)
     ),
     case!(
         "nifti-gzip-bomb",
@@ -264,8 +281,16 @@ const CASES: &[Case] = &[
         "absurd_dims.nii",
         Some(make_absurd_dims),
         &[],
-        READERS,
+        INFO,
         Expect::Refused(OVER_BUDGET)
+    ),
+    case!(
+        "nifti-absurd-dims-surface",
+        "absurd_dims.nii",
+        Some(make_absurd_dims),
+        &[],
+        SURFACE,
+        Expect::Refused(SURFACE_BUDGET)
     ),
     case!(
         "nifti2-overflowing-dims",
@@ -334,6 +359,138 @@ const CASES: &[Case] = &[
         Expect::Refused(TENSOR_LIMIT)
     ),
     case!(
+        "json-dev-zero",
+        "/dev/zero",
+        &[Cli::Train, Cli::Template],
+        Expect::Refused(
+            "the size of /dev/zero in bytes is at least 4194305, the limit is 4194304 \
+             (printmesh::limits::MAX_SPEC_FILE_BYTES)"
+        )
+    ),
+    case!(
+        "config-huge-dataset",
+        "config_huge_dataset.train.json",
+        TRAIN,
+        Expect::Refused(
+            "dataset.layout.count is 1000000000000, the limit is 65536 \
+             (printmesh::limits::MAX_DATASET_CASES)"
+        )
+    ),
+    case!(
+        "config-deep-decoder",
+        "config_deep_decoder.train.json",
+        TRAIN,
+        Expect::Refused(
+            "subdivision levels of the last decoder stage (template_level + decoder_stages - 1) \
+             is 10, the limit is 6 (printmesh::limits::MAX_SUBDIVISION_LEVELS)"
+        )
+    ),
+    case!(
+        "config-wall-as-part",
+        "config_wall_as_part.train.json",
+        TRAIN,
+        Expect::Refused(WALL_AS_PART)
+    ),
+    case!(
+        "spec-wall-as-part",
+        "spec_wall_as_part.json",
+        TEMPLATE,
+        Expect::Refused(WALL_AS_PART)
+    ),
+    case!(
+        "spec-300k-parts",
+        "parts_300k.json",
+        Some(make_300k_parts),
+        &[],
+        TEMPLATE,
+        Expect::Refused("the limit is 4194304 (printmesh::limits::MAX_SPEC_FILE_BYTES)")
+    ),
+    case!(
+        "spec-130k-parts",
+        "parts_130k.json",
+        Some(make_130k_parts),
+        &[],
+        TEMPLATE,
+        Expect::Refused(
+            "parts in the template spec is 130000, the limit is 255 (printmesh::limits::MAX_PARTS)"
+        )
+    ),
+    case!(
+        "spec-huge-coordinate",
+        "spec_huge_coordinate.json",
+        TEMPLATE,
+        Expect::Refused(
+            "cells[0].at: [1e300, 0.0, 0.0]: each coordinate must be finite, at most 1000 in \
+             magnitude (printmesh::limits::MAX_CELL_COORDINATE)"
+        )
+    ),
+    case!(
+        "spec-huge-colour",
+        "spec_huge_colour.json",
+        TEMPLATE,
+        Expect::Refused("parts[0].colour: [1e30, 0.0, 0.0]: components must lie in [0, 1]")
+    ),
+    case!(
+        "spec-nan-coordinate",
+        "spec_nan_coordinate.json",
+        TEMPLATE,
+        Expect::Refused("template spec is not valid JSON: expected value at line 1 column 601")
+    ),
+    case!(
+        "spec-overflow-coordinate",
+        "spec_overflow_coordinate.json",
+        TEMPLATE,
+        Expect::Refused(
+            "template spec is not valid JSON: number out of range at line 1 column 605"
+        )
+    ),
+    case!(
+        "spec-truncated",
+        "spec_truncated.json",
+        TEMPLATE,
+        Expect::Refused("template spec is not valid JSON: EOF while parsing a value at line 1")
+    ),
+    case!(
+        "surface-many-labels",
+        "labels_4096.nii.gz",
+        Some(make_many_labels),
+        &[],
+        SURFACE,
+        Expect::Refused(
+            "labels to mesh is 4096, the limit is 255 (printmesh::limits::MAX_SURFACE_LABELS)"
+        )
+    ),
+    case!(
+        "surface-many-walls",
+        "noise_200_labels.nii.gz",
+        Some(make_many_walls),
+        &[],
+        SURFACE,
+        Expect::Refused(
+            "walls (touching pairs of labels) of the surface is 17094, the limit is 4096 \
+             (printmesh::limits::MAX_WALLS)"
+        )
+    ),
+    case!(
+        "surface-checkerboard",
+        "checkerboard.nii.gz",
+        Some(make_checkerboard),
+        &[],
+        SURFACE,
+        Expect::Refused(
+            "faces of the surface (voxel faces between different labels) is 9336408, the \
+             limit is 8388608 (printmesh::limits::MAX_SURFACE_FACES)"
+        )
+    ),
+    case!(
+        "surface-over-voxel-limit",
+        "bomb_in_budget.nii.gz",
+        Some(make_bomb_in_budget),
+        &[],
+        SURFACE,
+        Expect::Refused(SURFACE_BUDGET)
+    ),
+    case!(
         "nifti-10um-voxels",
         "voxels_10um.nii.gz",
         Some(make_10um),
@@ -346,7 +503,7 @@ const CASES: &[Case] = &[
         "voxels_50nm.nii",
         Some(make_50nm),
         &[],
-        INFO,
+        READERS,
         Expect::Reads("spacing      0.000050 × 0.000050 × 0.000050 mm")
     ),
 ];
@@ -484,6 +641,13 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
             out.into(),
         ],
         Cli::Train => vec!["train".into(), "--config".into(), input.into()],
+        Cli::Template => vec![
+            "template".into(),
+            "--spec".into(),
+            input.into(),
+            "-o".into(),
+            out.into(),
+        ],
     };
     argv.extend(args.iter().map(Into::into));
     if !matches!(cli, Cli::Info | Cli::Train) {
@@ -595,6 +759,59 @@ fn make_huge_config(dir: &Path) {
         out.to_str().unwrap()
     );
     std::fs::write(dir.join("huge.train.json"), json).unwrap();
+}
+
+/// A template spec of `n` parts (all named "a", so the file stays small: the part count is
+/// checked before the names).
+fn many_parts(n: usize) -> String {
+    let part = r#"{"name":"a","colour":[0,0,0]}"#;
+    format!(
+        r#"{{"organ":"x","description":"","parts":[{}],"cells":[],"walls":[]}}"#,
+        vec![part; n].join(",")
+    )
+}
+
+/// 300,000 parts: 8.7 MB, over the cap on a spec file's size.
+fn make_300k_parts(dir: &Path) {
+    std::fs::write(dir.join("parts_300k.json"), many_parts(300_000)).unwrap();
+}
+
+/// 130,000 parts: 3.9 MB, within the file cap, refused by the part count.
+fn make_130k_parts(dir: &Path) {
+    std::fs::write(dir.join("parts_130k.json"), many_parts(130_000)).unwrap();
+}
+
+/// A u16 label volume of `dims` as gzip NIfTI, 1 mm voxels.
+fn write_labels(dir: &Path, name: &str, dims: [usize; 3], labels: impl Fn(usize) -> u16) {
+    let data = (0..dims.iter().product()).map(labels).collect();
+    let vol = Volume::new(dims, data, DMat4::IDENTITY).unwrap();
+    let bytes = write_nifti(&vol, &WriteOptions { gzip: true }).unwrap();
+    std::fs::write(dir.join(name), bytes).unwrap();
+}
+
+/// 16³ voxels, 4096 distinct labels (one per voxel).
+fn make_many_labels(dir: &Path) {
+    write_labels(dir, "labels_4096.nii.gz", [16; 3], |i| i as u16 + 1);
+}
+
+/// 24³ voxels of noise over 200 labels: nearly every pair of labels touches somewhere.
+fn make_many_walls(dir: &Path) {
+    write_labels(dir, "noise_200_labels.nii.gz", [24; 3], |i| {
+        // splitmix64 of the index: neighbours' labels are independent.
+        let mut h = (i as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+        h = (h ^ (h >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        h = (h ^ (h >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        1 + ((h ^ (h >> 31)) % 200) as u16
+    });
+}
+
+/// A 146³ checkerboard of label 1 and background (a 14 KB file): each label voxel has six
+/// faces, 9.3M in all.
+fn make_checkerboard(dir: &Path) {
+    let n = 146;
+    write_labels(dir, "checkerboard.nii.gz", [n; 3], |i| {
+        ((i % n + (i / n) % n + i / (n * n)) % 2) as u16
+    });
 }
 
 /// GNU time, for the peak resident memory of each run.

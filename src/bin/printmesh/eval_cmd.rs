@@ -4,6 +4,7 @@ use crate::output::write_outputs;
 use burn::tensor::Device;
 use clap::Args;
 use printmesh::evaluation::{EvalConfig, evaluate, report};
+use printmesh::limits::{MAX_SPEC_FILE_BYTES, read_text_file};
 use printmesh::mesh::export::ExportFile;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -20,8 +21,7 @@ pub struct EvalArgs {
 }
 
 pub fn run(args: EvalArgs) -> Result<(), String> {
-    let text = std::fs::read_to_string(&args.config)
-        .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
+    let text = read_text_file(&args.config, MAX_SPEC_FILE_BYTES).map_err(|e| e.to_string())?;
     let config =
         EvalConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
     let device = Device::flex();

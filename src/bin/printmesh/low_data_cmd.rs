@@ -8,6 +8,7 @@ use clap::Args;
 use printmesh::evaluation::low_data::{
     LowDataConfig, LowDataObserver, Point, outputs, run as run_experiment,
 };
+use printmesh::limits::{MAX_SPEC_FILE_BYTES, read_text_file};
 use printmesh::mesh::export::ExportFile;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -24,8 +25,7 @@ pub struct LowDataArgs {
 }
 
 pub fn run(args: LowDataArgs) -> Result<(), String> {
-    let text = std::fs::read_to_string(&args.config)
-        .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
+    let text = read_text_file(&args.config, MAX_SPEC_FILE_BYTES).map_err(|e| e.to_string())?;
     let config =
         LowDataConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
     let start = Instant::now();

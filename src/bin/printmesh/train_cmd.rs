@@ -1,6 +1,7 @@
 //! `printmesh train`: the native training loop (CPU, burn's flex backend with autodiff).
 
 use clap::Args;
+use printmesh::limits::{MAX_SPEC_FILE_BYTES, read_file};
 use printmesh::train::{
     Start, StepLog, StepProgress, TrainConfig, TrainObserver, ValidationLog, checkpoint_path,
     train_on, write_learning_curve,
@@ -34,10 +35,9 @@ pub struct TrainArgs {
 }
 
 pub fn run(args: TrainArgs) -> Result<(), String> {
-    let text = std::fs::read_to_string(&args.config)
-        .map_err(|e| format!("cannot read {}: {e}", args.config.display()))?;
+    let bytes = read_file(&args.config, MAX_SPEC_FILE_BYTES).map_err(|e| e.to_string())?;
     let config =
-        TrainConfig::from_json(&text).map_err(|e| format!("{}: {e}", args.config.display()))?;
+        TrainConfig::from_bytes(&bytes).map_err(|e| format!("{}: {e}", args.config.display()))?;
     if args.plot {
         let path = write_learning_curve(&config.output_dir).map_err(|e| e.to_string())?;
         eprintln!("wrote {}", path.display());

@@ -9,11 +9,15 @@
 //! cell), whose walls are then declared as the build reports them missing, so that random
 //! arrangements get past the wall checks into assembly, subdivision and spherification.
 //!
-//! The template, mesh and surface sources (and the limits) are compiled here directly, without
-//! burn; `volume` (the data-based template's types) comes from this crate's library.
+//! The template, mesh and surface sources (and the limits and atomic file writes they use) are
+//! compiled here directly, without burn; `volume` (the data-based template's types) comes from
+//! this crate's library.
 
 use libfuzzer_sys::fuzz_target;
 
+#[allow(dead_code, unused_imports)]
+#[path = "../../../src/fsutil.rs"]
+mod fsutil;
 #[allow(dead_code, unused_imports)]
 #[path = "../../../src/limits.rs"]
 mod limits;
