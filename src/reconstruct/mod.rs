@@ -20,6 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DMat4, DVec3, Vec3};
 
 use crate::mesh::LabeledMesh;
+use crate::mesh::geometry::enclosed_volume;
 use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
 use crate::model::DecoderTopology;
 use crate::model::align::{
@@ -108,7 +109,8 @@ impl Model {
             meta.template.subdivision_level,
             meta.template.mesh.as_ref(),
         )?;
-        let topology = DecoderTopology::new(&template.mesh, meta.model.decoder.stages, device);
+        let topology = DecoderTopology::new(&template.mesh, meta.model.decoder.stages, device)
+            .map_err(TemplateError::Limit)?;
         Ok(Self {
             moments: TemplateMoments::from_template(&template),
             align: AlignConfig::default(),
@@ -434,12 +436,12 @@ pub async fn reconstruct_async(
     for (s, positions) in host[1..].iter().enumerate() {
         stages.push(StageMesh {
             name: format!("stage {}", s + 1),
-            mesh: place(
+            mesh: outward(place(
                 &model.topology.stages[s].mesh,
                 positions,
                 to_world,
                 mirrored,
-            ),
+            )),
         });
     }
     let mesh = stages.last().expect("at least one stage").mesh.clone();
@@ -452,6 +454,24 @@ pub async fn reconstruct_async(
         alignment,
         timings: timer.laps,
     })
+}
+
+/// `mesh` with outward normals. The losses do not see the winding (Chamfer, and normal
+/// consistency by |cos|), so a decoder may learn to carry the template through itself — the
+/// hippocampus model trained on organ boxes moves each part across the other — and deliver
+/// the right shape with every part turned inside out (all part volumes negative). Reversing
+/// the winding of such a mesh restores it; a mesh with only some parts inverted is left as it
+/// is, for the validity check to report.
+fn outward(mut mesh: LabeledMesh) -> LabeledMesh {
+    let volumes: Vec<f64> = mesh
+        .classes
+        .parts()
+        .map(|p| enclosed_volume(&mesh.positions, &mesh.closed_surface_triangles(p)))
+        .collect();
+    if !volumes.is_empty() && volumes.iter().all(|&v| v < 0.0) {
+        mesh.flip_orientation();
+    }
+    mesh
 }
 
 type LogitsAndFeatures = (Tensor<5>, Vec<Tensor<5>>);
@@ -672,5 +692,43 @@ impl<'a> Timer<'a> {
             seconds: now - self.last,
         });
         self.last = now;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::template::Organ;
+
+    fn part_volumes(mesh: &LabeledMesh) -> Vec<f64> {
+        mesh.quality().parts.iter().map(|p| p.volume).collect()
+    }
+
+    #[test]
+    fn an_everted_mesh_is_turned_outward_and_a_partly_inverted_one_is_left_alone() {
+        let template = Template::preset(Organ::Hippocampus, 1).unwrap().mesh;
+        let before = part_volumes(&template);
+        assert!(before.iter().all(|&v| v > 0.0), "{before:?}");
+
+        // Every face wound inwards: the same shape with every volume negative.
+        let mut everted = template.clone();
+        everted.flip_orientation();
+        assert!(part_volumes(&everted).iter().all(|&v| v < 0.0));
+        let fixed = outward(everted);
+        assert_eq!(fixed.triangles, template.triangles);
+        assert!(fixed.quality().is_valid(), "{:?}", fixed.quality());
+
+        // Only the anterior part's own faces reversed: not an eversion, so not touched.
+        let mut partial = template.clone();
+        let anterior = partial.classes.parts().next().unwrap();
+        for (t, c) in partial.triangles.iter_mut().zip(&partial.face_class) {
+            if *c == anterior {
+                t.swap(1, 2);
+            }
+        }
+        let kept = outward(partial.clone());
+        assert_eq!(kept.triangles, partial.triangles);
+        // A correct mesh is returned as it is.
+        assert_eq!(outward(template.clone()).triangles, template.triangles);
     }
 }
