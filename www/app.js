@@ -35,6 +35,8 @@ window.printmeshApp = {
   get stats() { return app.stats; },
   get backend() { return app.engine ? app.engine.backend() : null; },
   get backendDetail() { return app.engine ? app.engine.detail() : null; },
+  get requestedBackend() { return app.engine ? app.engine.requested() : null; },
+  get softwareAdapter() { return app.engine ? (app.engine.software_adapter() ?? null) : null; },
   get graphicsApi() { return app.view?.graphicsApi ?? null; },
   get volume() { return app.volume; },
   get reconstruction() { return app.rec; },
@@ -204,15 +206,20 @@ async function reconstruct() {
     try {
       rec = await reconstructOnce(organ);
     } catch (err) {
-      if (err?.name !== 'BackendError' || app.engine?.backend() !== 'webgpu') {
+      if (!retryOnCpu(err)) {
         progress.finish(false);
         throw err;
       }
-      // The WebGPU device was lost (driver reset, GPU process crash): it cannot be started
-      // again in this page, so go on with the CPU backend rather than leave the user stuck.
-      app.engine = await app.pm.create_engine(false);
-      showBackend(true, `WebGPU device lost (${err.message.split('\n')[0]})`);
+      // The WebGPU device failed (lost: driver reset, GPU process crash, destroyed; or out of
+      // memory): it cannot be started again in this page, so go on with the CPU backend rather
+      // than leave the user stuck, and say so (#backend, a note above the steps, the console).
+      const why = `WebGPU failed (${err.name}: ${String(err.message).split('\n')[0]})`;
+      console.warn(`printmesh: ${why}; reconstructing again on the CPU backend`);
+      progress.finish(false);
+      app.engine = await app.pm.create_engine('cpu');
+      showBackend(`${why}: running on the CPU now`);
       progress.start();
+      progress.note(`${why}: reconstructing again on the CPU backend.`);
       try {
         rec = await reconstructOnce(organ);
       } catch (again) {
@@ -226,6 +233,15 @@ async function reconstruct() {
     await adoptReconstruction(rec, stats);
     return 'done';
   }, `reconstructing ${organ}`);
+}
+
+/**
+ * Whether a failed reconstruction should run again on the CPU: a device failure
+ * (`BackendError`: lost device, out of memory, a failed read-back) or a wasm trap
+ * (`RuntimeError`: burn's WebGPU runtime panics on some device errors) while on WebGPU.
+ */
+function retryOnCpu(err) {
+  return app.engine?.backend() === 'webgpu' && ['BackendError', 'RuntimeError'].includes(err?.name);
 }
 
 function reconstructOnce(organ) {
@@ -342,21 +358,30 @@ function fillOrganSelects(organs) {
   }
 }
 
-function showBackend(preferWebgpu, reason = null) {
+/** `?backend=webgpu|cpu` (anything else, or none: automatic). */
+function requestedBackend() {
+  const v = (new URLSearchParams(location.search).get('backend') ?? '').trim().toLowerCase();
+  return ['webgpu', 'cpu'].includes(v) ? v : 'auto';
+}
+
+/** #backend: which backend runs and why (the engine's detail, or `reason` after a failure). */
+function showBackend(reason = null) {
   const el = byId('backend');
   const kind = app.engine.backend();
-  const detail = reason ?? app.engine.detail();
-  el.classList.remove('is-error');
+  let text;
   if (kind === 'webgpu') {
-    el.textContent = `WebGPU — ${detail}`;
-    el.className = 'backend is-gpu';
+    text = `WebGPU — ${app.engine.detail()}`;
+  } else if (reason) {
+    text = `CPU (wasm) — ${reason}`;
+  } else if (app.engine.requested() === 'cpu') {
+    text = 'CPU (wasm) — requested with ?backend=cpu';
   } else {
-    el.textContent = preferWebgpu
-      ? `CPU (wasm) — WebGPU not available: ${detail}`
-      : `CPU (wasm) — ${detail || 'requested with ?backend=cpu'}`;
-    el.className = 'backend is-cpu';
+    text = `CPU (wasm) — ${app.engine.detail()}`;
+    if (app.engine.software_adapter() && app.engine.requested() === 'auto') text += ' (?backend=webgpu uses it anyway)';
   }
-  el.title = el.textContent;
+  el.textContent = text;
+  el.className = `backend ${kind === 'webgpu' ? 'is-gpu' : 'is-cpu'}`;
+  el.title = text;
 }
 
 async function start() {
@@ -397,11 +422,11 @@ async function start() {
     showError(err, 'module info');
   }
 
-  const preferWebgpu = new URLSearchParams(location.search).get('backend') !== 'cpu';
-  byId('backend').textContent = preferWebgpu ? 'starting (trying WebGPU)…' : 'starting (CPU requested)…';
+  const requested = requestedBackend();
+  byId('backend').textContent = { auto: 'starting (choosing the backend)…', webgpu: 'starting (WebGPU requested)…', cpu: 'starting (CPU requested)…' }[requested];
   try {
-    app.engine = await pm.create_engine(preferWebgpu);
-    showBackend(preferWebgpu);
+    app.engine = await pm.create_engine(requested);
+    showBackend();
   } catch (err) {
     app.engine = null;
     byId('backend').textContent = 'unavailable';

@@ -5,7 +5,10 @@
 // Environment:
 //   PRINTMESH_BIN  the native CLI (default ${CARGO_TARGET_DIR:-target}/debug/printmesh)
 //   E2E_OUT        folder for screenshots and downloads (default: a fresh temp dir, printed)
-//   E2E_MODES      comma list of "webgpu" and/or "cpu" (default "webgpu,cpu")
+//   E2E_MODES      comma list of "webgpu" and/or "cpu" (default "webgpu,cpu"): the page with
+//                  ?backend=webgpu, which must really run on a WebGPU adapter (no adapter is a
+//                  failure, not a silent CPU run; the webgpu mode also loads the page once with
+//                  no ?backend and checks the automatic choice), and with ?backend=cpu
 //   E2E_FULL=1     run the recovery and real-file reconstructions in every mode, not only
 //                  in the cpu mode (they also run in the webgpu mode when it proves fast)
 //   E2E_TIMEOUT_S  global timeout in seconds (default 1500 = 25 min)
@@ -312,8 +315,73 @@ const INIT_SCRIPT = `
     }
   });
   obs.observe(document, { subtree: true, attributes: true, attributeFilter: ['data-state'], attributeOldValue: true });
+  // WebGPU, seen from outside the page: every device it requests, and how many compute
+  // pipelines each creates (the viewer creates render pipelines only, so a device with compute
+  // pipelines is the compute engine's). The lost-device check destroys that one.
+  window.__e2eGpu = { devices: [], computePipelines: 0 };
+  if (typeof GPUAdapter === 'undefined' || typeof GPUDevice === 'undefined') return;
+  const requestDevice = GPUAdapter.prototype.requestDevice;
+  GPUAdapter.prototype.requestDevice = async function (...args) {
+    const device = await requestDevice.apply(this, args);
+    window.__e2eGpu.devices.push({ device, computePipelines: 0 });
+    return device;
+  };
+  const count = (device) => {
+    window.__e2eGpu.computePipelines++;
+    const d = window.__e2eGpu.devices.find((x) => x.device === device);
+    if (d) d.computePipelines++;
+  };
+  for (const name of ['createComputePipeline', 'createComputePipelineAsync']) {
+    const f = GPUDevice.prototype[name];
+    if (!f) continue;
+    GPUDevice.prototype[name] = function (...args) {
+      count(this);
+      return f.apply(this, args);
+    };
+  }
 })();
 `;
+
+/** WebGPU compute pipelines the page has created so far (all its devices). */
+async function computePipelines(page) {
+  return page.evaluate(() => window.__e2eGpu?.computePipelines ?? 0);
+}
+
+// The oracle of the automatic backend choice (independent of the page's rule in
+// src/web/engine.rs): a software rasteriser by name, or the browser's fallback adapter.
+const SOFTWARE_ADAPTER_RE = /swiftshader|llvmpipe|lavapipe|softpipe|basic render driver/i;
+function isSoftwareAdapter(a) {
+  return !!a?.available && (!!a.fallback || SOFTWARE_ADAPTER_RE.test(`${a.vendor} ${a.architecture} ${a.description}`));
+}
+// pm.software_adapter(info) on adapter infos as browsers report them: [info, expected name].
+const SOFTWARE_ADAPTER_CASES = [
+  [{ vendor: 'google', architecture: 'swiftshader', device: '', description: '', isFallbackAdapter: true }, 'SwiftShader'],
+  [{ vendor: 'google', architecture: 'swiftshader', device: '', description: '', isFallbackAdapter: false }, 'SwiftShader'],
+  [{ vendor: 'mesa', architecture: '', description: 'llvmpipe (LLVM 15.0.6, 256 bits)' }, 'llvmpipe'],
+  [{ vendor: 'mesa', architecture: 'lavapipe', description: '' }, 'lavapipe'],
+  [{ vendor: 'microsoft', architecture: '', description: 'Microsoft Basic Render Driver' }, 'Microsoft Basic Render Driver'],
+  [{ vendor: 'unknown', architecture: '', description: '', isFallbackAdapter: true }, 'fallback adapter'],
+  [{ vendor: 'nvidia', architecture: 'ampere', description: 'NVIDIA GeForce RTX 3080', isFallbackAdapter: false }, null],
+  [{ vendor: 'apple', architecture: 'metal-3', description: '' }, null],
+  [{ vendor: 'intel', architecture: 'gen-12lp', description: 'Intel(R) Iris(R) Xe Graphics' }, null],
+  [{ vendor: 'amd', architecture: 'rdna-3', description: 'AMD Radeon RX 7800 XT (RADV NAVI32)' }, null],
+  [{}, null],
+];
+
+/** navigator.gpu's adapter in the page (as burn asks for it), independent of the page's code. */
+async function probeAdapter(page) {
+  return page.evaluate(async () => {
+    if (!navigator.gpu) return { available: false, why: 'navigator.gpu is undefined' };
+    try {
+      const a = await navigator.gpu.requestAdapter({ powerPreference: 'high-performance' });
+      if (!a) return { available: false, why: 'requestAdapter() returned null' };
+      const i = a.info ?? {};
+      return { available: true, vendor: i.vendor, architecture: i.architecture, description: i.description, fallback: !!(i.isFallbackAdapter ?? a.isFallbackAdapter) };
+    } catch (e) {
+      return { available: false, why: `requestAdapter threw ${e}` };
+    }
+  });
+}
 
 const BUSY = ['starting', 'loading', 'reconstructing'];
 
@@ -740,7 +808,33 @@ async function runMode(mode, ctx) {
     page.setDefaultTimeout(60_000);
 
     // ---- start
-    const target = url + (mode === 'cpu' ? '?backend=cpu' : '');
+    // ---- the automatic choice (webgpu mode: its browser has the adapter): a page load only,
+    // before the session's privacy accounting starts (its requests count as startup ones)
+    if (mode === 'webgpu') await section(mode, 'automatic backend section', async () => {
+      await page.goto(url, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
+      await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, { timeout: STARTUP_TIMEOUT_MS, polling: 200 });
+      const a = await probeAdapter(page);
+      const auto = await page.evaluate(() => ({ state: document.body.dataset.state, backend: window.printmeshApp?.backend, requested: window.printmeshApp?.requestedBackend, software: window.printmeshApp?.softwareAdapter, pipelines: window.__e2eGpu?.computePipelines ?? 0 }));
+      const text = ((await page.locator('#backend').textContent().catch(() => '')) || '').trim();
+      info(mode, `no ?backend: adapter ${a.available ? `${a.vendor}/${a.architecture}${a.fallback ? ', fallback adapter' : ''}` : `none (${a.why})`}; page backend ${auto.backend} (requested ${auto.requested}, software adapter ${auto.software}); #backend "${text}"`);
+      if (isSoftwareAdapter(a)) {
+        const name = SOFTWARE_ADAPTER_RE.exec(`${a.vendor} ${a.architecture} ${a.description}`)?.[0];
+        check(mode, 'no ?backend, software adapter: the page picks the CPU and #backend says why', auto.state === 'ready' && auto.requested === 'auto' && auto.backend === 'cpu' && /^CPU \(wasm\)/.test(text) && /software rasteriser/i.test(text) && /faster/i.test(text) && (!name || text.toLowerCase().includes(name.toLowerCase())) && auto.pipelines === 0, `state ${auto.state}, requested ${auto.requested}, backend ${auto.backend}, ${auto.pipelines} compute pipelines, "${text}"`);
+      } else if (a.available) {
+        check(mode, 'no ?backend, hardware adapter: the page picks WebGPU', auto.state === 'ready' && auto.requested === 'auto' && auto.backend === 'webgpu' && /^WebGPU/.test(text), `state ${auto.state}, backend ${auto.backend}, "${text}"`);
+      } else {
+        check(mode, 'no ?backend, no adapter: the page picks the CPU and #backend says why', auto.state === 'ready' && auto.backend === 'cpu' && /no WebGPU adapter/i.test(text), `state ${auto.state}, backend ${auto.backend}, "${text}"`);
+      }
+      // The rule itself (pm.software_adapter, the module the page loaded) on other adapters.
+      const got = await page.evaluate(async (cases) => {
+        const pm = await import('./www/pkg/printmesh.js');
+        return cases.map(([infoObj]) => pm.software_adapter(infoObj) ?? null);
+      }, SOFTWARE_ADAPTER_CASES);
+      const wrong = SOFTWARE_ADAPTER_CASES.map(([infoObj, want], i) => [infoObj, want, got[i]]).filter(([, want, g]) => want !== g);
+      check(mode, `pm.software_adapter: software rasterisers and fallback adapters named, real GPUs not (${SOFTWARE_ADAPTER_CASES.length} adapters)`, wrong.length === 0, wrong.length ? wrong.map(([i, w, g]) => `${JSON.stringify(i)}: ${g} (want ${w})`).join('; ') : `${got.filter(Boolean).length} software, ${got.filter((g) => !g).length} real`);
+    });
+
+    const target = url + (mode === 'cpu' ? '?backend=cpu' : '?backend=webgpu');
     const t0 = performance.now();
     await page.goto(target, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
     await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, {
@@ -756,17 +850,7 @@ async function runMode(mode, ctx) {
     }
 
     // ---- backend
-    const adapter = await page.evaluate(async () => {
-      if (!navigator.gpu) return { available: false, why: 'navigator.gpu is undefined' };
-      try {
-        const a = await navigator.gpu.requestAdapter();
-        if (!a) return { available: false, why: 'requestAdapter() returned null' };
-        const i = a.info ?? {};
-        return { available: true, vendor: i.vendor, architecture: i.architecture, description: i.description, fallback: i.isFallbackAdapter };
-      } catch (e) {
-        return { available: false, why: `requestAdapter threw ${e}` };
-      }
-    });
+    const adapter = await probeAdapter(page);
     const snap0 = await appSnapshot(page);
     const backendText = ((await page.locator('#backend').textContent().catch(() => '')) || '').trim();
     summary.backend = snap0?.backend;
@@ -774,14 +858,12 @@ async function runMode(mode, ctx) {
     summary.adapter = adapter;
     info(mode, `navigator.gpu adapter: ${adapter.available ? `yes (${adapter.vendor}/${adapter.architecture}${adapter.fallback ? ', fallback adapter' : ''})` : `no (${adapter.why})`}`);
     info(mode, `page: backend ${snap0?.backend}, graphics ${snap0?.graphicsApi}, #backend "${backendText}"`);
+    const requested = await page.evaluate(() => window.printmeshApp?.requestedBackend);
     if (mode === 'webgpu') {
-      if (adapter.available) {
-        check(mode, 'backend is "webgpu" (the browser has a WebGPU adapter)', snap0?.backend === 'webgpu', `backend ${snap0?.backend}; runs on WebGPU`);
-      } else {
-        check(mode, 'backend falls back to "cpu" (WebGPU unavailable)', snap0?.backend === 'cpu', `backend ${snap0?.backend}; WebGPU was unavailable, this mode runs on the CPU fallback`);
-      }
+      // No adapter, or a page that fell back to the CPU, fails: this mode tests the WebGPU path.
+      check(mode, 'backend is "webgpu" with ?backend=webgpu, on a WebGPU adapter', adapter.available && requested === 'webgpu' && snap0?.backend === 'webgpu' && /^WebGPU — /.test(backendText), adapter.available ? `adapter ${adapter.vendor}/${adapter.architecture}; requested ${requested}, backend ${snap0?.backend}` : `no WebGPU adapter in this browser (${adapter.why}): requested ${requested}, backend ${snap0?.backend}`);
     } else {
-      check(mode, 'backend is "cpu" with ?backend=cpu', snap0?.backend === 'cpu', `backend ${snap0?.backend}`);
+      check(mode, 'backend is "cpu" with ?backend=cpu', requested === 'cpu' && snap0?.backend === 'cpu' && /^CPU \(wasm\) — requested with \?backend=cpu/.test(backendText), `requested ${requested}, backend ${snap0?.backend}`);
     }
     check(mode, 'graphics API reported', ['WebGPU', 'WebGL2'].includes(snap0?.graphicsApi), `${snap0?.graphicsApi}`);
     check(mode, '#backend names the backend', backendText.length > 0 && backendText.toLowerCase().includes(String(snap0?.backend ?? '?')), `"${backendText}"`);
@@ -794,7 +876,9 @@ async function runMode(mode, ctx) {
       check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
       if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 6).map((t) => t.split('\n')[0]).join(' | ')}`);
       const finalSnap = await appSnapshot(page).catch(() => null);
-      summary.backend = finalSnap?.backend ?? summary.backend;
+      // summary.backend stays the backend the page started on (the lost-device check moves
+      // the webgpu mode's page to the CPU at its end).
+      summary.finalBackend = finalSnap?.backend;
       summary.graphicsApi = finalSnap?.graphicsApi ?? summary.graphicsApi;
     };
 
@@ -830,6 +914,15 @@ async function runMode(mode, ctx) {
         check(mode, 'stats.dice (mesh and U-Net per part) = native CLI within 0.01', diffs.length === 8 && worst[1] <= 0.01, `${diffs.length} values, largest difference ${worst[0]}: ${fmt(worst[1], 4)}`);
       }
       check(mode, 'stats.backend matches the page backend', stats.backend === snap.backend, `${stats.backend} / ${snap.backend}`);
+      summary.heartBackend = stats.backend;
+      // Seen from outside the page: WebGPU compute pipelines were created for the run (webgpu
+      // mode), or none at all (cpu mode: the CPU backend never touches WebGPU).
+      const pipelines = await computePipelines(page);
+      if (mode === 'webgpu') {
+        check(mode, 'heart ran on WebGPU (stats.backend "webgpu", WebGPU compute pipelines created)', stats.backend === 'webgpu' && pipelines > 0, `stats.backend ${stats.backend}, ${pipelines} compute pipelines`);
+      } else {
+        check(mode, 'heart ran on the CPU (stats.backend "cpu", no WebGPU compute pipeline)', stats.backend === 'cpu' && pipelines === 0, `stats.backend ${stats.backend}, ${pipelines} compute pipelines`);
+      }
       check(mode, 'stats: organ heart, timings present', stats.organ === 'heart' && Array.isArray(stats.timings) && stats.timings.length > 0, `organ ${stats.organ}, ${stats.timings?.length} timings`);
       check(mode, '#error hidden after a successful reconstruction', !(await errorText(page)).visible);
 
@@ -1107,6 +1200,36 @@ async function runMode(mode, ctx) {
       await page.fill('#roi', '');
     });
 
+    // ---- a lost WebGPU device: the compute device destroyed (as a driver reset or a GPU
+    // process crash would lose it), then a reconstruction: it must run again on the CPU, say
+    // so, and leave the page usable. Last, because the page stays on the CPU afterwards.
+    if (mode === 'webgpu') await section(mode, 'lost device section', async () => {
+      if ((await appSnapshot(page))?.backend !== 'webgpu') {
+        check(mode, 'lost device: the page is on WebGPU before the device is lost', false, `backend ${(await appSnapshot(page))?.backend}`);
+        return;
+      }
+      const l = await loadPhantom(page, 'heart', 1000);
+      if (!check(mode, 'lost device: load heart phantom 1000', l.state !== 'error', l.sequence.join(' → '))) return;
+      const destroyed = await page.evaluate(() => {
+        const compute = window.__e2eGpu.devices.filter((d) => d.computePipelines > 0);
+        for (const d of compute) d.device.destroy();
+        return compute.length;
+      });
+      if (!check(mode, 'lost device: the compute engine\'s GPUDevice destroyed', destroyed === 1, `${destroyed} devices with compute pipelines destroyed`)) return;
+      const r = await reconstruct(page);
+      const s = (await appSnapshot(page))?.stats;
+      const e = await errorText(page);
+      const text = ((await page.locator('#backend').textContent().catch(() => '')) || '').trim();
+      const note = ((await page.locator('#progress li.note').first().textContent({ timeout: 2000 }).catch(() => '')) || '').trim();
+      const enabled = await page.locator('#reconstruct').isEnabled().catch(() => false);
+      info(mode, `lost device: ${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s; #backend "${text}"; note "${note}"`);
+      check(mode, 'lost device: the reconstruction runs again on the CPU and says so (#backend, a note), page usable', r.state === 'done' && s?.backend === 'cpu' && /^CPU \(wasm\) — WebGPU failed/.test(text) && /again on the CPU/i.test(note) && !e.visible && enabled, `state ${r.state}, stats.backend ${s?.backend}, #error ${e.visible ? `"${e.text}"` : 'hidden'}, #reconstruct enabled ${enabled}`);
+      if (r.state === 'done' && s && native.heart) {
+        const [okF, detF] = classFacesMatch(s, native.heart);
+        check(mode, 'lost device: the CPU rerun\'s faces per class = native', okF, detF);
+      }
+    });
+
     await hygiene();
     return summary;
   } catch (e) {
@@ -1237,8 +1360,9 @@ try {
   for (const s of ctxRef.summaries) {
     const a = s.adapter;
     console.log(
-      `mode ${s.mode}: compute backend ${s.backend ?? '?'}, graphics API ${s.graphicsApi ?? '?'}` +
-        (s.mode === 'webgpu' ? (a?.available ? ` (WebGPU adapter: ${a.vendor}/${a.architecture}; ran on ${s.backend === 'webgpu' ? 'WebGPU' : 'the CPU fallback'})` : ` (WebGPU unavailable: ${a?.why ?? '?'}; ran on the fallback)`) : '') +
+      `mode ${s.mode}: compute backend ${s.backend ?? '?'}${s.finalBackend && s.finalBackend !== s.backend ? ` (${s.finalBackend} at the end)` : ''}, graphics API ${s.graphicsApi ?? '?'}` +
+        (s.mode === 'webgpu' ? (a?.available ? ` (WebGPU adapter: ${a.vendor}/${a.architecture})` : ` (no WebGPU adapter: ${a?.why ?? '?'})`) : '') +
+        (s.heartBackend ? `, heart ran on ${s.heartBackend}` : '') +
         (s.heartSeconds !== undefined ? `, heart reconstruction ${s.heartState === 'done' ? '' : `FAILED (${s.heartState}) after `}${fmt(s.heartSeconds, 1)} s` : ''),
     );
   }

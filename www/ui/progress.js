@@ -37,6 +37,11 @@ export class ProgressList {
     this.current = { li, time, start: now };
   }
 
+  /** A line above the steps that is not a step (`li.note`), e.g. why the run started again. */
+  note(text) {
+    this.list.append(h('li', { class: 'note', role: 'status' }, String(text)));
+  }
+
   /** Closes the last step; `ok` false marks it failed. Returns the wall-clock total (s). */
   finish(ok = true) {
     const now = performance.now();
