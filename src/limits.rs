@@ -118,12 +118,14 @@ pub const MAX_SURFACE_VOXELS: Limit = limit("MAX_SURFACE_VOXELS", 1 << 28);
 
 /// Faces of the surface `printmesh surface` builds (voxel faces between different labels,
 /// each two triangles), counted in one pass over the voxels before anything is built. The
-/// CLI holds about 700 bytes a face at its peak (the net, smoothing, the triangles, the mesh
-/// and its export; measured: 680 B a face on a 64³ checkerboard of 0.79M faces, 540 on a
-/// 256³ ball of three labels with 0.27M), so up to 6 GB and minutes of work at the cap. A
-/// checkerboard or noise volume, each of whose voxel faces is a face, is refused from 2.8M
-/// voxels on.
-pub const MAX_SURFACE_FACES: Limit = limit("MAX_SURFACE_FACES", 1 << 23);
+/// CLI holds at most about 390 bytes a face at its peak (the net while it is smoothed and
+/// untangled; then the mesh while its quality is checked; measured peak RSS: 385 B a face on
+/// a 64³ checkerboard of 0.79M faces, 347 on an 88³ checkerboard of 2.04M, 240 beside the
+/// volume on a 256³ ball of three labels with 0.26M; 700 B a face before the net and the
+/// checks were slimmed), so at most about 800 MB, and about a minute of work, at the cap of
+/// 2^21 faces. A checkerboard or noise volume, each of whose voxel faces is a face, is
+/// refused from 0.7M voxels on.
+pub const MAX_SURFACE_FACES: Limit = limit("MAX_SURFACE_FACES", 1 << 21);
 
 /// Cases of a synthetic dataset in a training config (`dataset.layout.count`): each is listed
 /// before training (about 200 bytes), so a count of 10^12 asked for 216 TB at once. The
@@ -136,9 +138,72 @@ pub const MAX_DATASET_CASES: Limit = limit("MAX_DATASET_CASES", 1 << 16);
 /// weights files and training configs.
 pub const MAX_GRID_VOXEL_CHANNELS: Limit = limit("MAX_GRID_VOXEL_CHANNELS", 1 << 30);
 
-/// Mesh-decoder stages (each on a template subdivided once more). The shipped models and
-/// training configs use 3, training allows 5; 8 is the weights format's cap.
-pub const MAX_DECODER_STAGES: Limit = limit("MAX_DECODER_STAGES", 8);
+/// Mesh-decoder stages (each on a template subdivided once more), in training configs and
+/// weights files alike: a file may describe only what training can make. The shipped models
+/// and training configs use 3; 5 stages from a level-2 template end on a level-6 mesh, the
+/// [`MAX_SUBDIVISION_LEVELS`] that [`check_last_decoder_stage`] also holds them to.
+pub const MAX_DECODER_STAGES: Limit = limit("MAX_DECODER_STAGES", 5);
+
+/// The last mesh-decoder stage works on the template subdivided `stages - 1` more times:
+/// its level, `template_level + stages - 1`, is capped as a template's is
+/// ([`MAX_SUBDIVISION_LEVELS`]). One check for training configs and weights files.
+pub fn check_last_decoder_stage(template_level: u64, stages: u64) -> Result<(), LimitExceeded> {
+    MAX_SUBDIVISION_LEVELS.check(
+        "subdivision levels of the last decoder stage (template_level + decoder_stages - 1)",
+        template_level.saturating_add(stages.saturating_sub(1)),
+    )
+}
+
+/// The faces of the last mesh-decoder stage, `template_faces × 4^(stages - 1)`, capped as a
+/// built template's are ([`MAX_TEMPLATE_FACES`]): checked before the stages are subdivided,
+/// so a template of many cells or a large data-based template cannot ask for millions of
+/// faces at every level that follows.
+pub fn check_decoder_faces(template_faces: u64, stages: u64) -> Result<(), LimitExceeded> {
+    let levels = stages.saturating_sub(1).min(32) as u32;
+    let faces = template_faces.saturating_mul(1u64 << (2 * levels).min(63));
+    MAX_TEMPLATE_FACES.check(
+        &format!("faces of the last decoder stage (the template's {template_faces} × 4^{levels})"),
+        faces,
+    )
+}
+
+/// Bytes of a weights file (read one byte past this, so a pipe or a growing file is refused
+/// too). The shipped models are about 2 MB; a paper-scale model (32–320 channels, f32) is
+/// about 100 MB.
+pub const MAX_WEIGHTS_BYTES: Limit = limit("MAX_WEIGHTS_BYTES", 512 << 20);
+
+/// Bytes of a weights file's JSON header (the safetensors reference accepts 100 MB; ours are a
+/// few kilobytes, plus a data-based template's mesh): bounds what a hostile file makes the
+/// parser read.
+pub const MAX_WEIGHTS_HEADER_BYTES: Limit = limit("MAX_WEIGHTS_HEADER_BYTES", 16 << 20);
+
+/// Tensors of one weights file: the shipped models hold about 100.
+pub const MAX_WEIGHTS_TENSORS: Limit = limit("MAX_WEIGHTS_TENSORS", 1 << 16);
+
+/// Rank (dimensions) of one tensor in a weights file: the networks' largest is 5 (3D
+/// convolution kernels).
+pub const MAX_TENSOR_RANK: Limit = limit("MAX_TENSOR_RANK", 8);
+
+/// Bytes a scan reader may allocate by default (`ReadOptions::max_bytes`: the larger of the
+/// stored voxel bytes and the f32 volume they become): 2 GiB, larger than any CT or MRI volume
+/// printmesh is meant for, small enough to fail cleanly instead of aborting on allocation.
+pub const MAX_SCAN_BYTES: Limit = limit("MAX_SCAN_BYTES", 2 << 30);
+
+/// Voxels along one axis of a synthetic phantom (`PhantomOptions::grid`; at least 16): the
+/// defaults are 48–96.
+pub const MAX_PHANTOM_GRID_SIDE: Limit = limit("MAX_PHANTOM_GRID_SIDE", 1024);
+
+/// Voxels of a synthetic phantom in all: 2^26, 256 MiB of f32 image, so a request cannot
+/// exhaust memory (the default heart is 96³, under 2^20).
+pub const MAX_PHANTOM_VOXELS: Limit = limit("MAX_PHANTOM_VOXELS", 1 << 26);
+
+/// Bytes of one scan file the page reads: wasm32 addresses 4 GiB, and the file, its decoded
+/// volume and the network's buffers must fit together.
+pub const MAX_WEB_FILE_BYTES: Limit = limit("MAX_WEB_FILE_BYTES", 768 << 20);
+
+/// Bytes of the volume the page decodes (f32 voxels plus the stored ones), within wasm32's
+/// 4 GiB beside [`MAX_WEB_FILE_BYTES`] of file.
+pub const MAX_WEB_VOLUME_BYTES: Limit = limit("MAX_WEB_VOLUME_BYTES", 768 << 20);
 
 /// Bytes of a JSON file given on the command line (`template --spec`, `surface --labels`,
 /// the `--config` of `train`, `eval` and `low-data`): the presets are 1–2 KB, the shipped
@@ -233,6 +298,39 @@ mod tests {
     }
 
     #[test]
+    fn the_last_decoder_stage_is_capped_in_level_and_faces() {
+        assert_eq!(check_last_decoder_stage(2, 5), Ok(()));
+        assert_eq!(
+            check_last_decoder_stage(6, 5).unwrap_err().to_string(),
+            "subdivision levels of the last decoder stage (template_level + decoder_stages - 1) \
+             is 10, the limit is 6 (printmesh::limits::MAX_SUBDIVISION_LEVELS)"
+        );
+        // Absurd values saturate rather than wrap.
+        assert_eq!(
+            check_last_decoder_stage(u64::MAX, u64::MAX)
+                .unwrap_err()
+                .value,
+            u64::MAX
+        );
+        assert_eq!(check_decoder_faces(1 << 14, 5), Ok(()));
+        assert_eq!(
+            check_decoder_faces((1 << 14) + 1, 5)
+                .unwrap_err()
+                .to_string(),
+            "faces of the last decoder stage (the template's 16385 × 4^4) is 4194560, the limit \
+             is 4194304 (printmesh::limits::MAX_TEMPLATE_FACES)"
+        );
+        assert_eq!(
+            check_decoder_faces(3, 1_000_000).unwrap_err().value,
+            u64::MAX
+        );
+        assert_eq!(
+            check_decoder_faces(u64::MAX, 1).unwrap_err().value,
+            u64::MAX
+        );
+    }
+
+    #[test]
     fn a_stream_is_read_only_up_to_the_cap() {
         let small = limit("SMALL", 4);
         assert!(matches!(
@@ -283,8 +381,11 @@ mod tests {
             let channels = 2 * c["unet_base_channels"].as_u64().unwrap();
             // At least 64 times the largest tensor, twice the stages, three levels more.
             assert!(64 * voxels * channels <= MAX_GRID_VOXEL_CHANNELS.max);
-            assert!(2 * c["decoder_stages"].as_u64().unwrap() <= MAX_DECODER_STAGES.max);
+            let stages = c["decoder_stages"].as_u64().unwrap();
+            assert!(stages + 2 <= MAX_DECODER_STAGES.max);
             assert!(c["template_level"].as_u64().unwrap() + 3 <= MAX_SUBDIVISION_LEVELS.max);
+            let level = c["template_level"].as_u64().unwrap();
+            assert!(check_last_decoder_stage(level + 1, stages + 1).is_ok());
             let cases = c["dataset"]["layout"]["count"].as_u64().unwrap_or(16);
             assert!(64 * cases <= MAX_DATASET_CASES.max);
         }

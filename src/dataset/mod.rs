@@ -143,6 +143,10 @@ pub enum DatasetError {
     /// The config does not parse or a value is out of range.
     #[error("dataset config is not valid: {0}")]
     Config(String),
+    /// The config asks for more cases than may be listed
+    /// ([`crate::limits::MAX_DATASET_CASES`]).
+    #[error("{0}")]
+    Limit(#[from] crate::limits::LimitExceeded),
     /// A phantom cannot be generated with these options.
     #[error("case {case}: {source}")]
     Phantom {
@@ -171,7 +175,9 @@ impl DatasetConfig {
         serde_json::from_str(text).map_err(|e| DatasetError::Config(e.to_string()))
     }
 
-    /// Every case of the dataset, sorted by id, checking that each case's files exist.
+    /// Every case of the dataset, sorted by id, checking that each case's files exist. A
+    /// synthetic count is checked against [`crate::limits::MAX_DATASET_CASES`] before any case
+    /// is listed (training, evaluation and the low-data experiment all list through here).
     pub fn cases(&self) -> Result<Vec<Case>, DatasetError> {
         let root = &self.root;
         let files = |id: String, image: PathBuf, labels: LabelSource| Case {
@@ -185,6 +191,7 @@ impl DatasetConfig {
                 first_seed,
                 options,
             } => {
+                Layout::check_count(*count)?;
                 let last = first_seed
                     .checked_add(*count)
                     .ok_or_else(|| DatasetError::Config("first_seed + count overflows".into()))?;
@@ -272,6 +279,12 @@ impl DatasetConfig {
 }
 
 impl Layout {
+    /// A synthetic dataset's `count` within [`crate::limits::MAX_DATASET_CASES`]: each case
+    /// is listed (about 200 bytes) before any is used.
+    pub fn check_count(count: u64) -> Result<(), crate::limits::LimitExceeded> {
+        crate::limits::MAX_DATASET_CASES.check("dataset.layout.count", count)
+    }
+
     /// The layout's name as configs spell it.
     pub fn name(&self) -> &'static str {
         self.describe().0

@@ -49,11 +49,14 @@ pub enum Shared {
 /// indices (a duplicated face) overlap completely and are reported.
 pub fn self_intersections(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<(u32, u32)> {
     let tris = prepare_all(positions, triangles);
-    let bvh = Bvh::build(&tris);
+    let bvh = Bvh::build(&tris, positions);
     let mut out = Vec::new();
     bvh.for_each_candidate(|a, b| {
-        let (ta, tb) = (&tris[a as usize], &tris[b as usize]);
-        if pair_intersects(ta, tb) {
+        let (ta, tb) = (
+            tris[a as usize].tri(positions),
+            tris[b as usize].tri(positions),
+        );
+        if pair_intersects(&ta, &tb) {
             out.push((ta.id.min(tb.id), ta.id.max(tb.id)));
         }
     });
@@ -85,8 +88,6 @@ struct Tri {
     idx: [u32; 3],
     /// Index in the caller's triangle list.
     id: u32,
-    lo: [f32; 3],
-    hi: [f32; 3],
 }
 
 impl Tri {
@@ -95,42 +96,76 @@ impl Tri {
             return None;
         }
         let axis = projection_axis(&p)?;
-        // Bounds only feed the BVH; f64 -> f32 rounding is compensated there by widening.
+        Some(Tri { p, axis, idx, id })
+    }
+}
+
+/// A valid triangle of a mesh as [`prepare_all`] keeps it: its indices and projection axis,
+/// 20 bytes instead of the 96 of a [`Tri`] (a mesh's triangles are many, and this list is
+/// the largest thing the check holds). The coordinates are read again from the f32
+/// positions when a pair is tested, f32 → f64 being exact: the same [`Tri`] as before.
+#[derive(Clone, Copy, Debug)]
+struct Valid {
+    idx: [u32; 3],
+    id: u32,
+    axis: u8,
+}
+
+impl Valid {
+    /// The triangle with its coordinates (`positions` as given to [`prepare_all`]).
+    fn tri(&self, positions: &[Vec3]) -> Tri {
+        Tri {
+            p: self.idx.map(|i| f64_point(positions[i as usize])),
+            axis: self.axis as usize,
+            idx: self.idx,
+            id: self.id,
+        }
+    }
+
+    /// Its f32 bounds (only the BVH uses them); f64 -> f32 rounding, for coordinates that
+    /// came in as arbitrary f64, is compensated there by widening.
+    fn bounds(&self, positions: &[Vec3]) -> ([f32; 3], [f32; 3]) {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
-        for v in &p {
+        for &i in &self.idx {
+            let v = f64_point(positions[i as usize]);
             for k in 0..3 {
                 lo[k] = lo[k].min(v[k] as f32);
                 hi[k] = hi[k].max(v[k] as f32);
             }
         }
-        Some(Tri {
-            p,
-            axis,
-            idx,
-            id,
-            lo,
-            hi,
-        })
+        (lo, hi)
     }
 }
 
+fn f64_point(v: Vec3) -> P3 {
+    [f64::from(v.x), f64::from(v.y), f64::from(v.z)]
+}
+
 /// Valid triangles of a mesh, in input order.
-fn prepare_all(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Tri> {
+fn prepare_all(positions: &[Vec3], triangles: &[[u32; 3]]) -> Vec<Valid> {
     // Output ids are u32; anything past u32::MAX could not be reported anyway.
-    triangles
+    let valid = triangles
         .iter()
         .take(u32::MAX as usize)
         .enumerate()
         .filter_map(|(id, t)| {
             let mut p = [[0.0; 3]; 3];
             for (dst, &i) in p.iter_mut().zip(t) {
-                let v = positions.get(i as usize)?;
-                *dst = [f64::from(v.x), f64::from(v.y), f64::from(v.z)];
+                *dst = f64_point(*positions.get(i as usize)?);
             }
-            Tri::new(p, *t, id as u32)
-        })
-        .collect()
+            let tri = Tri::new(p, *t, id as u32)?;
+            Some(Valid {
+                idx: tri.idx,
+                id: tri.id,
+                axis: tri.axis as u8,
+            })
+        });
+    // Sized once (nearly every triangle is valid): collecting a filter would grow by
+    // doubling, up to twice the memory of what it holds, at the largest allocation here.
+    let mut tris = Vec::with_capacity(triangles.len().min(u32::MAX as usize));
+    tris.extend(valid);
+    tris
 }
 
 /// Pair test for two mesh triangles, with sharing derived from their indices.
@@ -354,16 +389,15 @@ struct Bvh {
 }
 
 impl Bvh {
-    fn build(tris: &[Tri]) -> Bvh {
+    fn build(tris: &[Valid], positions: &[Vec3]) -> Bvh {
         // f32 boxes from f32-exact coordinates are exact; the one-ulp widening only guards
         // against rounding when coordinates came in as arbitrary f64.
         let boxes: Vec<([f32; 3], [f32; 3])> = tris
             .iter()
-            .map(|t| (t.lo.map(|x| x.next_down()), t.hi.map(|x| x.next_up())))
-            .collect();
-        let centroids: Vec<[f32; 3]> = boxes
-            .iter()
-            .map(|(lo, hi)| [0, 1, 2].map(|k| lo[k] * 0.5 + hi[k] * 0.5))
+            .map(|t| {
+                let (lo, hi) = t.bounds(positions);
+                (lo.map(|x| x.next_down()), hi.map(|x| x.next_up()))
+            })
             .collect();
         let mut bvh = Bvh {
             nodes: Vec::new(),
@@ -371,7 +405,7 @@ impl Bvh {
         };
         if !tris.is_empty() {
             let mut order = std::mem::take(&mut bvh.order);
-            bvh.build_node(&mut order, 0, &boxes, &centroids);
+            bvh.build_node(&mut order, 0, &boxes);
             bvh.order = order;
         }
         bvh
@@ -384,7 +418,6 @@ impl Bvh {
         items: &mut [u32],
         offset: usize,
         boxes: &[([f32; 3], [f32; 3])],
-        centroids: &[[f32; 3]],
     ) -> usize {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
@@ -416,12 +449,15 @@ impl Bvh {
             2
         };
         let mid = items.len() / 2;
-        items.select_nth_unstable_by(mid, |&a, &b| {
-            centroids[a as usize][axis].total_cmp(&centroids[b as usize][axis])
-        });
+        // The boxes' centres along `axis`, computed where compared (not stored per triangle).
+        let centre = |i: u32| {
+            let (lo, hi) = &boxes[i as usize];
+            lo[axis] * 0.5 + hi[axis] * 0.5
+        };
+        items.select_nth_unstable_by(mid, |&a, &b| centre(a).total_cmp(&centre(b)));
         let (left_items, right_items) = items.split_at_mut(mid);
-        let left = self.build_node(left_items, offset, boxes, centroids);
-        let right = self.build_node(right_items, offset + mid, boxes, centroids);
+        let left = self.build_node(left_items, offset, boxes);
+        let right = self.build_node(right_items, offset + mid, boxes);
         self.nodes[id].kind = NodeKind::Inner { left, right };
         id
     }
@@ -523,7 +559,7 @@ mod tests {
         let mut out = Vec::new();
         for i in 0..tris.len() {
             for j in i + 1..tris.len() {
-                if pair_intersects(&tris[i], &tris[j]) {
+                if pair_intersects(&tris[i].tri(positions), &tris[j].tri(positions)) {
                     out.push((tris[i].id, tris[j].id));
                 }
             }

@@ -5,7 +5,7 @@
 use super::LabeledMesh;
 use super::geometry::{enclosed_volume, min_angle_deg};
 use super::intersect::self_intersections;
-use super::topology::Topology;
+use super::topology::{DisjointSets, edge_key};
 use glam::Vec3;
 use serde::Serialize;
 use std::collections::HashMap;
@@ -143,21 +143,41 @@ impl QualityReport {
 }
 
 impl LabeledMesh {
-    /// Runs every check. Cost: one BVH self-intersection pass plus linear work.
+    /// Runs every check. Cost: one BVH self-intersection pass plus linear work. The
+    /// topology and the per-edge and per-face figures are freed before the intersection
+    /// pass, whose BVH is the largest thing built here.
     pub fn quality(&self) -> QualityReport {
-        let topo = Topology::new(self.num_vertices(), &self.triangles);
-        let lengths: Vec<f64> = topo
-            .edges
-            .iter()
-            .map(|&[a, b]| self.positions[a as usize].distance(self.positions[b as usize]) as f64)
-            .collect();
+        // What `Topology` would give (its sorted unique edges, its components of faces
+        // sharing an edge) from one sorted list of (edge, face), 12 bytes a corner, instead
+        // of the whole topology with its per-edge and per-vertex lists.
+        let mut corners: Vec<([u32; 2], u32)> = Vec::with_capacity(3 * self.num_faces());
+        for (f, t) in self.triangles.iter().enumerate() {
+            corners.extend((0..3).map(|k| (edge_key(t[k], t[(k + 1) % 3]), f as u32)));
+        }
+        corners.sort_unstable();
+        let mut lengths = Vec::new();
+        let mut sets = DisjointSets::new(self.num_faces());
+        for group in corners.chunk_by(|x, y| x.0 == y.0) {
+            let [a, b] = group[0].0;
+            lengths.push(self.positions[a as usize].distance(self.positions[b as usize]) as f64);
+            for w in group.windows(2) {
+                sets.union(w[0].1, w[1].1);
+            }
+        }
+        drop(corners);
         let (mean, cv) = mean_and_cv(&lengths);
+        drop(lengths);
+        let components = sets.labels().1;
+        drop(sets);
         let angles: Vec<f64> = (0..self.num_faces())
             .map(|f| {
                 let [a, b, c] = self.corners(f);
                 min_angle_deg(a, b, c)
             })
             .collect();
+        let min_angle = angles.iter().copied().fold(f64::INFINITY, f64::min);
+        let mean_min_angle = angles.iter().sum::<f64>() / angles.len().max(1) as f64;
+        drop(angles);
         let parts: Vec<PartCheck> = self
             .classes
             .parts()
@@ -196,11 +216,11 @@ impl LabeledMesh {
             vertices: self.num_vertices(),
             faces: self.num_faces(),
             faces_per_class,
-            components: topo.face_components().1,
+            components,
             edge_length_mean: mean,
             edge_length_cv: cv,
-            min_angle_deg: angles.iter().copied().fold(f64::INFINITY, f64::min),
-            mean_min_angle_deg: angles.iter().sum::<f64>() / angles.len().max(1) as f64,
+            min_angle_deg: min_angle,
+            mean_min_angle_deg: mean_min_angle,
             duplicate_vertices: count_duplicate_vertices(&self.positions),
             self_intersecting_pairs: self_intersections(&self.positions, &self.triangles).len(),
             parts,
@@ -218,25 +238,52 @@ fn mean_and_cv(values: &[f64]) -> (f64, f64) {
 
 /// (closed and consistently oriented, vertex-manifold, Euler characteristic V − E + F) of a
 /// triangle set, counting only the vertices it uses.
+///
+/// Sorted lists rather than hash maps (12 bytes a corner at the most, one list at a time): a
+/// part of a large surface has millions of triangles, and this runs on every part.
 pub fn surface_topology(triangles: &[[u32; 3]]) -> (bool, bool, i64) {
-    let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
-    // Link of each vertex: the edges opposite to it in its faces.
-    let mut links: HashMap<u32, Vec<(u32, u32)>> = HashMap::new();
-    for &[a, b, c] in triangles {
-        for (u, v, w) in [(a, b, c), (b, c, a), (c, a, b)] {
-            *directed.entry((u, v)).or_default() += 1;
-            links.entry(w).or_default().push((u, v));
+    let corners = |t: &[u32; 3]| {
+        let [a, b, c] = *t;
+        [(a, b, c), (b, c, a), (c, a, b)]
+    };
+    // Directed edges, with repeats: closed and oriented when each occurs once and so does its
+    // reverse.
+    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(3 * triangles.len());
+    edges.extend(triangles.iter().flat_map(corners).map(|(u, v, _)| (u, v)));
+    edges.sort_unstable();
+    let once = edges.windows(2).all(|w| w[0] != w[1]);
+    let closed = once
+        && edges
+            .iter()
+            .all(|&(u, v)| edges.binary_search(&(v, u)).is_ok());
+    for e in &mut edges {
+        *e = (e.0.min(e.1), e.0.max(e.1));
+    }
+    edges.sort_unstable();
+    edges.dedup();
+    let undirected = edges.len();
+    drop(edges);
+    // Link of each vertex: the edges opposite to it in its faces, grouped by vertex.
+    let mut links: Vec<(u32, (u32, u32))> = Vec::with_capacity(3 * triangles.len());
+    links.extend(
+        triangles
+            .iter()
+            .flat_map(corners)
+            .map(|(u, v, w)| (w, (u, v))),
+    );
+    links.sort_unstable();
+    let mut vertices = 0i64;
+    let mut manifold = true;
+    let mut link = Vec::new();
+    for group in links.chunk_by(|a, b| a.0 == b.0) {
+        vertices += 1;
+        if manifold {
+            link.clear();
+            link.extend(group.iter().map(|&(_, e)| e));
+            manifold = is_single_cycle(&link);
         }
     }
-    let closed = directed
-        .iter()
-        .all(|(&(u, v), &n)| n == 1 && directed.get(&(v, u)) == Some(&1));
-    let manifold = links.values().all(|link| is_single_cycle(link));
-    let undirected: std::collections::HashSet<(u32, u32)> = directed
-        .keys()
-        .map(|&(u, v)| (u.min(v), u.max(v)))
-        .collect();
-    let euler = links.len() as i64 - undirected.len() as i64 + triangles.len() as i64;
+    let euler = vertices - undirected as i64 + triangles.len() as i64;
     (closed, manifold, euler)
 }
 

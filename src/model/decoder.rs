@@ -74,7 +74,18 @@ pub struct DecoderTopology {
 impl DecoderTopology {
     /// Subdivides `template` `num_stages - 1` times and tabulates every stage's neighbours
     /// and edges on `device`.
-    pub fn new(template: &LabeledMesh, num_stages: usize, device: &Device) -> Self {
+    ///
+    /// # Errors
+    ///
+    /// The last stage's faces (`template` faces × 4^(num_stages - 1)) over
+    /// [`crate::limits::MAX_TEMPLATE_FACES`], refused before anything is subdivided
+    /// ([`crate::limits::check_decoder_faces`]).
+    pub fn new(
+        template: &LabeledMesh,
+        num_stages: usize,
+        device: &Device,
+    ) -> Result<Self, crate::limits::LimitExceeded> {
+        crate::limits::check_decoder_faces(template.num_faces() as u64, num_stages as u64)?;
         let mut stages = Vec::with_capacity(num_stages);
         let mut mesh = template.clone();
         for s in 0..num_stages {
@@ -96,7 +107,7 @@ impl DecoderTopology {
                 None => break,
             }
         }
-        Self { stages }
+        Ok(Self { stages })
     }
 
     /// The template's positions: the decoder's starting vertices before alignment.

@@ -249,10 +249,11 @@ pub enum PhantomError {
 
 /// Fewest voxels per axis of a phantom grid.
 pub const MIN_GRID: usize = 16;
-/// Most voxels per axis.
-pub const MAX_GRID: usize = 1024;
-/// Most voxels in all (2²⁶, 256 MiB of f32 image), so a request cannot exhaust memory.
-pub const MAX_VOXELS: usize = 1 << 26;
+/// Most voxels per axis: [`crate::limits::MAX_PHANTOM_GRID_SIDE`].
+pub const MAX_GRID: usize = crate::limits::MAX_PHANTOM_GRID_SIDE.usize();
+/// Most voxels in all (2²⁶, 256 MiB of f32 image), so a request cannot exhaust memory:
+/// [`crate::limits::MAX_PHANTOM_VOXELS`].
+pub const MAX_VOXELS: usize = crate::limits::MAX_PHANTOM_VOXELS.usize();
 
 /// Synthesises one case of `organ` from `seed`.
 pub fn generate(
@@ -400,7 +401,10 @@ pub(crate) fn generate_with_stats(
         if !(MIN_GRID..=MAX_GRID).contains(&d) {
             return Err(PhantomError::InvalidGrid {
                 grid: dims,
-                reason: format!("each axis needs {MIN_GRID}..={MAX_GRID} voxels"),
+                reason: format!(
+                    "each axis needs {MIN_GRID}..={MAX_GRID} voxels (printmesh::limits::{})",
+                    crate::limits::MAX_PHANTOM_GRID_SIDE.name
+                ),
             });
         }
     }
@@ -408,7 +412,10 @@ pub(crate) fn generate_with_stats(
     if total > MAX_VOXELS {
         return Err(PhantomError::InvalidGrid {
             grid: dims,
-            reason: format!("{total} voxels exceed the limit of {MAX_VOXELS}"),
+            reason: format!(
+                "{total} voxels exceed the limit of {MAX_VOXELS} (printmesh::limits::{})",
+                crate::limits::MAX_PHANTOM_VOXELS.name
+            ),
         });
     }
     let modality = options.modality.unwrap_or(spec.modality);

@@ -19,9 +19,8 @@ use crate::template::Organ;
 use crate::volume::orientation::WorldBox;
 use crate::volume::{ImageVolume, LabelVolume};
 
-/// Largest weights file accepted (bytes). The shipped models are about 2 MB; a paper-scale
-/// model (32–320 channels, f32) is ~100 MB.
-pub const MAX_WEIGHTS_BYTES: usize = 512 << 20;
+/// Largest weights file accepted (bytes): [`crate::limits::MAX_WEIGHTS_BYTES`].
+pub const MAX_WEIGHTS_BYTES: usize = crate::limits::MAX_WEIGHTS_BYTES.usize();
 
 /// Everything the service can refuse, each naming what was wrong.
 #[derive(Debug, thiserror::Error)]
@@ -35,7 +34,11 @@ pub enum ServiceError {
         message: String,
     },
     /// The weights file is larger than [`MAX_WEIGHTS_BYTES`].
-    #[error("{origin} is {} MB; printmesh models are at most {} MB", .bytes >> 20, MAX_WEIGHTS_BYTES >> 20)]
+    #[error(
+        "{origin} is {} MB; printmesh models are at most {} MB (printmesh::limits::MAX_WEIGHTS_BYTES)",
+        .bytes >> 20,
+        MAX_WEIGHTS_BYTES >> 20
+    )]
     WeightsTooLarge {
         /// Where the weights came from.
         origin: String,

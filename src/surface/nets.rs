@@ -609,10 +609,15 @@ fn pattern_key(l: [u16; 8]) -> u32 {
 }
 
 /// One quad edge, for finding mesh edges that join the same two vertices.
+///
+/// Four per quad, so kept small (28 bytes): the two vertices as a pair (ordered as their
+/// `lo << 32 | hi` key), corner coordinates as `i32` ([`super::check_grid`] keeps every
+/// dimension under `i32::MAX / 2`); the order of (pair, face, index) is that of the wide
+/// fields.
 struct QuadEdge {
-    pair: u64,
+    pair: [u32; 2],
     /// The abstract mesh edge: its cube face (axis, lowest voxel corner) and index on it.
-    face: (usize, [i64; 3]),
+    face: (u8, [i32; 3]),
     index: u8,
     quad: u32,
     k: u8,
@@ -701,7 +706,26 @@ pub fn build(dims: [usize; 3], slots: &[u16]) -> Result<Net, SurfaceError> {
         }
         Ok((base + v as u32, topo.edge_nodes[e][slot]))
     };
-    let mut quad_edges: Vec<QuadEdge> = Vec::new();
+    // The quads' number first (one cheap pass over the voxel faces), so that the lists of
+    // quads and their edges are allocated once at their size rather than grown by doubling.
+    let mut faces = 0usize;
+    for d in 0..3 {
+        let mut lo = [0i64; 3];
+        lo[d] = -1;
+        for z in lo[2]..n[2] {
+            for y in lo[1]..n[1] {
+                for x in lo[0]..n[0] {
+                    let mut q = [x, y, z];
+                    q[d] += 1;
+                    faces += usize::from(grid.get([x, y, z]) != grid.get(q));
+                }
+            }
+        }
+    }
+    let mut quad_edges: Vec<QuadEdge> = Vec::with_capacity(4 * faces);
+    net.quads.reserve_exact(faces);
+    net.quad_chain.reserve_exact(faces);
+    net.quad_slots.reserve_exact(faces);
     for d in 0..3 {
         let (u, w) = ((d + 1) % 3, (d + 2) % 3);
         let mut lo = [0i64; 3];
@@ -753,8 +777,8 @@ pub fn build(dims: [usize; 3], slots: &[u16]) -> Result<Net, SurfaceError> {
                         corner[axis] += 1;
                         let (a, b) = (out[k].0.min(first[k1]), out[k].0.max(first[k1]));
                         quad_edges.push(QuadEdge {
-                            pair: (a as u64) << 32 | b as u64,
-                            face: (axis, corner),
+                            pair: [a, b],
+                            face: (axis as u8, corner.map(|c| c as i32)),
                             index: node % 2,
                             quad: qi,
                             k: k as u8,
@@ -786,6 +810,14 @@ pub fn build(dims: [usize; 3], slots: &[u16]) -> Result<Net, SurfaceError> {
             net.quad_centre[q] = net.push_vertex(face, cell, true)?;
         }
     }
+    // The lists grew by doubling: give back what they do not hold (up to half of them)
+    // before the net is smoothed and meshed.
+    net.positions.shrink_to_fit();
+    net.cell.shrink_to_fit();
+    net.pinned.shrink_to_fit();
+    net.quads.shrink_to_fit();
+    net.quad_chain.shrink_to_fit();
+    net.quad_slots.shrink_to_fit();
     net.start = net.positions.clone();
     if net.quads.len() >= (u32::MAX / 16) as usize {
         return Err(SurfaceError::TooLarge(net.quads.len()));
@@ -822,6 +854,7 @@ fn insert_edge_vertices(
                     end += 1;
                 }
                 let (axis, corner) = group[start].face;
+                let (axis, corner) = (axis as usize, corner.map(i64::from));
                 let mut cell = corner.map(|x| x as i32);
                 cell[axis] -= 1;
                 let v = net.push_vertex(

@@ -158,11 +158,10 @@ fn stencils(net: &Net) -> Stencils {
 /// Smooths `net.positions` in place (see the module docs), then untangles if asked
 /// (`affine`: voxel → world, for the exact intersection test on the final coordinates).
 pub fn smooth(net: &mut Net, options: &SmoothOptions, affine: DMat4) -> SmoothStats {
-    let original = net.start.clone();
     let mut stats = relax(net, options);
     net.update_centres();
     if options.untangle && options.iterations > 0 {
-        (stats.untangled, stats.intersections_left) = untangle(net, &original, affine);
+        (stats.untangled, stats.intersections_left) = untangle(net, affine);
     }
     stats
 }
@@ -170,9 +169,10 @@ pub fn smooth(net: &mut Net, options: &SmoothOptions, affine: DMat4) -> SmoothSt
 /// Rounds of halving the way back before snapping the remaining culprits to their start.
 const UNTANGLE_ROUNDS: usize = 6;
 
-/// Moves the vertices of intersecting triangles halfway back to `original`, repeatedly, and
+/// Moves the vertices of intersecting triangles halfway back to their unsmoothed positions
+/// (`net.start`, which nothing here changes: no copy of it is needed), repeatedly, and
 /// finally all the way. Returns (vertices moved, pairs still intersecting).
-fn untangle(net: &mut Net, original: &[DVec3], affine: DMat4) -> (usize, usize) {
+fn untangle(net: &mut Net, affine: DMat4) -> (usize, usize) {
     let mut moved = vec![false; net.positions.len()];
     let mut left = 0;
     for round in 0..=UNTANGLE_ROUNDS + 1 {
@@ -195,7 +195,7 @@ fn untangle(net: &mut Net, original: &[DVec3], affine: DMat4) -> (usize, usize) 
         culprits.sort_unstable();
         culprits.dedup();
         for v in culprits {
-            let (p, o) = (net.positions[v as usize], original[v as usize]);
+            let (p, o) = (net.positions[v as usize], net.start[v as usize]);
             net.positions[v as usize] = if round < UNTANGLE_ROUNDS {
                 0.5 * (p + o)
             } else {

@@ -67,7 +67,9 @@ pub struct TrainConfig {
     /// template spec's classes (`template_level` is then unused). Default: none.
     #[serde(default)]
     pub data_template: Option<DataTemplate>,
-    /// Mesh-decoder stages, in `1..=5` (each after the first subdivides the mesh once).
+    /// Mesh-decoder stages, in `1..=5` ([`crate::limits::MAX_DECODER_STAGES`]; each after the
+    /// first subdivides the mesh once, and the last may work on a mesh of at most
+    /// [`crate::limits::MAX_SUBDIVISION_LEVELS`]).
     /// Default 2.
     #[serde(default = "default_stages")]
     pub decoder_stages: usize,
@@ -262,18 +264,18 @@ impl TrainConfig {
                 self.grid, self.unet_base_channels
             ));
         }
-        if self.decoder_stages == 0 || self.decoder_stages > 5 {
+        let max_stages = crate::limits::MAX_DECODER_STAGES;
+        if self.decoder_stages == 0 || self.decoder_stages > max_stages.usize() {
             return bad(format!(
-                "decoder_stages = {} must lie in 1..=5",
-                self.decoder_stages
+                "decoder_stages = {} must lie in 1..={} (printmesh::limits::{})",
+                self.decoder_stages, max_stages.max, max_stages.name
             ));
         }
         // Stage s of the decoder works on the template subdivided s more times: its last mesh
         // is the template at level template_level + decoder_stages - 1, capped as templates are.
-        let last = (self.template_level as u64).saturating_add(self.decoder_stages as u64 - 1);
-        if let Err(e) = crate::limits::MAX_SUBDIVISION_LEVELS.check(
-            "subdivision levels of the last decoder stage (template_level + decoder_stages - 1)",
-            last,
+        if let Err(e) = crate::limits::check_last_decoder_stage(
+            self.template_level.into(),
+            self.decoder_stages as u64,
         ) {
             return bad(e.to_string());
         }
@@ -355,7 +357,7 @@ impl TrainConfig {
                 return bad("dataset.layout.count must be >= 1".into());
             }
             // The cases are listed before training: a count is memory.
-            if let Err(e) = crate::limits::MAX_DATASET_CASES.check("dataset.layout.count", *count) {
+            if let Err(e) = Layout::check_count(*count) {
                 return bad(e.to_string());
             }
         }

@@ -359,7 +359,8 @@ impl Trainer {
             )));
         }
         let val_cases = cases.split_off(cases.len() - config.validation_cases);
-        let topology = DecoderTopology::new(&template.mesh, config.decoder_stages, &device);
+        let topology = DecoderTopology::new(&template.mesh, config.decoder_stages, &device)
+            .map_err(|e| TrainError::Config(e.to_string()))?;
         let supervised = supervised_classes(&classes);
         let class_faces = topology
             .stages

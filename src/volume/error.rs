@@ -97,8 +97,8 @@ pub enum VolumeError {
     /// The file, or the voxel data its header implies, exceeds the byte budget; refused
     /// before anything that size is allocated or inflated.
     #[error(
-        "{format}: {what} is {}, over the limit of {limit} bytes (raise ReadOptions::max_bytes \
-         if the file is genuine)",
+        "{format}: {what} is {}, over the limit of {limit} bytes (ReadOptions::max_bytes, by \
+         default printmesh::limits::MAX_SCAN_BYTES: raise it if the file is genuine)",
         describe_bytes(*needed)
     )]
     TooLarge {

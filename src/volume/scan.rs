@@ -9,9 +9,8 @@ use super::error::VolumeError;
 use serde::Serialize;
 use std::fmt;
 
-/// 2 GiB: larger than any CT or MRI volume printmesh is meant for, small enough to fail
-/// cleanly in a browser tab instead of aborting on allocation.
-pub const DEFAULT_MAX_BYTES: u64 = 2 << 30;
+/// The default `ReadOptions::max_bytes`, 2 GiB: [`crate::limits::MAX_SCAN_BYTES`].
+pub const DEFAULT_MAX_BYTES: u64 = crate::limits::MAX_SCAN_BYTES.max;
 
 /// How to read a scan.
 #[derive(Clone, Debug, PartialEq, Eq)]

@@ -18,10 +18,12 @@ pub mod viewer;
 
 use wasm_bindgen::prelude::*;
 
-/// Largest scan file the page reads (bytes); the decoded volume has its own limit below.
-pub const MAX_FILE_BYTES: u64 = 768 << 20;
-/// Largest decoded volume (f32 bytes plus the stored voxels), within wasm32's 4 GiB.
-pub const MAX_VOLUME_BYTES: u64 = 768 << 20;
+/// Largest scan file the page reads (bytes); the decoded volume has its own limit below:
+/// [`crate::limits::MAX_WEB_FILE_BYTES`].
+pub const MAX_FILE_BYTES: u64 = crate::limits::MAX_WEB_FILE_BYTES.max;
+/// Largest decoded volume (f32 bytes plus the stored voxels), within wasm32's 4 GiB:
+/// [`crate::limits::MAX_WEB_VOLUME_BYTES`].
+pub const MAX_VOLUME_BYTES: u64 = crate::limits::MAX_WEB_VOLUME_BYTES.max;
 
 /// What went wrong, as the page tells it (`err.name`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -15,13 +15,12 @@ use serde_json::Value;
 
 use super::error::WeightsError;
 
-/// Largest accepted JSON header (the `safetensors` reference accepts 100 MB; ours are a few
-/// kilobytes, so 16 MiB is generous and bounds what a hostile file can make us parse).
-pub const MAX_HEADER_BYTES: u64 = 16 << 20;
-/// Largest number of tensors in one file.
-pub const MAX_TENSORS: usize = 1 << 16;
-/// Largest tensor rank.
-pub const MAX_RANK: usize = 8;
+/// Largest accepted JSON header ([`crate::limits::MAX_WEIGHTS_HEADER_BYTES`]).
+const MAX_HEADER_BYTES: u64 = crate::limits::MAX_WEIGHTS_HEADER_BYTES.max;
+/// Largest number of tensors in one file ([`crate::limits::MAX_WEIGHTS_TENSORS`]).
+const MAX_TENSORS: usize = crate::limits::MAX_WEIGHTS_TENSORS.usize();
+/// Largest tensor rank ([`crate::limits::MAX_TENSOR_RANK`]).
+const MAX_RANK: usize = crate::limits::MAX_TENSOR_RANK.usize();
 /// The reserved header key for the string-to-string metadata map.
 pub const METADATA_KEY: &str = "__metadata__";
 /// Error text the header visitor uses to signal too many entries.

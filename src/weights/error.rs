@@ -13,8 +13,11 @@ pub enum WeightsError {
         /// The file's length.
         len: usize,
     },
-    #[error("safetensors header of {len} bytes exceeds the limit of {max} bytes")]
-    /// The header length exceeds [`MAX_HEADER_BYTES`](super::container::MAX_HEADER_BYTES).
+    #[error(
+        "safetensors header of {len} bytes exceeds the limit of {max} bytes \
+         (printmesh::limits::MAX_WEIGHTS_HEADER_BYTES)"
+    )]
+    /// The header length exceeds [`MAX_WEIGHTS_HEADER_BYTES`](crate::limits::MAX_WEIGHTS_HEADER_BYTES).
     HeaderTooLarge {
         /// The claimed header length.
         len: u64,
@@ -44,8 +47,10 @@ pub enum WeightsError {
     #[error("safetensors header is not a JSON object: {0}")]
     /// The header is not a JSON object (serde_json's reason), or has a duplicate key.
     HeaderNotJson(String),
-    #[error("safetensors header lists more than {max} tensors")]
-    /// More tensors than [`MAX_TENSORS`](super::container::MAX_TENSORS).
+    #[error(
+        "safetensors header lists more than {max} tensors (printmesh::limits::MAX_WEIGHTS_TENSORS)"
+    )]
+    /// More tensors than [`MAX_WEIGHTS_TENSORS`](crate::limits::MAX_WEIGHTS_TENSORS).
     TooManyTensors {
         /// The limit.
         max: usize,
@@ -66,8 +71,10 @@ pub enum WeightsError {
         /// The dtype as the file spells it.
         dtype: String,
     },
-    #[error("tensor {name:?}: rank {rank} exceeds the limit of {max}")]
-    /// More dimensions than [`MAX_RANK`](super::container::MAX_RANK).
+    #[error(
+        "tensor {name:?}: rank {rank} exceeds the limit of {max} (printmesh::limits::MAX_TENSOR_RANK)"
+    )]
+    /// More dimensions than [`MAX_TENSOR_RANK`](crate::limits::MAX_TENSOR_RANK).
     RankTooLarge {
         /// The tensor.
         name: String,

@@ -199,7 +199,8 @@ pub mod limits {
     pub const BASE_CHANNELS: usize = 256;
     /// Largest `model.decoder.feature_channels`.
     pub const FEATURE_CHANNELS: usize = 8192;
-    /// Largest `model.decoder.stages` ([`crate::limits::MAX_DECODER_STAGES`]).
+    /// Largest `model.decoder.stages` ([`crate::limits::MAX_DECODER_STAGES`], what training
+    /// allows).
     pub const STAGES: usize = crate::limits::MAX_DECODER_STAGES.usize();
     /// Largest `model.decoder.hidden`.
     pub const HIDDEN: usize = 1024;
@@ -247,7 +248,17 @@ impl WeightsMeta {
             1,
             limits::FEATURE_CHANNELS,
         )?;
-        range("model.decoder.stages", d.stages, 1, limits::STAGES)?;
+        if !(1..=limits::STAGES).contains(&d.stages) {
+            return Err(WeightsError::MetadataOutOfRange {
+                field: "model.decoder.stages",
+                reason: format!(
+                    "{} is outside 1..={} (printmesh::limits::{})",
+                    d.stages,
+                    limits::STAGES,
+                    crate::limits::MAX_DECODER_STAGES.name
+                ),
+            });
+        }
         range("model.decoder.hidden", d.hidden, 1, limits::HIDDEN)?;
         range(
             "model.decoder.graph_convs",
@@ -268,6 +279,16 @@ impl WeightsMeta {
                 reason: format!("{} exceeds {max_level}", self.template.subdivision_level),
             });
         }
+        // As in training: the last stage's mesh is the template subdivided stages - 1 more
+        // times, capped as a template is.
+        crate::limits::check_last_decoder_stage(
+            self.template.subdivision_level.into(),
+            d.stages as u64,
+        )
+        .map_err(|e| WeightsError::MetadataOutOfRange {
+            field: "model.decoder.stages",
+            reason: e.to_string(),
+        })?;
         let step = 1usize << (u.levels - 1);
         for &g in &self.preprocessing.grid {
             range("preprocessing.grid", g, 1, limits::GRID)?;

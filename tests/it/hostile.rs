@@ -48,6 +48,8 @@ enum Cli {
     Train,
     /// `printmesh template --spec INPUT -o out.glb ARGS`: a template spec.
     Template,
+    /// `printmesh eval --config INPUT ARGS`: an evaluation config.
+    Eval,
 }
 
 /// What a case must give.
@@ -81,6 +83,7 @@ const WEIGHTS: &[Cli] = &[Cli::Weights];
 const TRAIN: &[Cli] = &[Cli::Train];
 const TEMPLATE: &[Cli] = &[Cli::Template];
 const SURFACE: &[Cli] = &[Cli::Surface];
+const EVAL: &[Cli] = &[Cli::Eval];
 const TENSOR_LIMIT: &str = "MAX_GRID_VOXEL_CHANNELS";
 
 const PARENT: &str = "is refused: a `..` component";
@@ -88,12 +91,13 @@ const ABSOLUTE: &str = "is refused: an absolute path";
 const ESCAPES: &str = "is refused: it resolves (through a symbolic link) to a file outside";
 const NOT_REGULAR: &str = "is refused: it is not a regular file (a FIFO, device or socket)";
 const FOLDER: &str = "is refused: it is a folder, not a regular file";
-const OVER_BUDGET: &str = "over the limit of 2147483648 bytes";
+const OVER_BUDGET: &str = "over the limit of 2147483648 bytes (ReadOptions::max_bytes, by default \
+    printmesh::limits::MAX_SCAN_BYTES";
 const WALL_AS_PART: &str = r#"cells[0].part: "LV_RV" is a wall, not a part"#;
 /// The reader's budget in `surface`: MAX_SURFACE_VOXELS voxels as f32.
-const SURFACE_BUDGET: &str = "over the limit of 1073741824 bytes (raise ReadOptions::max_bytes \
-    if the file is genuine); `surface` reads at most 1073741824 bytes, 268435456 voxels as f32 \
-    (printmesh::limits::MAX_SURFACE_VOXELS)";
+const SURFACE_BUDGET: &str = "over the limit of 1073741824 bytes (ReadOptions::max_bytes, by \
+    default printmesh::limits::MAX_SCAN_BYTES: raise it if the file is genuine); `surface` reads \
+    at most 1073741824 bytes, 268435456 voxels as f32 (printmesh::limits::MAX_SURFACE_VOXELS)";
 
 macro_rules! case {
     ($name:literal, $input:literal, $commands:expr, $expect:expr) => {
@@ -343,6 +347,29 @@ const CASES: &[Case] = &[
         Expect::Refused(TENSOR_LIMIT)
     ),
     case!(
+        "weights-deep-decoder",
+        "deep_decoder.safetensors",
+        Some(make_deep_decoder_weights),
+        &[],
+        WEIGHTS,
+        Expect::Refused(
+            "the \"printmesh\" metadata field model.decoder.stages: subdivision levels of the last \
+             decoder stage (template_level + decoder_stages - 1) is 10, the limit is 6 \
+             (printmesh::limits::MAX_SUBDIVISION_LEVELS)"
+        )
+    ),
+    case!(
+        "weights-many-stages",
+        "many_stages.safetensors",
+        Some(make_many_stages_weights),
+        &[],
+        WEIGHTS,
+        Expect::Refused(
+            "the \"printmesh\" metadata field model.decoder.stages: 8 is outside 1..=5 \
+             (printmesh::limits::MAX_DECODER_STAGES)"
+        )
+    ),
+    case!(
         "weights-truncated",
         "truncated.safetensors",
         Some(make_truncated_weights),
@@ -374,6 +401,24 @@ const CASES: &[Case] = &[
         Expect::Refused(
             "dataset.layout.count is 1000000000000, the limit is 65536 \
              (printmesh::limits::MAX_DATASET_CASES)"
+        )
+    ),
+    case!(
+        "eval-huge-dataset",
+        "eval_huge_dataset.json",
+        EVAL,
+        Expect::Refused(
+            "dataset.layout.count is 1000000000000, the limit is 65536 \
+             (printmesh::limits::MAX_DATASET_CASES)"
+        )
+    ),
+    case!(
+        "config-data-template-deep-decoder",
+        "config_data_template_deep_decoder.train.json",
+        TRAIN,
+        Expect::Refused(
+            "training config is not valid: faces of the last decoder stage (the template's 35724 \
+             × 4^4) is 9145344, the limit is 4194304 (printmesh::limits::MAX_TEMPLATE_FACES)"
         )
     ),
     case!(
@@ -479,7 +524,7 @@ const CASES: &[Case] = &[
         SURFACE,
         Expect::Refused(
             "faces of the surface (voxel faces between different labels) is 9336408, the \
-             limit is 8388608 (printmesh::limits::MAX_SURFACE_FACES)"
+             limit is 2097152 (printmesh::limits::MAX_SURFACE_FACES)"
         )
     ),
     case!(
@@ -641,6 +686,7 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
             out.into(),
         ],
         Cli::Train => vec!["train".into(), "--config".into(), input.into()],
+        Cli::Eval => vec!["eval".into(), "--config".into(), input.into()],
         Cli::Template => vec![
             "template".into(),
             "--spec".into(),
@@ -725,6 +771,34 @@ fn run_cli(cli: Cli, input: &Path, args: &[&str], dir: &Path) -> Run {
 /// every field within its own range, but the largest tensor 1024³ × 512 f32 (2 TiB). Must be
 /// refused from the metadata, before a network is built.
 fn make_huge_weights(dir: &Path) {
+    write_edited_heart_weights(&dir.join("huge.safetensors"), |meta| {
+        meta["preprocessing"]["grid"] = serde_json::json!([1024, 1024, 1024]);
+        meta["model"]["unet"]["base_channels"] = serde_json::json!(256);
+    });
+}
+
+/// The shipped heart model on a level-6 template with 5 decoder stages (each within its own
+/// range): the last stage a level-10 mesh, 150 · 4^10 faces. Refused from the metadata, as
+/// the training config is.
+fn make_deep_decoder_weights(dir: &Path) {
+    write_edited_heart_weights(&dir.join("deep_decoder.safetensors"), |meta| {
+        meta["template"]["subdivision_level"] = serde_json::json!(6);
+        meta["model"]["decoder"]["stages"] = serde_json::json!(5);
+    });
+}
+
+/// The shipped heart model on a level-6 template with 8 decoder stages (the format's old
+/// cap): ~150 · 4^13 faces were subdivided once; 8 is more stages than training allows.
+fn make_many_stages_weights(dir: &Path) {
+    write_edited_heart_weights(&dir.join("many_stages.safetensors"), |meta| {
+        meta["template"]["subdivision_level"] = serde_json::json!(6);
+        meta["model"]["decoder"]["stages"] = serde_json::json!(8);
+    });
+}
+
+/// The shipped heart model with its `"printmesh"` metadata edited by `edit`, written to
+/// `path` (the tensors as shipped).
+fn write_edited_heart_weights(path: &Path, edit: impl Fn(&mut serde_json::Value)) {
     let bytes = default_weights(Organ::Heart).unwrap();
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
     let mut header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
@@ -733,14 +807,13 @@ fn make_huge_weights(dir: &Path) {
         .unwrap()
         .to_string();
     let mut meta: serde_json::Value = serde_json::from_str(&meta).unwrap();
-    meta["preprocessing"]["grid"] = serde_json::json!([1024, 1024, 1024]);
-    meta["model"]["unet"]["base_channels"] = serde_json::json!(256);
+    edit(&mut meta);
     header["__metadata__"][META_KEY] = serde_json::Value::String(meta.to_string());
     let header = serde_json::to_vec(&header).unwrap();
     let mut out = (header.len() as u64).to_le_bytes().to_vec();
     out.extend(header);
     out.extend(&bytes[8 + n..]);
-    std::fs::write(dir.join("huge.safetensors"), out).unwrap();
+    std::fs::write(path, out).unwrap();
 }
 
 /// The shipped heart model cut in the middle of its tensor data.

@@ -293,7 +293,7 @@ fn decoder_vertex_counts_follow_template_subdivision() {
     let device = Device::flex();
     let template = Template::preset(Organ::Heart, 0).unwrap();
     let stages = 3;
-    let topology = DecoderTopology::new(&template.mesh, stages, &device);
+    let topology = DecoderTopology::new(&template.mesh, stages, &device).unwrap();
     assert_eq!(topology.stages.len(), stages);
     for (s, st) in topology.stages.iter().enumerate() {
         let preset = Template::preset(Organ::Heart, s as u32).unwrap();
@@ -346,7 +346,7 @@ fn backward_through_unet_and_decoder_gives_finite_nonzero_gradients() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let template = Template::preset(Organ::Heart, 0).unwrap();
-    let topology = DecoderTopology::new(&template.mesh, 2, &device);
+    let topology = DecoderTopology::new(&template.mesh, 2, &device).unwrap();
     let ucfg = UNet3dConfig::new(1, 4).with_levels(3).with_base_channels(8);
     let unet = ucfg.init(&device);
     let fc: usize = ucfg.feature_channels().iter().sum();
@@ -438,7 +438,7 @@ fn timings_at_64_cubed() {
     let _ = out.logits.clone().into_data();
     let t_unet = t0.elapsed().as_secs_f64() * 1e3;
     let template = Template::preset(Organ::Heart, 0).unwrap();
-    let topology = DecoderTopology::new(&template.mesh, 4, &device);
+    let topology = DecoderTopology::new(&template.mesh, 4, &device).unwrap();
     let fc: usize = ucfg.feature_channels().iter().sum();
     let decoder = MeshDecoderConfig::new(fc).with_stages(4).init(&device);
     let t1 = Instant::now();
@@ -472,7 +472,7 @@ fn wgpu_matches_flex() {
         .collect();
     let run =
         |device: &Device, unet: &printmesh::model::UNet3d, dec: &printmesh::model::MeshDecoder| {
-            let topology = DecoderTopology::new(&template.mesh, 2, device);
+            let topology = DecoderTopology::new(&template.mesh, 2, device).unwrap();
             let t0 = Instant::now();
             let out = unet.forward(tensor(x.clone(), [1, 1, 16, 16, 16], device));
             let mesh = dec.forward(&out.features, topology.initial_vertices(device), &topology);
@@ -507,7 +507,7 @@ fn learned_neighbourhood_sampling_is_trained_through_the_sampling() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex().autodiff();
     let template = Template::preset(Organ::Hippocampus, 0).unwrap();
-    let topology = DecoderTopology::new(&template.mesh, 1, &device);
+    let topology = DecoderTopology::new(&template.mesh, 1, &device).unwrap();
     let ucfg = UNet3dConfig::new(1, 3).with_levels(2).with_base_channels(4);
     let unet = ucfg.init(&device);
     let fc: usize = ucfg.feature_channels().iter().sum();

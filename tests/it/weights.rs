@@ -295,9 +295,19 @@ fn container_errors_name_the_problem() {
     assert!(matches!(parse_err(&[]), ShortFile { len: 0 }));
     assert!(matches!(parse_err(&[1; 7]), ShortFile { len: 7 }));
 
-    let mut huge = (container::MAX_HEADER_BYTES + 1).to_le_bytes().to_vec();
+    let max = printmesh::limits::MAX_WEIGHTS_HEADER_BYTES.max;
+    let mut huge = (max + 1).to_le_bytes().to_vec();
     huge.extend_from_slice(b"{}");
-    assert!(matches!(parse_err(&huge), HeaderTooLarge { .. }));
+    let e = parse_err(&huge);
+    assert!(matches!(e, HeaderTooLarge { .. }));
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "safetensors header of {} bytes exceeds the limit of {max} bytes \
+             (printmesh::limits::MAX_WEIGHTS_HEADER_BYTES)",
+            max + 1
+        )
+    );
     assert!(matches!(
         parse_err(&u64::MAX.to_le_bytes()),
         HeaderTooLarge { .. }

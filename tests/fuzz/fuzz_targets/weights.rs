@@ -13,6 +13,10 @@ mod container;
 #[allow(dead_code)]
 #[path = "../../../src/weights/error.rs"]
 mod error;
+// The caps container.rs reads (`crate::limits`).
+#[allow(dead_code)]
+#[path = "../../../src/limits.rs"]
+mod limits;
 
 use container::{Dtype, parse, write};
 

@@ -4,6 +4,10 @@
 
 #[path = "../../../src/volume/mod.rs"]
 pub mod volume;
+// The caps the readers use (`crate::limits`).
+#[allow(dead_code)]
+#[path = "../../../src/limits.rs"]
+pub mod limits;
 
 use volume::ReadOptions;
 
