@@ -6,17 +6,19 @@
 # Needs the built CLI (cargo build) and Python 3 with numpy and nibabel; fetches the data with
 # tests/tools/fetch_test_data.sh colin27 (into the data cache, never committed).
 #
-#   results/real/colin27_hippocampus.sh [WEIGHTS.safetensors | shipped ...]
+#   results/real/colin27_hippocampus.sh [WEIGHTS.safetensors[,LOCALISER.safetensors] | shipped ...]
 #
 # Rows per weights (default: the shipped model): `--roi` = each side's AAL box + 10 % (as a user
 # would draw it), and the whole head given with `--organ hippocampus` only (the model reconstructs
 # one hippocampus: that row is scored against the side the mesh lies in, by its centroid's x).
 set -euo pipefail
-given=("$@"); weights=()  # weights paths made absolute before the cd below
+given=("$@"); weights=(); localisers=()  # paths made absolute before the cd below
 for w in "$@"; do
-  if [ "$w" = shipped ]; then weights+=(""); else weights+=("$(realpath -m -- "$w")"); fi
+  if [ "$w" = shipped ]; then weights+=(""); localisers+=(""); continue; fi
+  weights+=("$(realpath -m -- "${w%%,*}")")
+  if [[ "$w" == *,* ]]; then localisers+=("$(realpath -m -- "${w#*,}")"); else localisers+=(""); fi
 done
-[ $# -gt 0 ] || { weights=(""); given=("shipped"); }
+[ $# -gt 0 ] || { weights=(""); localisers=(""); given=("shipped"); }
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/mricron-data"
@@ -42,6 +44,7 @@ n=0
 for i in "${!weights[@]}"; do
   w="${weights[$i]}"
   wargs=(); [ -z "$w" ] || wargs=(--weights "$w")
+  [ -z "${localisers[$i]}" ] || wargs+=(--localiser "${localisers[$i]}")
   for input in left right whole; do
     args=(); [ "$input" = whole ] || args=(--roi "$(cat "$work/$input.roi")")
     for side in left right; do

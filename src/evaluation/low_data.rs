@@ -242,6 +242,7 @@ pub fn run(
             models: vec![ModelEntry {
                 name: "printmesh".into(),
                 weights: Some(weights),
+                localiser: None,
             }],
             voxel_baseline: true,
             untangled: false,

@@ -120,6 +120,11 @@ pub struct ModelEntry {
     /// The weights file; default: the shipped model of the organ.
     #[serde(default)]
     pub weights: Option<PathBuf>,
+    /// The weights file of a localiser for the model's first pass on a whole scan
+    /// ([`crate::reconstruct::Model::localiser`], as `reconstruct --localiser`); default: the
+    /// shipped localiser for the shipped model, none for a weights file.
+    #[serde(default)]
+    pub localiser: Option<PathBuf>,
 }
 
 /// The voxel baseline's name in the tables.
@@ -172,6 +177,7 @@ impl EvalConfig {
             vec![ModelEntry {
                 name: "printmesh".into(),
                 weights: None,
+                localiser: None,
             }]
         } else {
             self.models.clone()
@@ -184,10 +190,17 @@ impl EvalConfig {
             .into_iter()
             .map(|entry| {
                 let bytes = Weights::read_or_shipped(entry.weights.as_deref(), self.organ)?.bytes;
+                let localiser = match &entry.localiser {
+                    Some(path) => Some(Weights::read(path)?.bytes),
+                    None => None,
+                };
                 // The shipped model comes with its shipped localiser, as on the command line.
-                let model = Model::from_bytes(&bytes, device).and_then(|m| match entry.weights {
-                    None => with_shipped_localiser(m, device),
-                    Some(_) => Ok(m),
+                let model = Model::from_bytes(&bytes, device).and_then(|m| {
+                    match (localiser, &entry.weights) {
+                        (Some(l), _) => m.with_localiser(Model::from_bytes(&l, device)?),
+                        (None, None) => with_shipped_localiser(m, device),
+                        (None, Some(_)) => Ok(m),
+                    }
                 });
                 match model {
                     Ok(model) => Ok((entry.name, model)),

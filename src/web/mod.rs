@@ -1,7 +1,7 @@
 //! The browser build's JavaScript API (wasm-bindgen); www/API.md documents it for the page.
 //!
-//! - [`engine`]: the compute device: burn's WebGPU backend, or its CPU backend when the browser
-//!   has no WebGPU adapter.
+//! - [`engine`]: the compute device: burn's WebGPU backend on a real GPU, or its CPU backend
+//!   where the browser has no WebGPU adapter or only a software rasteriser.
 //! - [`input`]: volumes from dropped files or built-in phantoms.
 //! - [`scan_view`]: a scan's slices before reconstruction and the region drawn on them.
 //! - [`session`]: a reconstruction and what the page reads from it (statistics, exports,

@@ -11,7 +11,7 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct EvalArgs {
-    /// Evaluation config (JSON: organ, dataset, models [{name, weights}], voxel_baseline,
+    /// Evaluation config (JSON: organ, dataset, models [{name, weights, localiser}], voxel_baseline,
     /// points_per_class, wall_tolerance_mm, seed, output_dir). Writes tables.md, classes.csv and cases.csv into output_dir.
     #[arg(long, value_name = "EVAL.json")]
     config: PathBuf,
