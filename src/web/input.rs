@@ -2,6 +2,7 @@
 //! built-in phantom with its exact labels.
 
 use super::{ErrorKind, MAX_FILE_BYTES, MAX_VOLUME_BYTES, js_error};
+use crate::limits::{MAX_WEB_FILE_BYTES, MAX_WEB_VOLUME_BYTES};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
 use crate::view::slices::Window;
@@ -156,11 +157,12 @@ fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
         return Err(js_error(
             ErrorKind::InputTooLarge,
             format!(
-                "the {} files dropped hold {} MB, more than the {} MB the page handles; drop \
-                 one series, or use the command-line printmesh",
+                "the {} files dropped hold {} MB, more than the {} MB the page handles \
+                 (printmesh::limits::{}); drop one series, or use the command-line printmesh",
                 files.len(),
                 total >> 20,
-                MAX_VOLUME_BYTES >> 20
+                MAX_VOLUME_BYTES >> 20,
+                MAX_WEB_VOLUME_BYTES.name
             ),
         ));
     }
@@ -194,9 +196,11 @@ fn too_large(file_name: &str, len: usize) -> Option<JsValue> {
         js_error(
             ErrorKind::InputTooLarge,
             format!(
-                "{file_name} is {:.0} MB; the page reads files up to {} MB (use the command-line printmesh for larger scans)",
+                "{file_name} is {:.0} MB; the page reads files up to {} MB \
+                 (printmesh::limits::{}; use the command-line printmesh for larger scans)",
                 len as f64 / 1e6,
-                MAX_FILE_BYTES >> 20
+                MAX_FILE_BYTES >> 20,
+                MAX_WEB_FILE_BYTES.name
             ),
         )
     })
@@ -232,11 +236,13 @@ fn load(
         } => js_error(
             ErrorKind::InputTooLarge,
             format!(
-                "{file_name} ({format}): {what} is {}, more than the {} MB the page handles; \
-                 downsample or crop the scan first, or use the command-line printmesh",
+                "{file_name} ({format}): {what} is {}, more than the {} MB the page handles \
+                 (printmesh::limits::{}); downsample or crop the scan first, or use the \
+                 command-line printmesh",
                 // No size: the voxel count overflows wasm32's 32-bit sizes.
                 needed.map_or("over 4 GiB".to_string(), |n| format!("{} MB", n >> 20)),
-                MAX_VOLUME_BYTES >> 20
+                MAX_VOLUME_BYTES >> 20,
+                MAX_WEB_VOLUME_BYTES.name
             ),
         ),
         VolumeError::MissingSidecar { format, name } => js_error(

@@ -1023,7 +1023,7 @@ async function runMode(mode, ctx) {
       const bad = [
         { name: 'corrupt.nii.gz', mimeType: 'application/gzip', buffer: corrupt, expect: /truncated/i, what: 'a truncated .nii.gz' },
         { name: 'noise.nii', mimeType: 'application/octet-stream', buffer: randomBytes(4096), expect: /not a NIfTI|sizeof_hdr/i, what: 'random bytes' },
-        { name: 'huge.nii', mimeType: 'application/octet-stream', buffer: hugeNiftiHeader(), expect: /more than the \d+ MB the page handles/, kind: /InputTooLarge/, what: 'a header claiming 2048³ float32 voxels (32 GiB)' },
+        { name: 'huge.nii', mimeType: 'application/octet-stream', buffer: hugeNiftiHeader(), expect: /more than the \d+ MB the page handles \(printmesh::limits::MAX_WEB_VOLUME_BYTES\)/, kind: /InputTooLarge/, what: 'a header claiming 2048³ float32 voxels (32 GiB)' },
       ];
       for (const f of bad) {
         const k = await stateCount(page);
