@@ -60,11 +60,12 @@ done
 
 out=results/real/colin27_hippocampus.md
 python3 - "$work" "$data/aal.nii.gz" > "$out.tmp" <<'PY'
-import os, re, sys
+import os, sys
 import nibabel as nib, numpy as np
 
 sys.path.insert(0, "tests/tools")
 from glb_parts import part_centroids  # noqa: E402
+from reconstruct_log import organ_mask, validity  # noqa: E402
 
 work, aal_path = sys.argv[1:3]
 PARTS = ["anterior", "posterior"]
@@ -98,13 +99,8 @@ for n, (weights, inp, side, rc, secs) in enumerate(runs):
         err = log.strip().splitlines()[-1] if log.strip() else "no output"
         rows.append(f"| {label} | – | failed (exit {rc}: {err.replace('|', '/')}) |||||| {secs} |")
         continue
-    m = re.search(r"organ mask: union of the parts Dice ([0-9.]+), ([0-9.]+) % of the mesh "
-                  r"inside the organ \(mesh ([0-9.]+) mL, mask ([0-9.]+) mL\)", log)
-    union, inside, mesh_ml = (m.group(1), m.group(2) + " %", m.group(3)) if m else ("–",) * 3
-    v = re.search(r"valid: (\w+)", log)
-    failing = [re.sub(r"\s+", " ", f.strip()) for f in
-               re.findall(r"^\s*(.*?):? FAIL$", log, re.M) if not f.strip().startswith("valid")]
-    valid = (v.group(1) + (f" ({'; '.join(failing)})" if failing else "")) if v else "–"
+    union, inside, mesh_ml = organ_mask(log)
+    valid = validity(log)
     if all(p in cen for p in PARTS):
         order = "yes" if cen["anterior"][1] > cen["posterior"][1] else "no"
         union_c = (cen["anterior"] + cen["posterior"]) / 2

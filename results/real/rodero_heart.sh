@@ -51,6 +51,7 @@ import nibabel as nib, numpy as np
 
 sys.path.insert(0, "tests/tools")
 from glb_parts import part_centroids  # noqa: E402
+from reconstruct_log import organ_mask, validity  # noqa: E402
 
 work, case, roi, build_s = sys.argv[1:5]
 PARTS = ["LV", "RV", "LA", "RA"]
@@ -99,13 +100,8 @@ for n, line in enumerate(open(os.path.join(work, "runs.tsv"))):
         err = log.strip().splitlines()[-1] if log.strip() else "no output"
         rows.append(f"| {label} | failed (exit {rc}: {err.replace('|', '/')}) ||||||||| {secs} |")
         continue
-    m = re.search(r"organ mask: union of the parts Dice ([0-9.]+), ([0-9.]+) % of the mesh "
-                  r"inside the organ \(mesh ([0-9.]+) mL, mask ([0-9.]+) mL\)", log)
-    union, inside, mesh_ml = (m.group(1), m.group(2) + " %", m.group(3)) if m else ("–",) * 3
-    v = re.search(r"valid: (\w+)", log)
-    failing = [re.sub(r"\s+", " ", f.strip()) for f in
-               re.findall(r"^\s*(.*?):? FAIL$", log, re.M) if not f.strip().startswith("valid")]
-    valid = (v.group(1) + (f" ({'; '.join(failing)})" if failing else "")) if v else "–"
+    union, inside, mesh_ml = organ_mask(log)
+    valid = validity(log)
     glb = os.path.join(work, f"run{n}.glb")
     seg = os.path.join(work, f"run{n}.seg.nii.gz")
     mesh_c = part_centroids(glb, PARTS) if os.path.exists(glb) else {}

@@ -3,8 +3,9 @@
 //!
 //! A rectangle dragged on a slice image selects a range of voxels along the image's two voxel
 //! axes ([`SlicePlane`]); the region is a [`VoxelBox`] of the scan, so a drag on another view
-//! refines two of its three ranges and keeps the third. Its world box ([`world_box`], RAS mm)
-//! is what the reconstruction gets, as text rounded to 0.1 mm ([`format_box`], what `--roi`
+//! refines two of its three ranges and keeps the third. Its world box
+//! ([`WorldBox::of_voxels`], RAS mm: the bounding box of its corner voxels' centres, which on an
+//! oblique scan is the axis-aligned box around the rotated voxel box) is what the reconstruction gets, as text rounded to 0.1 mm ([`format_box`], what `--roi`
 //! parses). The way back, from a typed box to the voxels to draw, is [`voxel_box`].
 //!
 //! Every mapping between image pixels and voxels goes through [`SlicePlane`], the layout the
@@ -69,17 +70,9 @@ pub fn slice_rect(dims: [usize; 3], axis: usize, region: VoxelBox) -> Result<[f6
     Ok([xa.min(xb), ya.min(yb), xa.max(xb), ya.max(yb)])
 }
 
-/// The world box (RAS mm) of `region`: the bounding box of its corner voxels' centres, as
-/// [`WorldBox::of_voxels`] gives the whole scan's box when no region is set. For an oblique
-/// scan the voxel box is a rotated box in the world; this is the axis-aligned box of its 8
-/// corners, the smallest world box that contains it (so it holds a little more than was drawn).
-pub fn world_box<T: Copy>(scan: &Volume<T>, region: VoxelBox) -> WorldBox {
-    WorldBox::of_voxels(scan, region)
-}
-
 /// The voxels of `scan` that a world box (RAS mm) selects: its 8 corners mapped to continuous
 /// voxel coordinates, their bounding box rounded to the nearest voxel centres and clipped to
-/// the scan. A box made by [`world_box`] and [`format_box`] gives its region back when the
+/// the scan. A box made by [`WorldBox::of_voxels`] and [`format_box`] gives its region back when the
 /// scan is not oblique (the 0.05 mm of rounding is well under half a voxel); for an oblique
 /// scan the result contains the box. `None` when the box does not overlap the scan.
 pub fn voxel_box<T: Copy>(scan: &Volume<T>, world: WorldBox) -> Option<VoxelBox> {
@@ -180,7 +173,7 @@ mod tests {
         assert_eq!(r.lo, [5, 19, 0]);
         assert_eq!(r.hi, [24, 26, 19]);
         // By hand: x = 10 − 2 i ∈ {0, −38}; y = 20 − 1.5 j ∈ {−8.5, −19}; z = −30 + 3 k ∈ {−30, 27}.
-        let w = world_box(&s, r);
+        let w = WorldBox::of_voxels(&s, r);
         assert_eq!(w.lo, DVec3::new(-38.0, -19.0, -30.0));
         assert_eq!(w.hi, DVec3::new(0.0, -8.5, 27.0));
         assert_eq!(format_box(&w), "-38.0,-19.0,-30.0,0.0,-8.5,27.0");
@@ -197,7 +190,7 @@ mod tests {
             .unwrap();
         assert_eq!(r2.lo, [5, 2, 4]);
         assert_eq!(r2.hi, [24, 12, 15]);
-        let w2 = world_box(&s, r2);
+        let w2 = WorldBox::of_voxels(&s, r2);
         // y = 20 − 1.5 j ∈ {17, 2}; z = −30 + 3 k ∈ {−18, 15}.
         assert_eq!(format_box(&w2), "-38.0,2.0,-18.0,0.0,17.0,15.0");
         assert_eq!(slice_rect(s.dims, 0, r2).unwrap(), [2.0, 4.0, 13.0, 16.0]);
@@ -216,7 +209,7 @@ mod tests {
         assert_eq!(r.lo, [0, 4, 11]);
         assert_eq!(r.hi, [15, 9, 30]);
         // By hand: x = −12 + 0.5 k ∈ {−6.5, 3}; y = 5 − 2 i ∈ {5, −25}; z = 40 − j ∈ {36, 31}.
-        let w = world_box(&s, r);
+        let w = WorldBox::of_voxels(&s, r);
         assert_eq!(format_box(&w), "-6.5,-25.0,31.0,3.0,5.0,36.0");
         assert_eq!(
             voxel_box(&s, WorldBox::parse("-6.5,-25,31,3,5,36").unwrap()),
@@ -292,7 +285,7 @@ mod tests {
             lo: [0, 0, 0],
             hi: [10, 10, 4],
         };
-        let w = world_box(&s, r);
+        let w = WorldBox::of_voxels(&s, r);
         // Corners (10, 0) → (8.660, 5), (0, 10) → (−5, 8.660), (10, 10) → (3.660, 13.660).
         let (c, sn) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
         assert!((w.lo.x - (-10.0 * sn)).abs() < 1e-9 && (w.hi.x - 10.0 * c).abs() < 1e-9);

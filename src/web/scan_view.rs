@@ -98,7 +98,7 @@ impl Volume {
 
     /// `{ voxels, world, text }` of a region.
     fn region_object(&self, r: VoxelBox) -> JsValue {
-        let world = region::world_box(&self.data.image, r);
+        let world = WorldBox::of_voxels(&self.data.image, r);
         let voxels: Vec<u32> = r.lo.iter().chain(&r.hi).map(|&i| i as u32).collect();
         let corners: Vec<f64> = world
             .lo
