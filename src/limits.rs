@@ -108,12 +108,13 @@ pub const MAX_TEMPLATE_FACES: Limit = limit("MAX_TEMPLATE_FACES", 1 << 22);
 pub const MAX_SURFACE_LABELS: Limit = limit("MAX_SURFACE_LABELS", MAX_PARTS.max);
 
 /// Voxels of a label volume `printmesh surface` meshes (and [`crate::surface::extract`]
-/// takes): 2^28, a 512 × 512 × 1024 CT segmentation. What scales with the volume is then at
-/// most 1.6 GB: `surface` holds 6 bytes a voxel at its peak (the scan as f32 with its u16
-/// labels; then the labels with their u16 slots; 800 MB measured for 512³ u8 labels around
-/// a small surface), so a scan at the readers' 2 GiB budget (2^29 f32 voxels), which needed
-/// 4 GiB, is refused from its header: the CLI reads label volumes with a budget of this many
-/// f32 voxels, so nothing larger is read or inflated.
+/// takes): 2^28, a 512 × 512 × 1024 CT segmentation. `surface` decodes the file straight into
+/// u16 labels and turns them into slots in place, within a read budget of this many u16
+/// labels (512 MiB: the larger of the stored samples and the labels must fit, so u8 and u16
+/// maps reach the cap, f32 maps half of it, and a header claiming more is refused before
+/// anything is read or inflated). What scales with the volume is then the file in memory
+/// plus 2 bytes a voxel, at most ~1.1 GB; 601 MB measured for 512³ u8 labels around a
+/// 1.9M-face surface (863 MB when the labels went through f32).
 pub const MAX_SURFACE_VOXELS: Limit = limit("MAX_SURFACE_VOXELS", 1 << 28);
 
 /// Faces of the surface `printmesh surface` builds (voxel faces between different labels,

@@ -275,13 +275,45 @@ pub fn extract_with(
     spec: &LabelSpec,
     options: &ExtractOptions,
 ) -> Result<Extraction, SurfaceError> {
+    check_labels(labels, spec)?;
+    let table = spec.slot_table();
+    let slots = labels.data.iter().map(|&v| table[v as usize]).collect();
+    extract_slots(labels.dims, slots, labels.affine, spec, options)
+}
+
+/// [`extract_with`] on labels the caller no longer needs: they become the slots in place, so
+/// the volume costs its 2 bytes a voxel once, not twice (`printmesh surface` at its cap).
+pub fn extract_owned(
+    mut labels: LabelVolume,
+    spec: &LabelSpec,
+    options: &ExtractOptions,
+) -> Result<Extraction, SurfaceError> {
+    check_labels(&labels, spec)?;
+    let table = spec.slot_table();
+    for v in &mut labels.data {
+        *v = table[*v as usize];
+    }
+    extract_slots(labels.dims, labels.data, labels.affine, spec, options)
+}
+
+/// The spec and grid checks, and the memory that scales with the volume (the caller's labels
+/// and their slots), decided before any work; what scales with the surface is decided by the
+/// count of faces before the net is built.
+fn check_labels(labels: &LabelVolume, spec: &LabelSpec) -> Result<(), SurfaceError> {
     spec.validate()?;
     check_grid(labels.dims, labels.data.len(), labels.affine)?;
-    // The memory that scales with the volume (the slots below, the caller's labels) is
-    // decided here; what scales with the surface, by the count of faces before the net.
     limits::MAX_SURFACE_VOXELS.check("voxels of the label volume", labels.data.len())?;
-    let table = spec.slot_table();
-    let slots: Vec<u16> = labels.data.iter().map(|&v| table[v as usize]).collect();
+    Ok(())
+}
+
+/// The surface of a grid of slots (0 = background, i = `spec.parts[i - 1]`).
+fn extract_slots(
+    dims: [usize; 3],
+    slots: Vec<u16>,
+    affine: DMat4,
+    spec: &LabelSpec,
+    options: &ExtractOptions,
+) -> Result<Extraction, SurfaceError> {
     let mut present = vec![false; spec.parts.len() + 1];
     for &s in &slots {
         present[s as usize] = true;
@@ -291,7 +323,7 @@ pub fn extract_with(
             labels: spec.parts.iter().map(|p| p.label).collect(),
         });
     }
-    let count = count_surface(labels.dims, &slots, spec.parts.len());
+    let count = count_surface(dims, &slots, spec.parts.len());
     limits::MAX_SURFACE_FACES.check(
         "faces of the surface (voxel faces between different labels)",
         count.faces,
@@ -301,10 +333,10 @@ pub fn extract_with(
         "walls (touching pairs of labels) of the surface",
         count.walls,
     )?;
-    let mut net = nets::build(labels.dims, &slots)?;
+    let mut net = nets::build(dims, &slots)?;
     let walls = wall_classes(&net, spec.parts.len());
-    let smoothing = smooth::smooth(&mut net, &options.smoothing, labels.affine);
-    let mesh = assemble(&net, spec, &walls, labels.affine)?;
+    let smoothing = smooth::smooth(&mut net, &options.smoothing, affine);
+    let mesh = assemble(&net, spec, &walls, affine)?;
     let stats = ExtractStats {
         vertices: mesh.num_vertices(),
         quads: net.quads.len(),
@@ -653,6 +685,28 @@ mod tests {
         assert_eq!(e.limit, limits::MAX_SURFACE_FACES);
         // Every voxel of label 1 has six faces, and half of the voxels are label 1.
         assert_eq!(e.value, 6 * (n * n * n / 2) as u64);
+    }
+
+    #[test]
+    fn extract_owned_equals_extract_with() {
+        // Labels 3 and 5 listed, 9 unlisted (background), in noise thresholded into blobs.
+        let n = 12;
+        let mut seed = 7u64;
+        let data: Vec<u16> = (0..n * n * n)
+            .map(|_| {
+                seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+                [0, 3, 5, 9, 5, 3][((seed >> 33) % 6) as usize]
+            })
+            .collect();
+        let v =
+            LabelVolume::new([n, n, n], data, DMat4::from_scale(glam::DVec3::splat(0.7))).unwrap();
+        let spec = LabelSpec::from_labels([5, 3]);
+        let options = ExtractOptions::default();
+        let borrowed = extract_with(&v, &spec, &options).unwrap();
+        let owned = extract_owned(v, &spec, &options).unwrap();
+        assert!(borrowed.mesh.num_faces() > 1000);
+        assert_eq!(borrowed.mesh, owned.mesh);
+        assert_eq!(borrowed.stats.quads, owned.stats.quads);
     }
 
     #[test]

@@ -280,15 +280,17 @@ pub(crate) fn voxel_count(
         })
 }
 
-/// Refuses, before anything is allocated, a read whose decoded bytes or f32 output exceed
-/// the limit; `stored_bytes` is `None` when its computation overflowed.
-pub(crate) fn check_budget(
+/// Refuses, before anything is allocated, a read whose decoded bytes or output voxels (of
+/// type `T`) exceed the limit; `stored_bytes` is `None` when its computation overflowed.
+pub(crate) fn check_budget<T: VoxelValue>(
     format: &'static str,
     stored_bytes: Option<u64>,
     voxels: usize,
     limit: u64,
 ) -> Result<(), VolumeError> {
-    let output = u64::try_from(voxels).ok().and_then(|v| v.checked_mul(4));
+    let output = u64::try_from(voxels)
+        .ok()
+        .and_then(|v| v.checked_mul(T::BYTES));
     let needed = match (stored_bytes, output) {
         (Some(s), Some(o)) => Some(s.max(o)),
         _ => None,
@@ -550,6 +552,65 @@ impl Layout {
     }
 }
 
+/// What the readers decode stored samples into: f32 intensities (any scan), or u16 labels (a
+/// segmentation read for meshing: half the memory of f32, and a sample that is no label is
+/// refused as it arrives rather than after a full-size f32 copy).
+pub(crate) trait VoxelValue: Copy + 'static {
+    /// Bytes per decoded voxel, counted against the byte budget.
+    const BYTES: u64;
+    /// The voxel for a sample (already scaled, as f32), or why the sample cannot be one.
+    ///
+    /// # Errors
+    ///
+    /// A short reason, e.g. "which is not an integer".
+    fn from_sample(value: f32) -> Result<Self, &'static str>;
+    /// The voxel as f32, for the value range.
+    fn to_f32(self) -> f32;
+    /// A volume already decoded to f32 (DICOM), as `Self`.
+    ///
+    /// # Errors
+    ///
+    /// `NotLabels` for the first voxel that is no `Self`.
+    fn from_f32(volume: Volume<f32>) -> Result<Volume<Self>, VolumeError>;
+}
+
+impl VoxelValue for f32 {
+    const BYTES: u64 = 4;
+    fn from_sample(value: f32) -> Result<Self, &'static str> {
+        // Non-finite values are refused afterwards by `value_range`, which counts them.
+        Ok(value)
+    }
+    fn to_f32(self) -> f32 {
+        self
+    }
+    fn from_f32(volume: Volume<f32>) -> Result<Volume<Self>, VolumeError> {
+        Ok(volume)
+    }
+}
+
+impl VoxelValue for u16 {
+    const BYTES: u64 = 2;
+    fn from_sample(value: f32) -> Result<Self, &'static str> {
+        if !value.is_finite() {
+            Err("which is not a finite number")
+        } else if value.fract() != 0.0 {
+            Err("which is not an integer")
+        } else if value < 0.0 {
+            Err("which is negative")
+        } else if value > f32::from(u16::MAX) {
+            Err("which is above 65535, the largest u16 label")
+        } else {
+            Ok(value as u16)
+        }
+    }
+    fn to_f32(self) -> f32 {
+        f32::from(self)
+    }
+    fn from_f32(volume: Volume<f32>) -> Result<Volume<Self>, VolumeError> {
+        volume.to_labels()
+    }
+}
+
 /// How to turn stored samples into f32.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Samples {
@@ -559,13 +620,15 @@ pub(crate) struct Samples {
     pub scaling: Option<(f64, f64)>,
 }
 
-/// Decodes the wanted frame's voxels, streaming in chunks so that compressed data never
-/// needs a second full-size buffer. The caller has checked the sizes against the budget.
-pub(crate) fn decode<R: Read>(
+/// Decodes the wanted frame's voxels of a `dims` grid, streaming in chunks so that compressed
+/// data never needs a second full-size buffer. The caller has checked the sizes against the
+/// budget.
+pub(crate) fn decode<R: Read, T: VoxelValue>(
     src: &mut Source<R>,
     samples: Samples,
     layout: Layout,
-) -> Result<Vec<f32>, VolumeError> {
+    dims: [usize; 3],
+) -> Result<Vec<T>, VolumeError> {
     let size = samples.datatype.size();
     let format = src.format;
     // Only reachable on 64-bit overflow: the callers checked the sizes with `check_budget`.
@@ -595,8 +658,13 @@ pub(crate) fn decode<R: Read>(
     let mut buf = vec![0u8; (total.min(chunk as u64)) as usize];
     // Grown as voxels arrive (doubling, capped at the final size), so a compressed stream
     // that claims a large volume but holds little costs only what it holds.
-    let mut out: Vec<f32> = Vec::new();
-    let mut scratch = Vec::new();
+    let mut out: Vec<T> = Vec::new();
+    let mut scratch: Vec<f32> = Vec::new();
+    let refused = |index: usize, (value, reason): (f32, &'static str)| VolumeError::NotLabels {
+        index: voxel_ijk(dims, index),
+        value,
+        reason,
+    };
     let (mut within, mut frame) = (0usize, 0usize);
     let mut done = 0u64;
     while done < total {
@@ -615,17 +683,19 @@ pub(crate) fn decode<R: Read>(
                 .map_err(|_| VolumeError::OutOfMemory {
                     format,
                     what: "the voxels",
-                    bytes: target as u64 * 4,
+                    bytes: target as u64 * T::BYTES,
                 })?;
         }
         if layout.frames == 1 {
-            convert(part, samples, &mut out);
+            convert(part, samples, &mut out).map_err(|e| refused(out.len(), e))?;
         } else {
             scratch.clear();
-            convert(part, samples, &mut scratch);
+            // f32 takes every sample: only the wanted frame's are checked as `T`, below.
+            convert(part, samples, &mut scratch).map_err(|e| refused(out.len(), e))?;
             for &v in &scratch {
                 if frame == layout.frame {
-                    out.push(v);
+                    let voxel = T::from_sample(v).map_err(|r| refused(out.len(), (v, r)))?;
+                    out.push(voxel);
                 }
                 within += 1;
                 if within == layout.inner {
@@ -639,7 +709,13 @@ pub(crate) fn decode<R: Read>(
     Ok(out)
 }
 
-fn convert(bytes: &[u8], s: Samples, out: &mut Vec<f32>) {
+/// Appends the samples of `bytes` to `out`; the first that is no `T` stops it, with its
+/// value and why (it is then `out`'s next index).
+fn convert<T: VoxelValue>(
+    bytes: &[u8],
+    s: Samples,
+    out: &mut Vec<T>,
+) -> Result<(), (f32, &'static str)> {
     macro_rules! run {
         ($t:ty) => {{
             const N: usize = std::mem::size_of::<$t>();
@@ -650,10 +726,11 @@ fn convert(bytes: &[u8], s: Samples, out: &mut Vec<f32>) {
                     ByteOrder::Little => <$t>::from_le_bytes(a),
                     ByteOrder::Big => <$t>::from_be_bytes(a),
                 };
-                out.push(match s.scaling {
+                let value = match s.scaling {
                     Some((slope, inter)) => (v as f64 * slope + inter) as f32,
                     None => v as f32,
-                });
+                };
+                out.push(T::from_sample(value).map_err(|reason| (value, reason))?);
             }
         }};
     }
@@ -669,21 +746,23 @@ fn convert(bytes: &[u8], s: Samples, out: &mut Vec<f32>) {
         Datatype::F32 => run!(f32),
         Datatype::F64 => run!(f64),
     }
+    Ok(())
 }
 
 // ---------------------------------------------------------------------------------------
 // Checking what comes out.
 
 /// The (min, max) of the voxels, refusing NaN and infinities (counted, first one located).
-pub(crate) fn value_range(
+pub(crate) fn value_range<T: VoxelValue>(
     format: &'static str,
     dims: [usize; 3],
-    data: &[f32],
+    data: &[T],
 ) -> Result<(f32, f32), VolumeError> {
     let mut bad = 0usize;
     let mut first = None;
     let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-    for (i, &v) in data.iter().enumerate() {
+    for (i, v) in data.iter().enumerate() {
+        let v = v.to_f32();
         if v.is_finite() {
             lo = lo.min(v);
             hi = hi.max(v);
@@ -741,10 +820,10 @@ pub(crate) fn check_affine(format: &'static str, affine: DMat4) -> Result<DMat4,
 }
 
 /// The volume, or `Invalid` if `Volume::new` disagrees with the readers' own checks.
-pub(crate) fn make_volume(
+pub(crate) fn make_volume<T: Copy>(
     dims: [usize; 3],
-    data: Vec<f32>,
+    data: Vec<T>,
     affine: DMat4,
-) -> Result<Volume<f32>, VolumeError> {
+) -> Result<Volume<T>, VolumeError> {
     Volume::new(dims, data, affine).map_err(VolumeError::Invalid)
 }

@@ -10,9 +10,9 @@
 //! (the columns of ITK's direction matrix), as ITK's MetaImageIO reads it.
 
 use super::decode::{
-    Layout, Samples, Source, check_affine, check_budget, data_files_in, decode, decompressor,
-    fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes, value_range,
-    voxel_count,
+    Layout, Samples, Source, VoxelValue, check_affine, check_budget, data_files_in, decode,
+    decompressor, fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes,
+    value_range, voxel_count,
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
@@ -70,6 +70,15 @@ pub fn read_metaimage_with(
     opts: &ReadOptions,
     fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
+    read_metaimage_as(bytes, opts, fetch)
+}
+
+/// As [`read_metaimage_with`], decoding into `T` (f32 intensities or u16 labels).
+pub(crate) fn read_metaimage_as<T: VoxelValue>(
+    bytes: &[u8],
+    opts: &ReadOptions,
+    fetch: &mut DataFiles,
+) -> Result<ScanFile<T>, VolumeError> {
     let (fields, data_start) = parse_header(bytes)?;
     let get = |k: &str| fields.get(k).map(String::as_str);
     let get_any = |keys: &[&str]| keys.iter().find_map(|k| get(k));
@@ -216,7 +225,7 @@ pub fn read_metaimage_with(
             outer: 1,
         }
     };
-    check_budget(
+    check_budget::<T>(
         FORMAT,
         layout.decoded_bytes(dt.size()),
         voxels,
@@ -224,7 +233,7 @@ pub fn read_metaimage_with(
     )?;
     if compressed {
         // Earlier frames are inflated too, only to be thrown away.
-        check_budget(
+        check_budget::<T>(
             FORMAT,
             layout.inflated_bytes(dt.size()),
             voxels,
@@ -299,7 +308,7 @@ pub fn read_metaimage_with(
         };
         let (reader, method) = decompressor(data);
         let mut src = Source::new(reader, FORMAT, method);
-        let values = decode(&mut src, samples, layout)?;
+        let values = decode(&mut src, samples, layout, dims)?;
         src.finish(stored)?;
         (values, Some(method))
     } else {
@@ -312,7 +321,7 @@ pub fn read_metaimage_with(
             });
         }
         (
-            decode(&mut Source::new(data, FORMAT, "raw"), samples, layout)?,
+            decode(&mut Source::new(data, FORMAT, "raw"), samples, layout, dims)?,
             None,
         )
     };

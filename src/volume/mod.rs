@@ -9,6 +9,7 @@
 use glam::{DMat3, DMat4, DVec3};
 
 mod decode;
+use decode::VoxelValue;
 pub mod dicom;
 pub mod error;
 pub mod metaimage;
@@ -23,7 +24,7 @@ mod text_header;
 
 pub use error::{GridError, VolumeError};
 pub use nifti::{NiftiVoxel, WriteOptions, read_nifti, write_nifti, write_nifti_path};
-pub use read::{read_volume, read_volume_path, read_volume_with};
+pub use read::{read_labels_path, read_volume, read_volume_path, read_volume_with};
 pub use scan::{ByteOrder, DataFiles, Datatype, Format, ReadOptions, ScanFile, ScanInfo};
 
 /// Voxels in x-fastest order (NIfTI's): index = i + nx·(j + ny·k).
@@ -249,25 +250,12 @@ impl Volume<f32> {
     pub fn to_labels(&self) -> Result<Volume<u16>, VolumeError> {
         let mut data = Vec::with_capacity(self.data.len());
         for (index, &value) in self.data.iter().enumerate() {
-            let reason = if !value.is_finite() {
-                Some("which is not a finite number")
-            } else if value.fract() != 0.0 {
-                Some("which is not an integer")
-            } else if value < 0.0 {
-                Some("which is negative")
-            } else if value > f32::from(u16::MAX) {
-                Some("which is above 65535, the largest u16 label")
-            } else {
-                None
-            };
-            if let Some(reason) = reason {
-                return Err(VolumeError::NotLabels {
-                    index: voxel_ijk(self.dims, index),
-                    value,
-                    reason,
-                });
-            }
-            data.push(value as u16);
+            let label = u16::from_sample(value).map_err(|reason| VolumeError::NotLabels {
+                index: voxel_ijk(self.dims, index),
+                value,
+                reason,
+            })?;
+            data.push(label);
         }
         Ok(Volume {
             dims: self.dims,

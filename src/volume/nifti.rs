@@ -12,8 +12,8 @@
 //! the grid. Codes outside 0..=5 count as 0, as nibabel's header check does.
 
 use super::decode::{
-    GzMembers, Layout, Samples, Source, check_affine, check_budget, decode, make_volume,
-    read_file_bounded, select_frame, value_range, voxel_count,
+    GzMembers, Layout, Samples, Source, VoxelValue, check_affine, check_budget, decode,
+    make_volume, read_file_bounded, select_frame, value_range, voxel_count,
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, Datatype, ReadOptions, ScanFile};
@@ -31,6 +31,14 @@ const NIFTI2_MAGIC: &[u8; 8] = b"n+2\0\r\n\x1a\n";
 ///
 /// A `VolumeError` naming the offending header field, size or voxel.
 pub fn read_nifti(bytes: &[u8], opts: &ReadOptions) -> Result<ScanFile, VolumeError> {
+    read_nifti_as(bytes, opts)
+}
+
+/// As [`read_nifti`], decoding into `T` (f32 intensities or u16 labels).
+pub(crate) fn read_nifti_as<T: VoxelValue>(
+    bytes: &[u8],
+    opts: &ReadOptions,
+) -> Result<ScanFile<T>, VolumeError> {
     if bytes.starts_with(&[0x1f, 0x8b]) {
         let src = Source::new(GzMembers::new(bytes), "NIfTI", "gzip");
         read_stream(src, Some("gzip"), None, opts)
@@ -194,12 +202,12 @@ fn datatype(code: i16) -> Result<Datatype, VolumeError> {
     })
 }
 
-fn read_stream<R: Read>(
+fn read_stream<R: Read, T: VoxelValue>(
     mut src: Source<R>,
     compression: Option<&'static str>,
     total_len: Option<u64>,
     opts: &ReadOptions,
-) -> Result<ScanFile, VolumeError> {
+) -> Result<ScanFile<T>, VolumeError> {
     let mut head = [0u8; 540];
     let (first, rest) = head.split_at_mut(4);
     src.read_exact(first, "header", 348)?;
@@ -273,7 +281,7 @@ fn read_stream<R: Read>(
     let frame_bytes = u64::try_from(voxels)
         .ok()
         .and_then(|v| v.checked_mul(dt.size() as u64));
-    check_budget(format, frame_bytes, voxels, opts.max_bytes)?;
+    check_budget::<T>(format, frame_bytes, voxels, opts.max_bytes)?;
     let frame_bytes = frame_bytes.unwrap_or(u64::MAX);
 
     // Where the voxels start.
@@ -332,7 +340,7 @@ fn read_stream<R: Read>(
     if compression.is_some() {
         // Extensions and earlier frames are inflated too, only to be thrown away.
         let inflated = (start - size as u64).checked_add(frame_bytes);
-        check_budget(format, inflated, voxels, opts.max_bytes)?;
+        check_budget::<T>(format, inflated, voxels, opts.max_bytes)?;
     }
 
     let scaling = scaling(format, &h)?;
@@ -355,7 +363,7 @@ fn read_stream<R: Read>(
         order: h.order,
         scaling,
     };
-    let data = decode(&mut src, samples, Layout::contiguous(voxels))?;
+    let data = decode(&mut src, samples, Layout::contiguous(voxels), dims)?;
     if compression.is_some() {
         let implied = frame_bytes
             .checked_mul(frames as u64)

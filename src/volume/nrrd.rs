@@ -10,9 +10,9 @@
 //! file without `space` is taken as LPS, as ITK (and so 3D Slicer) reads it.
 
 use super::decode::{
-    Layout, Samples, Source, check_affine, check_budget, data_files_in, decode, decompressor,
-    fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes, value_range,
-    voxel_count,
+    Layout, Samples, Source, VoxelValue, check_affine, check_budget, data_files_in, decode,
+    decompressor, fetch_data_file, make_volume, read_file_bounded, select_frame, show_bytes,
+    value_range, voxel_count,
 };
 use super::error::VolumeError;
 use super::scan::{ByteOrder, DataFiles, Datatype, ReadOptions, ScanFile};
@@ -46,6 +46,15 @@ pub fn read_nrrd_with(
     opts: &ReadOptions,
     fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
+    read_nrrd_as(bytes, opts, fetch)
+}
+
+/// As [`read_nrrd_with`], decoding into `T` (f32 intensities or u16 labels).
+pub(crate) fn read_nrrd_as<T: VoxelValue>(
+    bytes: &[u8],
+    opts: &ReadOptions,
+    fetch: &mut DataFiles,
+) -> Result<ScanFile<T>, VolumeError> {
     let (fields, data_start) = parse_header(bytes)?;
     let get = |k: &str| fields.get(k).map(String::as_str);
     let required = |k: &'static str| {
@@ -154,7 +163,7 @@ pub fn read_nrrd_with(
             voxels / before.max(1)
         },
     };
-    check_budget(
+    check_budget::<T>(
         FORMAT,
         layout.decoded_bytes(dt.size()),
         voxels,
@@ -165,7 +174,7 @@ pub fn read_nrrd_with(
         let inflated = layout
             .inflated_bytes(dt.size())
             .and_then(|n| n.checked_add(byte_skip as u64));
-        check_budget(FORMAT, inflated, voxels, opts.max_bytes)?;
+        check_budget::<T>(FORMAT, inflated, voxels, opts.max_bytes)?;
     }
     let stored = layout.stored_bytes(dt.size()).unwrap_or(u64::MAX);
 
@@ -189,7 +198,7 @@ pub fn read_nrrd_with(
         let (reader, method) = decompressor(data);
         let mut src = Source::new(reader, FORMAT, method);
         src.skip(byte_skip as u64, "byte skip")?;
-        let values = decode(&mut src, samples, layout)?;
+        let values = decode(&mut src, samples, layout, dims)?;
         src.finish((byte_skip as u64).saturating_add(stored))?;
         (values, Some(method))
     } else {
@@ -220,7 +229,7 @@ pub fn read_nrrd_with(
         }
         let part = data.get(start as usize..).unwrap_or_default();
         (
-            decode(&mut Source::new(part, FORMAT, "raw"), samples, layout)?,
+            decode(&mut Source::new(part, FORMAT, "raw"), samples, layout, dims)?,
             None,
         )
     };

@@ -7,7 +7,7 @@
 //! anything is allocated, (2) every failure is a typed `VolumeError` naming the value, and
 //! (3) the same code reads bytes in memory and paths.
 
-use super::decode::{data_files_in, read_file_bounded, show_bytes};
+use super::decode::{VoxelValue, data_files_in, read_file_bounded, show_bytes};
 #[cfg(not(target_arch = "wasm32"))]
 use super::dicom::{DicomOptions, read_dicom_dir};
 use super::error::VolumeError;
@@ -72,10 +72,20 @@ pub fn read_volume_with(
     opts: &ReadOptions,
     fetch: &mut DataFiles,
 ) -> Result<ScanFile, VolumeError> {
+    read_as(name, bytes, opts, fetch)
+}
+
+/// As [`read_volume_with`], decoding into `T`.
+fn read_as<T: VoxelValue>(
+    name: &str,
+    bytes: &[u8],
+    opts: &ReadOptions,
+    fetch: &mut DataFiles,
+) -> Result<ScanFile<T>, VolumeError> {
     match detect_format(name, bytes) {
-        Some(Format::Nifti) => nifti::read_nifti(bytes, opts),
-        Some(Format::Nrrd) => nrrd::read_nrrd_with(bytes, opts, fetch),
-        Some(Format::MetaImage) => metaimage::read_metaimage_with(bytes, opts, fetch),
+        Some(Format::Nifti) => nifti::read_nifti_as(bytes, opts),
+        Some(Format::Nrrd) => nrrd::read_nrrd_as(bytes, opts, fetch),
+        Some(Format::MetaImage) => metaimage::read_metaimage_as(bytes, opts, fetch),
         None => Err(VolumeError::UnknownFormat {
             name: name.to_string(),
             first_bytes: show_bytes(bytes, 16),
@@ -97,7 +107,28 @@ pub fn read_volume_path(
     path: impl AsRef<Path>,
     opts: &ReadOptions,
 ) -> Result<ScanFile, VolumeError> {
-    let path = path.as_ref();
+    read_path_as(path.as_ref(), opts)
+}
+
+/// As [`read_volume_path`], for a segmentation: the voxels are decoded straight into u16
+/// labels (2 bytes a voxel instead of 4, with `ReadOptions::max_bytes` counting them so),
+/// refusing the first voxel that is no label.
+///
+/// # Errors
+///
+/// As `read_volume_path`; `NotLabels` naming the first voxel that is not an integer in
+/// 0..=65535.
+pub fn read_labels_path(
+    path: impl AsRef<Path>,
+    opts: &ReadOptions,
+) -> Result<ScanFile<u16>, VolumeError> {
+    read_path_as(path.as_ref(), opts)
+}
+
+fn read_path_as<T: VoxelValue>(
+    path: &Path,
+    opts: &ReadOptions,
+) -> Result<ScanFile<T>, VolumeError> {
     #[cfg(not(target_arch = "wasm32"))]
     if path.is_dir() {
         let options = DicomOptions {
@@ -105,7 +136,22 @@ pub fn read_volume_path(
             max_bytes: opts.max_bytes,
             ..DicomOptions::default()
         };
-        return read_dicom_dir(path, &options)?.into_scan_file();
+        // DICOM decodes to f32 (its own, bounded, pixel path); labels are converted after.
+        let scan = read_dicom_dir(path, &options)?.into_scan_file()?;
+        return Ok(ScanFile {
+            volume: T::from_f32(scan.volume)?,
+            format: scan.format,
+            datatype: scan.datatype,
+            byte_order: scan.byte_order,
+            compression: scan.compression,
+            shape: scan.shape,
+            frame: scan.frame,
+            scaling: scan.scaling,
+            geometry: scan.geometry,
+            description: scan.description,
+            notes: scan.notes,
+            value_range: scan.value_range,
+        });
     }
     let bytes = read_file_bounded(path, opts.max_bytes)?;
     let name = path
@@ -113,5 +159,5 @@ pub fn read_volume_path(
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let dir = path.parent().unwrap_or(Path::new(""));
-    read_volume_with(&name, &bytes, opts, &mut data_files_in(dir, opts.max_bytes))
+    read_as(&name, &bytes, opts, &mut data_files_in(dir, opts.max_bytes))
 }

@@ -133,11 +133,12 @@ pub enum Format {
 /// then fails with `MissingSidecar` naming it.
 pub type DataFiles<'a> = dyn FnMut(&str) -> Result<Option<Vec<u8>>, VolumeError> + 'a;
 
-/// A scan read from a file: the volume (RAS mm) and what the header said about it.
+/// A scan read from a file: the volume (RAS mm) and what the header said about it. The
+/// voxels are f32 intensities, or u16 labels when read by [`super::read::read_labels_path`].
 #[derive(Clone, Debug)]
-pub struct ScanFile {
-    /// The voxels as f32 (after scaling) with their voxel → RAS mm affine.
-    pub volume: Volume<f32>,
+pub struct ScanFile<T = f32> {
+    /// The voxels (after scaling) with their voxel → RAS mm affine.
+    pub volume: Volume<T>,
     /// "NIfTI-1", "NIfTI-2", "NRRD", "MetaImage" or "DICOM".
     pub format: &'static str,
     /// The stored type, before scaling.

@@ -94,10 +94,10 @@ const FOLDER: &str = "is refused: it is a folder, not a regular file";
 const OVER_BUDGET: &str = "over the limit of 2147483648 bytes (ReadOptions::max_bytes, by default \
     printmesh::limits::MAX_SCAN_BYTES";
 const WALL_AS_PART: &str = r#"cells[0].part: "LV_RV" is a wall, not a part"#;
-/// The reader's budget in `surface`: MAX_SURFACE_VOXELS voxels as f32.
-const SURFACE_BUDGET: &str = "over the limit of 1073741824 bytes (ReadOptions::max_bytes, by \
+/// The reader's budget in `surface`: MAX_SURFACE_VOXELS voxels as u16 labels.
+const SURFACE_BUDGET: &str = "over the limit of 536870912 bytes (ReadOptions::max_bytes, by \
     default printmesh::limits::MAX_SCAN_BYTES: raise it if the file is genuine); `surface` reads \
-    at most 1073741824 bytes, 268435456 voxels as f32 (printmesh::limits::MAX_SURFACE_VOXELS)";
+    at most 536870912 bytes, 268435456 voxels as u16 labels (printmesh::limits::MAX_SURFACE_VOXELS)";
 
 macro_rules! case {
     ($name:literal, $input:literal, $commands:expr, $expect:expr) => {

@@ -10,8 +10,8 @@ use glam::{DMat3, DMat4, DVec3, DVec4};
 use printmesh::volume::metaimage::{read_metaimage, read_metaimage_path, read_metaimage_with};
 use printmesh::volume::nrrd::read_nrrd;
 use printmesh::volume::{
-    ByteOrder, ReadOptions, ScanFile, Volume, VolumeError, WriteOptions, read_nifti, read_volume,
-    read_volume_path, read_volume_with, write_nifti, write_nifti_path,
+    ByteOrder, ReadOptions, ScanFile, Volume, VolumeError, WriteOptions, read_labels_path,
+    read_nifti, read_volume, read_volume_path, read_volume_with, write_nifti, write_nifti_path,
 };
 use serde_json::Value;
 use std::io::Write;
@@ -1856,6 +1856,140 @@ fn to_labels_refuses_non_labels() {
         );
         assert!(err.to_string().contains(needle), "{err}");
     }
+}
+
+/// `read_labels_path` against the f32 reader followed by `to_labels`: the same labels,
+/// affine and header facts, or the same refusal, on every nibabel-written fixture and bundled
+/// file (datatypes, byte orders, scaling, gzip, NIfTI-2, frames).
+#[test]
+fn labels_read_directly_equal_the_f32_read_converted() {
+    let dir = tempdir();
+    let files: Vec<String> =
+        serde_json::from_value(report(&["fixtures", path_str(dir.path())])).unwrap();
+    let bundled = nibabel_data();
+    let mut paths: Vec<(PathBuf, Option<usize>)> = files
+        .iter()
+        .map(|f| (PathBuf::from(f), f.contains("4d").then_some(1)))
+        .collect();
+    for (name, frame) in [
+        ("example4d.nii.gz", Some(1)),
+        ("functional.nii", Some(7)),
+        ("standard.nii.gz", None),
+        ("anatomical.nii", None),
+    ] {
+        paths.push((bundled.join(name), frame));
+    }
+    let (mut same, mut refused) = (0, 0);
+    for (path, frame) in &paths {
+        let opts = ReadOptions {
+            frame: *frame,
+            ..ReadOptions::default()
+        };
+        let via_f32 = read_volume_path(path, &opts).and_then(|s| s.volume.to_labels());
+        let direct = read_labels_path(path, &opts);
+        match (via_f32, direct) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.data, b.volume.data, "{}", path.display());
+                assert_eq!((a.dims, a.affine), (b.volume.dims, b.volume.affine));
+                let scan = read_volume_path(path, &opts).unwrap();
+                assert_eq!(
+                    (scan.format, scan.value_range, scan.scaling),
+                    (b.format, b.value_range, b.scaling)
+                );
+                same += 1;
+            }
+            (Err(a), Err(b)) => {
+                assert_eq!(a.to_string(), b.to_string(), "{}", path.display());
+                refused += 1;
+            }
+            (a, b) => panic!(
+                "{}: {a:?} but {:?}",
+                path.display(),
+                b.map(|s| s.volume.dims)
+            ),
+        }
+    }
+    // Both kinds must have been exercised, or the comparison proves little.
+    assert!(same >= 5 && refused >= 2, "{same} read, {refused} refused");
+}
+
+/// Frames: labels come from the wanted frame only (a non-label in another frame is not
+/// refused), in the interleaved layout too; the refusal names the voxel of the wanted frame.
+#[test]
+fn labels_come_from_the_wanted_frame() {
+    let dims = [4, 3, 2];
+    let dir = tempdir();
+    let mut frame1 = ramp(dims, 1);
+    frame1[1 + 4 * (2 + 3)] += 0.5; // voxel (1, 2, 1) of frame 1 is no label
+    let per_frame = [ramp(dims, 0), frame1];
+    let interleaved: Vec<f64> = (0..24)
+        .flat_map(|v| per_frame.iter().map(move |p| p[v]))
+        .collect();
+    let header = "type: float\ndimension: 4\nsizes: 2 4 3 2\nendian: little\nkinds: vector domain domain domain\n";
+    let path = dir.path().join("vector.nrrd");
+    std::fs::write(
+        &path,
+        nrrd(header, &encode(&interleaved, "float", false), false),
+    )
+    .unwrap();
+    let labels = read_labels_path(&path, &ReadOptions::frame(0)).unwrap();
+    let expected: Vec<u16> = ramp(dims, 0).iter().map(|&v| v as u16).collect();
+    assert_eq!(labels.volume.data, expected);
+    let err = read_labels_path(&path, &ReadOptions::frame(1)).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            VolumeError::NotLabels {
+                index: [1, 2, 1],
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("not an integer"), "{err}");
+}
+
+/// The byte budget counts 2 bytes a label, not 4: a u8 label map that the f32 read refuses
+/// for size is read as labels within the same budget.
+#[test]
+fn labels_are_budgeted_at_two_bytes_a_voxel() {
+    let dir = tempdir();
+    let dims = [16, 8, 4];
+    let data: Vec<u8> = (0..512).map(|i| (i % 5) as u8).collect();
+    let vol = Volume::new(dims, data.clone(), DMat4::IDENTITY).unwrap();
+    let path = dir.path().join("labels.nii.gz");
+    write_nifti_path(&path, &vol).unwrap();
+    let opts = ReadOptions {
+        max_bytes: 512 * 2,
+        ..ReadOptions::default()
+    };
+    let err = read_volume_path(&path, &opts).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            VolumeError::TooLarge {
+                needed: Some(2048),
+                ..
+            }
+        ),
+        "{err}"
+    );
+    let labels = read_labels_path(&path, &opts).unwrap().volume;
+    assert_eq!(
+        labels.data,
+        data.iter().map(|&v| u16::from(v)).collect::<Vec<_>>()
+    );
+    let opts = ReadOptions {
+        max_bytes: 512 * 2 - 1,
+        ..ReadOptions::default()
+    };
+    assert!(matches!(
+        read_labels_path(&path, &opts),
+        Err(VolumeError::TooLarge {
+            needed: Some(1024),
+            ..
+        })
+    ));
 }
 
 #[test]

@@ -6,8 +6,8 @@ use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::limits::{MAX_SPEC_FILE_BYTES, MAX_SURFACE_VOXELS, read_text_file};
 use printmesh::mesh::export::{MeshFormat, export};
-use printmesh::surface::{ExtractOptions, LabelSpec, extract_with};
-use printmesh::volume::{ReadOptions, VolumeError, read_volume_path};
+use printmesh::surface::{ExtractOptions, LabelSpec, extract_owned};
+use printmesh::volume::{ReadOptions, VolumeError, read_labels_path};
 use std::path::PathBuf;
 
 #[derive(Args)]
@@ -35,31 +35,29 @@ pub struct SurfaceArgs {
 
 pub fn run(args: SurfaceArgs) -> Result<(), String> {
     let format = MeshFormat::from_path(&args.output).map_err(|e| e.to_string())?;
-    // The budget of MAX_SURFACE_VOXELS voxels as f32: a header claiming more is refused
-    // before its data is read or inflated (extract_with checks the voxels again).
-    let budget = MAX_SURFACE_VOXELS.max * std::mem::size_of::<f32>() as u64;
+    // The voxels are read straight into u16 labels, with a budget of MAX_SURFACE_VOXELS
+    // labels: the larger of the stored samples and the labels must fit it, so a u8 or u16
+    // map may reach the cap, an f32 one half of it, and a header claiming more is refused
+    // before its data is read or inflated (extract_owned checks the voxels again).
+    let budget = MAX_SURFACE_VOXELS.max * std::mem::size_of::<u16>() as u64;
     let opts = ReadOptions {
         frame: args.frame,
         max_bytes: budget,
         ..ReadOptions::default()
     };
-    let scan = read_volume_path(&args.label_volume, &opts).map_err(|e| {
-        let note = match &e {
-            VolumeError::TooLarge { limit, .. } if *limit >= budget => format!(
-                "; `surface` reads at most {budget} bytes, {} voxels as f32 \
-                 (printmesh::limits::MAX_SURFACE_VOXELS)",
-                MAX_SURFACE_VOXELS.max
-            ),
-            _ => String::new(),
-        };
-        format!("{}: {e}{note}", args.label_volume.display())
-    })?;
-    let labels = scan
-        .volume
-        .to_labels()
-        .map_err(|e| format!("{}: {e}", args.label_volume.display()))?;
-    // Only the labels are needed from here on: the f32 voxels (4 bytes each) go.
-    drop(scan);
+    let labels = read_labels_path(&args.label_volume, &opts)
+        .map_err(|e| {
+            let note = match &e {
+                VolumeError::TooLarge { limit, .. } if *limit >= budget => format!(
+                    "; `surface` reads at most {budget} bytes, {} voxels as u16 labels \
+                     (printmesh::limits::MAX_SURFACE_VOXELS)",
+                    MAX_SURFACE_VOXELS.max
+                ),
+                _ => String::new(),
+            };
+            format!("{}: {e}{note}", args.label_volume.display())
+        })?
+        .volume;
     let spec = match &args.labels_spec {
         Some(path) => {
             // Capped: a label spec is kilobytes, and a huge file must not be read into memory.
@@ -70,7 +68,7 @@ pub fn run(args: SurfaceArgs) -> Result<(), String> {
     };
     let mut options = ExtractOptions::default();
     options.smoothing.iterations = args.smoothing;
-    let extraction = extract_with(&labels, &spec, &options).map_err(|e| e.to_string())?;
+    let extraction = extract_owned(labels, &spec, &options).map_err(|e| e.to_string())?;
     let mesh = extraction.mesh;
     let report = mesh.quality();
     println!(
