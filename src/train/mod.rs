@@ -8,7 +8,8 @@
 //! ([`SurfaceSampler`](crate::loss::SurfaceSampler)) and on the case's ground-truth multi-label
 //! surface in normalised coordinates, plus the regularisers) → Adam step.
 //!
-//! Determinism: the network is initialised after `device.seed(config.seed)`; the data order
+//! Determinism: the network is drawn on the CPU after `seed(config.seed)` and loaded onto
+//! the training device (the same start on every backend); the data order
 //! (one permutation of the training cases per epoch) and every surface sample come from a
 //! ChaCha8 RNG seeded by `config.seed`, whose state is saved in the checkpoint, so a resumed
 //! run logs exactly the losses of an uninterrupted one. `device.seed` may be process-global on
@@ -386,10 +387,19 @@ impl Trainer {
             class_faces,
             classes: parts + 1,
         };
-        device.seed(config.seed);
+        // Drawn on the CPU and loaded onto the device: each backend has its own random
+        // generator, and the same config must start from the same network on every device (a
+        // wgpu run is then comparable step by step with a CPU run).
+        let cpu = Device::flex();
+        cpu.seed(config.seed);
+        let drawn = |e: weights::WeightsError| TrainError::Config(format!("initial network: {e}"));
+        let unet_cfg = unet_config(&config, parts);
+        let decoder_cfg = decoder_config(&config, parts);
+        let unet = weights::module_tensors(&unet_cfg.init(&cpu)).map_err(drawn)?;
+        let decoder = weights::module_tensors(&decoder_cfg.init(&cpu)).map_err(drawn)?;
         let net = Network {
-            unet: unet_config(&config, parts).init(&device),
-            decoder: decoder_config(&config, parts).init(&device),
+            unet: weights::apply(unet_cfg.init(&device), unet).map_err(drawn)?,
+            decoder: weights::apply(decoder_cfg.init(&device), decoder).map_err(drawn)?,
         };
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {

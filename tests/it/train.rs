@@ -1,6 +1,7 @@
 //! The training loop on tiny configs: finite losses, overfitting one case, exact resume, a
 //! new run refusing an old one (and `--force` removing only the run's files), `printmesh
-//! train` killed at random moments resuming to the uninterrupted run, and config errors. Timings are printed (run with `--nocapture`), never asserted.
+//! train` killed at random moments resuming to the uninterrupted run, training on wgpu
+//! following the CPU, and config errors. Timings are printed (run with `--nocapture`), never asserted.
 //!
 //! The tests hold one lock: `Device::seed` may be process-global, and two trainers
 //! initialising at once would interleave their random draws.
@@ -409,6 +410,83 @@ fn overfits_one_repeated_case() {
         tail < 0.9 * tot[0],
         "mean of the last 3 totals {tail} is not below 90% of step 0's {}",
         tot[0]
+    );
+}
+
+/// Every float parameter of the trainer's network, by name.
+fn parameters(t: &Trainer) -> weights::TensorMap {
+    let mut all = weights::module_tensors(&t.net.unet).unwrap();
+    for (name, v) in weights::module_tensors(&t.net.decoder).unwrap() {
+        all.insert(format!("decoder.{name}"), v);
+    }
+    all
+}
+
+/// ‖a − b‖₂ over all parameters.
+fn distance(a: &weights::TensorMap, b: &weights::TensorMap) -> f64 {
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    a.values()
+        .zip(b.values())
+        .flat_map(|(x, y)| x.values.iter().zip(&y.values))
+        .map(|(x, y)| f64::from(x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Training on wgpu (lavapipe in CI, which tests/run.sh installs, or a GPU) follows the CPU run:
+/// the same initial network, the same losses at every step, and after the steps weights much
+/// closer to the CPU's than either is to the start (a wrong gradient on either backend moves
+/// the weights elsewhere by about one update).
+#[test]
+fn wgpu_training_matches_flex() {
+    let _rng = crate::common::burn_rng_exclusive();
+    use burn::tensor::DeviceKind;
+    let steps = 3;
+    let run = |device: Device| {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = tiny(dir.path(), 2, steps);
+        cfg.lr = 1e-3;
+        let mut t = Trainer::new_on(cfg, device).unwrap();
+        let start = parameters(&t);
+        let t0 = Instant::now();
+        t.run(&mut ()).unwrap();
+        (
+            start,
+            parameters(&t),
+            t.log.clone(),
+            t0.elapsed().as_secs_f64(),
+        )
+    };
+    let (cpu_start, cpu_end, cpu_log, cpu_s) = run(Device::flex().autodiff());
+    let (gpu_start, gpu_end, gpu_log, gpu_s) =
+        run(Device::wgpu(DeviceKind::DefaultDevice).autodiff());
+    assert_eq!(
+        distance(&cpu_start, &gpu_start),
+        0.0,
+        "the same initial network"
+    );
+    let moved = distance(&cpu_start, &cpu_end);
+    let apart = distance(&cpu_end, &gpu_end);
+    println!(
+        "{steps} steps: flex {cpu_s:.1} s, wgpu {gpu_s:.1} s; weights moved {moved:.3e}, \
+         wgpu vs flex {apart:.3e}"
+    );
+    for (c, g) in cpu_log.iter().zip(&gpu_log) {
+        assert_eq!(c.case, g.case);
+        let (a, b) = (c.losses.as_array(), g.losses.as_array());
+        println!("step {}: flex {:?}\n        wgpu {:?}", c.step, a, b);
+        for (x, y) in a.iter().zip(&b) {
+            assert!(
+                (x - y).abs() <= 1e-3 * x.abs().max(1e-3),
+                "step {}: flex {a:?} vs wgpu {b:?}",
+                c.step
+            );
+        }
+    }
+    assert_eq!(gpu_log.len(), steps);
+    assert!(
+        moved > 0.0 && apart < 0.02 * moved,
+        "moved {moved:e}, apart {apart:e}"
     );
 }
 

@@ -143,6 +143,46 @@ fn network(
     Ok(())
 }
 
+/// One training step of the shipped heart configuration (forward, backward and Adam) on
+/// `device` with autodiff.
+fn training_step(
+    rows: &mut Vec<Row>,
+    reps: u32,
+    name: &str,
+    device: Device,
+    heart: &[u8],
+) -> Result<(), String> {
+    let device = device.autodiff();
+    let model = Model::from_bytes(heart, &device).map_err(|e| e.to_string())?;
+    let mut net = model.net.clone();
+    let mut opt = AdamConfig::new().init();
+    let x = Tensor::<5>::random([1, 1, 32, 32, 32], Distribution::Normal(0.0, 1.0), &device);
+    let v0 = model.topology.initial_vertices(&device);
+    let s = time(reps, || {
+        let out = net.unet.forward(x.clone());
+        let mesh = net
+            .decoder
+            .forward(&out.features, v0.clone(), &model.topology);
+        let loss = out.logits.powi_scalar(2).mean()
+            + mesh
+                .vertices
+                .last()
+                .expect("a stage")
+                .clone()
+                .powi_scalar(2)
+                .mean();
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = opt.step(1e-4, net.clone(), grads);
+    });
+    add(
+        rows,
+        format!("training step 32³, 3 stages ({name} autodiff)"),
+        s,
+        "forward + backward + Adam".into(),
+    );
+    Ok(())
+}
+
 pub fn run(args: BenchArgs) -> Result<(), String> {
     let mut rows: Vec<Row> = Vec::new();
     let heart = default_weights(Organ::Heart).ok_or("no shipped heart model in this build")?;
@@ -164,37 +204,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         flops,
     )?;
 
-    // One training step of the shipped heart configuration (flex + autodiff).
-    {
-        let device = Device::flex().autodiff();
-        let model = Model::from_bytes(heart, &device).map_err(|e| e.to_string())?;
-        let mut net = model.net.clone();
-        let mut opt = AdamConfig::new().init();
-        let x = Tensor::<5>::random([1, 1, 32, 32, 32], Distribution::Normal(0.0, 1.0), &device);
-        let v0 = model.topology.initial_vertices(&device);
-        let s = time(args.reps, || {
-            let out = net.unet.forward(x.clone());
-            let mesh = net
-                .decoder
-                .forward(&out.features, v0.clone(), &model.topology);
-            let loss = out.logits.powi_scalar(2).mean()
-                + mesh
-                    .vertices
-                    .last()
-                    .expect("a stage")
-                    .clone()
-                    .powi_scalar(2)
-                    .mean();
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = opt.step(1e-4, net.clone(), grads);
-        });
-        add(
-            &mut rows,
-            "training step 32³, 3 stages (flex autodiff)".into(),
-            s,
-            "forward + backward + Adam".into(),
-        );
-    }
+    training_step(&mut rows, args.reps, "flex", Device::flex(), heart)?;
 
     // Chamfer 10k × 10k on the tensor backend, and the evaluation's exact CPU version.
     {
@@ -263,6 +273,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     if args.wgpu {
         let device = Device::wgpu(DeviceKind::DefaultDevice);
         network(&mut rows, args.reps, "wgpu", &device, heart, sides, flops)?;
+        training_step(&mut rows, args.reps, "wgpu", device, heart)?;
     }
 
     let base = rows
