@@ -3,8 +3,10 @@
 //!
 //! Methods: every mesh model of the config (printmesh's unified template by default; the
 //! independent-spheres baseline and the ablations are models too, trained by the configs in
-//! `results/`), and the voxel baseline: the first model's U-Net argmax segmentation → the
-//! multi-label surface, as nnU-Net users mesh their labels. A model whose mesh has no wall
+//! `results/`), and the voxel baseline: the first model's U-Net class probabilities on the
+//! crop printmesh used, resampled trilinearly to the scan's grid before the argmax (the
+//! strongest voxel result the same network gives) → the multi-label surface, as nnU-Net users
+//! mesh their labels. A model whose mesh has no wall
 //! classes (independent spheres) gets its walls by proximity, as the paper does for baselines.
 //!
 //! The library never prints: [`evaluate`] reports every finished row to its caller, and
@@ -25,7 +27,7 @@ use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
 use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
-use crate::reconstruct::{Model, ReconstructError, reconstruct};
+use crate::reconstruct::{Model, ReconstructError, probability_segmentation_on_scan, reconstruct};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
@@ -128,7 +130,7 @@ pub struct ModelEntry {
 }
 
 /// The voxel baseline's name in the tables.
-pub const VOXEL_BASELINE: &str = "voxel (U-Net argmax)";
+pub const VOXEL_BASELINE: &str = "voxel (trilinear U-Net probabilities)";
 
 fn default_true() -> bool {
     true
@@ -330,8 +332,9 @@ pub fn evaluate(
             }
             if k == 0 && config.voxel_baseline {
                 let t1 = clock();
-                let mesh = extract(&rec.segmentation_on_scan(&image), &spec)
+                let labels = probability_segmentation_on_scan(model, &image, &rec.mapping, device)
                     .map_err(EvalError::in_case(&case.id))?;
+                let mesh = extract(&labels, &spec).map_err(EvalError::in_case(&case.id))?;
                 push(VOXEL_BASELINE, &mesh, seconds + clock() - t1)?;
             }
         }

@@ -14,6 +14,7 @@
 //! per-step timings natively and in the browser.
 
 pub mod defaults;
+pub mod scan_fit;
 pub mod service;
 
 use burn::tensor::{Device, Tensor, TensorData};
@@ -175,6 +176,14 @@ impl Model {
         .map_err(scan_error)
     }
 
+    /// What this model was trained on, for [`scan_fit::scan_warnings`].
+    pub fn training_range(&self) -> scan_fit::TrainingRange<'_> {
+        scan_fit::TrainingRange {
+            preprocessing: &self.meta.preprocessing,
+            has_localiser: self.localiser.is_some(),
+        }
+    }
+
     /// Name of the template (the organ), as its spec says.
     pub fn name(&self) -> &str {
         &self.template.spec.organ
@@ -311,6 +320,43 @@ pub fn reconstruct(
         device,
         &clock,
         &mut (),
+    ))
+}
+
+/// The strongest voxel result the model's U-Net gives (the fair voxel baseline of `printmesh
+/// eval`): its class probabilities (softmax) on `mapping`'s grid, resampled trilinearly onto
+/// the scan's own grid, then the argmax. Pass the mapping a reconstruction used
+/// ([`Reconstruction::mapping`]) to compare the two at the same crop and resolution.
+///
+/// # Errors
+///
+/// As the U-Net pass of [`reconstruct`].
+#[cfg(not(target_arch = "wasm32"))]
+pub fn probability_segmentation_on_scan(
+    model: &Model,
+    scan: &ImageVolume,
+    mapping: &GridMapping,
+    device: &Device,
+) -> Result<LabelVolume, ReconstructError> {
+    use crate::volume::preprocess::probabilities_to_scan;
+    let (_, (logits, _)) = burn::tensor::read_sync(segment(model, scan, mapping, device))?;
+    let [_, classes, ..] = logits.dims();
+    let probabilities: Vec<f32> = burn::tensor::activation::softmax(logits, 1)
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| ReconstructError::Device(format!("{e:?}")))?;
+    let voxels = mapping.grid.iter().product::<usize>();
+    let volumes = probabilities
+        .chunks_exact(voxels)
+        .take(classes)
+        .map(|p| ImageVolume::new(mapping.grid, p.to_vec(), mapping.grid_to_world))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ReconstructError::Scan(e.to_string()))?;
+    Ok(probabilities_to_scan(
+        &volumes,
+        mapping,
+        scan.dims,
+        scan.affine,
     ))
 }
 

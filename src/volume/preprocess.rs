@@ -226,21 +226,61 @@ pub fn labels_to_scan(
     dims: [usize; 3],
     affine: DMat4,
 ) -> LabelVolume {
+    onto_scan(map, grid_labels.dims, dims, affine, |g| {
+        let r = g.round();
+        grid_labels.get(r.x as usize, r.y as usize, r.z as usize)
+    })
+}
+
+/// Class probabilities on the grid (one volume per class, class 0 the background) back onto
+/// a scan's voxel grid as labels: each class resampled trilinearly at the scan voxel, then the
+/// argmax. The voxel result at the scan's own resolution, without the staircase that
+/// nearest-neighbour labels from a coarse grid leave. Voxels outside the grid are background.
+///
+/// # Panics
+///
+/// If `classes` is empty or its volumes do not share one grid.
+pub fn probabilities_to_scan(
+    classes: &[ImageVolume],
+    map: &GridMapping,
+    dims: [usize; 3],
+    affine: DMat4,
+) -> LabelVolume {
+    let grid = classes[0].dims;
+    assert!(
+        classes.iter().all(|c| c.dims == grid),
+        "one grid for all classes"
+    );
+    onto_scan(map, grid, dims, affine, |g| {
+        let mut best = (0u16, f32::NEG_INFINITY);
+        for (c, volume) in classes.iter().enumerate() {
+            let p = trilinear(volume, g);
+            if p > best.1 {
+                best = (c as u16, p);
+            }
+        }
+        best.0
+    })
+}
+
+/// A label volume on the scan's grid: `label(g)` at each voxel whose centre `g` (in grid voxel
+/// coordinates) lies inside the `grid`-sized grid of `map`, background elsewhere.
+fn onto_scan(
+    map: &GridMapping,
+    grid: [usize; 3],
+    dims: [usize; 3],
+    affine: DMat4,
+    mut label: impl FnMut(DVec3) -> u16,
+) -> LabelVolume {
     let scan_to_grid = map.grid_to_world.inverse() * affine;
     let [nx, ny, nz] = dims;
-    let n = grid_labels.dims;
     let mut data = Vec::with_capacity(nx * ny * nz);
     for k in 0..nz {
         for j in 0..ny {
             for i in 0..nx {
                 let g = scan_to_grid.transform_point3(DVec3::new(i as f64, j as f64, k as f64));
-                let inside = (0..3).all(|a| g[a] > -0.5 && g[a] < n[a] as f64 - 0.5);
-                data.push(if inside {
-                    let r = g.round();
-                    grid_labels.get(r.x as usize, r.y as usize, r.z as usize)
-                } else {
-                    0
-                });
+                let inside = (0..3).all(|a| g[a] > -0.5 && g[a] < grid[a] as f64 - 0.5);
+                data.push(if inside { label(g) } else { 0 });
             }
         }
     }
@@ -403,6 +443,44 @@ mod tests {
         DMat4::from_cols_array(&[
             0.0, -1.5, 0.2, 0.0, 0.9, 0.0, 0.0, 0.0, 0.1, 0.0, 2.5, 0.0, -40.0, 12.0, 7.0, 1.0,
         ])
+    }
+
+    #[test]
+    fn probabilities_are_resampled_before_the_argmax() {
+        // Grid voxels of 2 mm along x (4 × 2 × 2); scan voxels of 1 mm whose centres sit at
+        // x = i − 0.5 mm, i.e. at grid coordinate g = (i − 0.5) / 2. Class 1 ramps as g / 3,
+        // class 0 is 1 − g / 3 and class 2 a constant 0.6, so class 2 wins for g in (1.2, 1.8):
+        // scan voxels 3 and 4, which no grid voxel's argmax holds.
+        let grid = [4, 2, 2];
+        let grid_to_world = DMat4::from_scale(DVec3::splat(2.0));
+        let map = GridMapping {
+            grid,
+            grid_to_scan_voxel: DMat4::IDENTITY,
+            grid_to_world,
+        };
+        let class = |f: &dyn Fn(f64) -> f64| {
+            let data = (0..16).map(|v| f((v % 4) as f64) as f32).collect();
+            ImageVolume::new(grid, data, grid_to_world).unwrap()
+        };
+        let classes = [
+            class(&|g| 1.0 - g / 3.0),
+            class(&|g| g / 3.0),
+            class(&|_| 0.6),
+        ];
+        let affine = DMat4::from_translation(DVec3::new(-0.5, -0.5, -0.5));
+        let dims = [9, 1, 1];
+        let labels = probabilities_to_scan(&classes, &map, dims, affine);
+        // Scan voxel 8 (g = 3.75) lies outside the grid: background.
+        assert_eq!(labels.data, [0, 0, 0, 2, 2, 1, 1, 1, 0]);
+        // Nearest neighbour of the grid's argmax (0, 0, 1, 1) has no class 2 at all.
+        let argmax = Volume::new(
+            grid,
+            (0..16).map(|v| u16::from(v % 4 >= 2)).collect(),
+            grid_to_world,
+        )
+        .unwrap();
+        let nearest = labels_to_scan(&argmax, &map, dims, affine);
+        assert_eq!(nearest.data, [0, 0, 0, 0, 1, 1, 1, 1, 0]);
     }
 
     /// A ramp f(i,j,k) = 2i − 3j + 0.5k + 1 is reproduced exactly by trilinear interpolation.

@@ -6,6 +6,7 @@ use crate::report::{print_part_volumes, print_quality};
 use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
+use printmesh::reconstruct::scan_fit::scan_warnings;
 use printmesh::reconstruct::service::{self, Request, Weights, load_model};
 use printmesh::reconstruct::{Model, PartDice};
 use printmesh::template::Organ;
@@ -135,6 +136,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         scan.dims,
         scan.spacing()
     );
+    for warning in scan_warnings(&scan, model.training_range()) {
+        println!("warning: {warning}");
+    }
 
     let request = Request {
         scan: &scan,
