@@ -1,8 +1,20 @@
 // printmesh page: the entry module. Loads the wasm module (www/pkg, built by www/build.sh),
-// creates the compute engine and the 3D viewer, and wires the controls to the API of
+// starts the compute worker and the 3D viewer, and wires the controls to the API of
 // www/API.md. Everything runs in this browser; nothing is uploaded or fetched from elsewhere.
+//
+// Reading scans, reconstructing and exporting run in the compute worker (www/worker.js,
+// through www/compute.js), so the page repaints, orbits the shown mesh and can cancel while
+// they run. The page instantiates the same wasm module too, for what it shows: the scan and
+// the reconstruction come back as transfer objects and are kept here as wasm objects, so the
+// slice views, the region drawn on them and the 3D view keep their synchronous calls (asking
+// the worker for every slice image would make them asynchronous, and leave nothing to show
+// while it is busy or after a Cancel terminated it). That costs a second copy of the scan,
+// the worker's, which the worker needs for the next reconstruction anyway; the reconstruction
+// lives here only (the worker frees its copy once sent).
 import { byId, setState, nextPaint, fmtBytes } from './ui/dom.js';
-import { showError, clearError, initErrors, namedError, capturePanics } from './ui/errors.js';
+import { showError, clearError, initErrors, namedError } from './ui/errors.js';
+import { capturePanics } from './panics.js';
+import { Compute } from './compute.js';
 import { initInput, readFileBytes, clearWeightsInput } from './ui/input.js';
 import { ProgressList } from './ui/progress.js';
 import { View3D } from './ui/view3d.js';
@@ -18,30 +30,35 @@ const EXPORT_FORMATS = ['glb', 'obj', 'stl', 'vtk'];
 const MAX_DROPPED_FILES = 4096;
 
 const app = {
-  pm: null,
-  engine: null,
+  pm: null, // the wasm module, on the page
+  compute: null, // the compute worker (Compute)
+  engine: null, // its engine: { backend, requested, detail, adapter, softwareAdapter }
+  fallback: null, // why the page went on with the CPU after WebGPU failed, or null
   view: null, // View3D
   volume: null,
+  volumeId: 0, // the page's id for `volume` (the worker holds a scan under its id)
   rec: null,
   stats: null,
   weights: null, // { name, bytes } or null (shipped model)
   stage: 0,
   busy: true,
+  running: false, // a reconstruction runs (Cancel is enabled)
   limits: { max_voxels: 0, max_file_bytes: 0 },
 };
 
 // What the tests (and a curious user in the console) can see.
 window.printmeshApp = {
   get stats() { return app.stats; },
-  get backend() { return app.engine ? app.engine.backend() : null; },
-  get backendDetail() { return app.engine ? app.engine.detail() : null; },
-  get requestedBackend() { return app.engine ? app.engine.requested() : null; },
-  get softwareAdapter() { return app.engine ? (app.engine.software_adapter() ?? null) : null; },
+  get backend() { return app.engine?.backend ?? null; },
+  get backendDetail() { return app.engine?.detail ?? null; },
+  get requestedBackend() { return app.engine?.requested ?? null; },
+  get softwareAdapter() { return app.engine?.softwareAdapter ?? null; },
   get graphicsApi() { return app.view?.graphicsApi ?? null; },
   get volume() { return app.volume; },
   get reconstruction() { return app.rec; },
   get viewer() { return app.view?.viewer ?? null; },
   get engine() { return app.engine; },
+  get worker() { return app.compute?.worker ?? null; },
   get stage() { return app.stage; },
   get state() { return document.body.dataset.state; },
 };
@@ -67,6 +84,7 @@ function refreshControls() {
   }
   setDisabled('weights-clear', busy || !app.weights);
   setDisabled('reconstruct', busy || !app.engine || !app.volume);
+  setDisabled('cancel', !app.running);
   setDisabled('stage-slider', busy || !hasRec);
   for (const id of ['xray', 'clip-enabled', 'clip-axis', 'clip-position', 'clip-flip']) {
     setDisabled(id, busy || !hasViewer);
@@ -105,8 +123,14 @@ async function runAction(state, fn, context) {
     setState(after ?? (state ? restingState() : before === 'error' ? restingState() : before));
     return true;
   } catch (err) {
-    showError(err, context);
-    setState('error');
+    if (err?.name === 'Cancelled') {
+      // Stopped by the user: not an error; what was shown before stays.
+      clearError();
+      setState(restingState());
+    } else {
+      showError(err, context);
+      setState('error');
+    }
     return false;
   } finally {
     app.busy = false;
@@ -116,9 +140,21 @@ async function runAction(state, fn, context) {
 
 // ---------------------------------------------------------------- volume
 
-function setVolume(vol) {
+// Ids of the scans read: the worker holds the last one under its id.
+let scansRead = 0;
+
+/** Reads a scan in the worker (`op` with `args`) and shows it. */
+async function readScan(op, args) {
+  const id = ++scansRead;
+  const transfer = await app.compute.call(op, { id, ...args });
+  app.compute.scanId = id;
+  setVolume(app.pm.volume_from_transfer(transfer), id);
+}
+
+function setVolume(vol, id) {
   const old = app.volume;
   app.volume = vol;
+  app.volumeId = id;
   byId('volume-name').textContent = vol.name();
   const info = byId('volume-info');
   info.textContent = vol.describe();
@@ -153,10 +189,7 @@ async function openVolumeFiles(files) {
         `the ${files.length} files hold ${(total / 1e6).toFixed(0)} MB; the page reads up to ${(app.limits.max_file_bytes / 1e6).toFixed(0)} MB at once (drop one series, or use the command-line printmesh).`,
       );
     }
-    const bytes = [];
-    for (const f of files) bytes.push(await readFileBytes(f, app.limits.max_file_bytes));
-    const vol = files.length === 1 ? app.pm.load_volume(names[0], bytes[0]) : app.pm.load_volume_files(names, bytes);
-    setVolume(vol);
+    await readScan('openFiles', { files });
   }, `opening ${what}`);
 }
 
@@ -169,8 +202,7 @@ async function loadPhantom() {
     seedInput.value = '1000';
   }
   await runAction('loading', async () => {
-    const vol = app.pm.phantom_volume(organ, seed);
-    setVolume(vol);
+    await readScan('phantom', { organ, seed });
     selectOrgan(organ);
   }, `phantom ${organ}:${seed}`);
 }
@@ -202,36 +234,39 @@ async function reconstruct() {
   const organ = byId('organ-select').value;
   await runAction('reconstructing', async () => {
     progress.start();
-    let rec;
+    app.running = true;
+    refreshControls();
     try {
-      rec = await reconstructOnce(organ);
-    } catch (err) {
-      if (!retryOnCpu(err)) {
-        progress.finish(false);
-        throw err;
-      }
-      // The WebGPU device failed (lost: driver reset, GPU process crash, destroyed; or out of
-      // memory): it cannot be started again in this page, so go on with the CPU backend rather
-      // than leave the user stuck, and say so (#backend, a note above the steps, the console).
-      const why = `WebGPU failed (${err.name}: ${String(err.message).split('\n')[0]})`;
-      console.warn(`printmesh: ${why}; reconstructing again on the CPU backend`);
-      progress.finish(false);
-      app.engine = await app.pm.create_engine('cpu');
-      showBackend(`${why}: running on the CPU now`);
-      progress.start();
-      progress.note(`${why}: reconstructing again on the CPU backend.`);
+      let rec;
       try {
         rec = await reconstructOnce(organ);
-      } catch (again) {
+      } catch (err) {
+        if (!retryOnCpu(err)) throw err;
+        // The WebGPU device failed (lost: driver reset, GPU process crash, destroyed; or out of
+        // memory): it cannot be started again in this page, so go on with the CPU backend (a
+        // fresh worker) rather than leave the user stuck, and say so (#backend, a note above
+        // the steps, the console).
+        app.fallback = `WebGPU failed (${err.name}: ${String(err.message).split('\n')[0]})`;
+        console.warn(`printmesh: ${app.fallback}; reconstructing again on the CPU backend`);
         progress.finish(false);
-        throw again;
+        await app.compute.start('cpu');
+        progress.start();
+        progress.note(`${app.fallback}: reconstructing again on the CPU backend.`);
+        rec = await reconstructOnce(organ);
       }
+      const wall = progress.finish(true);
+      const stats = JSON.parse(rec.stats_json());
+      progress.showTimings(stats, wall);
+      await nextPaint();
+      await adoptReconstruction(rec, stats);
+      return 'done';
+    } catch (err) {
+      if (err?.name === 'Cancelled') progress.cancel();
+      else progress.finish(false);
+      throw err;
+    } finally {
+      app.running = false;
     }
-    const wall = progress.finish(true);
-    const stats = JSON.parse(rec.stats_json());
-    progress.showTimings(stats, wall);
-    await adoptReconstruction(rec, stats);
-    return 'done';
   }, `reconstructing ${organ}`);
 }
 
@@ -241,12 +276,30 @@ async function reconstruct() {
  * (`RuntimeError`: burn's WebGPU runtime panics on some device errors) while on WebGPU.
  */
 function retryOnCpu(err) {
-  return app.engine?.backend() === 'webgpu' && ['BackendError', 'RuntimeError'].includes(err?.name);
+  return app.engine?.backend === 'webgpu' && ['BackendError', 'RuntimeError'].includes(err?.name);
 }
 
-function reconstructOnce(organ) {
-  const roi = byId('roi').value.trim() || null;
-  return app.pm.reconstruct(app.engine, app.volume, organ, app.weights?.bytes ?? null, progress.callback(), byId('untangle').checked, roi);
+/** Reconstructs the shown scan in the worker; resolves to the page's Reconstruction of it. */
+async function reconstructOnce(organ) {
+  if (app.compute.scanId !== app.volumeId) {
+    // A fresh worker (after Cancel, a panic, the switch to the CPU) has no scan yet.
+    await app.compute.call('putVolume', { id: app.volumeId, volume: app.volume.to_transfer() }, { move: true });
+    app.compute.scanId = app.volumeId;
+  }
+  const args = {
+    id: app.volumeId,
+    organ,
+    weights: app.weights?.bytes ?? null,
+    untangle: byId('untangle').checked,
+    roi: byId('roi').value.trim() || null,
+  };
+  const transfer = await app.compute.call('reconstruct', args, { onProgress: (step) => progress.step(step) });
+  return app.pm.reconstruction_from_transfer(transfer, app.volume);
+}
+
+/** Cancel: stops the worker's reconstruction at once; the page keeps what it showed. */
+function cancel() {
+  if (app.running) app.compute.cancel();
 }
 
 async function adoptReconstruction(rec, stats) {
@@ -262,16 +315,21 @@ async function adoptReconstruction(rec, stats) {
   app.stage = Math.max(0, n - 1);
   updateStageName();
 
+  // In short tasks with a frame between them, so the page keeps repainting: the tables, the
+  // slices (drawn in the next frame), then the 3D view; the old reconstruction is freed once
+  // nothing shows it.
   legend.build(stats.classes);
-  slices.setReconstruction(rec);
   showMetrics(stats);
-  if (old && old !== rec) old.free?.();
+  await nextPaint();
+  slices.setReconstruction(rec);
+  await nextPaint();
 
-  // Last, and not caught here: a failure to show the mesh is this action's error.
+  // Not caught here: a failure to show the mesh is this action's error.
   if (app.view.available) {
     byId('viewer-empty').hidden = true;
     await app.view.show(rec, app.stage, pushDisplaySettings);
   }
+  if (old && old !== rec) old.free?.();
 }
 
 function updateStageName() {
@@ -316,14 +374,16 @@ function exportBase() {
 
 async function exportMesh(format) {
   await runAction(null, async () => {
-    const files = app.rec.export_mesh(format, app.stage);
-    await downloadAll(exportBase(), Array.from(files), format);
+    const mesh = app.rec.stage_transfer(app.stage);
+    const files = await app.compute.call('exportMesh', { mesh, format }, { move: true });
+    await downloadAll(exportBase(), files, format);
   }, `exporting ${format.toUpperCase()}`);
 }
 
 async function exportSegmentation() {
   await runAction(null, async () => {
-    const bytes = app.rec.segmentation_nifti();
+    const labels = app.rec.segmentation_transfer();
+    const bytes = await app.compute.call('exportSegmentation', { labels }, { move: true });
     const base = baseName(app.stats?.scan?.name ?? app.volume?.name());
     await downloadAll(`${base}_seg`, [['', bytes]], 'nii.gz');
   }, 'exporting the segmentation');
@@ -335,6 +395,7 @@ function wireControls() {
   byId('load-phantom').addEventListener('click', loadPhantom);
   byId('weights-clear').addEventListener('click', clearWeights);
   byId('reconstruct').addEventListener('click', reconstruct);
+  byId('cancel').addEventListener('click', cancel);
   byId('stage-slider').addEventListener('input', (e) => showStage(Number(e.target.value)));
   byId('xray').addEventListener('change', (e) => app.view.apply((v) => v.set_xray(e.target.checked), 'x-ray'));
   for (const id of ['clip-enabled', 'clip-axis', 'clip-flip']) byId(id).addEventListener('change', applyClip);
@@ -364,23 +425,23 @@ function requestedBackend() {
   return ['webgpu', 'cpu'].includes(v) ? v : 'auto';
 }
 
-/** #backend: which backend runs and why (the engine's detail, or `reason` after a failure). */
-function showBackend(reason = null) {
+/** #backend: which backend runs and why (the worker's engine, or why it went on with the CPU). */
+function showBackend() {
   const el = byId('backend');
-  const kind = app.engine.backend();
+  const e = app.engine;
   let text;
-  if (kind === 'webgpu') {
-    text = `WebGPU — ${app.engine.detail()}`;
-  } else if (reason) {
-    text = `CPU (wasm) — ${reason}`;
-  } else if (app.engine.requested() === 'cpu') {
+  if (e.backend === 'webgpu') {
+    text = `WebGPU — ${e.detail}`;
+  } else if (app.fallback) {
+    text = `CPU (wasm) — ${app.fallback}: running on the CPU now`;
+  } else if (e.requested === 'cpu') {
     text = 'CPU (wasm) — requested with ?backend=cpu';
   } else {
-    text = `CPU (wasm) — ${app.engine.detail()}`;
-    if (app.engine.software_adapter() && app.engine.requested() === 'auto') text += ' (?backend=webgpu uses it anyway)';
+    text = `CPU (wasm) — ${e.detail}`;
+    if (e.softwareAdapter && e.requested === 'auto') text += ' (?backend=webgpu uses it anyway)';
   }
   el.textContent = text;
-  el.className = `backend ${kind === 'webgpu' ? 'is-gpu' : 'is-cpu'}`;
+  el.className = `backend ${e.backend === 'webgpu' ? 'is-gpu' : 'is-cpu'}`;
   el.title = text;
 }
 
@@ -400,11 +461,14 @@ async function start() {
     showError(e.error ?? e.message, 'unexpected');
   });
 
-  // The wasm module (dynamic import, so that a missing build gives a readable message).
+  // The wasm module (dynamic import, so that a missing build gives a readable message),
+  // compiled once for the page and the compute worker.
   let pm;
+  let module;
   try {
     pm = await import('./pkg/printmesh.js');
-    await pm.default();
+    module = await WebAssembly.compileStreaming(fetch(new URL('./pkg/printmesh_bg.wasm', import.meta.url)));
+    await pm.default({ module_or_path: module });
   } catch (err) {
     showError(namedError(err?.name === 'RuntimeError' ? 'RuntimeError' : 'LoadError',
       `The printmesh wasm module could not be loaded (${err?.message ?? err}). Build it with www/build.sh.`));
@@ -424,9 +488,13 @@ async function start() {
 
   const requested = requestedBackend();
   byId('backend').textContent = { auto: 'starting (choosing the backend)…', webgpu: 'starting (WebGPU requested)…', cpu: 'starting (CPU requested)…' }[requested];
-  try {
-    app.engine = await pm.create_engine(requested);
+  app.compute = new Compute(module, requested, (engine) => {
+    app.engine = engine;
     showBackend();
+    refreshControls();
+  });
+  try {
+    await app.compute.start();
   } catch (err) {
     app.engine = null;
     byId('backend').textContent = 'unavailable';

@@ -566,11 +566,12 @@ pub(crate) trait VoxelValue: Copy + 'static {
     fn from_sample(value: f32) -> Result<Self, &'static str>;
     /// The voxel as f32, for the value range.
     fn to_f32(self) -> f32;
-    /// A volume already decoded to f32 (DICOM), as `Self`.
+    /// A volume already decoded to f32 (DICOM, read from folders natively only), as `Self`.
     ///
     /// # Errors
     ///
     /// `NotLabels` for the first voxel that is no `Self`.
+    #[cfg_attr(target_arch = "wasm32", allow(dead_code))]
     fn from_f32(volume: Volume<f32>) -> Result<Volume<Self>, VolumeError>;
 }
 

@@ -25,7 +25,7 @@ pub(crate) struct VolumeData {
 }
 
 impl VolumeData {
-    fn new(
+    pub(crate) fn new(
         name: String,
         description: String,
         image: ImageVolume,
@@ -40,6 +40,12 @@ impl VolumeData {
             description,
             window: OnceCell::new(),
         }
+    }
+
+    /// The same scan with its grey window already known (computed where it was read).
+    pub(crate) fn with_window(self, window: Window) -> Self {
+        let _ = self.window.set(window);
+        self
     }
 
     /// The slices' grey window (1st–99th percentile of the scan).

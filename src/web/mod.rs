@@ -1,21 +1,29 @@
 //! The browser build's JavaScript API (wasm-bindgen); www/API.md documents it for the page.
+//! The same module runs twice: in the page's compute worker (www/worker.js: engine, reading
+//! scans, reconstruction, exports) and on the page itself (slices, region, viewer).
 //!
 //! - [`engine`]: the compute device: burn's WebGPU backend on a real GPU, or its CPU backend
 //!   where the browser has no WebGPU adapter or only a software rasteriser.
 //! - [`input`]: volumes from dropped files or built-in phantoms.
 //! - [`scan_view`]: a scan's slices before reconstruction and the region drawn on them.
-//! - [`session`]: a reconstruction and what the page reads from it (statistics, exports,
+//! - [`session`]: a reconstruction and what the page reads from it (statistics, stages,
 //!   slices).
+//! - [`transfer`]: scans and reconstructions as objects of typed arrays, between the worker
+//!   and the page.
+//! - [`export`]: the mesh and segmentation files.
 //! - [`viewer`]: the wgpu renderer of the labelled mesh, WGSL from shaders/.
 //!
 //! Every error reaches JS as an `Error` whose `name` is one of [`ErrorKind`]'s names.
 
 pub mod engine;
+pub mod export;
 pub mod input;
 pub mod scan_view;
 pub mod session;
+pub mod transfer;
 pub mod viewer;
 
+use wasm_bindgen::JsCast;
 use wasm_bindgen::prelude::*;
 
 /// Largest scan file the page reads (bytes); the decoded volume has its own limit below:
@@ -69,9 +77,21 @@ pub fn js_error(kind: ErrorKind, message: impl std::fmt::Display) -> JsValue {
     e.into()
 }
 
-/// Runs when the module loads: panics reach the console with their message.
+unsafe extern "C" {
+    /// The static constructors, synthesised by the linker (burn's kernels register themselves
+    /// with `inventory` constructors).
+    fn __wasm_call_ctors();
+}
+
+/// Runs when the module loads: the static constructors, once; panics reach the console with
+/// their message.
 #[wasm_bindgen(start)]
 pub fn start() {
+    // Called here, the constructors run once per instance. Without a call the linker takes the
+    // module for a command and runs them again at the start of every export, which made each
+    // call from JS cost about 0.5 ms (and each JS value passed into Rust as much again).
+    // SAFETY: the linker's constructors, run before anything of this module is used.
+    unsafe { __wasm_call_ctors() };
     console_error_panic_hook::set_once();
 }
 
@@ -100,10 +120,12 @@ pub fn limits() -> JsValue {
     o.into()
 }
 
-/// Seconds since the page started (`performance.now()`), for per-step timings.
+/// Seconds since the page or worker started (`performance.now()` of the global object, a
+/// window or a worker), for per-step timings.
 pub fn now_seconds() -> f64 {
-    web_sys::window()
-        .and_then(|w| w.performance())
+    js_sys::Reflect::get(&js_sys::global(), &"performance".into())
+        .ok()
+        .and_then(|p| p.dyn_into::<web_sys::Performance>().ok())
         .map(|p| p.now() / 1000.0)
         .unwrap_or_else(|| js_sys::Date::now() / 1000.0)
 }

@@ -1,31 +1,35 @@
-//! One reconstruction in the page: runs the pipeline and keeps what the page reads from it.
+//! One reconstruction: runs the pipeline (in the worker) and keeps what the page reads from it
+//! (statistics, stages, slices); it crosses to the page as a transfer object
+//! ([`super::transfer`]).
 
 use super::engine::{Engine, backend_error};
 use super::input::{Volume, VolumeData};
 use super::{ErrorKind, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
-use crate::mesh::export::{MeshFormat, export};
 use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
 use crate::reconstruct::{self, Progress, ReconstructError};
 use crate::template::Organ;
 use crate::view::colour::srgb8;
 use crate::view::slices::{self, Outline, Overlay, render_slice};
 use crate::view::summary::{MeshSummary, summarise};
+use crate::volume::LabelVolume;
 use crate::volume::orientation::WorldBox;
-use crate::volume::{LabelVolume, WriteOptions, write_nifti};
 use serde::Serialize;
 use std::rc::Rc;
 use wasm_bindgen::prelude::*;
 use wasm_bindgen_futures::JsFuture;
 
 pub(crate) struct SessionData {
-    pub result: reconstruct::Reconstruction,
+    /// The final mesh.
+    pub mesh: LabeledMesh,
+    /// Template, aligned template, then every decoder stage (the last shows `mesh`).
+    pub stages: Vec<reconstruct::StageMesh>,
     pub volume: Rc<VolumeData>,
     pub segmentation: LabelVolume,
     pub stats_json: String,
 }
 
-/// A finished reconstruction as the page sees it: statistics, stages, exports, slices.
+/// A finished reconstruction as the page sees it: statistics, stages, slices.
 #[wasm_bindgen]
 pub struct Reconstruction {
     pub(crate) data: Rc<SessionData>,
@@ -181,7 +185,8 @@ async fn run(
     let stats_json = serde_json::to_string(&stats)
         .map_err(|e| js_error(ErrorKind::Reconstruct, format!("statistics: {e}")))?;
     Ok(SessionData {
-        result: outcome.reconstruction,
+        mesh: outcome.reconstruction.mesh,
+        stages: outcome.reconstruction.stages,
         volume,
         segmentation: outcome.segmentation,
         stats_json,
@@ -248,41 +253,12 @@ impl Reconstruction {
 
     /// Template, aligned template, then one per decoder stage.
     pub fn stage_count(&self) -> usize {
-        self.data.result.stages.len()
+        self.data.stages.len()
     }
 
     /// "template", "aligned template", "stage 1", ...
     pub fn stage_name(&self, stage: usize) -> Result<String, JsValue> {
         Ok(self.stage(stage)?.name.clone())
-    }
-
-    /// The files of an export: `[suffix, bytes]` each (one per part for STL).
-    pub fn export_mesh(&self, format: &str, stage: usize) -> Result<js_sys::Array, JsValue> {
-        let format = MeshFormat::from_extension(format).ok_or_else(|| {
-            js_error(
-                ErrorKind::Argument,
-                format!(
-                    "unknown mesh format {format:?}: use one of {}",
-                    MeshFormat::supported_list()
-                ),
-            )
-        })?;
-        let files =
-            export(&self.stage(stage)?.mesh, format).map_err(|e| js_error(ErrorKind::Export, e))?;
-        let out = js_sys::Array::new();
-        for f in files {
-            let pair = js_sys::Array::new();
-            pair.push(&JsValue::from_str(&f.suffix));
-            pair.push(&js_sys::Uint8Array::from(&f.bytes[..]));
-            out.push(&pair);
-        }
-        Ok(out)
-    }
-
-    /// The predicted segmentation on the scan's grid, as .nii.gz bytes.
-    pub fn segmentation_nifti(&self) -> Result<Vec<u8>, JsValue> {
-        write_nifti(&self.data.segmentation, &WriteOptions { gzip: true })
-            .map_err(|e| js_error(ErrorKind::Export, e))
     }
 
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
@@ -311,7 +287,7 @@ impl Reconstruction {
         show_outline: bool,
     ) -> Result<SliceImage, JsValue> {
         let d = &self.data;
-        let mesh = &d.result.mesh;
+        let mesh = &d.mesh;
         let class_colours: Vec<[u8; 3]> = mesh
             .classes
             .classes
@@ -345,7 +321,7 @@ impl Reconstruction {
 
 impl Reconstruction {
     pub(crate) fn stage(&self, stage: usize) -> Result<&reconstruct::StageMesh, JsValue> {
-        let stages = &self.data.result.stages;
+        let stages = &self.data.stages;
         stages.get(stage).ok_or_else(|| {
             js_error(
                 ErrorKind::Argument,

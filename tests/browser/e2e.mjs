@@ -16,6 +16,11 @@
 //
 // Uses Debian's Chromium (/usr/bin/chromium) through playwright-core; never downloads a
 // browser. Exit code 0 only if every check passes. One line per check, then a summary.
+//
+// The page reconstructs in a Web Worker (www/worker.js). Init scripts do not run in workers,
+// so the WebGPU hook (GPU_HOOK) is evaluated in each worker as it appears (page.on('worker'))
+// and before every reconstruction the test waits until every live worker has it; compute
+// pipelines are counted on the page and in its live workers.
 
 import { chromium } from 'playwright-core';
 import validator from 'gltf-validator';
@@ -302,6 +307,40 @@ async function validateGlb(bytes) {
 // --------------------------------------------------------------------------------------------
 // Page helpers
 
+// WebGPU, seen from outside the page's code, on the page (an init script) and in each of its
+// workers (evaluated there as soon as Playwright reports the worker, before any
+// reconstruction): every device that creates compute pipelines, and how many each creates.
+// The viewer creates render pipelines only, so a device with compute pipelines is the compute
+// engine's (the worker's); the lost-device check destroys that one. A device is recorded at
+// requestDevice when the hook was there first, else at its first compute pipeline (`this`).
+const GPU_HOOK = `
+(() => {
+  if (self.__e2eGpu) return;
+  self.__e2eGpu = { devices: [], computePipelines: 0 };
+  if (typeof GPUAdapter === 'undefined' || typeof GPUDevice === 'undefined') return;
+  const record = (device) => {
+    let d = self.__e2eGpu.devices.find((x) => x.device === device);
+    if (!d) self.__e2eGpu.devices.push((d = { device, computePipelines: 0 }));
+    return d;
+  };
+  const requestDevice = GPUAdapter.prototype.requestDevice;
+  GPUAdapter.prototype.requestDevice = async function (...args) {
+    const device = await requestDevice.apply(this, args);
+    record(device);
+    return device;
+  };
+  for (const name of ['createComputePipeline', 'createComputePipelineAsync']) {
+    const f = GPUDevice.prototype[name];
+    if (!f) continue;
+    GPUDevice.prototype[name] = function (...args) {
+      self.__e2eGpu.computePipelines++;
+      record(this).computePipelines++;
+      return f.apply(this, args);
+    };
+  }
+})();
+`;
+
 // Records every change of body[data-state] (MutationObserver, attributeOldValue), so an
 // action's transitions are seen even when they are quicker than any polling.
 const INIT_SCRIPT = `
@@ -315,36 +354,37 @@ const INIT_SCRIPT = `
     }
   });
   obs.observe(document, { subtree: true, attributes: true, attributeFilter: ['data-state'], attributeOldValue: true });
-  // WebGPU, seen from outside the page: every device it requests, and how many compute
-  // pipelines each creates (the viewer creates render pipelines only, so a device with compute
-  // pipelines is the compute engine's). The lost-device check destroys that one.
-  window.__e2eGpu = { devices: [], computePipelines: 0 };
-  if (typeof GPUAdapter === 'undefined' || typeof GPUDevice === 'undefined') return;
-  const requestDevice = GPUAdapter.prototype.requestDevice;
-  GPUAdapter.prototype.requestDevice = async function (...args) {
-    const device = await requestDevice.apply(this, args);
-    window.__e2eGpu.devices.push({ device, computePipelines: 0 });
-    return device;
-  };
-  const count = (device) => {
-    window.__e2eGpu.computePipelines++;
-    const d = window.__e2eGpu.devices.find((x) => x.device === device);
-    if (d) d.computePipelines++;
-  };
-  for (const name of ['createComputePipeline', 'createComputePipelineAsync']) {
-    const f = GPUDevice.prototype[name];
-    if (!f) continue;
-    GPUDevice.prototype[name] = function (...args) {
-      count(this);
-      return f.apply(this, args);
-    };
-  }
 })();
+${GPU_HOOK}
 `;
 
-/** WebGPU compute pipelines the page has created so far (all its devices). */
+// The workers GPU_HOOK was evaluated in: worker → Promise of true, or of the error text.
+const hookedWorkers = new Map();
+function hookWorker(worker) {
+  if (!hookedWorkers.has(worker)) {
+    hookedWorkers.set(worker, worker.evaluate(GPU_HOOK).then(() => true, (e) => String(e)));
+    worker.on('close', () => hookedWorkers.delete(worker));
+  }
+  return hookedWorkers.get(worker);
+}
+
+/** Waits until GPU_HOOK is in every live worker of the page; the texts of failed installs. */
+async function hookWorkers(page) {
+  const got = await Promise.all(page.workers().map(hookWorker));
+  return got.filter((g) => g !== true);
+}
+
+/** `fn` (no arguments) evaluated on the page and in each live worker, hook installed first. */
+async function everywhere(page, fn) {
+  await hookWorkers(page);
+  const workers = await Promise.all(page.workers().map((w) => w.evaluate(fn).catch(() => null)));
+  return [await page.evaluate(fn), ...workers];
+}
+
+/** WebGPU compute pipelines the page and its live workers have created so far (all devices). */
 async function computePipelines(page) {
-  return page.evaluate(() => window.__e2eGpu?.computePipelines ?? 0);
+  const counts = await everywhere(page, () => self.__e2eGpu?.computePipelines ?? 0);
+  return counts.reduce((a, b) => a + (b ?? 0), 0);
 }
 
 // The oracle of the automatic backend choice (independent of the page's rule in
@@ -384,6 +424,9 @@ async function probeAdapter(page) {
 }
 
 const BUSY = ['starting', 'loading', 'reconstructing'];
+// The compute worker's module graph (www/worker.js and what it imports), relative to the
+// server's root: what a worker started after "ready" (after Cancel) loads again.
+const WORKER_MODULES = ['www/worker.js', 'www/pkg/printmesh.js', 'www/messages.js', 'www/panics.js'];
 
 async function stateCount(page) {
   return page.evaluate(() => window.__e2eStates.length);
@@ -449,10 +492,42 @@ async function loadPhantom(page, organ, seed) {
   return waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
 }
 
+// The page's responsiveness during a reconstruction: a 10 ms interval timer on the page; the
+// longest wait between its ticks (a busy main thread delays them) from the click to the end,
+// and when it ended (the step then running, or the page's state).
+const MAX_GAP_MS = 100;
+async function startGapTimer(page) {
+  await page.evaluate(() => {
+    clearInterval(window.__e2eGap?.timer);
+    const g = { last: performance.now(), max: 0, ticks: 0, when: '' };
+    g.timer = setInterval(() => {
+      const now = performance.now();
+      if (now - g.last > g.max) {
+        g.max = now - g.last;
+        g.when = document.querySelector('#progress li.step.running')?.dataset.step ?? `state ${document.body.dataset.state}`;
+      }
+      g.last = now;
+      g.ticks++;
+    }, 10);
+    window.__e2eGap = g;
+  });
+}
+async function stopGapTimer(page) {
+  return page.evaluate(() => {
+    const g = window.__e2eGap;
+    clearInterval(g.timer);
+    return { maxGapMs: Math.max(g.max, performance.now() - g.last), gapWhen: g.when, ticks: g.ticks };
+  });
+}
+
+/** Clicks Reconstruct; the terminal state, with the timer's longest gap (maxGapMs) meanwhile. */
 async function reconstruct(page) {
+  await hookWorkers(page);
   const k = await stateCount(page);
+  await startGapTimer(page);
   await page.click('#reconstruct');
-  return waitTerminal(page, k, ['done', 'error'], STEP_TIMEOUT_MS);
+  const r = await waitTerminal(page, k, ['done', 'error'], STEP_TIMEOUT_MS);
+  return { ...r, ...(await stopGapTimer(page)) };
 }
 
 async function download(page, selector, outPath) {
@@ -731,6 +806,11 @@ async function regionSection(page, mode, ctx, modeOut) {
   await page.fill('#roi', '');
 }
 
+/** The responsiveness check: the page's timer never waited MAX_GAP_MS during reconstruction `r`. */
+function checkResponsive(mode, what, r) {
+  return check(mode, `page responsive while reconstructing ${what}: its 10 ms timer never waited ${MAX_GAP_MS} ms or more`, r.state === 'done' && r.ticks > 0 && r.maxGapMs < MAX_GAP_MS, `longest gap ${fmt(r.maxGapMs, 0)} ms (ending during "${r.gapWhen}") over ${r.ticks} ticks in ${fmt(r.seconds, 1)} s`);
+}
+
 /** Runs one part of a mode; an exception fails that part only. */
 async function section(mode, name, fn) {
   try {
@@ -805,6 +885,13 @@ async function runMode(mode, ctx) {
       if (m.type() === 'error') consoleErrors.push(m.text());
     });
     page.on('websocket', (ws) => foreign.push(`websocket ${ws.url()}`));
+    // The compute worker: GPU_HOOK in each; workers started after "ready" (Cancel, the switch
+    // to the CPU) load the worker's modules again, which the privacy check allows for them.
+    let workersAfterReady = 0;
+    page.on('worker', (w) => {
+      hookWorker(w);
+      if (phase === 'session') workersAfterReady++;
+    });
     page.setDefaultTimeout(60_000);
 
     // ---- start
@@ -814,7 +901,8 @@ async function runMode(mode, ctx) {
       await page.goto(url, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
       await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, { timeout: STARTUP_TIMEOUT_MS, polling: 200 });
       const a = await probeAdapter(page);
-      const auto = await page.evaluate(() => ({ state: document.body.dataset.state, backend: window.printmeshApp?.backend, requested: window.printmeshApp?.requestedBackend, software: window.printmeshApp?.softwareAdapter, pipelines: window.__e2eGpu?.computePipelines ?? 0 }));
+      const auto = await page.evaluate(() => ({ state: document.body.dataset.state, backend: window.printmeshApp?.backend, requested: window.printmeshApp?.requestedBackend, software: window.printmeshApp?.softwareAdapter }));
+      auto.pipelines = await computePipelines(page);
       const text = ((await page.locator('#backend').textContent().catch(() => '')) || '').trim();
       info(mode, `no ?backend: adapter ${a.available ? `${a.vendor}/${a.architecture}${a.fallback ? ', fallback adapter' : ''}` : `none (${a.why})`}; page backend ${auto.backend} (requested ${auto.requested}, software adapter ${auto.software}); #backend "${text}"`);
       if (isSoftwareAdapter(a)) {
@@ -871,7 +959,10 @@ async function runMode(mode, ctx) {
     // ---- privacy and hygiene for the whole session (run at the end, and on an early end)
     const hygiene = async () => {
       if (startup.length) info(mode, `startup requests (before "ready", allowed): ${startup.length}`);
-      check(mode, 'privacy: 0 network requests after "ready" (blob:/data: excepted)', session.length === 0, session.length ? session.slice(0, 8).join(', ') : '0 requests');
+      // After "ready" only a restarted worker's own modules, from the test server.
+      const workerLoads = session.filter((r) => WORKER_MODULES.some((m) => r === `GET ${url}${m}`));
+      const others = session.filter((r) => !workerLoads.includes(r));
+      check(mode, 'privacy: 0 network requests after "ready" but a restarted worker\'s own modules (blob:/data: excepted)', others.length === 0 && workerLoads.length <= workersAfterReady * WORKER_MODULES.length, `${others.length ? others.slice(0, 8).join(', ') : '0 other requests'}; ${workerLoads.length} worker-module loads for ${workersAfterReady} workers started after "ready"`);
       check(mode, 'privacy: no request to anything but the test server on 127.0.0.1', foreign.length === 0, foreign.length ? foreign.slice(0, 8).join(', ') : 'none');
       check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
       if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 6).map((t) => t.split('\n')[0]).join(' | ')}`);
@@ -896,6 +987,7 @@ async function runMode(mode, ctx) {
       summary.heartState = rec.state;
       summary.heartSelfIntersections = stats?.self_intersections;
       check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
+      info(mode, `heart: the page's longest timer gap during the reconstruction ${fmt(rec.maxGapMs, 0)} ms (ending during "${rec.gapWhen}")`);
       if (rec.state !== 'done' || !stats) return;
       info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
       info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
@@ -1017,6 +1109,66 @@ async function runMode(mode, ctx) {
 
     });
 
+    // ---- Cancel: a reconstruction stopped mid-way; the page at once usable, the mesh shown
+    // before still there, then a new reconstruction that gives the native mesh again
+    if (rec?.state === 'done' && native.heart) await section(mode, 'cancel section', async () => {
+      const before = await page.evaluate(() => {
+        window.__e2eShown = window.printmeshApp.reconstruction;
+        window.__e2eWorker = window.printmeshApp.worker;
+        document.getElementById('cancel').addEventListener('click', () => { window.__e2eCancelAt = performance.now(); }, { capture: true, once: true });
+        return window.printmeshApp.stats?.total_seconds;
+      });
+      await hookWorkers(page);
+      const k = await stateCount(page);
+      await startGapTimer(page);
+      await page.click('#reconstruct');
+      // Mid-way: once a step after loading the model runs.
+      await page.waitForSelector('#progress li.step.running:not([data-step="load model"])', { timeout: STEP_TIMEOUT_MS });
+      const step = await page.getAttribute('#progress li.step.running', 'data-step').catch(() => null);
+      await page.click('#cancel', { timeout: 5000 });
+      const c = await waitTerminal(page, k, ['done', 'ready', 'error'], 10_000);
+      const gap = await stopGapTimer(page);
+      const after = await page.evaluate(() => {
+        const usable = !document.getElementById('reconstruct').disabled && !document.getElementById('load-phantom').disabled;
+        const settled = window.__e2eStates.at(-1);
+        return {
+          usable,
+          ms: settled.t - window.__e2eCancelAt,
+          sameMesh: window.printmeshApp.reconstruction === window.__e2eShown,
+          total: window.printmeshApp.stats?.total_seconds,
+          newWorker: !!window.printmeshApp.worker && window.printmeshApp.worker !== window.__e2eWorker,
+          cancelled: document.querySelectorAll('#progress li.step.cancelled').length,
+          note: document.querySelector('#progress li.note')?.textContent ?? '',
+          cancelEnabled: !document.getElementById('cancel').disabled,
+        };
+      });
+      const e = await errorText(page);
+      info(mode, `cancel: clicked during "${step}"; ${c.sequence.join(' → ')}; usable after ${fmt(after.ms, 0)} ms; note "${after.note}"; longest timer gap ${fmt(gap.maxGapMs, 0)} ms`);
+      check(mode, 'Cancel mid-way: back to "done" within 2 s, controls usable, Cancel disabled, no error', c.state === 'done' && after.usable && !after.cancelEnabled && after.ms < 2000 && !e.visible, `state ${c.state} ${fmt(after.ms, 0)} ms after the click (during "${step}"), usable ${after.usable}, Cancel enabled ${after.cancelEnabled}, #error ${e.visible ? `"${e.text}"` : 'hidden'}`);
+      check(mode, 'Cancel: a clear "cancelled" status (the step marked cancelled, a note)', after.cancelled === 1 && /cancelled/i.test(after.note), `${after.cancelled} step(s) .cancelled, note "${after.note}"`);
+      check(mode, 'Cancel: the mesh shown before stays shown (same reconstruction and stats), the worker replaced', after.sameMesh && after.total === before && after.newWorker, `same reconstruction ${after.sameMesh}, total_seconds ${after.total} (before ${before}), new worker ${after.newWorker}`);
+      const shot = await analyseScreenshot(page, await page.locator('#viewer').screenshot({ timeout: 60_000 }), []);
+      check(mode, 'Cancel: the 3D view still shows the mesh', shot.differ / shot.total > 0.05, `${fmt((100 * shot.differ) / shot.total, 1)} % of pixels differ from the background`);
+
+      // Again, to the end: the native mesh.
+      const r = await reconstruct(page);
+      const s = (await appSnapshot(page))?.stats;
+      const er = await errorText(page);
+      if (!check(mode, 'after Cancel: a new reconstruction of the heart runs to "done"', r.state === 'done' && s, `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s${r.state === 'done' ? '' : `: ${er.text}`}`)) return;
+      info(mode, `after Cancel: longest timer gap ${fmt(r.maxGapMs, 0)} ms (ending during "${r.gapWhen}")`);
+      if (mode === 'webgpu') {
+        const pipelines = await computePipelines(page);
+        check(mode, 'after Cancel: it ran on WebGPU in the new worker (stats.backend "webgpu", compute pipelines created there)', s.backend === 'webgpu' && pipelines > 0, `stats.backend ${s.backend}, ${pipelines} compute pipelines in the live workers`);
+      }
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_heart_after_cancel.glb')).catch((err) => ({ err }));
+      if (glb.err) {
+        check(mode, 'after Cancel: GLB export', false, String(glb.err));
+        return;
+      }
+      const cmp = compareGlbs(parseGlb(glb.bytes), native.heart);
+      check(mode, 'after Cancel: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+    });
+
     // ---- corrupt files: readable error, not stuck
     await section(mode, 'corrupt-file section', async () => {
       const corrupt = ctx.phantomGz.subarray(0, 100);
@@ -1063,6 +1215,10 @@ async function runMode(mode, ctx) {
     const fast = rec && rec.seconds < FAST_ENOUGH_S;
     const runExtra = FULL || mode === 'cpu' || !MODES.includes('cpu') || fast;
     if (!runExtra) info(mode, `skipping the recovery and real-file reconstructions in this mode (heart ${rec ? `took ${fmt(rec.seconds, 0)} s >= ${FAST_ENOUGH_S} s` : 'did not run'}; the cpu mode runs them; E2E_FULL=1 forces them)`);
+    // Responsiveness is asserted on the largest scan a mode reconstructs: the DICOM series
+    // (its section), else the heart phantom. (On SwiftShader the WebGPU "GPU" computes on the
+    // same two cores, so the heart's compute steps there can starve even an idle page.)
+    if (rec?.state === 'done' && !(runExtra && ctx.native.dicom)) checkResponsive(mode, 'the heart phantom (the largest scan of this mode)', rec);
 
     // ---- still works after the errors: the hippocampus phantom
     if (runExtra) await section(mode, 'recovery section', async () => {
@@ -1172,6 +1328,8 @@ async function runMode(mode, ctx) {
       const r = await reconstruct(page);
       const eb = await errorText(page);
       if (!check(mode, 'reconstruct the DICOM series with organ heart', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s${r.state === 'done' ? '' : `: ${eb.text}`}`)) return;
+      summary.dicomGapMs = r.maxGapMs;
+      checkResponsive(mode, 'the DICOM series (510×640×83, the largest scan here)', r);
       const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom.glb')).catch((err) => ({ err }));
       if (glb.err) {
         check(mode, 'DICOM: GLB export', false, String(glb.err));
@@ -1210,11 +1368,11 @@ async function runMode(mode, ctx) {
       }
       const l = await loadPhantom(page, 'heart', 1000);
       if (!check(mode, 'lost device: load heart phantom 1000', l.state !== 'error', l.sequence.join(' → '))) return;
-      const destroyed = await page.evaluate(() => {
-        const compute = window.__e2eGpu.devices.filter((d) => d.computePipelines > 0);
+      const destroyed = (await everywhere(page, () => {
+        const compute = self.__e2eGpu.devices.filter((d) => d.computePipelines > 0);
         for (const d of compute) d.device.destroy();
         return compute.length;
-      });
+      })).reduce((a, b) => a + (b ?? 0), 0);
       if (!check(mode, 'lost device: the compute engine\'s GPUDevice destroyed', destroyed === 1, `${destroyed} devices with compute pipelines destroyed`)) return;
       const r = await reconstruct(page);
       const s = (await appSnapshot(page))?.stats;

@@ -61,7 +61,10 @@ fn eval_cli_writes_the_papers_tables() {
         let ours = value("printmesh", class, 5).expect("printmesh has every class");
         let voxel = value(VOXEL_BASELINE, class, 5).expect("the voxel surface has the class");
         println!("{class}: NC printmesh {ours:.3}, voxel {voxel:.3}");
-        assert!(ours > 0.75 && voxel > 0.75 && ours <= 1.0 && voxel <= 1.0, "{class}");
+        assert!(
+            ours > 0.75 && voxel > 0.75 && ours <= 1.0 && voxel <= 1.0,
+            "{class}"
+        );
     }
     let cases = std::fs::read_to_string(out.join("cases.csv")).unwrap();
     let header: Vec<&str> = cases.lines().next().unwrap().split(',').collect();

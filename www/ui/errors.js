@@ -1,5 +1,6 @@
 // The error banner (#error, role="alert"): err.name as a short title, err.message as text.
 import { byId } from './dom.js';
+import { takePanic } from '../panics.js';
 
 const TITLES = {
   VolumeError: 'Cannot read this scan',
@@ -11,6 +12,7 @@ const TITLES = {
   ExportError: 'Export failed',
   ArgumentError: 'Invalid input',
   RuntimeError: 'Internal error (wasm)',
+  WorkerError: 'Compute worker stopped',
 };
 
 /** Normalises anything thrown (Error, wasm-bindgen JsValue, string) to {name, message}. */
@@ -19,9 +21,11 @@ export function describeError(err) {
     const name = err.name && err.name !== 'Error' ? err.name : 'Error';
     let message = String(err.message || '').trim() || String(err);
     if (name === 'RuntimeError') {
-      const panic = takePanic();
+      // The compute worker sends its panic's text with the error (and is replaced before the
+      // next request); the page's own panics were logged here.
+      const panic = err.inWorker ? err.panic : takePanic();
       if (panic) message = `${panic.split('\n').slice(0, 3).join(' ')} (${message})`;
-      message += ' — the wasm module may be in a bad state; reload the page if things keep failing.';
+      if (!err.inWorker) message += ' — the wasm module may be in a bad state; reload the page if things keep failing.';
     }
     return { name, message };
   }
@@ -57,23 +61,4 @@ export function namedError(name, message) {
   const e = new Error(message);
   e.name = name;
   return e;
-}
-
-// A Rust panic reaches JS as `RuntimeError: unreachable`; its text went to console.error
-// (console_error_panic_hook) just before. Remember that text so the banner can show it.
-let lastPanic = null;
-export function capturePanics() {
-  const orig = console.error.bind(console);
-  console.error = (...args) => {
-    const text = args.map((a) => (typeof a === 'string' ? a : '')).join(' ');
-    if (text.includes('panicked at')) lastPanic = { text: text.trim(), at: performance.now() };
-    orig(...args);
-  };
-}
-
-/** The panic message logged in the last few seconds, if any (consumed). */
-export function takePanic() {
-  const p = lastPanic;
-  lastPanic = null;
-  return p && performance.now() - p.at < 10000 ? p.text : null;
 }

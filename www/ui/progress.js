@@ -1,5 +1,5 @@
 // The step list (#progress) of a running reconstruction and the timings table (#timings).
-import { byId, h, fmt, nextPaint } from './dom.js';
+import { byId, h, fmt } from './dom.js';
 
 export class ProgressList {
   constructor() {
@@ -18,18 +18,10 @@ export class ProgressList {
     this.started = performance.now();
   }
 
-  /** The on_progress callback for pm.reconstruct: closes the previous step, opens `step`. */
-  callback() {
-    return (step) => {
-      this.step(String(step));
-      // Let the page repaint before the step runs.
-      return nextPaint();
-    };
-  }
-
+  /** A step of the reconstruction started (the worker's progress): closes the previous one. */
   step(name) {
     const now = performance.now();
-    this.#close(now);
+    this.#close(now, 'ok');
     const time = h('span', { class: 'step-time' }, 'running…');
     const li = h('li', { class: 'step running', dataset: { step: name } },
       h('span', { class: 'step-name' }, name), time);
@@ -45,18 +37,26 @@ export class ProgressList {
   /** Closes the last step; `ok` false marks it failed. Returns the wall-clock total (s). */
   finish(ok = true) {
     const now = performance.now();
-    this.#close(now, ok);
+    this.#close(now, ok ? 'ok' : 'failed');
     return (now - this.started) / 1000;
   }
 
-  #close(now, ok = true) {
+  /** The run was cancelled: its running step is marked `.cancelled`, and a note says so. */
+  cancel() {
+    const now = performance.now();
+    this.#close(now, 'cancelled');
+    this.note(`Cancelled after ${fmt((now - this.started) / 1000, 1)} s: nothing shown was changed.`);
+  }
+
+  /** `status`: "ok", "failed" or "cancelled" (the class of the step's li). */
+  #close(now, status) {
     if (!this.current) return;
     const { li, time, start } = this.current;
     const s = (now - start) / 1000;
     li.classList.remove('running');
-    li.classList.add(ok ? 'ok' : 'failed');
+    li.classList.add(status);
     li.dataset.seconds = s.toFixed(3);
-    time.textContent = ok ? `${fmt(s, 2)} s` : `failed after ${fmt(s, 2)} s`;
+    time.textContent = status === 'ok' ? `${fmt(s, 2)} s` : `${status} after ${fmt(s, 2)} s`;
     this.current = null;
   }
 
