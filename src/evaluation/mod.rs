@@ -27,7 +27,7 @@ use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::{OrganPhantom, PhantomOptions};
 use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
-use crate::reconstruct::{Model, ReconstructError, probability_segmentation_on_scan, reconstruct};
+use crate::reconstruct::{Model, ReconstructError, reconstruct};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
@@ -332,9 +332,8 @@ pub fn evaluate(
             }
             if k == 0 && config.voxel_baseline {
                 let t1 = clock();
-                let labels = probability_segmentation_on_scan(model, &image, &rec.mapping, device)
+                let mesh = extract(&rec.segmentation_on_scan(&image), &spec)
                     .map_err(EvalError::in_case(&case.id))?;
-                let mesh = extract(&labels, &spec).map_err(EvalError::in_case(&case.id))?;
                 push(VOXEL_BASELINE, &mesh, seconds + clock() - t1)?;
             }
         }

@@ -31,7 +31,9 @@ use crate::surface::{Connectivity, components};
 use crate::template::{Template, TemplateError};
 use crate::volume::orientation::{OrientationError, WorldBox};
 use crate::volume::physical::Resampling;
-use crate::volume::preprocess::{Crop, GridMapping, VoxelBox, labels_to_scan, normalise};
+use crate::volume::preprocess::{
+    Crop, GridMapping, VoxelBox, labels_to_scan, normalise, probabilities_to_scan,
+};
 use crate::volume::{ImageVolume, LabelVolume};
 use crate::weights::{self, Network, WeightsError, WeightsMeta};
 
@@ -261,6 +263,9 @@ pub struct Reconstruction {
     pub stages: Vec<StageMesh>,
     /// The predicted segmentation on the network grid (its affine places it in the world).
     pub segmentation: LabelVolume,
+    /// The U-Net's class probabilities (softmax) on the network grid, one volume per class
+    /// (0 = background): what [`Reconstruction::segmentation_on_scan`] resamples.
+    pub probabilities: Vec<ImageVolume>,
     /// Where the network grid sat in the scan.
     pub mapping: GridMapping,
     /// The template's alignment (network coordinates), as fitted from the class moments.
@@ -286,9 +291,19 @@ impl Reconstruction {
         report
     }
 
-    /// The predicted segmentation on the scan's own voxel grid (nearest neighbour), ready to
-    /// overlay on the scan or to save as NIfTI next to it.
+    /// The predicted segmentation on the scan's own voxel grid, ready to overlay on the scan
+    /// or to save as NIfTI next to it: the class probabilities resampled trilinearly onto the
+    /// scan's grid, then the argmax — the strongest voxel result the U-Net gives, smoother
+    /// and closer to the truth than its grid labels mapped back by nearest neighbour
+    /// (`results/README.md`; it is `printmesh eval`'s voxel baseline).
     pub fn segmentation_on_scan(&self, scan: &ImageVolume) -> LabelVolume {
+        probabilities_to_scan(&self.probabilities, &self.mapping, scan.dims, scan.affine)
+    }
+
+    /// The grid segmentation mapped onto the scan's grid by nearest neighbour (each scan voxel
+    /// takes its grid voxel's label): the network's own argmax, blocky at the grid's
+    /// resolution.
+    pub fn grid_segmentation_on_scan(&self, scan: &ImageVolume) -> LabelVolume {
         labels_to_scan(&self.segmentation, &self.mapping, scan.dims, scan.affine)
     }
 }
@@ -320,43 +335,6 @@ pub fn reconstruct(
         device,
         &clock,
         &mut (),
-    ))
-}
-
-/// The strongest voxel result the model's U-Net gives (the fair voxel baseline of `printmesh
-/// eval`): its class probabilities (softmax) on `mapping`'s grid, resampled trilinearly onto
-/// the scan's own grid, then the argmax. Pass the mapping a reconstruction used
-/// ([`Reconstruction::mapping`]) to compare the two at the same crop and resolution.
-///
-/// # Errors
-///
-/// As the U-Net pass of [`reconstruct`].
-#[cfg(not(target_arch = "wasm32"))]
-pub fn probability_segmentation_on_scan(
-    model: &Model,
-    scan: &ImageVolume,
-    mapping: &GridMapping,
-    device: &Device,
-) -> Result<LabelVolume, ReconstructError> {
-    use crate::volume::preprocess::probabilities_to_scan;
-    let (_, (logits, _)) = burn::tensor::read_sync(segment(model, scan, mapping, device))?;
-    let [_, classes, ..] = logits.dims();
-    let probabilities: Vec<f32> = burn::tensor::activation::softmax(logits, 1)
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| ReconstructError::Device(format!("{e:?}")))?;
-    let voxels = mapping.grid.iter().product::<usize>();
-    let volumes = probabilities
-        .chunks_exact(voxels)
-        .take(classes)
-        .map(|p| ImageVolume::new(mapping.grid, p.to_vec(), mapping.grid_to_world))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| ReconstructError::Scan(e.to_string()))?;
-    Ok(probabilities_to_scan(
-        &volumes,
-        mapping,
-        scan.dims,
-        scan.affine,
     ))
 }
 
@@ -412,6 +390,7 @@ pub async fn reconstruct_async(
         return Err(not_found(model));
     }
     let (logits, features) = logits_features;
+    let probabilities = class_probabilities(logits.clone(), &mapping).await?;
 
     progress.step("alignment").await;
     let moments = class_moments(logits);
@@ -496,6 +475,7 @@ pub async fn reconstruct_async(
         mesh,
         stages,
         segmentation,
+        probabilities,
         mapping,
         alignment,
         timings: timer.laps,
@@ -555,6 +535,31 @@ async fn segment(
     let seg = LabelVolume::new(mapping.grid, labels, mapping.grid_to_world)
         .map_err(|e| ReconstructError::Scan(e.to_string()))?;
     Ok((seg, (out.logits, out.features)))
+}
+
+/// The softmax of the U-Net's logits `[1, C, z, y, x]` as one volume per class on
+/// `mapping`'s grid (one read-back).
+async fn class_probabilities(
+    logits: Tensor<5>,
+    mapping: &GridMapping,
+) -> Result<Vec<ImageVolume>, ReconstructError> {
+    let [_, classes, ..] = logits.dims();
+    let data = burn::tensor::activation::softmax(logits, 1)
+        .into_data_async()
+        .await
+        .map_err(|e| ReconstructError::Device(e.to_string()))?;
+    let values: Vec<f32> = data
+        .try_to_vec::<f32>()
+        .map_err(|e| ReconstructError::Device(format!("{e:?}")))?;
+    let voxels = mapping.grid.iter().product::<usize>();
+    values
+        .chunks_exact(voxels)
+        .take(classes)
+        .map(|p| {
+            ImageVolume::new(mapping.grid, p.to_vec(), mapping.grid_to_world)
+                .map_err(|e| ReconstructError::Scan(e.to_string()))
+        })
+        .collect()
 }
 
 fn scan_error(e: OrientationError) -> ReconstructError {
