@@ -44,6 +44,7 @@ const app = {
   busy: true,
   running: false, // a reconstruction runs (Cancel is enabled)
   limits: { max_voxels: 0, max_file_bytes: 0 },
+  models: {}, // shipped model name → { source: "network" | "cache", bytes, ms }: this page's last fetch of it
 };
 
 // What the tests (and a curious user in the console) can see.
@@ -61,6 +62,7 @@ window.printmeshApp = {
   get worker() { return app.compute?.worker ?? null; },
   get stage() { return app.stage; },
   get state() { return document.body.dataset.state; },
+  get models() { return { ...app.models }; },
 };
 
 const progress = new ProgressList();
@@ -293,7 +295,11 @@ async function reconstructOnce(organ) {
     untangle: byId('untangle').checked,
     roi: byId('roi').value.trim() || null,
   };
-  const transfer = await app.compute.call('reconstruct', args, { onProgress: (step) => progress.step(step) });
+  const onProgress = (step, model) => {
+    progress.step(step, model);
+    if (model?.done) app.models[model.name] = { source: model.source, bytes: model.total, ms: model.ms };
+  };
+  const transfer = await app.compute.call('reconstruct', args, { onProgress });
   return app.pm.reconstruction_from_transfer(transfer, app.volume);
 }
 

@@ -57,8 +57,8 @@ export class Compute {
 
   /**
    * Runs `op` in the worker (www/worker.js) once its engine is up. `move`: the typed arrays
-   * of `args` are transferred (unusable here afterwards), not copied; `onProgress(step)`: the
-   * request's progress messages.
+   * of `args` are transferred (unusable here afterwards), not copied; `onProgress(step, model)`: the
+   * request's progress messages (`model`: a shipped model's download, www/worker.js).
    */
   async call(op, args, { move = false, onProgress = null } = {}) {
     if (!this.worker || this.broken) this.start();
@@ -78,11 +78,11 @@ export class Compute {
     });
   }
 
-  #receive({ id, ok, value, error, progress }) {
+  #receive({ id, ok, value, error, progress, model }) {
     const p = this.pending.get(id);
     if (!p) return;
     if (progress !== undefined) {
-      p.onProgress?.(progress);
+      p.onProgress?.(progress, model);
       return;
     }
     this.pending.delete(id);

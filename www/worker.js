@@ -13,6 +13,84 @@ import { capturePanics, takePanic } from './panics.js';
 let engine = null;
 let scan = null; // { id, volume }: the scan this worker holds, under the page's id for it
 
+// The shipped models are not in the wasm (it would be three times larger): each is a file of
+// its own, www/models/NAME.safetensors (f16, made by www/build.sh), fetched from the same
+// server the first time this worker's instance needs it and handed over with
+// pm.set_shipped_model. Every download is also kept with the Cache API, so that a page opened
+// again while the server cannot send the model (offline, stopped) still reconstructs.
+// Network first (a conditional request: the server answers 304 when it has not changed), so
+// a rebuilt model is never shadowed by an older copy in the cache.
+const MODEL_CACHE = 'printmesh-models-v1';
+const handedOver = new Set(); // the model names this instance holds
+
+async function openModelCache() {
+  try {
+    return await self.caches.open(MODEL_CACHE);
+  } catch {
+    return null; // no Cache API here (not a secure context, or storage refused)
+  }
+}
+
+/** Reads a response's body, reporting `(loaded, total)` bytes as they arrive. */
+async function readBody(response, report) {
+  const total = Number(response.headers.get('Content-Length')) || 0;
+  if (!response.body) return new Uint8Array(await response.arrayBuffer());
+  const reader = response.body.getReader();
+  const chunks = [];
+  let loaded = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    chunks.push(value);
+    loaded += value.length;
+    report(loaded, total);
+  }
+  const bytes = new Uint8Array(loaded);
+  let at = 0;
+  for (const c of chunks) {
+    bytes.set(c, at);
+    at += c.length;
+  }
+  return bytes;
+}
+
+/**
+ * Hands the shipped model files of `organ` to this instance, fetching those it does not hold
+ * yet; `report(info)` gets `{ name, source: "network" | "cache", loaded, total, done }`.
+ */
+async function ensureShippedModels(organ, report) {
+  for (const name of pm.shipped_model_files(organ)) {
+    if (handedOver.has(name)) continue;
+    const url = new URL(`./models/${name}.safetensors`, import.meta.url).href;
+    const cache = await openModelCache();
+    let bytes = null;
+    let source = 'network';
+    let failure = null;
+    const t0 = performance.now();
+    try {
+      const response = await fetch(url, { cache: 'no-cache', credentials: 'same-origin' });
+      if (!response.ok) throw new Error(`HTTP ${response.status}`);
+      bytes = await readBody(response, (loaded, total) => report({ name, source, loaded, total, done: false }));
+      await cache?.put(url, new Response(bytes, { headers: { 'Content-Type': 'application/octet-stream' } })).catch(() => {});
+    } catch (err) {
+      failure = err;
+      const cached = await cache?.match(url).catch(() => undefined);
+      if (cached) {
+        source = 'cache';
+        bytes = new Uint8Array(await cached.arrayBuffer());
+      }
+    }
+    if (!bytes) {
+      const err = new Error(`the shipped ${organ} model could not be fetched from ${url} (${failure?.message ?? failure}) and is not in this browser's cache`);
+      err.name = 'WeightsError';
+      throw err;
+    }
+    pm.set_shipped_model(name, bytes);
+    handedOver.add(name);
+    report({ name, source, loaded: bytes.length, total: bytes.length, done: true, ms: performance.now() - t0 });
+  }
+}
+
 function hold(id, volume) {
   scan?.volume.free();
   scan = { id, volume };
@@ -62,7 +140,8 @@ const OPS = {
   },
 
   async reconstruct({ id, organ, weights, untangle, roi }, progress) {
-    const rec = await pm.reconstruct(engine, held(id), organ, weights, progress, untangle, roi);
+    if (!weights) await ensureShippedModels(organ, (model) => progress('download model', model));
+    const rec = await pm.reconstruct(engine, held(id), organ, weights, (step) => progress(step), untangle, roi);
     try {
       return rec.to_transfer();
     } finally {
@@ -82,8 +161,8 @@ const OPS = {
 async function run({ id, op, args }) {
   try {
     if (!Object.hasOwn(OPS, op)) throw new Error(`unknown request ${op}`);
-    const value = await OPS[op](args, (step) => {
-      self.postMessage({ id, progress: String(step) });
+    const value = await OPS[op](args, (step, model) => {
+      self.postMessage(model ? { id, progress: String(step), model } : { id, progress: String(step) });
     });
     self.postMessage({ id, ok: true, value }, transferables(value));
   } catch (err) {

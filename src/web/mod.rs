@@ -110,6 +110,43 @@ pub fn organs() -> Vec<String> {
         .collect()
 }
 
+/// The shipped model files `organ` needs (`["heart", "heart_localiser"]`, ...): the page
+/// fetches each from `www/models/NAME.safetensors` and hands it over with
+/// [`set_shipped_model`] before reconstructing with the shipped model (the wasm build embeds
+/// none).
+#[wasm_bindgen]
+pub fn shipped_model_files(organ: &str) -> Result<Vec<String>, JsValue> {
+    let organ: crate::template::Organ = organ
+        .parse()
+        .map_err(|e: crate::template::UnknownOrgan| js_error(ErrorKind::Argument, e))?;
+    Ok(crate::reconstruct::defaults::shipped_files(organ)
+        .iter()
+        .map(|n| n.to_string())
+        .collect())
+}
+
+/// Hands over the shipped model file `name` (one of [`shipped_model_files`]): checked as a
+/// printmesh weights file of the right organ (`WeightsError` otherwise), then kept for this
+/// instance's reconstructions.
+#[wasm_bindgen]
+pub fn set_shipped_model(name: &str, bytes: Vec<u8>) -> Result<(), JsValue> {
+    let organ = name.split('_').next().unwrap_or(name);
+    let meta = crate::weights::load(&bytes)
+        .map(|(meta, _)| meta)
+        .map_err(|e| js_error(ErrorKind::Weights, format!("the shipped model {name}: {e}")))?;
+    if meta.template.spec.organ != organ {
+        return Err(js_error(
+            ErrorKind::Weights,
+            format!(
+                "the shipped model {name}: a model of {}",
+                meta.template.spec.organ
+            ),
+        ));
+    }
+    crate::reconstruct::defaults::set_shipped(name, bytes)
+        .map_err(|e| js_error(ErrorKind::Argument, e))
+}
+
 /// `{ max_voxels, max_file_bytes }`: what the page accepts.
 #[wasm_bindgen]
 pub fn limits() -> JsValue {

@@ -142,6 +142,17 @@ async fn run(
         .map_err(|e: crate::template::UnknownOrgan| js_error(ErrorKind::Argument, e))?;
     progress.report("load model").await;
     let t_load = now_seconds();
+    let missing = crate::reconstruct::defaults::missing_shipped(organ);
+    if weights.is_none() && !missing.is_empty() {
+        return Err(js_error(
+            ErrorKind::Weights,
+            format!(
+                "the shipped {} model is not loaded: fetch www/models/{}.safetensors and hand it over with set_shipped_model first",
+                organ.name(),
+                missing.join(".safetensors, www/models/")
+            ),
+        ));
+    }
     let weights = weights
         .map(|w| Weights::from_bytes(w, "the weights file"))
         .transpose()

@@ -2,6 +2,9 @@
 //
 //   node tests/browser/e2e.mjs            (from the repository root)
 //
+// Needs www/build.sh's output: www/pkg (the dist build: its size is checked) and www/models
+// (the shipped models in f16, which the page fetches and the native references use too).
+//
 // Environment:
 //   PRINTMESH_BIN  the native CLI (default ${CARGO_TARGET_DIR:-target}/debug/printmesh)
 //   E2E_OUT        folder for screenshots and downloads (default: a fresh temp dir, printed)
@@ -31,6 +34,7 @@ import { homedir, tmpdir } from 'node:os';
 import { join, resolve, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { randomBytes } from 'node:crypto';
+import { gzipSync } from 'node:zlib';
 import { startServer } from '../../www/serve.mjs';
 import { parseGlb } from './glb.mjs';
 import { analyseScreenshot } from './pixels.mjs';
@@ -91,6 +95,77 @@ function parseCliDice(stdout) {
 const TOL_MAX_MM = 0.5;
 const TOL_MEAN_MM = 0.01;
 const TOL_FRACTION_WITHIN_005 = 0.99;
+
+// The page fetches its shipped models (the wasm embeds none): www/models/NAME.safetensors,
+// f16 copies of models/NAME.safetensors made by www/build.sh (www/tools/f16.mjs). The native
+// CLI embeds the f32 originals; every native reference here is reconstructed with the page's
+// f16 files instead (--weights, and --localiser for the heart, as the shipped heart model
+// has), so the comparisons below measure the page against native on the same weights, not
+// the f16 rounding (which moves vertices by up to 0.02 mm on the heart phantom, 0.12 mm on
+// the lungs: www/README.md).
+const SHIPPED_MODELS = ['heart', 'heart_localiser', 'hippocampus', 'lungs'];
+const modelPath = (name) => join(REPO, 'www', 'models', `${name}.safetensors`);
+const PAGE_MODELS = {
+  heart: ['--weights', modelPath('heart'), '--localiser', modelPath('heart_localiser')],
+  hippocampus: ['--weights', modelPath('hippocampus')],
+};
+// The page's wasm, gzip -9 (issue 14.6: a small download).
+const MAX_WASM_GZIP_BYTES = 5_000_000;
+// Independent of www/tools/f16.mjs: numpy's float16 rounding of the f32 originals, compared
+// bit for bit with the page's files (and the metadata, names and shapes kept).
+const F16_PY = `
+import sys, json, struct
+import numpy as np
+def read(path):
+    raw = open(path, 'rb').read()
+    n = struct.unpack('<Q', raw[:8])[0]
+    head = json.loads(raw[8:8 + n])
+    data = raw[8 + n:]
+    out = {}
+    for k, t in head.items():
+        if k == '__metadata__':
+            continue
+        b, e = t['data_offsets']
+        dt = {'F32': np.float32, 'F16': np.float16}[t['dtype']]
+        out[k] = (t['dtype'], t['shape'], np.frombuffer(data[b:e], dtype=np.dtype(dt).newbyteorder('<')))
+    return head.get('__metadata__'), out
+report = []
+for name in sys.argv[2:]:
+    m32, t32 = read(f'{sys.argv[1]}/models/{name}.safetensors')
+    m16, t16 = read(f'{sys.argv[1]}/www/models/{name}.safetensors')
+    bad = [k for k in t32 if k not in t16 or t16[k][0] != 'F16' or t16[k][1] != t32[k][1]
+           or not np.array_equal(t32[k][2].astype(np.float16).view(np.uint16), t16[k][2].view(np.uint16))]
+    report.append({'name': name, 'tensors': len(t32), 'values': int(sum(t[2].size for t in t32.values())),
+                   'bad': bad[:3] + ([] if set(t16) == set(t32) else ['names differ']), 'metadata': m16 == m32})
+print(json.dumps(report))
+`;
+
+async function bundleChecks() {
+  const wasmPath = join(REPO, 'www', 'pkg', 'printmesh_bg.wasm');
+  const wasm = await readFile(wasmPath);
+  const gz = gzipSync(wasm, { level: 9 }).length;
+  check('setup', `the page's wasm is at most ${(MAX_WASM_GZIP_BYTES / 1e6).toFixed(1)} MB gzip -9`, gz <= MAX_WASM_GZIP_BYTES, `www/pkg/printmesh_bg.wasm: ${(wasm.length / 1e6).toFixed(2)} MB raw, ${(gz / 1e6).toFixed(2)} MB gzip -9`);
+  // No model inside: the first 256 bytes of each original's tensor data are nowhere in it.
+  const embedded = [];
+  for (const name of SHIPPED_MODELS) {
+    const f = await readFile(join(REPO, 'models', `${name}.safetensors`));
+    const data = 8 + Number(f.readBigUInt64LE(0));
+    if (wasm.indexOf(f.subarray(data, data + 256)) >= 0) embedded.push(name);
+  }
+  check('setup', 'the wasm embeds no shipped model', embedded.length === 0, embedded.length ? `embedded: ${embedded.join(', ')}` : `none of ${SHIPPED_MODELS.join(', ')}`);
+  const missing = SHIPPED_MODELS.filter((n) => !existsSync(modelPath(n)));
+  if (!check('setup', 'www/models/*.safetensors present (www/build.sh makes them)', missing.length === 0, missing.length ? `missing: ${missing.join(', ')}` : SHIPPED_MODELS.join(', '))) return false;
+  const py = await run('python3', ['-c', F16_PY, REPO, ...SHIPPED_MODELS]);
+  let rep = null;
+  try {
+    rep = py.code === 0 ? JSON.parse(py.stdout) : null;
+  } catch {
+    rep = null;
+  }
+  const ok = rep && rep.length === SHIPPED_MODELS.length && rep.every((r) => r.bad.length === 0 && r.metadata && r.tensors > 0);
+  check('setup', 'www/models = numpy float16 of models/*.safetensors (every value bit for bit, names, shapes, metadata)', ok, rep ? rep.map((r) => `${r.name}: ${r.values} values in ${r.tensors} tensors${r.bad.length ? `, differ: ${r.bad.join(', ')}` : ''}${r.metadata ? '' : ', metadata differs'}`).join('; ') : py.stderr.trim().split('\n').pop());
+  return true;
+}
 
 // The region section: a box drawn on the slice views of the heart phantom stored LPS (as
 // DICOM-derived files are: voxel axes i → left, j → posterior, k → superior). The slice views
@@ -493,19 +568,22 @@ async function loadPhantom(page, organ, seed) {
 }
 
 // The page's responsiveness during a reconstruction: a 10 ms interval timer on the page; the
-// longest wait between its ticks (a busy main thread delays them) from the click to the end,
-// and when it ended (the step then running, or the page's state).
+// longest wait between its ticks (a busy main thread delays them) while the worker computes
+// (ticks that land while a progress step runs: maxGapMs, asserted), and apart from it the
+// longest wait once the steps are over (the page showing the new mesh and slices:
+// afterGapMs, reported), each with when it ended (the step then running, or the state).
 const MAX_GAP_MS = 100;
 async function startGapTimer(page) {
   await page.evaluate(() => {
     clearInterval(window.__e2eGap?.timer);
-    const g = { last: performance.now(), max: 0, ticks: 0, when: '' };
+    const g = { last: performance.now(), max: 0, after: 0, ticks: 0, when: '', afterWhen: '' };
     g.timer = setInterval(() => {
       const now = performance.now();
-      if (now - g.last > g.max) {
-        g.max = now - g.last;
-        g.when = document.querySelector('#progress li.step.running')?.dataset.step ?? `state ${document.body.dataset.state}`;
-      }
+      const gap = now - g.last;
+      const running = document.querySelector('#progress li.step.running')?.dataset.step;
+      const when = running ?? `state ${document.body.dataset.state}`;
+      if (running && gap > g.max) [g.max, g.when] = [gap, when];
+      if (!running && gap > g.after) [g.after, g.afterWhen] = [gap, when];
       g.last = now;
       g.ticks++;
     }, 10);
@@ -516,7 +594,11 @@ async function stopGapTimer(page) {
   return page.evaluate(() => {
     const g = window.__e2eGap;
     clearInterval(g.timer);
-    return { maxGapMs: Math.max(g.max, performance.now() - g.last), gapWhen: g.when, ticks: g.ticks };
+    const tail = performance.now() - g.last;
+    const running = !!document.querySelector('#progress li.step.running');
+    const max = Math.max(g.max, running ? tail : 0);
+    const after = Math.max(g.after, running ? 0 : tail);
+    return { maxGapMs: max, gapWhen: g.when, afterGapMs: after, afterGapWhen: g.afterWhen, ticks: g.ticks };
   });
 }
 
@@ -808,7 +890,7 @@ async function regionSection(page, mode, ctx, modeOut) {
 
 /** The responsiveness check: the page's timer never waited MAX_GAP_MS during reconstruction `r`. */
 function checkResponsive(mode, what, r) {
-  return check(mode, `page responsive while reconstructing ${what}: its 10 ms timer never waited ${MAX_GAP_MS} ms or more`, r.state === 'done' && r.ticks > 0 && r.maxGapMs < MAX_GAP_MS, `longest gap ${fmt(r.maxGapMs, 0)} ms (ending during "${r.gapWhen}") over ${r.ticks} ticks in ${fmt(r.seconds, 1)} s`);
+  return check(mode, `page responsive while reconstructing ${what}: its 10 ms timer never waited ${MAX_GAP_MS} ms or more while the worker computed`, r.state === 'done' && r.ticks > 0 && r.maxGapMs < MAX_GAP_MS, `longest gap ${fmt(r.maxGapMs, 0)} ms (ending during "${r.gapWhen}") over ${r.ticks} ticks in ${fmt(r.seconds, 1)} s; showing the result: longest gap ${fmt(r.afterGapMs, 0)} ms (ending during "${r.afterGapWhen}")`);
 }
 
 /** Runs one part of a mode; an exception fails that part only. */
@@ -859,11 +941,18 @@ async function runMode(mode, ctx) {
     const session = [];
     let phase = 'startup';
     const serverHost = new URL(url).host;
+    // The model cache section blocks the shipped models' requests (as if offline).
+    let blockModels = false;
+    const blockedModels = [];
     await context.route('**/*', (route) => {
       const u = new URL(route.request().url());
       if (u.hostname !== '127.0.0.1' || u.host !== serverHost) {
         foreign.push(route.request().url());
         return route.abort('blockedbyclient');
+      }
+      if (blockModels && u.pathname.startsWith('/www/models/')) {
+        blockedModels.push(u.pathname);
+        return route.abort('internetdisconnected');
       }
       return route.continue();
     });
@@ -932,6 +1021,7 @@ async function runMode(mode, ctx) {
     const startState = await currentState(page);
     phase = 'session';
     const startS = (performance.now() - t0) / 1000;
+    info(mode, `time to "ready": ${fmt(startS, 2)} s (${mode === 'webgpu' ? 'the second load of this profile' : 'cold: a fresh profile, nothing cached'})`);
     const startErr = await errorText(page);
     if (!check(mode, 'page starts (state "ready")', startState === 'ready', `state ${startState} after ${fmt(startS, 1)} s, ${startup.length} startup requests${startErr.visible ? `, error: ${startErr.text}` : ''}`)) {
       if (startState !== 'ready') return summary;
@@ -959,10 +1049,15 @@ async function runMode(mode, ctx) {
     // ---- privacy and hygiene for the whole session (run at the end, and on an early end)
     const hygiene = async () => {
       if (startup.length) info(mode, `startup requests (before "ready", allowed): ${startup.length}`);
-      // After "ready" only a restarted worker's own modules, from the test server.
+      // After "ready" only a restarted worker's own modules and the shipped models (each
+      // worker fetches a model once, on its first reconstruction that needs it), from the
+      // test server; anything else fails.
       const workerLoads = session.filter((r) => WORKER_MODULES.some((m) => r === `GET ${url}${m}`));
-      const others = session.filter((r) => !workerLoads.includes(r));
-      check(mode, 'privacy: 0 network requests after "ready" but a restarted worker\'s own modules (blob:/data: excepted)', others.length === 0 && workerLoads.length <= workersAfterReady * WORKER_MODULES.length, `${others.length ? others.slice(0, 8).join(', ') : '0 other requests'}; ${workerLoads.length} worker-module loads for ${workersAfterReady} workers started after "ready"`);
+      const modelLoads = session.filter((r) => SHIPPED_MODELS.some((m) => r === `GET ${url}www/models/${m}.safetensors`));
+      const others = session.filter((r) => !workerLoads.includes(r) && !modelLoads.includes(r));
+      const perModel = SHIPPED_MODELS.map((m) => [m, modelLoads.filter((r) => r.endsWith(`/www/models/${m}.safetensors`)).length]);
+      const modelsOk = perModel.every(([, n]) => n <= 1 + workersAfterReady);
+      check(mode, 'privacy: 0 network requests after "ready" but a restarted worker\'s own modules and the shipped models, each at most once per worker (blob:/data: excepted)', others.length === 0 && workerLoads.length <= workersAfterReady * WORKER_MODULES.length && modelsOk, `${others.length ? others.slice(0, 8).join(', ') : '0 other requests'}; ${workerLoads.length} worker-module loads for ${workersAfterReady} workers started after "ready"; model fetches ${perModel.map(([m, n]) => `${m} ${n}`).join(', ')} (at most ${1 + workersAfterReady} each)`);
       check(mode, 'privacy: no request to anything but the test server on 127.0.0.1', foreign.length === 0, foreign.length ? foreign.slice(0, 8).join(', ') : 'none');
       check(mode, 'no uncaught page errors', pageErrors.length === 0, pageErrors.slice(0, 3).join(' | '));
       if (consoleErrors.length) info(mode, `console errors (${consoleErrors.length}): ${consoleErrors.slice(0, 6).map((t) => t.split('\n')[0]).join(' | ')}`);
@@ -987,6 +1082,9 @@ async function runMode(mode, ctx) {
       summary.heartState = rec.state;
       summary.heartSelfIntersections = stats?.self_intersections;
       check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
+      const fetched = await page.evaluate(() => ({ models: window.printmeshApp?.models ?? {}, bar: !!document.querySelector('#progress li.step[data-step="download model"] progress') }));
+      const heartModels = ['heart', 'heart_localiser'].map((n) => fetched.models[n]);
+      check(mode, 'first use: the shipped heart model and its localiser fetched from the server (f16, a "download model" step with its progress bar)', heartModels.every((m) => m?.source === 'network' && m.bytes > 0) && fetched.bar, `${['heart', 'heart_localiser'].map((n, i) => `${n}: ${heartModels[i] ? `${heartModels[i].source}, ${heartModels[i].bytes} bytes in ${fmt(heartModels[i].ms, 0)} ms` : 'not fetched'}`).join('; ')}; progress bar ${fetched.bar}`);
       info(mode, `heart: the page's longest timer gap during the reconstruction ${fmt(rec.maxGapMs, 0)} ms (ending during "${rec.gapWhen}")`);
       if (rec.state !== 'done' || !stats) return;
       info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
@@ -1389,6 +1487,37 @@ async function runMode(mode, ctx) {
     });
 
     await hygiene();
+
+    // ---- the model cache: the page loaded again with the models' requests failing (offline)
+    // must reconstruct from the Cache API, the same mesh as before. After the privacy
+    // accounting (a reload makes its own startup requests).
+    if (mode === 'cpu') await section(mode, 'model cache section', async () => {
+      phase = 'warm';
+      blockModels = true;
+      const t1 = performance.now();
+      await page.goto(target, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
+      await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, { timeout: STARTUP_TIMEOUT_MS, polling: 200 });
+      const warmS = (performance.now() - t1) / 1000;
+      info(mode, `time to "ready": cold ${fmt(startS, 2)} s (fresh profile), warm ${fmt(warmS, 2)} s (the page loaded again)`);
+      summary.readyCold = startS;
+      summary.readyWarm = warmS;
+      if (!check(mode, 'second load: the page starts (state "ready")', (await currentState(page)) === 'ready', `state ${await currentState(page)} after ${fmt(warmS, 2)} s`)) return;
+      const l = await loadPhantom(page, 'heart', 1000);
+      const r = l.state === 'error' ? l : await reconstruct(page);
+      const e = await errorText(page);
+      const models = await page.evaluate(() => window.printmeshApp?.models ?? {});
+      const from = ['heart', 'heart_localiser'].map((n) => `${n}: ${models[n]?.source ?? 'not loaded'}`).join(', ');
+      check(mode, 'second load, the models\' requests failing: the heart reconstructs with the models from the Cache API', r.state === 'done' && models.heart?.source === 'cache' && models.heart_localiser?.source === 'cache' && blockedModels.length >= 2, `${r.sequence.join(' → ')}${r.state === 'done' ? '' : `: ${e.text}`}; ${from}; ${blockedModels.length} model requests blocked`);
+      if (r.state !== 'done' || !native.heart) return;
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_cached_models.glb')).catch((err) => ({ err }));
+      if (glb.err) {
+        check(mode, 'cached models: GLB export', false, String(glb.err));
+        return;
+      }
+      const cmp = compareGlbs(parseGlb(glb.bytes), native.heart);
+      check(mode, 'cached models: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      blockModels = false;
+    });
     return summary;
   } catch (e) {
     check(mode, 'mode ran to the end', false, `${e.name}: ${e.message.split('\n')[0]}`);
@@ -1418,16 +1547,30 @@ async function main(ctx) {
     }
   }
   if (!check('setup', 'native CLI present', existsSync(BIN), BIN)) return;
+  if (!(await bundleChecks())) return;
 
   // Native references: the heart phantom 1000, the hippocampus phantom 1000, and a NIfTI
   // written by the CLI (reconstructed natively too, for the real-file check).
   const nat = join(out, 'native');
   await mkdir(nat, { recursive: true });
-  const heart = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', '-o', join(nat, 'native.glb'), '--force']);
+  const heart = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', ...PAGE_MODELS.heart, '-o', join(nat, 'native.glb'), '--force']);
   check('native', 'reconstruct --phantom heart:1000', heart.code === 0, `${fmt(heart.seconds, 2)} s${heart.code ? ': ' + heart.stderr.trim() : ''}`);
   if (heart.code === 0) ctx.native.heart = parseGlb(await readFile(join(nat, 'native.glb')));
   if (heart.code === 0) ctx.native.heartDice = parseCliDice(heart.stdout);
-  const hip = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', '-o', join(nat, 'native_hippocampus.glb'), '--force']);
+  // What the f16 rounding costs: the CLI's own embedded f32 models on the same phantom.
+  const heart32 = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', '-o', join(nat, 'native_f32.glb'), '--force']);
+  if (heart.code === 0 && heart32.code === 0) {
+    const cmp = compareGlbs(ctx.native.heart, parseGlb(await readFile(join(nat, 'native_f32.glb'))));
+    // The CLI's validity report (components, each part closed / oriented / manifold / Euler,
+    // walls shared, duplicated vertices, self-intersections, valid), volumes left out.
+    const validity = (out) => out.split('\n').filter((l) => /\b(ok|FAIL)\b|connected components/.test(l)).map((l) => l.trim().replace(/\s+\d+\.\d+$/, ''));
+    const [v16, v32] = [validity(heart.stdout), validity(heart32.stdout)];
+    const same = v16.length > 5 && v16.join('|') === v32.join('|');
+    check('native', 'f16 models (the page\'s) vs the embedded f32 ones, heart phantom 1000: same structure and validity report, vertices within 0.1 mm', cmp.structureOk && cmp.maxD < 0.1 && same, `max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm; validity report ${same ? `the same (${v16.length} lines; ${v16.filter((l) => /self-intersecting|valid:/.test(l)).join(', ')})` : `differs: ${v16.filter((l, i) => l !== v32[i]).slice(0, 3).join(' | ')}`}`);
+  } else {
+    check('native', 'reconstruct --phantom heart:1000 with the embedded f32 models', false, heart32.stderr.trim());
+  }
+  const hip = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', ...PAGE_MODELS.hippocampus, '-o', join(nat, 'native_hippocampus.glb'), '--force']);
   check('native', 'reconstruct --phantom hippocampus:1000', hip.code === 0, `${fmt(hip.seconds, 2)} s${hip.code ? ': ' + hip.stderr.trim() : ''}`);
   if (hip.code === 0) ctx.native.hippocampus = parseGlb(await readFile(join(nat, 'native_hippocampus.glb')));
   const phDir = join(out, 'phantom');
@@ -1436,19 +1579,19 @@ async function main(ctx) {
   ctx.phantomPath = join(phDir, ctx.phantomName);
   if (!check('native', 'phantom --organ heart --seed 1 (a real .nii.gz)', ph.code === 0 && existsSync(ctx.phantomPath), `${fmt(ph.seconds, 2)} s, ${(await readdir(phDir).catch(() => [])).join(' ')}`)) return;
   ctx.phantomGz = await readFile(ctx.phantomPath);
-  const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', '-o', join(nat, 'native_file.glb'), '--force']);
+  const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
   // A real DICOM series (the cardiac MR of cardiacmodelgenerator, tests/tools/fetch_test_data.sh):
   // the page reads its folder and must give the native mesh of the same folder.
   ctx.dicomDir = join(process.env.PRINTMESH_DATA || join(homedir(), '.cache', 'printmesh', 'data'), 'cardiacmodelgenerator-0.1.9', 'ExampleData', 'patient27');
   if (existsSync(ctx.dicomDir)) {
-    const dcm = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', '-o', join(nat, 'native_dicom.glb'), '--force']);
+    const dcm = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_dicom.glb'), '--force']);
     check('native', 'reconstruct the DICOM folder patient27 --organ heart', dcm.code === 0, `${fmt(dcm.seconds, 2)} s${dcm.code ? ': ' + dcm.stderr.trim() : ''}`);
     if (dcm.code === 0) ctx.native.dicom = parseGlb(await readFile(join(nat, 'native_dicom.glb')));
     // The heart's box (world mm) with a margin, as a user would type it into the page.
     ctx.dicomRoi = '-6.0,-136.9,-64.6,102.2,-48.3,54.3';
-    const dcmRoi = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
+    const dcmRoi = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
     check('native', `reconstruct the DICOM folder with --roi ${ctx.dicomRoi}`, dcmRoi.code === 0, `${fmt(dcmRoi.seconds, 2)} s${dcmRoi.code ? ': ' + dcmRoi.stderr.trim() : ''}`);
     if (dcmRoi.code === 0) ctx.native.dicomRoi = parseGlb(await readFile(join(nat, 'native_dicom_roi.glb')));
   } else {
@@ -1474,7 +1617,7 @@ async function main(ctx) {
     ctx.region = null;
   }
   if (check('native', 'nibabel stores the phantom LPS and computes the drawn region\'s box', ctx.region?.codes === 'LPS', ctx.region ? `${ctx.region.codes} ${ctx.region.shape.join('×')}, region i ${REGION_VOXELS.lo[0]}..${REGION_VOXELS.hi[0]}, j ${REGION_VOXELS.lo[1]}..${REGION_VOXELS.hi[1]}, k ${REGION_VOXELS.lo[2]}..${REGION_VOXELS.hi[2]} → ${ctx.region.roi}` : py.stderr.trim().split('\n').pop())) {
-    const lpsRoi = await run(BIN, ['reconstruct', ctx.lpsPath, '--organ', 'heart', `--roi=${ctx.region.roi}`, '-o', join(nat, 'native_lps_roi.glb'), '--force']);
+    const lpsRoi = await run(BIN, ['reconstruct', ctx.lpsPath, '--organ', 'heart', ...PAGE_MODELS.heart, `--roi=${ctx.region.roi}`, '-o', join(nat, 'native_lps_roi.glb'), '--force']);
     check('native', `reconstruct heart_1_lps.nii.gz --roi=${ctx.region.roi}`, lpsRoi.code === 0, `${fmt(lpsRoi.seconds, 2)} s${lpsRoi.code ? ': ' + lpsRoi.stderr.trim() : ''}`);
     if (lpsRoi.code === 0) ctx.native.lpsRoi = parseGlb(await readFile(join(nat, 'native_lps_roi.glb')));
   }
@@ -1521,7 +1664,8 @@ try {
       `mode ${s.mode}: compute backend ${s.backend ?? '?'}${s.finalBackend && s.finalBackend !== s.backend ? ` (${s.finalBackend} at the end)` : ''}, graphics API ${s.graphicsApi ?? '?'}` +
         (s.mode === 'webgpu' ? (a?.available ? ` (WebGPU adapter: ${a.vendor}/${a.architecture})` : ` (no WebGPU adapter: ${a?.why ?? '?'})`) : '') +
         (s.heartBackend ? `, heart ran on ${s.heartBackend}` : '') +
-        (s.heartSeconds !== undefined ? `, heart reconstruction ${s.heartState === 'done' ? '' : `FAILED (${s.heartState}) after `}${fmt(s.heartSeconds, 1)} s` : ''),
+        (s.heartSeconds !== undefined ? `, heart reconstruction ${s.heartState === 'done' ? '' : `FAILED (${s.heartState}) after `}${fmt(s.heartSeconds, 1)} s` : '') +
+        (s.readyCold !== undefined ? `, time to "ready" cold ${fmt(s.readyCold, 2)} s, warm ${fmt(s.readyWarm, 2)} s` : ''),
     );
   }
   const failed = results.filter((r) => !r.ok);

@@ -18,15 +18,40 @@ export class ProgressList {
     this.started = performance.now();
   }
 
-  /** A step of the reconstruction started (the worker's progress): closes the previous one. */
-  step(name) {
+  /**
+   * A step of the reconstruction started (the worker's progress): closes the previous one.
+   * `model` (the "download model" step: `{ name, source, loaded, total, done }`) shows a
+   * progress bar of the shipped model's bytes, updated in place while the step runs.
+   */
+  step(name, model = null) {
     const now = performance.now();
+    if (model && this.current?.name === name) {
+      this.#showModel(model);
+      return;
+    }
     this.#close(now, 'ok');
     const time = h('span', { class: 'step-time' }, 'running…');
     const li = h('li', { class: 'step running', dataset: { step: name } },
       h('span', { class: 'step-name' }, name), time);
     this.list.append(li);
-    this.current = { li, time, start: now };
+    this.current = { li, time, start: now, name };
+    if (model) this.#showModel(model);
+  }
+
+  #showModel({ name, source, loaded, total, done }) {
+    const { li } = this.current;
+    let bar = li.querySelector('progress');
+    if (!bar) {
+      bar = h('progress', { class: 'step-bar', max: '1', value: '0' });
+      li.append(bar);
+    }
+    const fraction = done ? 1 : total > 0 ? Math.min(1, loaded / total) : 0;
+    bar.value = fraction;
+    bar.dataset.model = name;
+    li.dataset.source = source;
+    const what = source === 'cache' ? 'from the browser\'s cache' : 'from the server';
+    bar.title = `${name}: ${fmt(loaded / 1e6, 2)}${total ? ` of ${fmt(total / 1e6, 2)}` : ''} MB ${what}`;
+    bar.setAttribute('aria-label', bar.title);
   }
 
   /** A line above the steps that is not a step (`li.note`), e.g. why the run started again. */
