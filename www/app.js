@@ -259,6 +259,8 @@ async function reconstruct() {
       const wall = progress.finish(true);
       const stats = JSON.parse(rec.stats_json());
       progress.showTimings(stats, wall);
+      // The CLI's `warning:` lines: where the scan does not look like the training data.
+      for (const w of stats.warnings ?? []) progress.note(`Warning: ${w}.`);
       await nextPaint();
       await adoptReconstruction(rec, stats);
       return 'done';

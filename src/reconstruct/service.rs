@@ -320,6 +320,9 @@ pub struct Outcome {
     pub untangle: Option<UntangleReport>,
     /// Every step's time: the pipeline's steps, `untangle` when run, then `checks`.
     pub timings: Vec<Timing>,
+    /// Where the scan does not look like the model's training data
+    /// ([`super::scan_fit::scan_warnings`]), for the user to see beside the result.
+    pub warnings: Vec<String>,
 }
 
 /// Runs `model` on the request's scan and gathers the report. `clock` gives seconds since
@@ -379,5 +382,6 @@ pub async fn run(
         organ,
         untangle,
         timings,
+        warnings: super::scan_fit::scan_warnings(scan, model.training_range()),
     })
 }

@@ -60,6 +60,9 @@ struct Stats<'a> {
     untangle: Option<crate::mesh::untangle::UntangleReport>,
     timings: Vec<StepTime>,
     total_seconds: f64,
+    /// Where the scan does not look like the model's training data (thick slices, a cut-off
+    /// field of view, ...): the CLI's `warning:` lines.
+    warnings: &'a [String],
 }
 
 /// Calls the page's progress callback and waits for the promise it returns, if any.
@@ -192,6 +195,7 @@ async fn run(
         untangle: outcome.untangle,
         timings,
         total_seconds: now_seconds() - start,
+        warnings: &outcome.warnings,
     };
     let stats_json = serde_json::to_string(&stats)
         .map_err(|e| js_error(ErrorKind::Reconstruct, format!("statistics: {e}")))?;

@@ -1380,6 +1380,21 @@ async function runMode(mode, ctx) {
     // ---- a region drawn on the slice views, then reconstructed inside it
     if (runExtra && ctx.region && native.lpsRoi) await section(mode, 'region section', () => regionSection(page, mode, ctx, modeOut));
 
+    // ---- a scan unlike the training data: the page shows the CLI's warnings
+    if (mode === 'cpu' && ctx.thickWarnings?.length) await section(mode, 'scan warnings section', async () => {
+      await page.fill('#roi', '');
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', ctx.thickPath);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      if (!check(mode, 'warnings: load heart_1_thick.nii.gz', l.state !== 'error', l.sequence.join(' → '))) return;
+      await page.selectOption('#organ-select', 'heart');
+      const r = await reconstruct(page);
+      const stats = await page.evaluate(() => window.printmeshApp.stats);
+      const notes = await page.locator('#progress li.note').allTextContents();
+      const shown = ctx.thickWarnings.every((w) => notes.some((n) => n.includes(w)));
+      check(mode, 'warnings: the page shows the CLI\'s warning for thick slices (stats.warnings, a note under the steps)', r.state === 'done' && JSON.stringify(stats?.warnings) === JSON.stringify(ctx.thickWarnings) && shown, `stats.warnings ${JSON.stringify(stats?.warnings)}; notes ${JSON.stringify(notes)}`);
+    });
+
     // ---- a MetaImage pair (.mhd + .raw, picked together) through the real reader
     if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage and NRRD pair section', async () => {
       if (existsSync(ctx.nhdrPath)) {
@@ -1621,6 +1636,20 @@ async function main(ctx) {
     check('native', `reconstruct heart_1_lps.nii.gz --roi=${ctx.region.roi}`, lpsRoi.code === 0, `${fmt(lpsRoi.seconds, 2)} s${lpsRoi.code ? ': ' + lpsRoi.stderr.trim() : ''}`);
     if (lpsRoi.code === 0) ctx.native.lpsRoi = parseGlb(await readFile(join(nat, 'native_lps_roi.glb')));
   }
+  // A scan with slices far thicker than its pixels (the phantom's z spacing × 3: 7.6 mm against
+  // 1.9 mm; header only, written by nibabel; × 3.5 and more the heart is no longer found): the CLI's `warning:` lines for it, which the page must show too.
+  ctx.thickPath = join(phDir, 'heart_1_thick.nii.gz');
+  const thick = await run('python3', ['-c', `import nibabel as nib, numpy as np
+img = nib.load(${JSON.stringify(ctx.phantomPath)})
+a = img.affine.copy(); a[:3, 2] *= 3
+nib.save(nib.Nifti1Image(np.asarray(img.dataobj), a), ${JSON.stringify(ctx.thickPath)})`]);
+  const thickRec = thick.code === 0
+    ? await run(BIN, ['reconstruct', ctx.thickPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_thick.glb'), '--force'])
+    : thick;
+  ctx.thickWarnings = thickRec.code === 0
+    ? thickRec.stdout.split('\n').filter((l) => l.startsWith('warning: ')).map((l) => l.slice('warning: '.length))
+    : null;
+  check('native', 'reconstruct heart_1_thick.nii.gz (z spacing × 3) warns about its slices', ctx.thickWarnings?.length === 1 && /slices are .* mm thick/.test(ctx.thickWarnings[0]), ctx.thickWarnings ? JSON.stringify(ctx.thickWarnings) : thickRec.stderr.trim().split('\n').pop());
   const nIssues = await validateGlb(await readFile(join(nat, 'native.glb')));
   check('native', 'glTF validator: native GLB has 0 errors', nIssues.numErrors === 0, `${nIssues.numErrors} errors, ${nIssues.numWarnings} warnings`);
 
