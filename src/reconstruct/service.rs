@@ -349,6 +349,7 @@ pub async fn run(
             .into());
         }
     }
+    let warnings = super::scan_fit::scan_warnings(scan, model.training_range());
     let mut reconstruction =
         super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
     let untangle = if request.untangle {
@@ -382,6 +383,6 @@ pub async fn run(
         organ,
         untangle,
         timings,
-        warnings: super::scan_fit::scan_warnings(scan, model.training_range()),
+        warnings,
     })
 }

@@ -252,9 +252,10 @@ pub fn probabilities_to_scan(
         "one grid for all classes"
     );
     onto_scan(map, grid, dims, affine, |g| {
+        let corners = trilinear_corners(grid, g);
         let mut best = (0u16, f32::NEG_INFINITY);
         for (c, volume) in classes.iter().enumerate() {
-            let p = trilinear(volume, g);
+            let p = sample(volume, &corners);
             if p > best.1 {
                 best = (c as u16, p);
             }
@@ -289,24 +290,40 @@ fn onto_scan(
 
 /// Trilinear interpolation at continuous voxel coordinates `p`, clamped to the volume.
 pub(super) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
+    sample(v, &trilinear_corners(v.dims, p))
+}
+
+/// The flat indices and weights of the 8 corners trilinear interpolation at `p` reads in a
+/// `dims` grid (clamped to it): computed once, they serve every volume on that grid.
+fn trilinear_corners(dims: [usize; 3], p: DVec3) -> [(usize, f64); 8] {
     let mut base = [0usize; 3];
     let mut frac = [0f64; 3];
     for a in 0..3 {
-        let max = (v.dims[a] - 1) as f64;
+        let max = (dims[a] - 1) as f64;
         let x = p[a].clamp(0.0, max);
-        let b = (x.floor() as usize).min(v.dims[a].saturating_sub(2));
+        let b = (x.floor() as usize).min(dims[a].saturating_sub(2));
         base[a] = b;
-        frac[a] = if v.dims[a] == 1 { 0.0 } else { x - b as f64 };
+        frac[a] = if dims[a] == 1 { 0.0 } else { x - b as f64 };
     }
-    let at = |a: usize, d: usize| (base[a] + d).min(v.dims[a] - 1);
-    let mut sum = 0.0f64;
-    for corner in 0..8 {
+    let at = |a: usize, d: usize| (base[a] + d).min(dims[a] - 1);
+    std::array::from_fn(|corner| {
         let d = [corner & 1, (corner >> 1) & 1, (corner >> 2) & 1];
         let w: f64 = (0..3)
             .map(|a| if d[a] == 1 { frac[a] } else { 1.0 - frac[a] })
             .product();
+        (
+            at(0, d[0]) + dims[0] * (at(1, d[1]) + dims[1] * at(2, d[2])),
+            w,
+        )
+    })
+}
+
+/// The weighted sum of `v` at `corners` (from [`trilinear_corners`] on `v`'s grid).
+fn sample(v: &ImageVolume, corners: &[(usize, f64); 8]) -> f32 {
+    let mut sum = 0.0f64;
+    for &(i, w) in corners {
         if w != 0.0 {
-            sum += w * v.get(at(0, d[0]), at(1, d[1]), at(2, d[2])) as f64;
+            sum += w * v.data[i] as f64;
         }
     }
     sum as f32
