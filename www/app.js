@@ -37,6 +37,7 @@ const app = {
   view: null, // View3D
   volume: null,
   volumeId: 0, // the page's id for `volume` (the worker holds a scan under its id)
+  scanFiles: null, // the File objects the shown scan was read from (the series picker reads them again)
   rec: null,
   stats: null,
   weights: null, // { name, bytes } or null (shipped model)
@@ -81,7 +82,7 @@ function refreshControls() {
   const busy = app.busy;
   const hasViewer = !!app.view?.available;
   const hasRec = !!app.rec;
-  for (const id of ['volume-file', 'phantom-select', 'phantom-seed', 'load-phantom', 'organ-select', 'weights-file']) {
+  for (const id of ['volume-file', 'series-select', 'phantom-select', 'phantom-seed', 'load-phantom', 'organ-select', 'weights-file']) {
     setDisabled(id, busy);
   }
   setDisabled('weights-clear', busy || !app.weights);
@@ -161,12 +162,39 @@ function setVolume(vol, id) {
   const info = byId('volume-info');
   info.textContent = vol.describe();
   info.title = vol.has_truth() ? `${vol.name()} — a phantom with exact labels (Dice is reported)` : vol.name();
+  showSeries(vol);
   const organ = vol.organ();
   if (organ) selectOrgan(organ);
   // The scan itself on the slice views (the region is drawn on it), until it is reconstructed.
   slices.setVolume(vol);
   region.volumeChanged();
   if (old && old !== vol) old.free?.();
+}
+
+// A DICOM file set of several series (a scout beside the volume, several sequences of one
+// study): the picker lists them all, the one read selected; others are read on choice.
+function showSeries(vol) {
+  const series = vol.series();
+  const field = byId('series-field');
+  field.hidden = series.length < 2;
+  const sel = byId('series-select');
+  sel.replaceChildren(...series.map((s) => {
+    const option = document.createElement('option');
+    option.value = s.uid;
+    option.textContent = s.label;
+    option.title = s.uid ? `Series Instance UID ${s.uid}` : 'no Series Instance UID';
+    return option;
+  }));
+  if (series.length) sel.value = vol.series_uid() ?? '';
+}
+
+async function chooseSeries() {
+  const sel = byId('series-select');
+  const uid = sel.value;
+  const label = sel.selectedOptions[0]?.textContent ?? uid;
+  const ok = await runAction('loading', () => readScan('openFiles', { files: app.scanFiles, series: uid }), `series ${label}`);
+  // Not read: the picker shows the series still loaded.
+  if (!ok && app.volume) sel.value = app.volume.series_uid() ?? '';
 }
 
 function selectOrgan(organ) {
@@ -192,6 +220,8 @@ async function openVolumeFiles(files) {
       );
     }
     await readScan('openFiles', { files });
+    // Kept (File objects: references, not copies) for the series picker.
+    app.scanFiles = files;
   }, `opening ${what}`);
 }
 
@@ -267,6 +297,8 @@ async function reconstruct() {
     } catch (err) {
       if (err?.name === 'Cancelled') progress.cancel();
       else progress.finish(false);
+      // Why the scan may not suit the model (e.g. beside "the heart was not found").
+      for (const w of err?.warnings ?? []) progress.note(`Warning: ${w}.`);
       throw err;
     } finally {
       app.running = false;
@@ -401,6 +433,7 @@ async function exportSegmentation() {
 
 function wireControls() {
   byId('load-phantom').addEventListener('click', loadPhantom);
+  byId('series-select').addEventListener('change', chooseSeries);
   byId('weights-clear').addEventListener('click', clearWeights);
   byId('reconstruct').addEventListener('click', reconstruct);
   byId('cancel').addEventListener('click', cancel);

@@ -92,6 +92,8 @@ export class Compute {
     }
     const err = namedError(error.name, error.message);
     err.panic = error.panic;
+    // The scan warnings of a failed reconstruction (why the scan may not suit the model).
+    err.warnings = error.warnings ?? null;
     err.inWorker = true;
     if (error.name === 'RuntimeError') this.broken = true;
     p.reject(err);

@@ -120,12 +120,13 @@ const OPS = {
     };
   },
 
-  // One file, a header with its data file, or a DICOM series' files (File objects: read here).
-  async openFiles({ id, files }) {
+  // One file, a header with its data file, or a DICOM series' files (File objects: read here;
+  // `series`: which series of a DICOM file set, by uid; null: the largest).
+  async openFiles({ id, files, series = null }) {
     const names = files.map((f) => f.name);
     const bytes = [];
     for (const f of files) bytes.push(new Uint8Array(await f.arrayBuffer()));
-    const volume = files.length === 1 ? pm.load_volume(names[0], bytes[0]) : pm.load_volume_files(names, bytes);
+    const volume = files.length === 1 ? pm.load_volume(names[0], bytes[0]) : pm.load_volume_files(names, bytes, series ?? undefined);
     return hold(id, volume).to_transfer();
   },
 
@@ -168,7 +169,8 @@ async function run({ id, op, args }) {
   } catch (err) {
     const name = err?.name && err.name !== 'Error' ? err.name : 'Error';
     const panic = name === 'RuntimeError' ? takePanic() : null;
-    self.postMessage({ id, ok: false, error: { name, message: String(err?.message ?? err), panic } });
+    const warnings = Array.isArray(err?.warnings) ? err.warnings.map(String) : null;
+    self.postMessage({ id, ok: false, error: { name, message: String(err?.message ?? err), panic, warnings } });
   }
 }
 

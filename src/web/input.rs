@@ -22,6 +22,19 @@ pub(crate) struct VolumeData {
     /// The grey window of every slice shown of this scan (its own and a reconstruction's),
     /// computed once, on first use.
     window: OnceCell<Window>,
+    /// For a DICOM file set: every series it holds, for the page's picker (empty otherwise).
+    pub series: Vec<SeriesOption>,
+    /// For a DICOM file set: the uid of the series read.
+    pub series_uid: Option<String>,
+}
+
+/// One series of a dropped DICOM file set, as the page's series picker offers it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub(crate) struct SeriesOption {
+    /// Series Instance UID ("" for files that have none): what the page asks to read.
+    pub uid: String,
+    /// What the user tells it by (`DicomSeries::label`).
+    pub label: String,
 }
 
 impl VolumeData {
@@ -39,7 +52,16 @@ impl VolumeData {
             organ,
             description,
             window: OnceCell::new(),
+            series: Vec::new(),
+            series_uid: None,
         }
+    }
+
+    /// The same scan, read as series `uid` of a DICOM file set holding `series`.
+    pub(crate) fn with_series(mut self, series: Vec<SeriesOption>, uid: String) -> Self {
+        self.series = series;
+        self.series_uid = Some(uid);
+        self
     }
 
     /// The same scan with its grey window already known (computed where it was read).
@@ -92,6 +114,17 @@ impl Volume {
     pub fn describe(&self) -> String {
         self.data.description.clone()
     }
+
+    /// For a DICOM file set: every series it holds, as `[{ uid, label }]` by Series Number
+    /// (the page offers them when there are several); empty for other scans.
+    pub fn series(&self) -> js_sys::Array {
+        super::transfer::series_to_js(&self.data.series)
+    }
+
+    /// For a DICOM file set: the uid of the series read ("" for files without one).
+    pub fn series_uid(&self) -> Option<String> {
+        self.data.series_uid.clone()
+    }
 }
 
 fn describe(image: &ImageVolume, what: &str) -> String {
@@ -120,7 +153,8 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
 }
 
 /// Reads a scan given as several files dropped together: a DICOM series (the files of a
-/// folder; when they hold several series, the one with the most slices, and the description
+/// folder; when they hold several series, `series` (a Series Instance UID, as
+/// [`Volume::series`] lists them) or else the one with the most slices, and the description
 /// says so), or a header and the data file it names — a MetaImage .mhd (`ElementDataFile`,
 /// e.g. `scan.raw`, `scan.zraw`) or an NRRD .nhdr (`data file`, e.g. `scan.raw.gz`) — in any
 /// order; files the header does not name are ignored. One file alone reads as
@@ -129,6 +163,7 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
 pub fn load_volume_files(
     names: Vec<String>,
     contents: Vec<js_sys::Uint8Array>,
+    series: Option<String>,
 ) -> Result<Volume, JsValue> {
     if names.len() != contents.len() || names.is_empty() {
         return Err(js_error(
@@ -149,15 +184,15 @@ pub fn load_volume_files(
         n.ends_with(".mhd") || n.ends_with(".nhdr")
     });
     if header.is_none() && files.len() > 1 && files.iter().any(|(_, b)| looks_like_dicom(b)) {
-        return load_dicom(&files);
+        return load_dicom(&files, series);
     }
     let header = header.unwrap_or(0);
     let (name, bytes) = files.swap_remove(header);
     load(&name, &bytes, files)
 }
 
-/// A DICOM series among `files`: the only one, or the one with the most slices.
-fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
+/// A DICOM series among `files`: `series`, the only one, or the one with the most slices.
+fn load_dicom(files: &[(String, Vec<u8>)], series: Option<String>) -> Result<Volume, JsValue> {
     let total: u64 = files.iter().map(|(_, b)| b.len() as u64).sum();
     if total > MAX_VOLUME_BYTES {
         return Err(js_error(
@@ -173,27 +208,40 @@ fn load_dicom(files: &[(String, Vec<u8>)]) -> Result<Volume, JsValue> {
         ));
     }
     let options = DicomOptions {
+        series,
         max_bytes: MAX_VOLUME_BYTES,
         largest_series: true,
-        ..DicomOptions::default()
     };
     let scan = read_dicom_files(files, &options)
         .map_err(|e| js_error(ErrorKind::Volume, format!("DICOM: {e}")))?;
-    let choice = match scan.series_in_files {
-        1 => String::new(),
-        n => format!("; the largest of {n} series dropped (drop one series' files for another)"),
+    let choice = match (scan.all_series.len(), &options.series) {
+        (1, _) => String::new(),
+        (n, Some(_)) => format!("; one of {n} series dropped"),
+        (n, None) => format!("; the largest of {n} series dropped (choose another above)"),
     };
+    let options: Vec<SeriesOption> = scan
+        .all_series
+        .iter()
+        .map(|s| SeriesOption {
+            uid: s.uid.clone(),
+            label: s.label(),
+        })
+        .collect();
+    let uid = scan.series.uid.clone();
     let name = format!("DICOM series ({} files)", scan.series.files);
     let summary = scan.summary();
     let image = scan.volume;
     Ok(Volume {
-        data: Rc::new(VolumeData::new(
-            name,
-            describe(&image, &format!("{summary}{choice}")),
-            image,
-            None,
-            None,
-        )),
+        data: Rc::new(
+            VolumeData::new(
+                name,
+                describe(&image, &format!("{summary}{choice}")),
+                image,
+                None,
+                None,
+            )
+            .with_series(options, uid),
+        ),
     })
 }
 

@@ -6,6 +6,7 @@ use super::engine::{Engine, backend_error};
 use super::input::{Volume, VolumeData};
 use super::{ErrorKind, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
+use crate::reconstruct::scan_fit::scan_warnings;
 use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
 use crate::reconstruct::{self, Progress, ReconstructError};
 use crate::template::Organ;
@@ -170,9 +171,16 @@ async fn run(
         organ_mask: None,
         untangle,
     };
-    let outcome = service::run(&loaded.model, request, device, &now_seconds, &mut progress)
-        .await
-        .map_err(service_error)?;
+    let outcome =
+        match service::run(&loaded.model, request, device, &now_seconds, &mut progress).await {
+            Ok(outcome) => outcome,
+            // A failed run (the organ not found, most often) tells why the scan may not suit
+            // the model too: the warnings a finished run would show beside its mesh.
+            Err(e) => {
+                let warnings = scan_warnings(&volume.image, loaded.model.training_range());
+                return Err(with_warnings(service_error(e), &warnings));
+            }
+        };
 
     let mut timings = vec![StepTime {
         step: "load model",
@@ -209,6 +217,16 @@ async fn run(
 }
 
 /// The page's error kind for a service error.
+/// `error` with a `warnings` property: the scan warnings, one string each (none: unchanged).
+fn with_warnings(error: JsValue, warnings: &[String]) -> JsValue {
+    if !warnings.is_empty() {
+        let list: js_sys::Array = warnings.iter().map(|w| JsValue::from(w.as_str())).collect();
+        // Setting a property of a fresh Error object cannot fail.
+        let _ = js_sys::Reflect::set(&error, &"warnings".into(), &list);
+    }
+    error
+}
+
 fn service_error(e: ServiceError) -> JsValue {
     let kind = match &e {
         ServiceError::WeightsTooLarge { .. } | ServiceError::TooLargeForDevice { .. } => {

@@ -4,7 +4,7 @@
 //! page keeps what it shows (slices, the region, the 3D view) in its own wasm instance. The
 //! shapes are in www/API.md ("Transfer objects"); a malformed object is an `ArgumentError`.
 
-use super::input::{Volume, VolumeData};
+use super::input::{SeriesOption, Volume, VolumeData};
 use super::session::{Reconstruction, SessionData};
 use super::{ErrorKind, js_error};
 use crate::mesh::{ClassTable, LabeledMesh};
@@ -62,6 +62,37 @@ fn get_string(o: &JsValue, key: &str) -> Result<String, JsValue> {
 
 fn get_array<T: Element>(o: &JsValue, key: &str) -> Result<Vec<T>, JsValue> {
     T::from_js(&get(o, key)?).ok_or_else(|| bad(format!("`{key}` is not the typed array expected")))
+}
+
+/// `[{ uid, label }]`: the series of a DICOM file set.
+pub(crate) fn series_to_js(series: &[SeriesOption]) -> Array {
+    series
+        .iter()
+        .map(|s| {
+            let o = Object::new();
+            set(&o, "uid", s.uid.as_str());
+            set(&o, "label", s.label.as_str());
+            JsValue::from(o)
+        })
+        .collect()
+}
+
+fn series_from_js(value: &JsValue) -> Result<Vec<SeriesOption>, JsValue> {
+    if value.is_undefined() || value.is_null() {
+        return Ok(Vec::new());
+    }
+    let array = value
+        .dyn_ref::<Array>()
+        .ok_or_else(|| bad("`series` is not an array"))?;
+    array
+        .iter()
+        .map(|s| {
+            Ok(SeriesOption {
+                uid: get_string(&s, "uid")?,
+                label: get_string(&s, "label")?,
+            })
+        })
+        .collect()
 }
 
 /// `{ dims: [nx, ny, nz], affine: Float64Array(16) (column-major voxel → world), data }`.
@@ -153,8 +184,8 @@ pub(crate) fn labels_from_js(value: &JsValue) -> Result<crate::volume::LabelVolu
 #[wasm_bindgen]
 impl Volume {
     /// The scan as a transfer object: `{ name, description, organ, window: [lo, hi], image,
-    /// truth }` (`image` and `truth` as `{ dims, affine, data }`; `truth` null but for
-    /// phantoms). The grey window is computed here, so the side that receives it need not.
+    /// truth, series, series_uid }` (`image` and `truth` as `{ dims, affine, data }`; `truth`
+    /// null but for phantoms; `series` as [`Volume::series`], `series_uid` null but for DICOM). The grey window is computed here, so the side that receives it need not.
     pub fn to_transfer(&self) -> JsValue {
         let d = &self.data;
         let o = Object::new();
@@ -169,6 +200,8 @@ impl Volume {
             "truth",
             d.truth.as_ref().map_or(JsValue::NULL, grid_to_js),
         );
+        set(&o, "series", series_to_js(&d.series));
+        set(&o, "series_uid", d.series_uid.as_deref());
         o.into()
     }
 }
@@ -194,7 +227,7 @@ pub fn volume_from_transfer(transfer: JsValue) -> Result<Volume, JsValue> {
         [lo, hi] if lo.is_finite() && hi.is_finite() && hi > lo => Window { lo, hi },
         _ => return Err(bad("`window` must be [lo, hi] with lo < hi")),
     };
-    let data = VolumeData::new(
+    let mut data = VolumeData::new(
         get_string(t, "name")?,
         get_string(t, "description")?,
         grid_from_js(&get(t, "image")?)?,
@@ -202,6 +235,9 @@ pub fn volume_from_transfer(transfer: JsValue) -> Result<Volume, JsValue> {
         organ,
     )
     .with_window(window);
+    if let Some(uid) = get(t, "series_uid")?.as_string() {
+        data = data.with_series(series_from_js(&get(t, "series")?)?, uid);
+    }
     Ok(Volume {
         data: Rc::new(data),
     })

@@ -109,6 +109,24 @@ const PAGE_MODELS = {
   heart: ['--weights', modelPath('heart'), '--localiser', modelPath('heart_localiser')],
   hippocampus: ['--weights', modelPath('hippocampus')],
 };
+// The two-series DICOM folder (the series picker): these files of patient27 get their own
+// Series Instance UID, the others have none.
+const SCOUT_FILES = ['IMG00081.dcm', 'IMG00082.dcm', 'IMG00083.dcm'];
+const SCOUT_UID = '1.2.826.0.1.3680043.10.99';
+/**
+ * `bytes` (an Implicit VR Little Endian DICOM file, as patient27's are) with a Series Instance
+ * UID (0020,000E) inserted before Image Position (Patient) (0020,0032), keeping tag order.
+ */
+function withSeriesUid(bytes, uid) {
+  const at = bytes.indexOf(Buffer.from([0x20, 0, 0x32, 0]), 132);
+  if (at < 0) throw new Error('no Image Position (Patient) element');
+  const value = Buffer.from(uid.length % 2 ? `${uid}\0` : uid, 'latin1');
+  const head = Buffer.alloc(8);
+  head.writeUInt16LE(0x0020, 0);
+  head.writeUInt16LE(0x000e, 2);
+  head.writeUInt32LE(value.length, 4);
+  return Buffer.concat([bytes.subarray(0, at), head, value, bytes.subarray(at)]);
+}
 // The page's wasm, gzip -9 (issue 14.6: a small download).
 const MAX_WASM_GZIP_BYTES = 5_000_000;
 // Independent of www/tools/f16.mjs: numpy's float16 rounding of the f32 originals, compared
@@ -1395,6 +1413,44 @@ async function runMode(mode, ctx) {
       check(mode, 'warnings: the page shows the CLI\'s warning for thick slices (stats.warnings, a note under the steps)', r.state === 'done' && JSON.stringify(stats?.warnings) === JSON.stringify(ctx.thickWarnings) && shown, `stats.warnings ${JSON.stringify(stats?.warnings)}; notes ${JSON.stringify(notes)}`);
     });
 
+    // ---- the organ not found: the page says so, with the CLI's warnings
+    if (mode === 'cpu' && ctx.notFoundWarnings?.length) await section(mode, 'organ not found section', async () => {
+      await page.fill('#roi', '');
+      await page.selectOption('#phantom-select', 'hippocampus');
+      await page.fill('#phantom-seed', '1000');
+      const k = await stateCount(page);
+      await page.click('#load-phantom');
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      if (!check(mode, 'not found: load the hippocampus phantom 1000', l.state !== 'error', l.sequence.join(' → '))) return;
+      await page.selectOption('#organ-select', 'heart');
+      const r = await reconstruct(page);
+      const e = await errorText(page);
+      const notes = await page.locator('#progress li.note').allTextContents();
+      const shown = ctx.notFoundWarnings.every((w) => notes.some((n) => n.includes(w)));
+      check(mode, 'not found: the page names the error and shows the CLI\'s warnings under the steps', r.state === 'error' && /the heart was not found/.test(e.text) && shown, `${r.state}: "${e.text}"; notes ${JSON.stringify(notes)}`);
+      await page.selectOption('#phantom-select', 'heart');
+    });
+
+    // ---- a DICOM folder of two series: the picker offers both, and reads the one chosen
+    if (runExtra && ctx.scoutShape) await section(mode, 'DICOM series picker section', async () => {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-folder', ctx.seriesDir);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const info1 = await page.locator('#volume-info').textContent().catch(() => '');
+      const picker = await page.evaluate(() => {
+        const sel = document.getElementById('series-select');
+        return { hidden: document.getElementById('series-field').hidden, value: sel.value, options: [...sel.options].map((o) => ({ value: o.value, label: o.textContent })) };
+      });
+      const offered = picker.options.map((o) => o.value).sort().join(',') === ['', SCOUT_UID].sort().join(',');
+      if (!check(mode, 'series picker: a two-series folder reads the largest and offers both', l.state !== 'error' && !picker.hidden && offered && picker.value === '' && /510×640×80 voxels/.test(info1) && /largest of 2 series/.test(info1), `${l.state}; ${JSON.stringify(picker)}; "${info1}"`)) return;
+      const k2 = await stateCount(page);
+      await page.selectOption('#series-select', SCOUT_UID);
+      const l2 = await waitTerminal(page, k2, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const info2 = await page.locator('#volume-info').textContent().catch(() => '');
+      const dims = await page.evaluate(() => [...window.printmeshApp.volume.dims()].join(' × '));
+      check(mode, 'series picker: the chosen series is the one the CLI reads with --series', l2.state !== 'error' && dims === ctx.scoutShape && /510×640×3 voxels/.test(info2), `${l2.state}; dims ${dims} (CLI ${ctx.scoutShape}); "${info2}"`);
+    });
+
     // ---- a MetaImage pair (.mhd + .raw, picked together) through the real reader
     if (runExtra && existsSync(ctx.mhdPath)) await section(mode, 'MetaImage and NRRD pair section', async () => {
       if (existsSync(ctx.nhdrPath)) {
@@ -1609,9 +1665,28 @@ async function main(ctx) {
     const dcmRoi = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
     check('native', `reconstruct the DICOM folder with --roi ${ctx.dicomRoi}`, dcmRoi.code === 0, `${fmt(dcmRoi.seconds, 2)} s${dcmRoi.code ? ': ' + dcmRoi.stderr.trim() : ''}`);
     if (dcmRoi.code === 0) ctx.native.dicomRoi = parseGlb(await readFile(join(nat, 'native_dicom_roi.glb')));
+    // The same folder holding two series, as an export with a scout beside the volume: its
+    // last 3 files get a Series Instance UID of their own (the others have none). The CLI
+    // refuses it listing both, and reads the chosen one; the page must offer both.
+    ctx.seriesDir = join(out, 'dicom_two_series');
+    await mkdir(ctx.seriesDir, { recursive: true });
+    for (const name of await readdir(ctx.dicomDir)) {
+      const bytes = await readFile(join(ctx.dicomDir, name));
+      await writeFile(join(ctx.seriesDir, name), SCOUT_FILES.includes(name) ? withSeriesUid(bytes, SCOUT_UID) : bytes);
+    }
+    const both = await run(BIN, ['info', ctx.seriesDir]);
+    check('native', 'printmesh info refuses the two-series folder, listing both', both.code !== 0 && both.stderr.includes(SCOUT_UID) && /80 slices of 510x640/.test(both.stderr), both.stderr.trim().split('\n').slice(0, 3).join(' | '));
+    const scout = await run(BIN, ['info', ctx.seriesDir, '--series', SCOUT_UID]);
+    ctx.scoutShape = scout.code === 0 ? /shape\s+(.*)/.exec(scout.stdout)?.[1]?.trim() : null;
+    check('native', `printmesh info --series ${SCOUT_UID} reads the 3-slice series`, ctx.scoutShape === '510 × 640 × 3', ctx.scoutShape ?? scout.stderr.trim());
   } else {
     info('native', `no DICOM test series at ${ctx.dicomDir} (tests/tools/fetch_test_data.sh fetches it): the DICOM section is skipped`);
   }
+  // A scan in which the heart model finds no heart (the hippocampus phantom: a 59 mm field of
+  // view): the CLI's error and its `warning:` lines, which the page must show too.
+  const notFound = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_not_found.glb'), '--force']);
+  ctx.notFoundWarnings = notFound.stdout.split('\n').filter((l) => l.startsWith('warning: ')).map((l) => l.slice('warning: '.length));
+  check('native', 'reconstruct --phantom hippocampus:1000 --organ heart: not found, with a warning', notFound.code !== 0 && /the heart was not found/.test(notFound.stderr) && ctx.notFoundWarnings.length >= 1, `${JSON.stringify(ctx.notFoundWarnings)}; ${notFound.stderr.trim().split('\n').pop()}`);
   // The same phantom as MetaImage .mhd + .raw, written by SimpleITK (an independent writer):
   // the page must read the pair dropped together, and name the .raw when given the .mhd alone.
   ctx.mhdPath = join(phDir, 'heart_1.mhd');

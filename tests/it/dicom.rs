@@ -785,8 +785,16 @@ fn several_series_are_listed_and_one_is_chosen_by_uid() {
     let page = read_dicom_dir(dir.path(), &largest).unwrap();
     assert_eq!(page.volume.dims, [510, 640, 80]);
     assert_eq!(page.volume.data, rest.volume.data);
-    assert_eq!((page.series_in_files, rest.series_in_files), (2, 2));
-    assert_eq!(scan().series_in_files, 1);
+    assert_eq!((&page.all_series, &rest.all_series), (series, series));
+    assert_eq!(scan().all_series.len(), 1);
+    // The picker's label: what tells the series apart, without the uid.
+    let labels: Vec<String> = series.iter().map(|s| s.label()).collect();
+    assert!(
+        labels[0].ends_with("80 slices of 510x640 in 80 files")
+            && labels[1].ends_with("3 slices of 510x640 in 3 files")
+            && !labels[1].contains(&uid),
+        "{labels:?}"
+    );
     let e = read_err(dir.path(), &DicomOptions::series("1.2.3"));
     assert!(
         matches!(&e, DicomError::SeriesNotFound { uid, available } if uid == "1.2.3" && available.len() == 2)

@@ -58,7 +58,7 @@ pub struct DicomOptions {
     /// Series Instance UID form one series whose uid is "".
     pub series: Option<String>,
     /// With no `series` chosen and several present, read the one with the most slices (ties:
-    /// the smaller uid) instead of refusing (`DicomScan::series_in_files` tells): for the page,
+    /// the smaller uid) instead of refusing (`DicomScan::all_series` lists them): for the page,
     /// where a dropped folder may hold a localiser series beside the volume. Default false.
     pub largest_series: bool,
     /// Refuse a read whose files, decoded pixels or f32 volume exceed this many bytes,
@@ -105,6 +105,25 @@ pub struct DicomSeries {
     pub dims: [usize; 3],
 }
 
+impl DicomSeries {
+    /// The series as a user tells it from the others, without its uid: number, modality,
+    /// description and size, e.g. `#3 MR "T1 3D": 83 slices of 510x640 in 83 files`.
+    pub fn label(&self) -> String {
+        let mut parts = Vec::new();
+        if let Some(n) = self.number {
+            parts.push(format!("#{n}"));
+        }
+        parts.extend(self.modality.clone());
+        parts.extend(self.description.as_ref().map(|d| format!("{d:?}")));
+        let [c, r, n] = self.dims;
+        let size = format!("{n} slices of {c}x{r} in {} files", self.files);
+        match parts.is_empty() {
+            true => size,
+            false => format!("{}: {size}", parts.join(" ")),
+        }
+    }
+}
+
 impl fmt::Display for DicomSeries {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let uid = if self.uid.is_empty() {
@@ -112,18 +131,14 @@ impl fmt::Display for DicomSeries {
         } else {
             &self.uid
         };
-        write!(f, "{uid}")?;
-        if let Some(n) = self.number {
-            write!(f, " #{n}")?;
-        }
-        if let Some(m) = &self.modality {
-            write!(f, " {m}")?;
-        }
-        if let Some(d) = &self.description {
-            write!(f, " {d:?}")?;
-        }
-        let [c, r, n] = self.dims;
-        write!(f, ": {n} slices of {c}x{r} in {} files", self.files)
+        let label = self.label();
+        // The label starts with its size when the series has no number, modality or name.
+        let sep = if label.starts_with(|c: char| c.is_ascii_digit()) {
+            ": "
+        } else {
+            " "
+        };
+        write!(f, "{uid}{sep}{label}")
     }
 }
 
@@ -159,9 +174,9 @@ pub struct DicomScan {
     pub skipped: Vec<Skipped>,
     /// Repairs made on the way (e.g. a mislabelled encoding), one line each.
     pub notes: Vec<String>,
-    /// How many series the files held (more than 1 only with a chosen `series` or
-    /// `largest_series`).
-    pub series_in_files: usize,
+    /// Every series the files hold, the one read included, by Series Number then uid (more
+    /// than one only with a chosen `series` or `largest_series`): for a series picker.
+    pub all_series: Vec<DicomSeries>,
 }
 
 impl DicomScan {
@@ -466,7 +481,7 @@ fn read_set(set: FileSet<'_>, options: &DicomOptions) -> Result<DicomScan, Dicom
             });
         }
     };
-    let several = groups.len();
+    let all_series: Vec<DicomSeries> = groups.iter().map(|(s, _)| s.clone()).collect();
     let (series, members) = groups.swap_remove(at);
     let images: Vec<(&str, &Image)> = members.iter().map(|e| (e.name, &e.image)).collect();
     let stack = stack::stack(&series.uid, &images)?;
@@ -580,7 +595,7 @@ fn read_set(set: FileSet<'_>, options: &DicomOptions) -> Result<DicomScan, Dicom
         rescale,
         transfer_syntax,
         notes: set.notes(),
-        series_in_files: several,
+        all_series,
         skipped: set.skipped.clone(),
         series,
         volume,
