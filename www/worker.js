@@ -120,13 +120,13 @@ const OPS = {
     };
   },
 
-  // One file, a header with its data file, or a DICOM series' files (File objects: read here;
+  // One file, a header with its data file, a DICOM series' files or a .zip of them (File objects: read here;
   // `series`: which series of a DICOM file set, by uid; null: the largest).
   async openFiles({ id, files, series = null }) {
     const names = files.map((f) => f.name);
     const bytes = [];
     for (const f of files) bytes.push(new Uint8Array(await f.arrayBuffer()));
-    const volume = files.length === 1 ? pm.load_volume(names[0], bytes[0]) : pm.load_volume_files(names, bytes, series ?? undefined);
+    const volume = files.length === 1 && series == null ? pm.load_volume(names[0], bytes[0]) : pm.load_volume_files(names, bytes, series ?? undefined);
     return hold(id, volume).to_transfer();
   },
 

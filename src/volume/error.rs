@@ -265,6 +265,16 @@ pub enum VolumeError {
         kind: &'static str,
     },
 
+    /// A zip archive that cannot be read: truncated, corrupt, a CRC mismatch, an encrypted
+    /// or unsupported member, or no scan among its files.
+    #[error("{archive}: zip archive: {message}")]
+    Archive {
+        /// The archive's file name.
+        archive: String,
+        /// What is wrong, naming the member where there is one.
+        message: String,
+    },
+
     /// Compressed data that goes on inflating well past the end its header implies (a
     /// decompression bomb); inflating stopped there.
     #[error(

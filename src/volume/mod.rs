@@ -8,6 +8,7 @@
 
 use glam::{DMat3, DMat4, DVec3};
 
+pub mod archive;
 mod decode;
 use decode::VoxelValue;
 pub mod dicom;
@@ -24,7 +25,9 @@ mod text_header;
 
 pub use error::{GridError, VolumeError};
 pub use nifti::{NiftiVoxel, WriteOptions, read_nifti, write_nifti, write_nifti_path};
-pub use read::{read_labels_path, read_volume, read_volume_path, read_volume_with};
+pub use read::{
+    read_labels_path, read_volume, read_volume_files, read_volume_path, read_volume_with,
+};
 pub use scan::{ByteOrder, DataFiles, Datatype, Format, ReadOptions, ScanFile, ScanInfo};
 
 /// Voxels in x-fastest order (NIfTI's): index = i + nx·(j + ny·k).

@@ -7,9 +7,11 @@
 //! anything is allocated, (2) every failure is a typed `VolumeError` naming the value, and
 //! (3) the same code reads bytes in memory and paths.
 
+use super::archive;
 use super::decode::{VoxelValue, data_files_in, read_file_bounded, show_bytes};
 #[cfg(not(target_arch = "wasm32"))]
-use super::dicom::{DicomOptions, read_dicom_dir};
+use super::dicom::read_dicom_dir;
+use super::dicom::{DicomOptions, looks_like_dicom, read_dicom_files};
 use super::error::VolumeError;
 use super::scan::{DataFiles, Format, ReadOptions, ScanFile};
 use super::{metaimage, nifti, nrrd};
@@ -93,7 +95,8 @@ fn read_as<T: VoxelValue>(
     }
 }
 
-/// Reads a scan file, or a folder holding a DICOM series; the separate data file of a
+/// Reads a scan file, a folder holding a DICOM series, or a .zip of either (as
+/// [`read_volume_files`]); the separate data file of a
 /// MetaImage .mhd or an NRRD .nhdr is looked up beside it, by the name its header gives,
 /// and must be a regular file inside the header's folder (symbolic links resolved).
 ///
@@ -131,33 +134,120 @@ fn read_path_as<T: VoxelValue>(
 ) -> Result<ScanFile<T>, VolumeError> {
     #[cfg(not(target_arch = "wasm32"))]
     if path.is_dir() {
-        let options = DicomOptions {
-            series: opts.series.clone(),
-            max_bytes: opts.max_bytes,
-            ..DicomOptions::default()
-        };
-        // DICOM decodes to f32 (its own, bounded, pixel path); labels are converted after.
-        let scan = read_dicom_dir(path, &options)?.into_scan_file()?;
-        return Ok(ScanFile {
-            volume: T::from_f32(scan.volume)?,
-            format: scan.format,
-            datatype: scan.datatype,
-            byte_order: scan.byte_order,
-            compression: scan.compression,
-            shape: scan.shape,
-            frame: scan.frame,
-            scaling: scan.scaling,
-            geometry: scan.geometry,
-            description: scan.description,
-            notes: scan.notes,
-            value_range: scan.value_range,
-        });
+        let scan = read_dicom_dir(path, &dicom_options(opts))?.into_scan_file()?;
+        return scan_as(scan);
     }
     let bytes = read_file_bounded(path, opts.max_bytes)?;
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    if archive::is_zip(&bytes) {
+        let files = archive::unzip(&name, &bytes, opts.max_bytes)?;
+        return read_files_as(&name, files, opts);
+    }
     let dir = path.parent().unwrap_or(Path::new(""));
     read_as(&name, &bytes, opts, &mut data_files_in(dir, opts.max_bytes))
+}
+
+/// Reads one scan given as several files (name, bytes), such as the members of a zip
+/// archive (named `set` in messages): a DICOM series when any of them is DICOM
+/// (`ReadOptions::series` picks one of several), else the MetaImage .mhd or NRRD .nhdr header
+/// among them with the data file it names, or the only file there is.
+///
+/// # Errors
+///
+/// `Archive` for several files of which none is DICOM or a header; `Dicom` for files that
+/// are not one readable series; otherwise as `read_volume_with`.
+pub fn read_volume_files(
+    set: &str,
+    files: Vec<(String, Vec<u8>)>,
+    opts: &ReadOptions,
+) -> Result<ScanFile, VolumeError> {
+    read_files_as(set, files, opts)
+}
+
+fn read_files_as<T: VoxelValue>(
+    set: &str,
+    mut files: Vec<(String, Vec<u8>)>,
+    opts: &ReadOptions,
+) -> Result<ScanFile<T>, VolumeError> {
+    let count = files.len();
+    let dicom = header_file(&files).is_none() && files.iter().any(|(_, b)| looks_like_dicom(b));
+    let mut scan = if dicom {
+        scan_as(read_dicom_files(&files, &dicom_options(opts))?.into_scan_file()?)?
+    } else {
+        let at = main_file(&files).map_err(|message| VolumeError::Archive {
+            archive: set.to_string(),
+            message,
+        })?;
+        let (name, bytes) = files.swap_remove(at);
+        let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
+            let found = files
+                .iter()
+                .position(|(n, _)| base_name(n) == base_name(wanted));
+            Ok(found.map(|i| files.swap_remove(i).1))
+        };
+        read_as(&name, &bytes, opts, &mut fetch)?
+    };
+    scan.notes.push(format!("read from {set} ({count} files)"));
+    Ok(scan)
+}
+
+/// Which of several files that are not DICOM is the scan: the MetaImage .mhd or NRRD .nhdr
+/// header among them (the others can only be its data), or the only file.
+///
+/// # Errors
+///
+/// What is wrong, for the user: no file, or several and no header among them.
+pub fn main_file(files: &[(String, Vec<u8>)]) -> Result<usize, String> {
+    match (header_file(files), files.len()) {
+        (Some(at), _) => Ok(at),
+        (None, 1) => Ok(0),
+        (None, 0) => Err("no files".to_string()),
+        (None, n) => Err(format!(
+            "{n} files, none of them DICOM and no .mhd or .nhdr header among them: give one scan \
+             (one file, a header with its data file, or one DICOM series)"
+        )),
+    }
+}
+
+/// The MetaImage .mhd or NRRD .nhdr header among `files`, by name.
+pub fn header_file(files: &[(String, Vec<u8>)]) -> Option<usize> {
+    files.iter().position(|(n, _)| {
+        let n = n.to_ascii_lowercase();
+        n.ends_with(".mhd") || n.ends_with(".nhdr")
+    })
+}
+
+/// The last component of a path as a header or an archive gives it (after a slash or a
+/// backslash).
+pub fn base_name(path: &str) -> &str {
+    path.rsplit(['/', '\\']).next().unwrap_or(path)
+}
+
+fn dicom_options(opts: &ReadOptions) -> DicomOptions {
+    DicomOptions {
+        series: opts.series.clone(),
+        max_bytes: opts.max_bytes,
+        ..DicomOptions::default()
+    }
+}
+
+/// A DICOM series' scan (always decoded to f32, on its own bounded pixel path) as `T`.
+fn scan_as<T: VoxelValue>(scan: ScanFile) -> Result<ScanFile<T>, VolumeError> {
+    Ok(ScanFile {
+        volume: T::from_f32(scan.volume)?,
+        format: scan.format,
+        datatype: scan.datatype,
+        byte_order: scan.byte_order,
+        compression: scan.compression,
+        shape: scan.shape,
+        frame: scan.frame,
+        scaling: scan.scaling,
+        geometry: scan.geometry,
+        description: scan.description,
+        notes: scan.notes,
+        value_range: scan.value_range,
+    })
 }

@@ -6,7 +6,9 @@ use crate::limits::{MAX_WEB_FILE_BYTES, MAX_WEB_VOLUME_BYTES};
 use crate::phantom::{PhantomOptions, generate};
 use crate::template::Organ;
 use crate::view::slices::Window;
+use crate::volume::archive::{is_zip, unzip};
 use crate::volume::dicom::{DicomOptions, looks_like_dicom, read_dicom_files};
+use crate::volume::read::{base_name, header_file, main_file};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::cell::OnceCell;
 use std::rc::Rc;
@@ -146,9 +148,12 @@ fn describe(image: &ImageVolume, what: &str) -> String {
 }
 
 /// Reads a dropped file: NIfTI-1/2 (.nii, .nii.gz), NRRD with attached data, MetaImage .mha
-/// (or an .mhd whose voxels are LOCAL).
+/// (or an .mhd whose voxels are LOCAL), or a .zip holding a scan (as [`load_volume_files`]).
 #[wasm_bindgen]
 pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
+    if is_zip(bytes) {
+        return load_zip(file_name, bytes, None);
+    }
     load(file_name, bytes, Vec::new())
 }
 
@@ -158,7 +163,8 @@ pub fn load_volume(file_name: &str, bytes: &[u8]) -> Result<Volume, JsValue> {
 /// says so), or a header and the data file it names — a MetaImage .mhd (`ElementDataFile`,
 /// e.g. `scan.raw`, `scan.zraw`) or an NRRD .nhdr (`data file`, e.g. `scan.raw.gz`) — in any
 /// order; files the header does not name are ignored. One file alone reads as
-/// [`load_volume`] (a single DICOM file is one slice, which is not a volume).
+/// [`load_volume`] (a single DICOM file is one slice, which is not a volume); a .zip alone is
+/// opened and its files read as if dropped together (the folder of a PACS export).
 #[wasm_bindgen]
 pub fn load_volume_files(
     names: Vec<String>,
@@ -171,23 +177,58 @@ pub fn load_volume_files(
             format!("{} names for {} files", names.len(), contents.len()),
         ));
     }
-    let mut files: Vec<(String, Vec<u8>)> = names
+    let files: Vec<(String, Vec<u8>)> = names
         .into_iter()
         .zip(contents.iter().map(js_sys::Uint8Array::to_vec))
         .collect();
     if let Some(e) = files.iter().find_map(|(n, b)| too_large(n, b.len())) {
         return Err(e);
     }
-    // The header is the file to read; every other file can only be its data.
-    let header = files.iter().position(|(n, _)| {
-        let n = n.to_ascii_lowercase();
-        n.ends_with(".mhd") || n.ends_with(".nhdr")
-    });
-    if header.is_none() && files.len() > 1 && files.iter().any(|(_, b)| looks_like_dicom(b)) {
+    if let [(name, bytes)] = &files[..]
+        && is_zip(bytes)
+    {
+        return load_zip(name, bytes, series);
+    }
+    load_set(files, series, false)
+}
+
+/// The files of the zip archive `bytes`, read as if dropped together.
+fn load_zip(name: &str, bytes: &[u8], series: Option<String>) -> Result<Volume, JsValue> {
+    if let Some(e) = too_large(name, bytes.len()) {
+        return Err(e);
+    }
+    let files = unzip(name, bytes, MAX_VOLUME_BYTES).map_err(|e| match e {
+        VolumeError::TooLarge { needed, .. } => js_error(
+            ErrorKind::InputTooLarge,
+            format!(
+                "{name}: its files hold {} MB, more than the {} MB the page handles \
+                 (printmesh::limits::{}); use the command-line printmesh",
+                needed.unwrap_or(u64::MAX) >> 20,
+                MAX_VOLUME_BYTES >> 20,
+                MAX_WEB_VOLUME_BYTES.name
+            ),
+        ),
+        _ => js_error(ErrorKind::Volume, e),
+    })?;
+    load_set(files, series, true)
+}
+
+/// One scan among `files`: a DICOM series when any is DICOM (and there are several, or they
+/// came from an archive), else the header among them or the only file.
+fn load_set(
+    mut files: Vec<(String, Vec<u8>)>,
+    series: Option<String>,
+    from_archive: bool,
+) -> Result<Volume, JsValue> {
+    if header_file(&files).is_none()
+        && (files.len() > 1 || from_archive)
+        && files.iter().any(|(_, b)| looks_like_dicom(b))
+    {
         return load_dicom(&files, series);
     }
-    let header = header.unwrap_or(0);
-    let (name, bytes) = files.swap_remove(header);
+    // The header is the file to read; every other file can only be its data.
+    let at = main_file(&files).map_err(|e| js_error(ErrorKind::Volume, e))?;
+    let (name, bytes) = files.swap_remove(at);
     load(&name, &bytes, files)
 }
 
@@ -275,9 +316,10 @@ fn load(
         ..ReadOptions::default()
     };
     let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
-        // The header may give a path; dropped files have bare names.
-        let base = wanted.rsplit(['/', '\\']).next().unwrap_or(wanted);
-        let found = others.iter().position(|(n, _)| n == base);
+        // The header may give a path; dropped files have bare names, an archive's paths.
+        let found = others
+            .iter()
+            .position(|(n, _)| base_name(n) == base_name(wanted));
         Ok(found.map(|i| others.swap_remove(i).1))
     };
     let scan = read_volume_with(file_name, bytes, &opts, &mut fetch).map_err(|e| match e {

@@ -434,6 +434,111 @@ const GPU_HOOK = `
 })();
 `;
 
+// The compute worker's WebGPU device held to WebGPU's default buffer limits, and every call
+// that costs a round trip counted (webgpu mode; prepended to www/worker.js as it is served,
+// so it runs before the worker asks for a device). The adapter reports at most the defaults
+// (wgpu asks for what the adapter offers, and burn sizes its memory pages by it), the device
+// is requested with at most them, and each buffer and storage binding over them is recorded
+// (the device would refuse it too, with a validation error, also recorded). Counted: buffers
+// created, compute dispatches, queue submits and read-backs (mapAsync for reading), with a
+// snapshot at each progress message the worker posts, so that each step's share shows.
+const WORKER_LIMITS_HOOK = `
+(() => {
+  if (self.__e2eLimits || typeof GPUAdapter === 'undefined') return;
+  const DEFAULT = { maxBufferSize: 268435456, maxStorageBufferBindingSize: 134217728 };
+  const s = (self.__e2eLimits = { deviceLimits: null, buffers: 0, maxBuffer: 0, maxStorageBinding: 0, dispatches: 0, submits: 0, readbacks: 0, violations: [], errors: [], snapshots: [] });
+  const limits = Object.getOwnPropertyDescriptor(GPUAdapter.prototype, 'limits').get;
+  Object.defineProperty(GPUAdapter.prototype, 'limits', {
+    configurable: true,
+    get() {
+      const real = limits.call(this);
+      const o = {};
+      for (const k in real) o[k] = real[k];
+      for (const [k, v] of Object.entries(DEFAULT)) o[k] = Math.min(o[k], v);
+      return o;
+    },
+  });
+  const requestDevice = GPUAdapter.prototype.requestDevice;
+  GPUAdapter.prototype.requestDevice = async function (desc = {}) {
+    const required = { ...(desc.requiredLimits ?? {}) };
+    for (const [k, v] of Object.entries(DEFAULT)) if (required[k] > v) required[k] = v;
+    const device = await requestDevice.call(this, { ...desc, requiredLimits: required });
+    s.deviceLimits = { maxBufferSize: device.limits.maxBufferSize, maxStorageBufferBindingSize: device.limits.maxStorageBufferBindingSize };
+    device.addEventListener('uncapturederror', (e) => s.errors.push(String(e.error?.message ?? e.error)));
+    return device;
+  };
+  const createBuffer = GPUDevice.prototype.createBuffer;
+  GPUDevice.prototype.createBuffer = function (desc) {
+    s.buffers++;
+    s.maxBuffer = Math.max(s.maxBuffer, desc.size);
+    if (desc.size > DEFAULT.maxBufferSize) s.violations.push('buffer of ' + desc.size + ' bytes');
+    return createBuffer.call(this, desc);
+  };
+  const createBindGroup = GPUDevice.prototype.createBindGroup;
+  GPUDevice.prototype.createBindGroup = function (desc) {
+    for (const e of desc.entries ?? []) {
+      const b = e.resource?.buffer;
+      if (!b || !(b.usage & GPUBufferUsage.STORAGE)) continue;
+      const size = e.resource.size ?? b.size - (e.resource.offset ?? 0);
+      s.maxStorageBinding = Math.max(s.maxStorageBinding, size);
+      if (size > DEFAULT.maxStorageBufferBindingSize) s.violations.push('storage binding of ' + size + ' bytes');
+    }
+    return createBindGroup.call(this, desc);
+  };
+  for (const name of ['dispatchWorkgroups', 'dispatchWorkgroupsIndirect']) {
+    const f = GPUComputePassEncoder.prototype[name];
+    GPUComputePassEncoder.prototype[name] = function (...a) { s.dispatches++; return f.apply(this, a); };
+  }
+  const submit = GPUQueue.prototype.submit;
+  GPUQueue.prototype.submit = function (...a) { s.submits++; return submit.apply(this, a); };
+  const mapAsync = GPUBuffer.prototype.mapAsync;
+  GPUBuffer.prototype.mapAsync = function (mode, ...a) { if (mode & GPUMapMode.READ) s.readbacks++; return mapAsync.call(this, mode, ...a); };
+  const post = self.postMessage.bind(self);
+  self.postMessage = (msg, transfer) => {
+    if (msg && typeof msg === 'object' && 'id' in msg) {
+      const step = msg.progress !== undefined ? String(msg.progress) : 'end';
+      s.snapshots.push({ id: msg.id, step, t: performance.now(), buffers: s.buffers, dispatches: s.dispatches, submits: s.submits, readbacks: s.readbacks });
+    }
+    return post(msg, transfer);
+  };
+})();
+`;
+
+/** The limits hook's records of the page's live workers (webgpu mode), those that used a device. */
+async function workerGpuRecords(page) {
+  const all = await Promise.all(page.workers().map((w) => w.evaluate(() => self.__e2eLimits ?? null).catch(() => null)));
+  return all.filter((r) => r && r.deviceLimits);
+}
+
+/**
+ * Per-step counts of one request from a record's snapshots: the request (by id) whose steps
+ * include `firstStep`, the latest such; each step's dispatches, submits, read-backs, buffers
+ * and milliseconds, up to the next snapshot.
+ */
+function stepCounts(record, firstStep) {
+  const ids = [...new Set(record.snapshots.filter((x) => x.step === firstStep).map((x) => x.id))];
+  const id = ids[ids.length - 1];
+  // A step's repeated messages (a model download's progress) count as one.
+  const snaps = record.snapshots.filter((x, i, all) => x.id === id && !(i > 0 && all[i - 1].id === id && all[i - 1].step === x.step));
+  const steps = [];
+  for (let i = 0; i + 1 < snaps.length; i++) {
+    const [a, b] = [snaps[i], snaps[i + 1]];
+    steps.push({ step: a.step, ms: b.t - a.t, dispatches: b.dispatches - a.dispatches, submits: b.submits - a.submits, readbacks: b.readbacks - a.readbacks, buffers: b.buffers - a.buffers });
+  }
+  const total = steps.reduce((t, x) => ({ ms: t.ms + x.ms, dispatches: t.dispatches + x.dispatches, submits: t.submits + x.submits, readbacks: t.readbacks + x.readbacks, buffers: t.buffers + x.buffers }), { ms: 0, dispatches: 0, submits: 0, readbacks: 0, buffers: 0 });
+  return { steps, total };
+}
+
+/** Checks that the worker's device kept WebGPU's default buffer limits so far; its counts, logged. */
+async function checkGpuLimits(page, mode, what, modeOut, file) {
+  const records = await workerGpuRecords(page);
+  const r = records[records.length - 1];
+  if (!check(mode, `${what}: the compute device ran held to WebGPU's default buffer limits (256 MiB a buffer, 128 MiB a storage binding), none requested beyond them, no device error`, r && r.deviceLimits.maxBufferSize <= 268435456 && r.deviceLimits.maxStorageBufferBindingSize <= 134217728 && r.violations.length === 0 && r.errors.length === 0 && r.buffers > 0, r ? `device limits ${r.deviceLimits.maxBufferSize} / ${r.deviceLimits.maxStorageBufferBindingSize}; largest buffer ${r.maxBuffer} bytes, largest storage binding ${r.maxStorageBinding} bytes; ${r.violations.length} over the limits${r.violations.length ? ': ' + r.violations.slice(0, 3).join(', ') : ''}; ${r.errors.length} device errors${r.errors.length ? ': ' + r.errors.slice(0, 2).join(' | ') : ''}` : 'no worker record (the hook did not run, or no device)')) return;
+  const c = stepCounts(r, 'preprocess + u-net');
+  info(mode, `${what}: WebGPU calls of the reconstruction, per step (dispatches / submits / read-backs / buffers created, ms): ${c.steps.map((x) => `${x.step} ${x.dispatches}/${x.submits}/${x.readbacks}/${x.buffers} ${fmt(x.ms, 0)}`).join('; ')}; total ${c.total.dispatches}/${c.total.submits}/${c.total.readbacks}/${c.total.buffers} in ${fmt(c.total.ms, 0)} ms`);
+  await writeFile(join(modeOut, file), JSON.stringify({ what, deviceLimits: r.deviceLimits, maxBuffer: r.maxBuffer, maxStorageBinding: r.maxStorageBinding, ...c }, null, 2) + '\n').catch(() => {});
+}
+
 // Records every change of body[data-state] (MutationObserver, attributeOldValue), so an
 // action's transitions are seen even when they are quicker than any polling.
 const INIT_SCRIPT = `
@@ -962,7 +1067,7 @@ async function runMode(mode, ctx) {
     // The model cache section blocks the shipped models' requests (as if offline).
     let blockModels = false;
     const blockedModels = [];
-    await context.route('**/*', (route) => {
+    await context.route('**/*', async (route) => {
       const u = new URL(route.request().url());
       if (u.hostname !== '127.0.0.1' || u.host !== serverHost) {
         foreign.push(route.request().url());
@@ -971,6 +1076,15 @@ async function runMode(mode, ctx) {
       if (blockModels && u.pathname.startsWith('/www/models/')) {
         blockedModels.push(u.pathname);
         return route.abort('internetdisconnected');
+      }
+      if (mode === 'webgpu' && u.pathname === '/www/worker.js') {
+        // The worker as served, with the default-limits hook in front (no conditional
+        // request: a 304 would have no body to prepend to).
+        const headers = { ...route.request().headers() };
+        delete headers['if-none-match'];
+        delete headers['if-modified-since'];
+        const response = await route.fetch({ headers });
+        return route.fulfill({ response, body: WORKER_LIMITS_HOOK + (await response.text()) });
       }
       return route.continue();
     });
@@ -1128,6 +1242,7 @@ async function runMode(mode, ctx) {
       const pipelines = await computePipelines(page);
       if (mode === 'webgpu') {
         check(mode, 'heart ran on WebGPU (stats.backend "webgpu", WebGPU compute pipelines created)', stats.backend === 'webgpu' && pipelines > 0, `stats.backend ${stats.backend}, ${pipelines} compute pipelines`);
+        await checkGpuLimits(page, mode, 'heart phantom 1000', modeOut, 'gpu_calls_heart.json');
       } else {
         check(mode, 'heart ran on the CPU (stats.backend "cpu", no WebGPU compute pipeline)', stats.backend === 'cpu' && pipelines === 0, `stats.backend ${stats.backend}, ${pipelines} compute pipelines`);
       }
@@ -1431,6 +1546,27 @@ async function runMode(mode, ctx) {
       await page.selectOption('#phantom-select', 'heart');
     });
 
+    // ---- a DICOM series as a .zip: read as its folder, the mesh as the folder's native one
+    if (runExtra && ctx.native.dicom && existsSync(ctx.dicomZip ?? '')) await section(mode, 'DICOM zip section', async () => {
+      await page.fill('#roi', '');
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', ctx.dicomZip);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const e = await errorText(page);
+      const infoZ = await page.locator('#volume-info').textContent().catch(() => '');
+      if (!check(mode, 'open patient27.zip (the DICOM folder zipped) via #volume-file', l.state !== 'error' && /DICOM MRI? series/.test(infoZ) && /510×640×83 voxels/.test(infoZ), `${l.sequence.join(' → ')}: "${l.state === 'error' ? e.text : infoZ}"`)) return;
+      await page.selectOption('#organ-select', 'heart');
+      const r = await reconstruct(page);
+      if (!check(mode, 'reconstruct the zipped DICOM series with organ heart', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s`)) return;
+      const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom_zip.glb')).catch((err) => ({ err }));
+      if (glb.err) {
+        check(mode, 'DICOM zip: GLB export', false, String(glb.err));
+        return;
+      }
+      const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.dicom);
+      check(mode, 'DICOM zip: GLB = native reconstruction of the folder', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+    });
+
     // ---- a DICOM folder of two series: the picker offers both, and reads the one chosen
     if (runExtra && ctx.scoutShape) await section(mode, 'DICOM series picker section', async () => {
       const k = await stateCount(page);
@@ -1498,6 +1634,7 @@ async function runMode(mode, ctx) {
       const eb = await errorText(page);
       if (!check(mode, 'reconstruct the DICOM series with organ heart', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s${r.state === 'done' ? '' : `: ${eb.text}`}`)) return;
       summary.dicomGapMs = r.maxGapMs;
+      if (mode === 'webgpu') await checkGpuLimits(page, mode, 'DICOM series 510×640×83', modeOut, 'gpu_calls_dicom.json');
       checkResponsive(mode, 'the DICOM series (510×640×83, the largest scan here)', r);
       const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom.glb')).catch((err) => ({ err }));
       if (glb.err) {
@@ -1674,6 +1811,15 @@ async function main(ctx) {
       const bytes = await readFile(join(ctx.dicomDir, name));
       await writeFile(join(ctx.seriesDir, name), SCOUT_FILES.includes(name) ? withSeriesUid(bytes, SCOUT_UID) : bytes);
     }
+    // The folder as a .zip (Python's zipfile, deflated, inside a subfolder), as a PACS
+    // export gives it: the page must read it as the folder.
+    ctx.dicomZip = join(out, 'patient27.zip');
+    const zipped = await run('python3', ['-c', `import os, zipfile, sys
+src = ${JSON.stringify(ctx.dicomDir)}
+with zipfile.ZipFile(${JSON.stringify(ctx.dicomZip)}, 'w', zipfile.ZIP_DEFLATED) as z:
+    for f in sorted(os.listdir(src)):
+        z.write(os.path.join(src, f), 'patient27/' + f)`]);
+    check('native', 'zipfile writes patient27.zip', zipped.code === 0 && existsSync(ctx.dicomZip), zipped.stderr.trim().split('\n').pop() ?? '');
     const both = await run(BIN, ['info', ctx.seriesDir]);
     check('native', 'printmesh info refuses the two-series folder, listing both', both.code !== 0 && both.stderr.includes(SCOUT_UID) && /80 slices of 510x640/.test(both.stderr), both.stderr.trim().split('\n').slice(0, 3).join(' | '));
     const scout = await run(BIN, ['info', ctx.seriesDir, '--series', SCOUT_UID]);

@@ -44,12 +44,12 @@ fn example_data() -> PathBuf {
     dir
 }
 
-fn series_dir() -> PathBuf {
+pub(super) fn series_dir() -> PathBuf {
     example_data().join("patient27")
 }
 
 /// The series as printmesh reads it from its folder, once for all tests.
-fn scan() -> &'static DicomScan {
+pub(super) fn scan() -> &'static DicomScan {
     static SCAN: OnceLock<DicomScan> = OnceLock::new();
     SCAN.get_or_init(|| {
         read_dicom_dir(&series_dir(), &DicomOptions::default())

@@ -273,6 +273,34 @@ const CASES: &[Case] = &[
         Expect::Refused("not enough memory")
     ),
     case!(
+        "zip-declared-huge",
+        "declared_huge.zip",
+        Some(make_zip_declared_huge),
+        &[],
+        INFO,
+        Expect::Refused(
+            "zip: the archive's inflated members is 8053063680 bytes, over the limit of 2147483648 bytes"
+        )
+    ),
+    case!(
+        "zip-lying-size",
+        "lying_size.zip",
+        Some(make_zip_lying_size),
+        &[],
+        INFO,
+        Expect::Refused("File is larger than its declared uncompressed size")
+    ),
+    case!(
+        "zip-member-in-budget",
+        "member_in_budget.zip",
+        Some(make_zip_member_in_budget),
+        &[],
+        INFO,
+        Expect::Refused(
+            "zip: cannot allocate 2040109465 bytes for an inflated member: not enough memory"
+        )
+    ),
+    case!(
         "nifti-4d-late-frame",
         "late_frame.nii.gz",
         Some(make_late_frame),
@@ -926,6 +954,80 @@ fn nifti_u8(dims: [usize; 3], dim: Option<[i16; 5]>) -> Vec<u8> {
         }
     }
     bytes
+}
+
+/// A zip archive written by hand, so that its headers can lie: each member (name, method
+/// (0 stored, 8 deflated), the bytes stored, the uncompressed size declared), CRC 0.
+fn zip_archive(members: &[(&str, u16, &[u8], u32)]) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut central = Vec::new();
+    for &(name, method, data, declared) in members {
+        let offset = out.len() as u32;
+        // Version 2.0, no flags, 1980-01-01 00:00, CRC 0, stored size, declared size.
+        let fields = |sig: u32, central: bool| {
+            let mut h = sig.to_le_bytes().to_vec();
+            if central {
+                h.extend(20u16.to_le_bytes());
+            }
+            for v in [20u16, 0, method, 0, 0x21] {
+                h.extend(v.to_le_bytes());
+            }
+            for v in [0u32, data.len() as u32, declared] {
+                h.extend(v.to_le_bytes());
+            }
+            h.extend((name.len() as u16).to_le_bytes());
+            h.extend(0u16.to_le_bytes());
+            h
+        };
+        out.extend(fields(0x0403_4b50, false));
+        out.extend(name.as_bytes());
+        out.extend(data);
+        central.extend(fields(0x0201_4b50, true));
+        // Comment length, disk, internal and external attributes, local header offset.
+        for v in [0u16, 0, 0] {
+            central.extend(v.to_le_bytes());
+        }
+        central.extend(0u32.to_le_bytes());
+        central.extend(offset.to_le_bytes());
+        central.extend(name.as_bytes());
+    }
+    let at = out.len() as u32;
+    out.extend(&central);
+    out.extend(0x0605_4b50u32.to_le_bytes());
+    for v in [0u16, 0, members.len() as u16, members.len() as u16] {
+        out.extend(v.to_le_bytes());
+    }
+    out.extend((central.len() as u32).to_le_bytes());
+    out.extend(at.to_le_bytes());
+    out.extend(0u16.to_le_bytes());
+    out
+}
+
+fn deflate(bytes: &[u8]) -> Vec<u8> {
+    let mut enc = flate2::write::DeflateEncoder::new(Vec::new(), Compression::default());
+    enc.write_all(bytes).unwrap();
+    enc.finish().unwrap()
+}
+
+/// Two stored members declaring 3.75 GiB each (7.5 GiB in all) in a 200-byte archive.
+fn make_zip_declared_huge(dir: &Path) {
+    let zip = zip_archive(&[
+        ("a.dcm", 0, b"DICM", 0xF000_0000),
+        ("b.dcm", 0, b"DICM", 0xF000_0000),
+    ]);
+    std::fs::write(dir.join("declared_huge.zip"), zip).unwrap();
+}
+
+/// One member declaring 1 MiB whose deflated data inflates to 64 MiB.
+fn make_zip_lying_size(dir: &Path) {
+    let zip = zip_archive(&[("slice.dcm", 8, &deflate(&vec![0u8; 64 << 20]), 1 << 20)]);
+    std::fs::write(dir.join("lying_size.zip"), zip).unwrap();
+}
+
+/// One member declaring 1.9 GiB (within the 2 GiB budget, more than the process may have).
+fn make_zip_member_in_budget(dir: &Path) {
+    let zip = zip_archive(&[("slice.dcm", 8, &deflate(&[0u8; 1024]), 0x7999_9999)]);
+    std::fs::write(dir.join("member_in_budget.zip"), zip).unwrap();
 }
 
 /// 8³ voxels, then 4 GiB of zeros: a 4 MB file.

@@ -3,6 +3,7 @@
 //! pynrrd, the exports through the Khronos validator, the CLI as a user runs it.
 
 mod align;
+mod archive;
 mod cli;
 mod common;
 mod datasets;

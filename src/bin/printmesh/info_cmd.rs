@@ -27,8 +27,8 @@ fn fills_a_range(values: &[(f32, usize)]) -> bool {
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file, or a folder
-    /// holding a DICOM series.
+    /// NIfTI (.nii, .nii.gz), NRRD (.nrrd, .nhdr) or MetaImage (.mha, .mhd) file, a folder
+    /// holding a DICOM series, or a .zip of either.
     scan: PathBuf,
     /// Frame to read from a 4D file.
     #[arg(long)]

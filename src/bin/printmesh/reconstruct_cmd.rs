@@ -19,8 +19,8 @@ use std::time::Instant;
 
 #[derive(Args)]
 pub struct ReconstructArgs {
-    /// The scan: a NIfTI, NRRD or MetaImage file, or a folder holding a DICOM series. Omit it
-    /// with --phantom.
+    /// The scan: a NIfTI, NRRD or MetaImage file, a folder holding a DICOM series, or a .zip
+    /// of either. Omit it with --phantom.
     #[arg(value_name = "SCAN", required_unless_present = "phantom")]
     scan: Option<PathBuf>,
     /// Reconstruct a built-in synthetic phantom instead of a file: ORGAN or ORGAN:SEED
