@@ -56,15 +56,18 @@ pub enum ReconstructError {
     /// training: the organ is probably not in the scan, or the scan does not look like the
     /// training data.
     #[error(
-        "the {organ} was not found: the region the network marked is {size_mm:.0} mm across, \
-         the {organ} measured {:.0}–{:.0} mm in training; give the organ's box with --roi \
-         (in the page: the Region field)",
+        "the {organ} was not found: the {what} is {size_mm:.0} mm across, the {organ} \
+         measured {:.0}–{:.0} mm in training; give the organ's box with --roi (in the page: \
+         the Region field)",
         trained_mm[0],
         trained_mm[1]
     )]
     RegionImplausible {
         /// The model's organ.
         organ: String,
+        /// What was measured: "region the network marked", or "mesh" when the template came
+        /// out far from the organ's size (deformed into noise).
+        what: &'static str,
         /// Largest side of the found region (mm).
         size_mm: f64,
         /// Smallest and largest organ size in training (mm).
@@ -389,6 +392,12 @@ pub async fn reconstruct_async(
     if segmentation.data.iter().all(|&l| l == 0) {
         return Err(not_found(model));
     }
+    // A whole-view model has had no first pass to check: what it marks must still be the
+    // organ's size, or the template would be deformed into scattered noise.
+    if pre.crop == Crop::Full {
+        let found = organ_box(&segmentation).ok_or_else(|| not_found(model))?;
+        check_organ_size(model, found.extent().max_element(), MARKED)?;
+    }
     let (logits, features) = logits_features;
     let probabilities = class_probabilities(logits.clone(), &mapping).await?;
 
@@ -470,6 +479,7 @@ pub async fn reconstruct_async(
         });
     }
     let mesh = stages.last().expect("at least one stage").mesh.clone();
+    check_organ_size(model, extent_mm(&mesh.positions), "mesh")?;
     timer.lap("mesh");
     Ok(Reconstruction {
         mesh,
@@ -584,7 +594,7 @@ async fn localise(
     let first = localiser.first_mapping(scan, None)?;
     let (seg, _) = segment(localiser, scan, &first, device).await?;
     let found = organ_box(&seg).ok_or_else(|| not_found(model))?;
-    check_organ_size(model, found)?;
+    check_organ_size(model, found.extent().max_element(), MARKED)?;
     let sized = match pre.organ_size_mm {
         Some([lo, hi]) => {
             let (centre, half) = ((found.lo + found.hi) * 0.5, DVec3::splat((lo + hi) * 0.25));
@@ -611,7 +621,7 @@ fn crop_mapping(
     match (pre.resampling, roi) {
         (Resampling::Isotropic, _) => {
             let found = organ_box(seg).ok_or_else(|| not_found(model))?;
-            check_organ_size(model, found)?;
+            check_organ_size(model, found.extent().max_element(), MARKED)?;
             pre.resampling
                 .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
         }
@@ -666,22 +676,39 @@ fn organ_box(seg: &LabelVolume) -> Option<WorldBox> {
     Some(WorldBox { lo, hi })
 }
 
-/// A found region is the organ only if its largest side lies within half to twice the sizes
-/// seen in training ([`crate::weights::PreprocessingMeta::organ_size_mm`]); otherwise the
-/// first pass latched onto something else and the template would be deformed into noise.
-fn check_organ_size(model: &Model, found: WorldBox) -> Result<(), ReconstructError> {
+/// What [`check_organ_size`] measures on a segmentation.
+const MARKED: &str = "region the network marked";
+
+/// A found region (or the mesh made of it) is the organ only if its largest side, `size_mm`,
+/// lies within half to twice the sizes seen in training
+/// ([`crate::weights::PreprocessingMeta::organ_size_mm`]); otherwise the network latched onto
+/// something else and the template was, or would be, deformed into noise.
+fn check_organ_size(
+    model: &Model,
+    size_mm: f64,
+    what: &'static str,
+) -> Result<(), ReconstructError> {
     let Some([lo, hi]) = model.meta.preprocessing.organ_size_mm else {
         return Ok(());
     };
-    let size = found.extent().max_element();
-    if size < 0.5 * lo || size > 2.0 * hi {
+    if !(0.5 * lo..=2.0 * hi).contains(&size_mm) {
         return Err(ReconstructError::RegionImplausible {
             organ: model.name().to_string(),
-            size_mm: size,
+            what,
+            size_mm,
             trained_mm: [lo, hi],
         });
     }
     Ok(())
+}
+
+/// The largest side of the box around `positions` (mm).
+fn extent_mm(positions: &[Vec3]) -> f64 {
+    let (lo, hi) = positions.iter().fold(
+        (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+        |(lo, hi), &p| (lo.min(p), hi.max(p)),
+    );
+    f64::from((hi - lo).max_element())
 }
 
 /// The scan-voxel box covering every foreground voxel of a grid segmentation.

@@ -501,6 +501,47 @@ fn a_found_region_of_implausible_size_is_not_the_organ() {
     }
 }
 
+/// A whole-view model that sees the hippocampus inside a whole head (a field of view it never
+/// saw in training) deforms its template across the head: the mesh, far larger than any
+/// hippocampus in training, is reported as "not found" instead of returned. The shipped model
+/// records the sizes its training phantoms had (models/stamp_organ_sizes.sh).
+#[test]
+fn a_mesh_far_larger_than_the_organ_is_not_the_organ() {
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+    assert_eq!(model.meta.preprocessing.crop, Crop::Full);
+    let [_, largest] = model
+        .meta
+        .preprocessing
+        .organ_size_mm
+        .expect("recorded sizes");
+    let head = PhantomOptions {
+        context: 3.0,
+        ..PhantomOptions::default()
+    };
+    let p = generate(Organ::Hippocampus, 1000, &head).unwrap();
+    match reconstruct(&model, &p.image, &device) {
+        Err(
+            e @ ReconstructError::RegionImplausible {
+                what: "mesh",
+                size_mm,
+                ..
+            },
+        ) => {
+            assert!(size_mm > 2.0 * largest, "{size_mm} mm");
+            assert!(e.to_string().contains("the mesh is"), "{e}");
+        }
+        other => panic!(
+            "expected RegionImplausible for the mesh, got {:?}",
+            other.map(|_| ())
+        ),
+    }
+    // The same hippocampus filling the view, as in training, is reconstructed.
+    let (image, _) = hippocampus(1000);
+    reconstruct(&model, &image, &device).expect("a hippocampus filling the view");
+}
+
 fn storage_orders_agree(model: &Model, device: &Device) {
     let p = generate(Organ::Heart, 1000, &PhantomOptions::default()).unwrap();
     let reference = reconstruct(model, &p.image, device).unwrap();
