@@ -5,7 +5,7 @@
 //! member is read to its end). This module bounds what an archive may cost before anything is
 //! inflated: the sum of the members' declared sizes against `max_bytes`, the number of
 //! members, and each member's inflated length against its declared size (a member that
-//! inflates past it is a decompression bomb and is refused there). Member names are only
+//! inflates past it, a decompression bomb, is refused one byte after it). Member names are only
 //! names here: nothing is ever written to disk, so a `../` in one cannot escape anywhere.
 
 use super::error::VolumeError;
@@ -27,10 +27,9 @@ pub fn is_zip(bytes: &[u8]) -> bool {
 /// # Errors
 ///
 /// `Archive` for bytes that are not a readable zip (truncated, corrupt, a CRC mismatch, an
-/// encrypted or otherwise unsupported member, more than [`MAX_MEMBERS`], a member inflating
-/// past its declared size), `TooLarge` when the members' declared sizes exceed `max_bytes`,
-/// `OutOfMemory` when a member's declared size cannot be allocated, `Overinflated` for a
-/// member inflating past its declared size that the `zip` crate did not catch.
+/// encrypted or otherwise unsupported member, more than [`MAX_MEMBERS`], a member whose
+/// length is not its declared size), `TooLarge` when the members' declared sizes exceed
+/// `max_bytes`, `OutOfMemory` when a member's declared size cannot be allocated.
 pub fn unzip(
     name: &str,
     bytes: &[u8],
@@ -86,22 +85,20 @@ pub fn unzip(
                 what: "an inflated member",
                 bytes: size,
             })?;
-        // One byte more than declared tells a lying header from an exact one.
+        // One byte more than declared is enough to tell a lying header (the zip crate checks
+        // this too; the bound keeps a bomb from inflating whatever it does).
         (&mut member)
             .take(size.saturating_add(1))
             .read_to_end(&mut data)
             .map_err(|e| bad(format!("{path}: {e}")))?;
-        if data.len() as u64 > size {
-            return Err(VolumeError::Overinflated {
-                format: "zip",
-                method: "deflate",
-                implied: size,
-                inflated: data.len() as u64,
-            });
-        }
-        if (data.len() as u64) < size {
+        if data.len() as u64 != size {
             return Err(bad(format!(
-                "{path}: {} bytes where its header says {size}",
+                "{path}: {}{} bytes where its declared size is {size}",
+                if data.len() as u64 > size {
+                    "over "
+                } else {
+                    ""
+                },
                 data.len()
             )));
         }

@@ -182,13 +182,9 @@ fn read_files_as<T: VoxelValue>(
             message,
         })?;
         let (name, bytes) = files.swap_remove(at);
-        let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
-            let found = files
-                .iter()
-                .position(|(n, _)| base_name(n) == base_name(wanted));
-            Ok(found.map(|i| files.swap_remove(i).1))
-        };
-        read_as(&name, &bytes, opts, &mut fetch)?
+        read_as(&name, &bytes, opts, &mut |wanted| {
+            Ok(take_by_name(&mut files, wanted))
+        })?
     };
     scan.notes.push(format!("read from {set} ({count} files)"));
     Ok(scan)
@@ -220,9 +216,18 @@ pub fn header_file(files: &[(String, Vec<u8>)]) -> Option<usize> {
     })
 }
 
-/// The last component of a path as a header or an archive gives it (after a slash or a
-/// backslash).
-pub fn base_name(path: &str) -> &str {
+/// Takes (moves, not copies: a data file may be hundreds of MB) the file a header names out
+/// of `files`, matching the last path component: the header may give a path, dropped files
+/// have bare names, an archive's members paths.
+pub fn take_by_name(files: &mut Vec<(String, Vec<u8>)>, wanted: &str) -> Option<Vec<u8>> {
+    let found = files
+        .iter()
+        .position(|(n, _)| base_name(n) == base_name(wanted))?;
+    Some(files.swap_remove(found).1)
+}
+
+/// The last component of a path (after a slash or a backslash).
+fn base_name(path: &str) -> &str {
     path.rsplit(['/', '\\']).next().unwrap_or(path)
 }
 

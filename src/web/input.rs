@@ -8,7 +8,7 @@ use crate::template::Organ;
 use crate::view::slices::Window;
 use crate::volume::archive::{is_zip, unzip};
 use crate::volume::dicom::{DicomOptions, looks_like_dicom, read_dicom_files};
-use crate::volume::read::{base_name, header_file, main_file};
+use crate::volume::read::{header_file, main_file, take_by_name};
 use crate::volume::{ImageVolume, LabelVolume, ReadOptions, VolumeError, read_volume_with};
 use std::cell::OnceCell;
 use std::rc::Rc;
@@ -315,13 +315,7 @@ fn load(
         max_bytes: MAX_VOLUME_BYTES,
         ..ReadOptions::default()
     };
-    let mut fetch = |wanted: &str| -> Result<Option<Vec<u8>>, VolumeError> {
-        // The header may give a path; dropped files have bare names, an archive's paths.
-        let found = others
-            .iter()
-            .position(|(n, _)| base_name(n) == base_name(wanted));
-        Ok(found.map(|i| others.swap_remove(i).1))
-    };
+    let mut fetch = |wanted: &str| Ok(take_by_name(&mut others, wanted));
     let scan = read_volume_with(file_name, bytes, &opts, &mut fetch).map_err(|e| match e {
         // The reader's own message addresses programmers (which option to raise).
         VolumeError::TooLarge {

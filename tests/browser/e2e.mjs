@@ -266,6 +266,19 @@ function canonical(v) {
   return JSON.stringify(v);
 }
 
+/**
+ * Exports the page's mesh as GLB (`file` in `modeOut`) and checks it against the native
+ * reconstruction `reference`: "`what`: GLB export" fails when the download does, else
+ * "`what`: GLB = `against`" asserts the structure exactly and the positions within tolerance.
+ * Whether both passed.
+ */
+async function checkGlbMatchesNative(page, mode, modeOut, file, reference, what, against) {
+  const glb = await download(page, '#export-glb', join(modeOut, file)).catch((err) => ({ err }));
+  if (glb.err) return check(mode, `${what}: GLB export`, false, String(glb.err));
+  const cmp = compareGlbs(parseGlb(glb.bytes), reference);
+  return check(mode, `${what}: GLB = ${against}`, cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${glb.name}: ${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
+}
+
 /** Compares two parsed GLBs: structure exactly, positions within tolerance. */
 function compareGlbs(a, b) {
   const problems = [];
@@ -991,13 +1004,7 @@ async function regionSection(page, mode, ctx, modeOut) {
   const rr = await reconstruct(page);
   const er = await errorText(page);
   if (!check(mode, `region: reconstruct heart_1_lps.nii.gz inside ${R.roi}`, rr.state === 'done', `${rr.sequence.join(' → ')} in ${fmt(rr.seconds, 1)} s${rr.state === 'done' ? '' : `: ${er.text}`}`)) return;
-  const glb = await download(page, '#export-glb', join(modeOut, 'page_lps_roi.glb')).catch((err) => ({ err }));
-  if (glb.err) {
-    check(mode, 'region: GLB export', false, String(glb.err));
-  } else {
-    const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.lpsRoi);
-    check(mode, 'region: GLB = native reconstruct --roi with the same text', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
-  }
+  await checkGlbMatchesNative(page, mode, modeOut, 'page_lps_roi.glb', ctx.native.lpsRoi, 'region', 'native reconstruct --roi with the same text');
   // After it, the box stays drawn over the reconstruction's slices; with the overlays off the
   // views are exactly what they were before (same image, place and aspect: nothing jumped).
   await page.uncheck('#slice-seg');
@@ -1391,13 +1398,7 @@ async function runMode(mode, ctx) {
         const pipelines = await computePipelines(page);
         check(mode, 'after Cancel: it ran on WebGPU in the new worker (stats.backend "webgpu", compute pipelines created there)', s.backend === 'webgpu' && pipelines > 0, `stats.backend ${s.backend}, ${pipelines} compute pipelines in the live workers`);
       }
-      const glb = await download(page, '#export-glb', join(modeOut, 'page_heart_after_cancel.glb')).catch((err) => ({ err }));
-      if (glb.err) {
-        check(mode, 'after Cancel: GLB export', false, String(glb.err));
-        return;
-      }
-      const cmp = compareGlbs(parseGlb(glb.bytes), native.heart);
-      check(mode, 'after Cancel: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_heart_after_cancel.glb', native.heart, 'after Cancel', 'native (structure exact, positions within tolerance)');
     });
 
     // ---- corrupt files: readable error, not stuck
@@ -1499,13 +1500,7 @@ async function runMode(mode, ctx) {
         if (r3.state === 'done' && s3 && native.file) {
           const [okF, detF] = classFacesMatch(s3, native.file);
           check(mode, 'file: faces per class = the heart template (native CLI, same file)', okF, detF);
-          const fileGlb = await download(page, '#export-glb', join(modeOut, 'page_file.glb')).catch((e) => ({ err: e }));
-          if (fileGlb.err) {
-            check(mode, 'file: GLB export', false, String(fileGlb.err));
-          } else {
-            const cmp = compareGlbs(parseGlb(fileGlb.bytes), native.file);
-            check(mode, 'file: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${fileGlb.name}: ${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm, ${fmt(100 * cmp.fractionWithin, 3)} % within 0.05 mm`);
-          }
+          await checkGlbMatchesNative(page, mode, modeOut, 'page_file.glb', native.file, 'file', 'native (structure exact, positions within tolerance)');
         }
       }
     });
@@ -1558,13 +1553,7 @@ async function runMode(mode, ctx) {
       await page.selectOption('#organ-select', 'heart');
       const r = await reconstruct(page);
       if (!check(mode, 'reconstruct the zipped DICOM series with organ heart', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s`)) return;
-      const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom_zip.glb')).catch((err) => ({ err }));
-      if (glb.err) {
-        check(mode, 'DICOM zip: GLB export', false, String(glb.err));
-        return;
-      }
-      const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.dicom);
-      check(mode, 'DICOM zip: GLB = native reconstruction of the folder', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_dicom_zip.glb', ctx.native.dicom, 'DICOM zip', 'native reconstruction of the folder');
     });
 
     // ---- a DICOM folder of two series: the picker offers both, and reads the one chosen
@@ -1610,15 +1599,9 @@ async function runMode(mode, ctx) {
       const e4b = await errorText(page);
       if (!check(mode, 'reconstruct the MetaImage pair with organ heart', r4.state === 'done', `${r4.sequence.join(' → ')} in ${fmt(r4.seconds, 1)} s${r4.state === 'done' ? '' : `: ${e4b.text}`}`)) return;
       if (!native.file) return;
-      const glb = await download(page, '#export-glb', join(modeOut, 'page_mhd.glb')).catch((e) => ({ err: e }));
-      if (glb.err) {
-        check(mode, 'MetaImage pair: GLB export', false, String(glb.err));
-        return;
-      }
       // Same voxels and geometry as the NIfTI (ITK writes the offset with 17 digits), so the
       // mesh is the native one of the NIfTI within the usual tolerance.
-      const cmp = compareGlbs(parseGlb(glb.bytes), native.file);
-      check(mode, 'MetaImage pair: GLB = native reconstruction of the same phantom as NIfTI', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_mhd.glb', native.file, 'MetaImage pair', 'native reconstruction of the same phantom as NIfTI');
     });
 
     // ---- a DICOM series, chosen as a folder (one file per slice), through the real reader
@@ -1636,26 +1619,14 @@ async function runMode(mode, ctx) {
       summary.dicomGapMs = r.maxGapMs;
       if (mode === 'webgpu') await checkGpuLimits(page, mode, 'DICOM series 510×640×83', modeOut, 'gpu_calls_dicom.json');
       checkResponsive(mode, 'the DICOM series (510×640×83, the largest scan here)', r);
-      const glb = await download(page, '#export-glb', join(modeOut, 'page_dicom.glb')).catch((err) => ({ err }));
-      if (glb.err) {
-        check(mode, 'DICOM: GLB export', false, String(glb.err));
-        return;
-      }
-      const cmp = compareGlbs(parseGlb(glb.bytes), ctx.native.dicom);
-      check(mode, 'DICOM: GLB = native reconstruction of the same folder', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_dicom.glb', ctx.native.dicom, 'DICOM', 'native reconstruction of the same folder');
       if (!ctx.native.dicomRoi) return;
       // The region typed into the page: the same box as the command line's --roi.
       await page.fill('#roi', ctx.dicomRoi);
       const rr = await reconstruct(page);
       const er = await errorText(page);
       if (!check(mode, `reconstruct the DICOM series inside the region ${ctx.dicomRoi}`, rr.state === 'done', `${rr.sequence.join(' → ')} in ${fmt(rr.seconds, 1)} s${rr.state === 'done' ? '' : `: ${er.text}`}`)) return;
-      const glbRoi = await download(page, '#export-glb', join(modeOut, 'page_dicom_roi.glb')).catch((err) => ({ err }));
-      if (glbRoi.err) {
-        check(mode, 'DICOM region: GLB export', false, String(glbRoi.err));
-        return;
-      }
-      const cmpRoi = compareGlbs(parseGlb(glbRoi.bytes), ctx.native.dicomRoi);
-      check(mode, 'DICOM region: GLB = native reconstruct --roi', cmpRoi.structureOk && cmpRoi.maxD < TOL_MAX_MM && cmpRoi.meanD < TOL_MEAN_MM && cmpRoi.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmpRoi.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmpRoi.maxD.toExponential(3)} mm, mean ${cmpRoi.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_dicom_roi.glb', ctx.native.dicomRoi, 'DICOM region', 'native reconstruct --roi');
       // A malformed region is refused with the box's own message, not a silent whole-scan run.
       await page.fill('#roi', '1,2,3');
       const rb = await reconstruct(page);
@@ -1717,13 +1688,7 @@ async function runMode(mode, ctx) {
       const from = ['heart', 'heart_localiser'].map((n) => `${n}: ${models[n]?.source ?? 'not loaded'}`).join(', ');
       check(mode, 'second load, the models\' requests failing: the heart reconstructs with the models from the Cache API', r.state === 'done' && models.heart?.source === 'cache' && models.heart_localiser?.source === 'cache' && blockedModels.length >= 2, `${r.sequence.join(' → ')}${r.state === 'done' ? '' : `: ${e.text}`}; ${from}; ${blockedModels.length} model requests blocked`);
       if (r.state !== 'done' || !native.heart) return;
-      const glb = await download(page, '#export-glb', join(modeOut, 'page_cached_models.glb')).catch((err) => ({ err }));
-      if (glb.err) {
-        check(mode, 'cached models: GLB export', false, String(glb.err));
-        return;
-      }
-      const cmp = compareGlbs(parseGlb(glb.bytes), native.heart);
-      check(mode, 'cached models: GLB = native (structure exact, positions within tolerance)', cmp.structureOk && cmp.maxD < TOL_MAX_MM && cmp.meanD < TOL_MEAN_MM && cmp.fractionWithin >= TOL_FRACTION_WITHIN_005, `${cmp.problems.slice(0, 3).join('; ') || 'structure ok'}; max ${cmp.maxD.toExponential(3)} mm, mean ${cmp.meanD.toExponential(3)} mm`);
+      await checkGlbMatchesNative(page, mode, modeOut, 'page_cached_models.glb', native.heart, 'cached models', 'native (structure exact, positions within tolerance)');
       blockModels = false;
     });
     return summary;

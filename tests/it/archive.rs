@@ -168,15 +168,11 @@ fn broken_and_hostile_archives_are_refused_by_name() {
     let mut corrupt = python_member(&noise, "deflate");
     // Past the 30-byte local header and the name, well inside the deflated data.
     corrupt[30 + 5 + 400] ^= 0x55;
-    match unzip("corrupt.zip", &corrupt, u64::MAX).unwrap_err() {
-        VolumeError::Archive { message, .. } => assert!(message.contains("a.txt"), "{message}"),
-        e @ VolumeError::Overinflated { .. } => eprintln!("{e}"),
-        e => panic!("{e:?}"),
-    }
+    let e = unzip("corrupt.zip", &corrupt, u64::MAX).unwrap_err();
+    assert!(archive_message(e).contains("a.txt"));
 
     // A stored member whose header declares fewer bytes than it holds (the central directory
-    // and the local header agree): refused at the declared size (by the zip crate's own
-    // check, or by ours behind it), naming the member.
+    // and the local header agree): refused at the declared size, naming the member.
     let mut lying = python_member(&[7u8; 1000], "store");
     for at in find_all(&lying, &1000u32.to_le_bytes()) {
         // Only the uncompressed-size fields: 4 bytes after each compressed-size field.
@@ -184,21 +180,11 @@ fn broken_and_hostile_archives_are_refused_by_name() {
             lying[at..at + 4].copy_from_slice(&100u32.to_le_bytes());
         }
     }
-    match unzip("lying.zip", &lying, u64::MAX).unwrap_err() {
-        VolumeError::Archive { message, .. } => {
-            assert!(
-                message.contains("a.txt") && message.contains("declared"),
-                "{message}"
-            )
-        }
-        VolumeError::Overinflated {
-            format: "zip",
-            implied: 100,
-            inflated: 101,
-            ..
-        } => {}
-        e => panic!("{e:?}"),
-    }
+    let message = archive_message(unzip("lying.zip", &lying, u64::MAX).unwrap_err());
+    assert!(
+        message.contains("a.txt") && message.contains("declared"),
+        "{message}"
+    );
 
     // Two scans and no header: which one is meant is not guessed.
     let two = dir.path().join("two");
