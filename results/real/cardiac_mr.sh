@@ -8,14 +8,10 @@
 # with rows and columns swapped, see tests/it/dicom.rs): it is put on the series' grid here by
 # swapping its first two axes and giving it the affine printmesh reads from the DICOM series.
 #
-#   results/real/cardiac_mr.sh [WEIGHTS.safetensors | shipped ...]   one row per weights and
-#                                 mode (default, and the word `shipped`: the shipped model)
+#   results/real/cardiac_mr.sh [shipped | WEIGHTS.safetensors[,LOCALISER.safetensors] ...]
+#   one row per model and mode (default: the shipped model), see weights_args.sh
 set -euo pipefail
-weights=()  # made absolute before the cd below
-for w in "$@"; do
-  if [ "$w" = shipped ]; then weights+=(""); else weights+=("$(realpath -m -- "$w")"); fi
-done
-[ $# -gt 0 ] || weights=("")
+source "$(dirname "$0")/weights_args.sh"
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/cardiacmodelgenerator-0.1.9/ExampleData"
@@ -47,9 +43,9 @@ out=results/real/cardiac_mr.md
   echo
   echo "| model | input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
   echo "|---|---|---|---|---|---|---|"
-  for w in "${weights[@]}"; do
-  wargs=(); name="shipped"
-  if [ -n "$w" ]; then wargs=(--weights "$w"); name="\`$(realpath --relative-to=. "$w")\`"; fi
+  for i in "${!given[@]}"; do
+  read -r -a wargs <<< "${model_args[$i]}"
+  name="\`${given[$i]}\`"; [ "${given[$i]}" != shipped ] || name="shipped"
   for mode in whole roi; do
     args=(); label="whole field of view, \`--organ heart\` only"
     if [ "$mode" = roi ]; then args=(--roi "$roi"); label="\`--roi $roi\` (the mask's box + 10 %)"; fi

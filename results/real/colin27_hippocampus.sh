@@ -12,13 +12,7 @@
 # would draw it), and the whole head given with `--organ hippocampus` only (the model reconstructs
 # one hippocampus: that row is scored against the side the mesh lies in, by its centroid's x).
 set -euo pipefail
-given=("$@"); weights=(); localisers=()  # paths made absolute before the cd below
-for w in "$@"; do
-  if [ "$w" = shipped ]; then weights+=(""); localisers+=(""); continue; fi
-  weights+=("$(realpath -m -- "${w%%,*}")")
-  if [[ "$w" == *,* ]]; then localisers+=("$(realpath -m -- "${w#*,}")"); else localisers+=(""); fi
-done
-[ $# -gt 0 ] || { weights=(""); localisers=(""); given=("shipped"); }
+source "$(dirname "$0")/weights_args.sh"
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/mricron-data"
@@ -41,10 +35,8 @@ done
 
 # One run per weights, input and mask; runs.tsv: weights, input, mask side, exit status, seconds.
 n=0
-for i in "${!weights[@]}"; do
-  w="${weights[$i]}"
-  wargs=(); [ -z "$w" ] || wargs=(--weights "$w")
-  [ -z "${localisers[$i]}" ] || wargs+=(--localiser "${localisers[$i]}")
+for i in "${!given[@]}"; do
+  read -r -a wargs <<< "${model_args[$i]}"
   for input in left right whole; do
     args=(); [ "$input" = whole ] || args=(--roi "$(cat "$work/$input.roi")")
     for side in left right; do

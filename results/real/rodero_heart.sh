@@ -6,16 +6,13 @@
 # about 15 s). Writes results/real/rodero_heart.md. Needs the built CLI (cargo build) and Python 3
 # (numpy, nibabel, meshio: installed into the user site when missing).
 #
-#   results/real/rodero_heart.sh [WEIGHTS.safetensors | shipped ...]
+#   results/real/rodero_heart.sh [shipped | WEIGHTS.safetensors[,LOCALISER.safetensors] ...]
 #
 # One table row per weights (default: the shipped model) and mode: the whole field of view, and
 # `--roi` = the heart mask's world box + 10 % (as results/real/cardiac_mr.sh draws it).
 # PRINTMESH_BIN overrides the CLI; RODERO_CASE=DIR builds (and keeps) the case in DIR.
 set -euo pipefail
-given=("$@"); weights=()  # weights paths made absolute before the cd below
-for w in "$@"; do
-  if [ "$w" = shipped ]; then weights+=(""); else weights+=("$(realpath -m -- "$w")"); fi
-done
+source "$(dirname "$0")/weights_args.sh"
 cd "$(dirname "$0")/../.."
 bin="${PRINTMESH_BIN:-${CARGO_TARGET_DIR:-target}/debug/printmesh}"
 work="$(mktemp -d)"; trap 'rm -rf "$work"' EXIT
@@ -27,11 +24,9 @@ build_s=$((SECONDS - start))
 # The heart mask's box (world mm) with the paper's 10 % margin, as a user would draw it.
 roi="$(python3 tests/tools/mask_box.py "$case/heart_mask.nii.gz")"
 
-[ $# -gt 0 ] || { weights=(""); given=("shipped"); }
 n=0
-for i in "${!weights[@]}"; do
-  w="${weights[$i]}"
-  wargs=(); [ -z "$w" ] || wargs=(--weights "$w")
+for i in "${!given[@]}"; do
+  read -r -a wargs <<< "${model_args[$i]}"
   for mode in whole roi; do
     args=(); [ "$mode" = whole ] || args=(--roi "$roi")
     t0=$SECONDS

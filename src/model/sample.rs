@@ -11,22 +11,60 @@
 //!
 //! The result is differentiable w.r.t. the features (through `select`) and w.r.t. the points
 //! inside the volume (through the interpolation weights; indices are computed from detached
-//! coordinates). Helper tensors stay at rank <= 2 apart from the input and output.
+//! coordinates). The eight corners are gathered with one `select` (see `corners`).
 
-use burn::tensor::{Int, Tensor};
+use burn::tensor::kind::Basic;
+use burn::tensor::{Int, Tensor, TensorData};
 
-/// Continuous voxel coordinate along an axis of `n` voxels, the lower corner index (Int, in
-/// `[0, max(n-2, 0)]`), the upper corner index and the fractional weight of the upper corner.
-/// `coord` is `[M, 1]` in [-1, 1].
-fn axis(coord: Tensor<2>, n: usize) -> (Tensor<2, Int>, Tensor<2, Int>, Tensor<2>) {
-    let max = (n - 1) as f32;
-    let g = coord.add_scalar(1.0).mul_scalar(0.5 * max).clamp(0.0, max);
-    let lo_max = n.saturating_sub(2) as f32;
-    let lo = g.clone().detach().floor().clamp(0.0, lo_max);
+/// The eight corners of every point's voxel cell in a `[w, h, d]` volume: their row indices into a [`FlatVolume`] (`[M · 8]`, the point's batch offset
+/// included) and their trilinear weights (`[M, 8, 1]`). `p` is `[M, 3]`, `M = B · N` with the
+/// points of batch `b` in rows `b · N ..`.
+///
+/// Every axis at once, as `[M, 3]` tensors, and every corner at once by broadcasting: a
+/// stage's sampling is then a few dozen GPU dispatches per feature map instead of about 85
+/// (one gather and one weighting per corner and axis), which is what a WebGPU reconstruction
+/// spent most of its dispatches on (results/webgpu_calls.md).
+fn corners(p: Tensor<2>, size: [usize; 3], batches: usize) -> (Tensor<1, Int>, Tensor<3>) {
+    let device = p.device();
+    let [m, _] = p.dims();
+    let row = |v: [f32; 3]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 3]), &device);
+    let int_row = |v: [usize; 3]| {
+        let v: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+        Tensor::<2, Int>::from_data(TensorData::new(v, [1, 3]), &device)
+    };
+    let last = size.map(|n| (n - 1) as f32);
+    // Continuous voxel coordinates (border padding: clamp the points to [-1, 1] first).
+    let g = p.clamp(-1.0, 1.0).add_scalar(1.0) * row(last.map(|l| 0.5 * l));
+    // Lower corner in [0, max(n - 2, 0)] (so the upper one exists), from detached coordinates.
+    let lo_max = row(size.map(|n| n.saturating_sub(2) as f32)).expand([m, 3]);
+    let lo = g.clone().detach().floor().min_pair(lo_max);
     let frac = g - lo.clone();
     let lo = lo.int();
-    let hi = lo.clone().add_scalar(1).clamp(0, (n - 1) as i64);
-    (lo, hi, frac)
+    let hi = lo
+        .clone()
+        .add_scalar(1)
+        .min_pair(int_row(size.map(|n| n - 1)).expand([m, 3]));
+    // Row offsets along x, y, z (voxel strides) and of each point's batch.
+    let [w, h, d] = size;
+    let stride = int_row([1, w, w * h]);
+    let offsets = Tensor::cat(vec![lo * stride.clone(), hi * stride], 1).reshape([m, 2, 3]);
+    let weights = Tensor::cat(vec![frac.clone().neg().add_scalar(1.0), frac], 1).reshape([m, 2, 3]);
+    let n = m / batches;
+    let batch: Vec<i64> = (0..m).map(|i| ((i / n) * w * h * d) as i64).collect();
+    let batch = Tensor::<4, Int>::from_data(TensorData::new(batch, [m, 1, 1, 1]), &device);
+    let index = batch + along(offsets.clone(), 2) + along(offsets.clone(), 1) + along(offsets, 0);
+    let weight = along(weights.clone(), 2) * along(weights.clone(), 1) * along(weights, 0);
+    (index.reshape([m * 8]), weight.reshape([m, 8, 1]))
+}
+
+/// Axis `axis` (0 = x, 1 = y, 2 = z) of a `[M, 2, 3]` table of (lower, upper) corner values,
+/// on its own dimension of a `[M, 2, 2, 2]` (z, y, x) corner block, so that summing or
+/// multiplying the three axes broadcasts to all eight corners.
+fn along<K: Basic>(table: Tensor<3, K>, axis: usize) -> Tensor<4, K> {
+    let [m, _, _] = table.dims();
+    let mut shape = [m, 1, 1, 1];
+    shape[3 - axis] = 2;
+    table.narrow(2, axis, 1).reshape(shape)
 }
 
 /// A feature volume laid out for sampling: rows are voxels of all batches
@@ -69,39 +107,10 @@ impl FlatVolume {
         let [pb, n, three] = points.dims();
         assert_eq!(pb, b, "points batch {pb} != volume batch {b}");
         assert_eq!(three, 3, "points must be [B, N, 3]");
-        let device = points.device();
         let m = b * n;
-        let voxels = d * h * w;
-        let p: Tensor<2> = points.reshape([m, 3]);
-        let (x0, x1, fx) = axis(p.clone().narrow(1, 0, 1), w);
-        let (y0, y1, fy) = axis(p.clone().narrow(1, 1, 1), h);
-        let (z0, z1, fz) = axis(p.narrow(1, 2, 1), d);
-        // Row offset of each point's batch.
-        let batch: Tensor<2, Int> = Tensor::<1, Int>::arange(0..b as i64, &device)
-            .mul_scalar(voxels as i64)
-            .reshape([b, 1])
-            .expand([b, n])
-            .reshape([m, 1]);
-        let gx = [(x0, fx.clone().neg().add_scalar(1.0)), (x1, fx)];
-        let gy = [(y0, fy.clone().neg().add_scalar(1.0)), (y1, fy)];
-        let gz = [(z0, fz.clone().neg().add_scalar(1.0)), (z1, fz)];
-        let mut out: Option<Tensor<2>> = None;
-        for (zi, wz) in &gz {
-            let zrow = batch.clone() + zi.clone().mul_scalar((h * w) as i64);
-            for (yi, wy) in &gy {
-                let yrow = zrow.clone() + yi.clone().mul_scalar(w as i64);
-                let wzy = wz.clone() * wy.clone();
-                for (xi, wx) in &gx {
-                    let index = (yrow.clone() + xi.clone()).reshape([m]);
-                    let corner = self.rows.clone().select(0, index) * (wzy.clone() * wx.clone());
-                    out = Some(match out {
-                        None => corner,
-                        Some(acc) => acc + corner,
-                    });
-                }
-            }
-        }
-        out.expect("eight corners").reshape([b, n, c])
+        let (index, weight) = corners(points.reshape([m, 3]), [w, h, d], b);
+        let gathered: Tensor<3> = self.rows.clone().select(0, index).reshape([m, 8, c]);
+        (gathered * weight).sum_dim(1).reshape([b, n, c])
     }
 }
 

@@ -77,11 +77,23 @@ pub struct Heart {
 }
 
 impl Heart {
-    pub fn sample(rng: &mut Rng) -> Self {
-        let g = rng.range(0.92, 1.08);
+    /// Draws one heart; `variation` (≥ 1, `PhantomOptions::anatomy_variation`) widens the
+    /// spread of its size, pose and chamber proportions around their centres.
+    pub fn sample(rng: &mut Rng, variation: f64) -> Self {
+        // At 1 every draw is returned as drawn, so default cases keep their bytes.
+        let wide = |rng: &mut Rng, lo: f64, hi: f64| {
+            let x = rng.range(lo, hi);
+            let c = 0.5 * (lo + hi);
+            if variation == 1.0 {
+                x
+            } else {
+                c + (x - c) * variation
+            }
+        };
+        let g = wide(rng, 0.92, 1.08);
         // Long axis from base to apex: leftwards, anteriorly, inferiorly (RAS +x = right).
-        let elev = super::shape::dmath::radians(rng.around(30.0, 6.0));
-        let azim = super::shape::dmath::radians(rng.around(45.0, 6.0));
+        let elev = super::shape::dmath::radians(wide(rng, 24.0, 36.0));
+        let azim = super::shape::dmath::radians(wide(rng, 39.0, 51.0));
         let (se, ce) = super::shape::dmath::sin_cos(elev);
         let (sa, ca) = super::shape::dmath::sin_cos(azim);
         let z_axis = DVec3::new(ce * sa, -ce * ca, se); // apex → base: right, posterior, superior
@@ -92,9 +104,9 @@ impl Heart {
         let anterior = -posterior;
 
         // LV: truncated prolate ellipsoid, long axis ~8–9 cm, wall ~1 cm.
-        let rx = 33.0 * g * rng.range(0.94, 1.06);
-        let ry = rx * rng.range(0.95, 1.05);
-        let h = 58.0 * g * rng.range(0.95, 1.06);
+        let rx = 33.0 * g * wide(rng, 0.94, 1.06);
+        let ry = rx * wide(rng, 0.95, 1.05);
+        let h = 58.0 * g * wide(rng, 0.95, 1.06);
         let zc = -0.42 * h;
         let wall = rng.range(8.5, 11.5);
         let lv_outer = Ellipsoid::new(DVec3::new(0.0, 0.0, zc), DVec3::new(rx, ry, h));
@@ -113,13 +125,13 @@ impl Heart {
             )
         };
         let papillary = [pap(-0.55, 0.75), pap(-0.3, -0.9)];
-        let tilt = [rng.around(0.0, 0.06), rng.around(0.0, 0.06)];
+        let tilt = [wide(rng, -0.06, 0.06), wide(rng, -0.06, 0.06)];
 
         // RV: an ellipsoid offset towards +X (and a little anterior) minus the LV = crescent;
         // a basal inflow lobe under the tricuspid valve; the outflow tract rising anteriorly.
         let rv = Ellipsoid::new(
-            DVec3::new(0.6 * rx * rng.range(0.95, 1.05), 0.18 * rx, zc + 4.0 * g),
-            DVec3::new(0.95 * rx, 1.3 * rx * rng.range(0.95, 1.05), 0.88 * h),
+            DVec3::new(0.6 * rx * wide(rng, 0.95, 1.05), 0.18 * rx, zc + 4.0 * g),
+            DVec3::new(0.95 * rx, 1.3 * rx * wide(rng, 0.95, 1.05), 0.88 * h),
         );
         let rv_inflow = Ellipsoid::new(
             DVec3::new(1.21 * rx, -0.15 * rx, -12.0 * g),
@@ -134,11 +146,11 @@ impl Heart {
         // Atria: ellipsoids above the base, overlapping, split by the septal plane.
         let la = Ellipsoid::new(
             DVec3::new(-2.0, -10.0, 16.0) * g,
-            DVec3::new(28.0, 20.0, 24.0) * g * rng.range(0.93, 1.07),
+            DVec3::new(28.0, 20.0, 24.0) * g * wide(rng, 0.93, 1.07),
         );
         let ra = Ellipsoid::new(
             DVec3::new(38.0, -6.0, 20.0) * g,
-            DVec3::new(26.0, 22.0, 28.0) * g * rng.range(0.93, 1.07),
+            DVec3::new(26.0, 22.0, 28.0) * g * wide(rng, 0.93, 1.07),
         );
         let septum = (
             DVec3::new(29.0, -8.0, 0.0) * g,

@@ -159,6 +159,16 @@ pub struct PhantomOptions {
     /// `intensity_jitter` do not apply to such a case; labels and tissues are unchanged.
     /// [`Phantom::random_appearance`] tells which a case got. Default 0 (never); range [0, 1].
     pub random_appearance: f64,
+    /// How much wider than the organ's default the anatomy varies between cases: the
+    /// half-widths of the shape draws around their centres are multiplied by it. Heart: the
+    /// overall size (default ±8 %), the long axis's elevation and azimuth (±6°), the chambers'
+    /// relative sizes (±5–7 %) and the tilt of the base plane; real hearts vary more than
+    /// that (dilated atria, a horizontal or vertical heart), so a model meant for real scans is
+    /// trained wider. 1 (the default) keeps every case's bytes; range [1, 2.5] (wider, the
+    /// smallest right atria stop reaching the tilted base plane and the tricuspid wall
+    /// vanishes; a case that loses a template wall is refused, `PhantomError::WallMissing`);
+    /// only the heart implements it (other organs refuse a value above 1).
+    pub anatomy_variation: f64,
 }
 
 impl Default for PhantomOptions {
@@ -177,6 +187,7 @@ impl Default for PhantomOptions {
             flip_axes: [false; 3],
             context: 1.0,
             random_appearance: 0.0,
+            anatomy_variation: 1.0,
         }
     }
 }
@@ -241,6 +252,20 @@ pub enum PhantomError {
         organ: &'static str,
         /// The part that vanished.
         part: &'static str,
+    },
+    /// Two parts that share a wall in the organ's template do not touch in this case (a draw
+    /// at the edge of a widened `anatomy_variation`, or a grid too coarse for a thin contact):
+    /// a case that would teach, or test, a topology the template does not have.
+    #[error(
+        "the {organ} phantom of seed {seed} has no {wall} wall, which its template has: use another seed, a smaller anatomy_variation or a finer grid"
+    )]
+    WallMissing {
+        /// The organ's name.
+        organ: &'static str,
+        /// The seed of the case.
+        seed: u64,
+        /// The wall, as `A|B` (part names).
+        wall: String,
     },
     /// The generated volumes are inconsistent (a bug).
     #[error("internal error: {0}")]
@@ -455,6 +480,16 @@ pub(crate) fn generate_with_stats(
     }
     let context = check_range("context", options.context, 1.0, 4.0)?;
     let random_appearance = check_range("random_appearance", options.random_appearance, 0.0, 1.0)?;
+    let variation = check_range("anatomy_variation", options.anatomy_variation, 1.0, 2.5)?;
+    if variation > 1.0 && organ != Organ::Heart {
+        return Err(invalid(
+            "anatomy_variation",
+            format!(
+                "{variation} asks for wider anatomy, which only the heart phantom implements, not the {}",
+                organ.name()
+            ),
+        ));
+    }
 
     let r = Resolved {
         modality,
@@ -474,7 +509,7 @@ pub(crate) fn generate_with_stats(
     let mut rng = Rng::new(seed, 0);
     match organ {
         Organ::Heart => build(
-            &heart::Heart::sample(&mut rng),
+            &heart::Heart::sample(&mut rng, variation),
             organ,
             seed,
             dims,
@@ -659,6 +694,13 @@ fn build<O: OrganModel>(
             part,
         });
     }
+    if let Some(wall) = missing_wall(&grid, &labels, organ)? {
+        return Err(PhantomError::WallMissing {
+            organ: organ.name(),
+            seed,
+            wall,
+        });
+    }
 
     let params = image::ImageParams {
         modality: r.modality,
@@ -784,6 +826,50 @@ pub(crate) fn keep_largest_components(grid: &Grid, labels: &mut [u16], parts: us
     dropped
 }
 
+/// The first wall of `organ`'s template (`A|B`) whose two parts share no voxel face in
+/// `labels`, if any.
+fn missing_wall(grid: &Grid, labels: &[u16], organ: Organ) -> Result<Option<String>, PhantomError> {
+    let spec: crate::template::TemplateSpec = serde_json::from_str(organ.spec_json())
+        .map_err(|e| PhantomError::Internal(format!("the {} template: {e}", organ.name())))?;
+    let parts = organ.parts();
+    let label_of = |name: &str| parts.iter().find(|p| p.1 == name).map(|p| p.0);
+    let n = parts.len() + 1;
+    let mut touch = vec![false; n * n];
+    let [nx, ny, _] = grid.dims;
+    for (v, &a) in labels.iter().enumerate() {
+        if a == 0 {
+            continue;
+        }
+        let (i, j) = (v % nx, (v / nx) % ny);
+        // The +x, +y and +z neighbours: every face once.
+        let next = [
+            (i + 1 < nx).then_some(v + 1),
+            (j + 1 < ny).then_some(v + nx),
+            Some(v + nx * ny).filter(|&u| u < labels.len()),
+        ];
+        for u in next.into_iter().flatten() {
+            let b = labels[u];
+            if b != 0 && b != a {
+                touch[a as usize * n + b as usize] = true;
+                touch[b as usize * n + a as usize] = true;
+            }
+        }
+    }
+    for wall in &spec.walls {
+        let [a, b] = &wall.parts;
+        let (Some(la), Some(lb)) = (label_of(a), label_of(b)) else {
+            return Err(PhantomError::Internal(format!(
+                "the {} template's wall {a}|{b} names a part the phantom lacks",
+                organ.name()
+            )));
+        };
+        if !touch[la as usize * n + lb as usize] {
+            return Ok(Some(format!("{a}|{b}")));
+        }
+    }
+    Ok(None)
+}
+
 /// Relabels to background (tissue `fill`) every voxel labelled `remove` that has a voxel
 /// labelled `keep` among its 26 neighbours: a one-voxel gap that also keeps diagonal
 /// neighbours apart, so surface extraction never joins the two parts. Returns voxels changed.
@@ -808,6 +894,34 @@ pub(crate) fn separate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_wall_is_missing_only_where_its_parts_share_no_face() {
+        // Heart labels on a 4 × 1 × 1 row of voxels: LV RV | RA LA, then with a gap.
+        let grid = |nx: usize| Grid {
+            dims: [nx, 1, 1],
+            axes: [vec![0.0; nx], vec![0.0], vec![0.0]],
+        };
+        // LV|RV, RV|RA and RA|LA touch, LV|LA does not: the first missing wall is LV|LA.
+        let row = [1u16, 2, 4, 3];
+        assert_eq!(
+            missing_wall(&grid(4), &row, Organ::Heart)
+                .unwrap()
+                .as_deref(),
+            Some("LV|LA")
+        );
+        // A diagonal or a gap is no wall; the hippocampus' two parts face to face are.
+        assert_eq!(
+            missing_wall(&grid(3), &[1, 0, 2], Organ::Hippocampus)
+                .unwrap()
+                .as_deref(),
+            Some("anterior|posterior")
+        );
+        assert_eq!(
+            missing_wall(&grid(2), &[1, 2], Organ::Hippocampus).unwrap(),
+            None
+        );
+    }
 
     #[test]
     fn parts_match_the_template_presets() {

@@ -213,77 +213,124 @@ const RA: usize = 4;
 fn heart_chambers_have_anatomical_walls_sizes_and_placement() {
     for seed in 0..5 {
         let p = make(Organ::Heart, seed, &PhantomOptions::default());
-        let m = measure(&p);
-        let what = format!("heart seed {seed}");
-        check_common(&p, &m, &what);
-        print_volumes(&p, &m, &what);
-        println!(
-            "{what}: walls (mm²) LV|RV {:.0}, LV|LA {:.0}, RV|RA {:.0}, LA|RA {:.0}",
-            m.area(LV, RV),
-            m.area(LV, LA),
-            m.area(RV, RA),
-            m.area(LA, RA)
-        );
-        // Shared walls: septum, mitral and tricuspid planes, atrial septum.
-        assert!(
-            m.area(LV, RV) > 3000.0,
-            "{what}: interventricular septum {:.0} mm²",
-            m.area(LV, RV)
-        );
-        assert!(
-            m.area(LV, LA) > 800.0,
-            "{what}: mitral plane {:.0} mm²",
-            m.area(LV, LA)
-        );
-        assert!(
-            m.area(RV, RA) > 350.0,
-            "{what}: tricuspid plane {:.0} mm²",
-            m.area(RV, RA)
-        );
-        assert!(
-            m.area(LA, RA) > 350.0,
-            "{what}: atrial septum {:.0} mm²",
-            m.area(LA, RA)
-        );
-        // LV–RA and RV–LA are separated (aortic root, fibrous body, AV-groove fat): not even
-        // diagonal neighbours, so no surface extractor can join them.
-        assert!(!m.touch26(LV, RA), "{what}: LV touches RA");
-        assert!(!m.touch26(RV, LA), "{what}: RV touches LA");
-        // Volumes (LV includes its myocardium).
-        for (l, lo, hi) in [
-            (LV, 150.0, 350.0),
-            (RV, 80.0, 250.0),
-            (LA, 35.0, 120.0),
-            (RA, 35.0, 130.0),
-        ] {
-            let v = m.ml(l);
-            assert!(
-                v > lo && v < hi,
-                "{what}: {} = {v:.1} mL outside [{lo}, {hi}]",
-                p.parts[l - 1].1
-            );
+        check_heart_anatomy(&p, &measure(&p), &format!("heart seed {seed}"), 1.0);
+    }
+}
+
+/// Wider anatomy (`anatomy_variation` 2.5, the most allowed) keeps every wall, separation and placement rule of
+/// the heart, and really spreads the cases out: chamber volumes and the atria's share vary
+/// more over the same seeds than by default.
+#[test]
+fn wider_heart_anatomy_keeps_the_rules_and_varies_more() {
+    let wide = PhantomOptions {
+        anatomy_variation: 2.5,
+        ..Default::default()
+    };
+    let spread = |opts: &PhantomOptions, check: bool| {
+        let (mut lv, mut atria) = (Vec::new(), Vec::new());
+        for seed in 0..8 {
+            let p = make(Organ::Heart, seed, opts);
+            let m = measure(&p);
+            if check {
+                check_heart_anatomy(&p, &m, &format!("heart seed {seed} variation 2.5"), 2.5);
+            }
+            lv.push(m.ml(LV));
+            atria.push(m.ml(LA) / m.ml(RA));
         }
-        // RAS placement: LV left (−x) of RV, RV anterior, atria above their ventricles, LA the
-        // most posterior chamber, RA right of LA.
-        let c = &m.centroid;
-        assert!(c[LV].x < c[RV].x - 5.0, "{what}: LV not left of RV");
-        assert!(c[RV].y > c[LV].y + 5.0, "{what}: RV not anterior to LV");
+        (std_dev(&lv), std_dev(&atria))
+    };
+    let (lv_default, atria_default) = spread(&PhantomOptions::default(), false);
+    let (lv_wide, atria_wide) = spread(&wide, true);
+    println!(
+        "std over seeds 0-7: LV {lv_default:.1} -> {lv_wide:.1} mL, LA/RA {atria_default:.3} -> {atria_wide:.3}"
+    );
+    assert!(lv_wide > 1.5 * lv_default, "LV volumes did not spread out");
+    assert!(
+        atria_wide > 1.5 * atria_default,
+        "atrial proportions did not spread out"
+    );
+}
+
+fn std_dev(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// The heart's anatomical rules on one phantom; `widen` (the case's `anatomy_variation`)
+/// widens the volume and length ranges as the chamber sizes it draws widen.
+fn check_heart_anatomy(p: &Phantom, m: &Measure, what: &str, widen: f64) {
+    check_common(p, m, what);
+    print_volumes(p, m, what);
+    println!(
+        "{what}: walls (mm²) LV|RV {:.0}, LV|LA {:.0}, RV|RA {:.0}, LA|RA {:.0}",
+        m.area(LV, RV),
+        m.area(LV, LA),
+        m.area(RV, RA),
+        m.area(LA, RA)
+    );
+    // A size factor g drawn `widen` times as far from 1 scales areas by g², volumes by g³.
+    let (small, large) = (1.0 - 0.1 * (widen - 1.0), 1.0 + 0.1 * (widen - 1.0));
+    // Shared walls: septum, mitral and tricuspid planes, atrial septum.
+    assert!(
+        m.area(LV, RV) > 3000.0 * small * small,
+        "{what}: interventricular septum {:.0} mm²",
+        m.area(LV, RV)
+    );
+    assert!(
+        m.area(LV, LA) > 800.0 * small * small,
+        "{what}: mitral plane {:.0} mm²",
+        m.area(LV, LA)
+    );
+    assert!(
+        m.area(RV, RA) > 350.0 * small * small,
+        "{what}: tricuspid plane {:.0} mm²",
+        m.area(RV, RA)
+    );
+    assert!(
+        m.area(LA, RA) > 350.0 * small * small,
+        "{what}: atrial septum {:.0} mm²",
+        m.area(LA, RA)
+    );
+    // LV–RA and RV–LA are separated (aortic root, fibrous body, AV-groove fat): not even
+    // diagonal neighbours, so no surface extractor can join them.
+    assert!(!m.touch26(LV, RA), "{what}: LV touches RA");
+    assert!(!m.touch26(RV, LA), "{what}: RV touches LA");
+    // Volumes (LV includes its myocardium).
+    for (l, lo, hi) in [
+        (LV, 150.0, 350.0),
+        (RV, 80.0, 250.0),
+        (LA, 35.0, 120.0),
+        (RA, 35.0, 130.0),
+    ] {
+        let (lo, hi) = (lo * small.powi(3), hi * large.powi(3));
+        let v = m.ml(l);
         assert!(
-            c[LA].z > c[LV].z + 5.0 && c[RA].z > c[RV].z + 5.0,
-            "{what}: atria not above ventricles"
-        );
-        assert!(
-            c[LA].y < c[LV].y && c[LA].y < c[RV].y && c[LA].y < c[RA].y,
-            "{what}: LA not the most posterior"
-        );
-        assert!(c[RA].x > c[LA].x + 5.0, "{what}: RA not right of LA");
-        // LV long axis ~8–9 cm: the largest extent of the LV label along its axis.
-        let lv_len = lv_length(&p);
-        assert!(
-            (70.0..110.0).contains(&lv_len),
-            "{what}: LV length {lv_len:.1} mm"
+            v > lo && v < hi,
+            "{what}: {} = {v:.1} mL outside [{lo}, {hi}]",
+            p.parts[l - 1].1
         );
     }
+    // RAS placement: LV left (−x) of RV, RV anterior, atria above their ventricles, LA the
+    // most posterior chamber, RA right of LA.
+    let c = &m.centroid;
+    assert!(c[LV].x < c[RV].x - 5.0, "{what}: LV not left of RV");
+    assert!(c[RV].y > c[LV].y + 5.0, "{what}: RV not anterior to LV");
+    assert!(
+        c[LA].z > c[LV].z + 5.0 && c[RA].z > c[RV].z + 5.0,
+        "{what}: atria not above ventricles"
+    );
+    assert!(
+        c[LA].y < c[LV].y && c[LA].y < c[RV].y && c[LA].y < c[RA].y,
+        "{what}: LA not the most posterior"
+    );
+    assert!(c[RA].x > c[LA].x + 5.0, "{what}: RA not right of LA");
+    // LV long axis ~8–9 cm: the largest extent of the LV label along its axis.
+    let lv_len = lv_length(p);
+    let (short, long) = (70.0 * small, 110.0 * large);
+    assert!(
+        (short..long).contains(&lv_len),
+        "{what}: LV length {lv_len:.1} mm"
+    );
 }
 
 /// Length of the LV label along its longest direction (max distance from the centroid ×2 is
@@ -1054,6 +1101,27 @@ fn bad_options_are_errors_with_messages() {
             },
             "`random_appearance`",
         ),
+        (
+            PhantomOptions {
+                anatomy_variation: 0.5,
+                ..Default::default()
+            },
+            "`anatomy_variation`",
+        ),
+        (
+            PhantomOptions {
+                anatomy_variation: 2.6,
+                ..Default::default()
+            },
+            "`anatomy_variation`",
+        ),
+        (
+            PhantomOptions {
+                anatomy_variation: f64::NAN,
+                ..Default::default()
+            },
+            "`anatomy_variation`",
+        ),
     ];
     for organ in Organ::ALL {
         for (opts, needle) in &bad {
@@ -1080,6 +1148,21 @@ fn bad_options_are_errors_with_messages() {
         ),
         Err(PhantomError::InvalidGrid { .. })
     ));
+    // Wider anatomy is the heart's alone: the other organs name what they lack.
+    let wide = PhantomOptions {
+        anatomy_variation: 2.0,
+        ..Default::default()
+    };
+    for organ in [Organ::Hippocampus, Organ::Lungs] {
+        let msg = generate(organ, 1, &wide)
+            .err()
+            .unwrap_or_else(|| panic!("{organ:?} accepted anatomy_variation 2"))
+            .to_string();
+        assert!(
+            msg.contains("anatomy_variation") && msg.contains("only the heart"),
+            "{organ:?}: {msg}"
+        );
+    }
 }
 
 #[test]
@@ -1133,6 +1216,7 @@ fn options_round_trip_through_json() {
         flip_axes: [true, false, true],
         context: 2.5,
         random_appearance: 0.25,
+        anatomy_variation: 2.5,
         ..Default::default()
     };
     let json = serde_json::to_string(&opts).unwrap();
@@ -1150,8 +1234,16 @@ fn options_round_trip_through_json() {
             ..Default::default()
         }
     );
-    // Options written before `context` and `random_appearance` existed keep their meaning.
-    assert_eq!((partial.context, partial.random_appearance), (1.0, 0.0));
+    // Options written before `context`, `random_appearance` and `anatomy_variation` existed
+    // keep their meaning.
+    assert_eq!(
+        (
+            partial.context,
+            partial.random_appearance,
+            partial.anatomy_variation
+        ),
+        (1.0, 0.0, 1.0)
+    );
 }
 
 #[test]

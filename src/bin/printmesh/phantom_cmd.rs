@@ -39,6 +39,10 @@ pub struct PhantomArgs {
     /// modality's (default 0).
     #[arg(long, default_value_t = 0.0)]
     random_appearance: f64,
+    /// How much wider than the default the anatomy varies between cases (1..=2.5; heart only):
+    /// size, long-axis pose and chamber proportions.
+    #[arg(long, default_value_t = 1.0)]
+    anatomy_variation: f64,
     /// Replace existing files.
     #[arg(long)]
     force: bool,
@@ -61,6 +65,7 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         }),
         context: args.context,
         random_appearance: args.random_appearance,
+        anatomy_variation: args.anatomy_variation,
         ..PhantomOptions::default()
     };
     let organ = args.organ;
