@@ -109,6 +109,20 @@ impl LossWeights {
             + s.laplacian.clone().mul_scalar(self.laplacian)
     }
 
+    /// Whether every mesh term's weight is 0: training then runs the U-Net alone (no decoder,
+    /// alignment or Chamfer), as a localiser or a plain segmentation network is trained.
+    pub fn voxels_only(&self) -> bool {
+        [
+            self.chamfer,
+            self.edge,
+            self.uniformity,
+            self.normal,
+            self.laplacian,
+        ]
+        .iter()
+        .all(|&w| w == 0.0)
+    }
+
     /// The total training loss, as the paper combines the terms: the voxel stream's
     /// `λ_ce·CE + λ_dice·Dice` plus the mesh losses averaged over the decoder stages,
     /// `(1/S) Σ_s stage(s)` (see [`Self::stage`]). With no stages, the voxel terms alone.

@@ -14,47 +14,72 @@
 //! coordinates). The eight corners are gathered with one `select` (see `corners`).
 
 use burn::tensor::kind::Basic;
-use burn::tensor::{Int, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
-/// The eight corners of every point's voxel cell in a `[w, h, d]` volume: their row indices into a [`FlatVolume`] (`[M · 8]`, the point's batch offset
-/// included) and their trilinear weights (`[M, 8, 1]`). `p` is `[M, 3]`, `M = B · N` with the
-/// points of batch `b` in rows `b · N ..`.
-///
-/// Every axis at once, as `[M, 3]` tensors, and every corner at once by broadcasting: a
-/// stage's sampling is then a few dozen GPU dispatches per feature map instead of about 85
-/// (one gather and one weighting per corner and axis), which is what a WebGPU reconstruction
-/// spent most of its dispatches on (results/webgpu_calls.md).
-fn corners(p: Tensor<2>, size: [usize; 3], batches: usize) -> (Tensor<1, Int>, Tensor<3>) {
-    let device = p.device();
-    let [m, _] = p.dims();
-    let row = |v: [f32; 3]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 3]), &device);
-    let int_row = |v: [usize; 3]| {
-        let v: Vec<i64> = v.iter().map(|&x| x as i64).collect();
-        Tensor::<2, Int>::from_data(TensorData::new(v, [1, 3]), &device)
-    };
-    let last = size.map(|n| (n - 1) as f32);
-    // Continuous voxel coordinates (border padding: clamp the points to [-1, 1] first).
-    let g = p.clamp(-1.0, 1.0).add_scalar(1.0) * row(last.map(|l| 0.5 * l));
-    // Lower corner in [0, max(n - 2, 0)] (so the upper one exists), from detached coordinates.
-    let lo_max = row(size.map(|n| n.saturating_sub(2) as f32)).expand([m, 3]);
-    let lo = g.clone().detach().floor().min_pair(lo_max);
-    let frac = g - lo.clone();
-    let lo = lo.int();
-    let hi = lo
-        .clone()
-        .add_scalar(1)
-        .min_pair(int_row(size.map(|n| n - 1)).expand([m, 3]));
-    // Row offsets along x, y, z (voxel strides) and of each point's batch.
-    let [w, h, d] = size;
-    let stride = int_row([1, w, w * h]);
-    let offsets = Tensor::cat(vec![lo * stride.clone(), hi * stride], 1).reshape([m, 2, 3]);
-    let weights = Tensor::cat(vec![frac.clone().neg().add_scalar(1.0), frac], 1).reshape([m, 2, 3]);
-    let n = m / batches;
-    let batch: Vec<i64> = (0..m).map(|i| ((i / n) * w * h * d) as i64).collect();
-    let batch = Tensor::<4, Int>::from_data(TensorData::new(batch, [m, 1, 1, 1]), &device);
-    let index = batch + along(offsets.clone(), 2) + along(offsets.clone(), 1) + along(offsets, 0);
-    let weight = along(weights.clone(), 2) * along(weights.clone(), 1) * along(weights, 0);
-    (index.reshape([m * 8]), weight.reshape([m, 8, 1]))
+/// What sampling needs of a volume's grid, per axis x, y, z as `[1, 3]` rows: made once per
+/// [`FlatVolume`], since each is an upload to the device (on WebGPU a queue write; per sample
+/// call they added a submit each).
+#[derive(Clone, Debug)]
+struct GridRows {
+    /// `(n − 1) / 2`: normalised → voxel coordinates.
+    half_last: Tensor<2>,
+    /// `max(n − 2, 0)`: the largest lower corner (so the upper one exists).
+    lo_max: Tensor<2>,
+    /// `n − 1`: the largest voxel index.
+    last: Tensor<2, Int>,
+    /// Row strides of a voxel step: 1, W, W·H.
+    stride: Tensor<2, Int>,
+}
+
+impl GridRows {
+    fn new([w, h, d]: [usize; 3], device: &Device) -> Self {
+        let float =
+            |v: [f32; 3]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, 3]), device);
+        let int = |v: [usize; 3]| {
+            let v: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+            Tensor::<2, Int>::from_data(TensorData::new(v, [1, 3]), device)
+        };
+        let size = [w, h, d];
+        Self {
+            half_last: float(size.map(|n| 0.5 * (n - 1) as f32)),
+            lo_max: float(size.map(|n| n.saturating_sub(2) as f32)),
+            last: int(size.map(|n| n - 1)),
+            stride: int([1, w, w * h]),
+        }
+    }
+
+    /// The eight corners of every point's voxel cell: their row indices into the volume's
+    /// rows (`[M · 8]`, without batch offsets) and their trilinear weights (`[M, 8, 1]`).
+    /// `p` is `[M, 3]`.
+    ///
+    /// Every axis at once, as `[M, 3]` tensors, and every corner at once by broadcasting:
+    /// sampling a feature map is then a few dozen GPU dispatches instead of about 85 (one
+    /// gather and one weighting per corner and axis), which is where a WebGPU reconstruction
+    /// spent most of its dispatches (results/webgpu_calls.md).
+    fn corners(&self, p: Tensor<2>) -> (Tensor<4, Int>, Tensor<3>) {
+        let [m, _] = p.dims();
+        // Continuous voxel coordinates (border padding: clamp the points to [-1, 1] first).
+        let g = p.clamp(-1.0, 1.0).add_scalar(1.0) * self.half_last.clone();
+        // The lower corner from detached coordinates; the fraction carries the gradient.
+        let lo = g
+            .clone()
+            .detach()
+            .floor()
+            .min_pair(self.lo_max.clone().expand([m, 3]));
+        let frac = g - lo.clone();
+        let lo = lo.int();
+        let hi = lo
+            .clone()
+            .add_scalar(1)
+            .min_pair(self.last.clone().expand([m, 3]));
+        let stride = self.stride.clone();
+        let offsets = Tensor::cat(vec![lo * stride.clone(), hi * stride], 1).reshape([m, 2, 3]);
+        let weights =
+            Tensor::cat(vec![frac.clone().neg().add_scalar(1.0), frac], 1).reshape([m, 2, 3]);
+        let index = along(offsets.clone(), 2) + along(offsets.clone(), 1) + along(offsets, 0);
+        let weight = along(weights.clone(), 2) * along(weights.clone(), 1) * along(weights, 0);
+        (index, weight.reshape([m, 8, 1]))
+    }
 }
 
 /// Axis `axis` (0 = x, 1 = y, 2 = z) of a `[M, 2, 3]` table of (lower, upper) corner values,
@@ -76,6 +101,7 @@ pub struct FlatVolume {
     pub rows: Tensor<2>,
     /// `[B, C, D, H, W]` of the source volume.
     pub dims: [usize; 5],
+    grid: GridRows,
 }
 
 impl FlatVolume {
@@ -89,6 +115,7 @@ impl FlatVolume {
         let dims = volume.dims();
         let [b, c, d, h, w] = dims;
         Self {
+            grid: GridRows::new([w, h, d], &volume.device()),
             rows: volume.permute([0, 2, 3, 4, 1]).reshape([b * d * h * w, c]),
             dims,
         }
@@ -107,9 +134,20 @@ impl FlatVolume {
         let [pb, n, three] = points.dims();
         assert_eq!(pb, b, "points batch {pb} != volume batch {b}");
         assert_eq!(three, 3, "points must be [B, N, 3]");
+        let points_device = points.device();
         let m = b * n;
-        let (index, weight) = corners(points.reshape([m, 3]), [w, h, d], b);
-        let gathered: Tensor<3> = self.rows.clone().select(0, index).reshape([m, 8, c]);
+        let (mut index, weight) = self.grid.corners(points.reshape([m, 3]));
+        if b > 1 {
+            // Rows of batch k start at k · DHW; the points of batch k are rows k · N ...
+            let offset: Vec<i64> = (0..m).map(|i| ((i / n) * d * h * w) as i64).collect();
+            let offset = TensorData::new(offset, [m, 1, 1, 1]);
+            index = index + Tensor::<4, Int>::from_data(offset, &points_device);
+        }
+        let gathered: Tensor<3> = self
+            .rows
+            .clone()
+            .select(0, index.reshape([m * 8]))
+            .reshape([m, 8, c]);
         (gathered * weight).sum_dim(1).reshape([b, n, c])
     }
 }

@@ -80,16 +80,18 @@ impl Heart {
     /// Draws one heart; `variation` (≥ 1, `PhantomOptions::anatomy_variation`) widens the
     /// spread of its size, pose and chamber proportions around their centres.
     pub fn sample(rng: &mut Rng, variation: f64) -> Self {
-        // At 1 every draw is returned as drawn, so default cases keep their bytes.
-        let wide = |rng: &mut Rng, lo: f64, hi: f64| {
+        // A draw widened around the centre of its range, and the value it has by default; at 1
+        // both are the draw itself, so default cases keep their bytes.
+        let widened = |rng: &mut Rng, lo: f64, hi: f64| {
             let x = rng.range(lo, hi);
             let c = 0.5 * (lo + hi);
             if variation == 1.0 {
-                x
+                (x, x)
             } else {
-                c + (x - c) * variation
+                (c + (x - c) * variation, x)
             }
         };
+        let wide = |rng: &mut Rng, lo: f64, hi: f64| widened(rng, lo, hi).0;
         let g = wide(rng, 0.92, 1.08);
         // Long axis from base to apex: leftwards, anteriorly, inferiorly (RAS +x = right).
         let elev = super::shape::dmath::radians(wide(rng, 24.0, 36.0));
@@ -125,7 +127,8 @@ impl Heart {
             )
         };
         let papillary = [pap(-0.55, 0.75), pap(-0.3, -0.9)];
-        let tilt = [wide(rng, -0.06, 0.06), wide(rng, -0.06, 0.06)];
+        let (tilt_x, tilt_y) = (widened(rng, -0.06, 0.06), widened(rng, -0.06, 0.06));
+        let tilt = [tilt_x.0, tilt_y.0];
 
         // RV: an ellipsoid offset towards +X (and a little anterior) minus the LV = crescent;
         // a basal inflow lobe under the tricuspid valve; the outflow tract rising anteriorly.
@@ -143,14 +146,25 @@ impl Heart {
             11.0 * g,
         );
 
-        // Atria: ellipsoids above the base, overlapping, split by the septal plane.
-        let la = Ellipsoid::new(
+        // Atria: ellipsoids above the base, overlapping, split by the septal plane. Widened,
+        // an atrium keeps the depth its default draw reaches below the base plane (it grows or
+        // shrinks upwards, and follows a steeper plane), so it still sits on its valve.
+        let atrium = |rng: &mut Rng, centre: DVec3, radii: DVec3| {
+            let (scale, default_scale) = widened(rng, 0.93, 1.07);
+            let plane = |t: [f64; 2]| t[0] * centre.x + t[1] * centre.y;
+            let lift =
+                plane(tilt) - plane([tilt_x.1, tilt_y.1]) + radii.z * (scale - default_scale);
+            Ellipsoid::new(centre + DVec3::Z * lift, radii * scale)
+        };
+        let la = atrium(
+            rng,
             DVec3::new(-2.0, -10.0, 16.0) * g,
-            DVec3::new(28.0, 20.0, 24.0) * g * wide(rng, 0.93, 1.07),
+            DVec3::new(28.0, 20.0, 24.0) * g,
         );
-        let ra = Ellipsoid::new(
+        let ra = atrium(
+            rng,
             DVec3::new(38.0, -6.0, 20.0) * g,
-            DVec3::new(26.0, 22.0, 28.0) * g * wide(rng, 0.93, 1.07),
+            DVec3::new(26.0, 22.0, 28.0) * g,
         );
         let septum = (
             DVec3::new(29.0, -8.0, 0.0) * g,

@@ -73,6 +73,12 @@ pub enum ReconstructError {
         /// Smallest and largest organ size in training (mm).
         trained_mm: [f64; 2],
     },
+    /// The weights were trained for voxels only ([`crate::weights::ModelMeta::mesh_trained`]):
+    /// their decoder is untrained, so they give no mesh (the organ's name).
+    #[error(
+        "these {0} weights were trained for voxels only (their mesh decoder is untrained): use them as a localiser (--localiser), not as the model"
+    )]
+    VoxelsOnly(String),
     /// NaN or infinity came out of the named step.
     #[error("the network produced non-finite values in step {0}")]
     NonFinite(&'static str),
@@ -355,6 +361,9 @@ pub async fn reconstruct_async(
     clock: &dyn Fn() -> f64,
     progress: &mut impl Progress,
 ) -> Result<Reconstruction, ReconstructError> {
+    if !model.meta.model.mesh_trained {
+        return Err(ReconstructError::VoxelsOnly(model.name().to_string()));
+    }
     if scan.dims.iter().any(|&n| n < 2) {
         return Err(ReconstructError::Scan(format!(
             "dimensions {:?}: a volume needs at least 2 voxels along every axis",

@@ -722,6 +722,7 @@ impl Trainer {
             model: ModelMeta {
                 unet: UNetMeta::from(&self.unet_config()),
                 decoder: DecoderMeta::from(&self.decoder_config()),
+                mesh_trained: !c.loss_weights.voxels_only(),
             },
             template: TemplateMeta {
                 spec: template.spec.clone(),

@@ -344,8 +344,12 @@ pub(crate) fn scalar(t: &Tensor<1>) -> f64 {
 impl Losses {
     /// Reads every term back to the host (blocking); stage terms are averaged over stages.
     pub fn values(&self) -> LossValues {
-        let n = self.stages.len().max(1) as f64;
+        let n = self.stages.len() as f64;
+        // No stages (voxels-only training): the mesh terms are 0 (an empty f64 sum is −0).
         let mean = |f: &dyn Fn(&StageLosses) -> &Tensor<1>| {
+            if self.stages.is_empty() {
+                return 0.0;
+            }
             self.stages.iter().map(|s| scalar(f(s))).sum::<f64>() / n
         };
         LossValues {
@@ -401,6 +405,14 @@ pub fn forward_losses(
             config.dice_background,
         ),
     };
+    if config.loss_weights.voxels_only() {
+        let total = config.loss_weights.total(&voxel, &[]);
+        return Losses {
+            voxel,
+            stages: Vec::new(),
+            total,
+        };
+    }
     // Alignment on detached moments: no gradient through the affine.
     let moments = class_moments(out.logits.clone().detach());
     let affine = fit_affine(&moments, &st.template_moments, &st.align);

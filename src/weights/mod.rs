@@ -55,6 +55,20 @@ pub struct ModelMeta {
     pub unet: UNetMeta,
     /// The mesh decoder's.
     pub decoder: DecoderMeta,
+    /// Whether the decoder was trained. False for weights trained for voxels only (every mesh
+    /// loss weight 0: a localiser or a plain segmentation network), whose decoder is still at
+    /// its initialisation: they segment, and never give a mesh. Default (and not written when)
+    /// true.
+    #[serde(default = "mesh_trained_default", skip_serializing_if = "is_true")]
+    pub mesh_trained: bool,
+}
+
+fn mesh_trained_default() -> bool {
+    true
+}
+
+fn is_true(v: &bool) -> bool {
+    *v
 }
 
 /// Mirrors [`UNet3dConfig`] (kept separate so the file format does not drift with the code).

@@ -315,8 +315,11 @@ fn check_heart_anatomy(p: &Phantom, m: &Measure, what: &str, widen: f64) {
     let c = &m.centroid;
     assert!(c[LV].x < c[RV].x - 5.0, "{what}: LV not left of RV");
     assert!(c[RV].y > c[LV].y + 5.0, "{what}: RV not anterior to LV");
+    // Widened, the flattest long axis (15° above the axial plane, before the random pose)
+    // brings an atrium's centroid close to its ventricle's height: it must still be above.
+    let above = if widen > 1.0 { 0.0 } else { 5.0 };
     assert!(
-        c[LA].z > c[LV].z + 5.0 && c[RA].z > c[RV].z + 5.0,
+        c[LA].z > c[LV].z + above && c[RA].z > c[RV].z + above,
         "{what}: atria not above ventricles"
     );
     assert!(

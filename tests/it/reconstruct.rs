@@ -47,6 +47,7 @@ fn tiny_model_bytes_with(crop: Crop, mesh: Option<TemplateMesh>) -> Vec<u8> {
                 graph_convs: 2,
                 neighbourhood_points: 0,
             },
+            mesh_trained: true,
         },
         template: TemplateMeta {
             spec,

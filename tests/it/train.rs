@@ -413,6 +413,69 @@ fn overfits_one_repeated_case() {
     );
 }
 
+/// With every mesh loss weight 0 the U-Net trains alone: its parameters move, the decoder's
+/// stay at their initialisation, the log's mesh terms are 0, and the weights file says so.
+/// Such weights refuse to give a mesh, and serve as a localiser.
+#[test]
+fn voxels_only_training_moves_the_unet_alone_and_its_weights_give_no_mesh() {
+    let _rng = crate::common::burn_rng_exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 2, 4);
+    cfg.lr = 1e-3;
+    cfg.loss_weights = printmesh::loss::LossWeights {
+        chamfer: 0.0,
+        edge: 0.0,
+        uniformity: 0.0,
+        normal: 0.0,
+        laplacian: 0.0,
+        ..Default::default()
+    };
+    let mut t = Trainer::new(cfg).unwrap();
+    let start = parameters(&t);
+    t.run(&mut ()).unwrap();
+    let end = parameters(&t);
+    // `parameters` names the mesh decoder's `decoder.stages.…` (the U-Net has a `decoder` too).
+    let (decoder, unet): (Vec<_>, Vec<_>) =
+        start.keys().partition(|k| k.starts_with("decoder.stages."));
+    assert!(!decoder.is_empty() && !unet.is_empty());
+    let moved = |keys: &[&String]| {
+        keys.iter()
+            .flat_map(|k| start[*k].values.iter().zip(&end[*k].values))
+            .map(|(a, b)| f64::from(a - b).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(moved(&unet) > 0.0, "the U-Net did not train");
+    assert_eq!(moved(&decoder), 0.0, "the decoder trained");
+    for row in &t.log {
+        let l = &row.losses;
+        assert!(l.cross_entropy > 0.0 && l.dice > 0.0, "{l:?}");
+        assert_eq!(
+            [l.chamfer, l.edge, l.uniformity, l.normal, l.laplacian],
+            [0.0; 5],
+            "step {}",
+            row.step
+        );
+        assert!(
+            (l.total - l.cross_entropy - l.dice).abs() < 1e-6 * l.total,
+            "{l:?}"
+        );
+    }
+    let bytes = std::fs::read(dir.path().join(WEIGHTS_FILE)).unwrap();
+    let device = Device::flex();
+    let model = printmesh::reconstruct::Model::from_bytes(&bytes, &device).unwrap();
+    assert!(!model.meta.model.mesh_trained);
+    let p = printmesh::phantom::generate(Organ::Hippocampus, 5, &Default::default()).unwrap();
+    let e = printmesh::reconstruct::reconstruct(&model, &p.image, &device)
+        .err()
+        .expect("weights trained for voxels only gave a mesh");
+    assert!(e.to_string().contains("voxels only"), "{e}");
+    // It is accepted as the localiser of a model of the same organ.
+    let shipped = printmesh::reconstruct::service::shipped_model(Organ::Hippocampus, &device)
+        .unwrap()
+        .with_localiser(printmesh::reconstruct::Model::from_bytes(&bytes, &device).unwrap());
+    assert!(shipped.is_ok(), "{:?}", shipped.err());
+}
+
 /// Every float parameter of the trainer's network, by name.
 fn parameters(t: &Trainer) -> weights::TensorMap {
     let mut all = weights::module_tensors(&t.net.unet).unwrap();

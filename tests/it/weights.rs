@@ -42,6 +42,7 @@ fn meta(base_channels: usize) -> WeightsMeta {
                 graph_convs: 2,
                 neighbourhood_points: 0,
             },
+            mesh_trained: true,
         },
         template: TemplateMeta {
             spec,
