@@ -47,8 +47,9 @@ pub enum Layout {
         #[serde(default)]
         first_seed: u64,
         /// Grid, spacing and appearance of the phantoms. Default: the phantoms' defaults.
+        /// Boxed: the options are far larger than the other layouts.
         #[serde(default)]
-        options: PhantomOptions,
+        options: Box<PhantomOptions>,
     },
 }
 
@@ -201,7 +202,7 @@ impl DatasetConfig {
                         source: CaseSource::Phantom {
                             organ: *organ,
                             seed,
-                            options: options.clone(),
+                            options: (**options).clone(),
                         },
                     })
                     .collect());

@@ -24,7 +24,7 @@ use crate::dataset::{DatasetConfig, DatasetError, Layout};
 use crate::mesh::LabeledMesh;
 use crate::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
-use crate::phantom::{OrganPhantom, PhantomOptions};
+use crate::phantom::OrganPhantom;
 use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
 use crate::reconstruct::{Model, ReconstructError, reconstruct};
@@ -167,7 +167,7 @@ impl EvalConfig {
                 organ: self.organ,
                 count: 10,
                 first_seed: 1000,
-                options: PhantomOptions::default(),
+                options: Box::default(),
             },
             root: PathBuf::new(),
         })

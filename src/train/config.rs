@@ -2,7 +2,7 @@
 
 use crate::dataset::{DatasetConfig, Layout};
 use crate::loss::LossWeights;
-use crate::phantom::{OrganPhantom, PhantomOptions};
+use crate::phantom::OrganPhantom;
 use crate::template::{Organ, TemplateSpec};
 use crate::volume::physical::Resampling;
 use crate::volume::preprocess::{Crop, Normalisation};
@@ -208,7 +208,7 @@ impl TrainConfig {
                 organ: self.organ,
                 count: 16,
                 first_seed: 0,
-                options: PhantomOptions::default(),
+                options: Box::default(),
             },
             root: PathBuf::new(),
         })

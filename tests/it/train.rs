@@ -465,9 +465,9 @@ fn voxels_only_training_moves_the_unet_alone_and_its_weights_give_no_mesh() {
     let model = printmesh::reconstruct::Model::from_bytes(&bytes, &device).unwrap();
     assert!(!model.meta.model.mesh_trained);
     let p = printmesh::phantom::generate(Organ::Hippocampus, 5, &Default::default()).unwrap();
-    let e = printmesh::reconstruct::reconstruct(&model, &p.image, &device)
-        .err()
-        .expect("weights trained for voxels only gave a mesh");
+    let Err(e) = printmesh::reconstruct::reconstruct(&model, &p.image, &device) else {
+        panic!("weights trained for voxels only gave a mesh");
+    };
     assert!(e.to_string().contains("voxels only"), "{e}");
     // It is accepted as the localiser of a model of the same organ.
     let shipped = printmesh::reconstruct::service::shipped_model(Organ::Hippocampus, &device)
