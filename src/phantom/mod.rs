@@ -829,29 +829,16 @@ pub(crate) fn keep_largest_components(grid: &Grid, labels: &mut [u16], parts: us
 /// The first wall of `organ`'s template (`A|B`) whose two parts share no voxel face in
 /// `labels`, if any.
 fn missing_wall(grid: &Grid, labels: &[u16], organ: Organ) -> Result<Option<String>, PhantomError> {
-    let spec: crate::template::TemplateSpec = serde_json::from_str(organ.spec_json())
+    let spec = crate::template::TemplateSpec::from_json(organ.spec_json())
         .map_err(|e| PhantomError::Internal(format!("the {} template: {e}", organ.name())))?;
     let parts = organ.parts();
     let label_of = |name: &str| parts.iter().find(|p| p.1 == name).map(|p| p.0);
     let n = parts.len() + 1;
     let mut touch = vec![false; n * n];
-    let [nx, ny, _] = grid.dims;
-    for (v, &a) in labels.iter().enumerate() {
-        if a == 0 {
-            continue;
-        }
-        let (i, j) = (v % nx, (v / nx) % ny);
-        // The +x, +y and +z neighbours: every face once.
-        let next = [
-            (i + 1 < nx).then_some(v + 1),
-            (j + 1 < ny).then_some(v + nx),
-            Some(v + nx * ny).filter(|&u| u < labels.len()),
-        ];
-        for u in next.into_iter().flatten() {
-            let b = labels[u];
+    for (v, &a) in labels.iter().enumerate().filter(|&(_, &a)| a != 0) {
+        for b in grid.face_neighbours(v).map(|u| labels[u]) {
             if b != 0 && b != a {
                 touch[a as usize * n + b as usize] = true;
-                touch[b as usize * n + a as usize] = true;
             }
         }
     }
