@@ -9,8 +9,10 @@
 //! template's subdivision, precomputed on the CPU (`decoder::DecoderTopology`).
 
 pub mod align;
+pub mod conv3;
 pub mod decoder;
 pub mod graph_conv;
+pub mod group_norm;
 pub mod sample;
 pub mod unet;
 

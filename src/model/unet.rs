@@ -15,8 +15,10 @@ use burn::config::Config;
 use burn::module::Module;
 use burn::nn::conv::{Conv3d, Conv3dConfig, ConvTranspose3d, ConvTranspose3dConfig};
 use burn::nn::{GroupNorm, GroupNormConfig, PaddingConfig3d};
-use burn::tensor::activation::leaky_relu;
 use burn::tensor::{Device, Tensor};
+
+use super::conv3::conv3;
+use super::group_norm::group_norm_leaky_relu;
 
 /// Configuration of a [`UNet3d`].
 #[derive(Config, Debug)]
@@ -78,8 +80,17 @@ impl ConvBlock {
     /// - `x`: `[B, in_channels, D, H, W]`
     /// - output: `[B, out_channels, D, H, W]`
     pub fn forward(&self, x: Tensor<5>) -> Tensor<5> {
-        let x = leaky_relu(self.norm1.forward(self.conv1.forward(x)), 0.01);
-        leaky_relu(self.norm2.forward(self.conv2.forward(x)), 0.01)
+        let x = group_norm_leaky_relu(&self.norm1, conv3_of(&self.conv1, x), 0.01);
+        group_norm_leaky_relu(&self.norm2, conv3_of(&self.conv2, x), 0.01)
+    }
+}
+
+/// A block's 3×3×3 convolution through [`conv3`] (our CPU kernels), with the module's own
+/// parameters; a module without a bias (never made by [`ConvBlock::new`]) runs burn's.
+fn conv3_of(conv: &Conv3d, x: Tensor<5>) -> Tensor<5> {
+    match &conv.bias {
+        Some(bias) => conv3(x, conv.weight.val(), bias.val()),
+        None => conv.forward(x),
     }
 }
 

@@ -11,6 +11,7 @@ mod dicom;
 mod evaluation;
 mod export_formats;
 mod hostile;
+mod kernels;
 mod losses;
 mod metrics;
 mod model;

@@ -7,10 +7,12 @@ channels base * 2^l; down = conv 2^3 stride 2; up = transposed conv 2^3 stride 2
 with the skip; head = conv 1^3 to the classes. GroupNorm groups: the largest of 8, 4, 2, 1
 dividing the channels.
 
-Usage: python3 tests/reference/unet_torch.py [--threads N]
-Prints JSON: median seconds of the forward pass at 32^3 / 64^3 / 128^3 and of one training step
-(forward + mean-square loss + backward + Adam) at 32^3, shipped heart configuration (1 input
-channel, 5 classes, 4 levels, 8 base channels), one warm-up then 3 timed runs each.
+Usage: python3 tests/reference/unet_torch.py [--threads N] [--sides 32,64,128] [--reps 3]
+(`printmesh bench --torch PYTHON` runs this script itself, from a copy built into the binary).
+Prints JSON: median seconds of the forward pass (`forward_<side>`) and of one U-Net training
+step (`train_step_<side>`: forward + mean-square loss of the logits + backward + Adam) per side,
+shipped heart configuration (1 input channel, 5 classes, 4 levels, 8 base channels), one
+warm-up then `reps` timed runs each.
 """
 
 import argparse
@@ -73,26 +75,30 @@ def median_time(f, reps=3):
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=0)
+    p.add_argument("--sides", default="32,64,128")
+    p.add_argument("--reps", type=int, default=3)
     a = p.parse_args()
+    sides = [int(s) for s in a.sides.split(",")]
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     net = UNet()
     out = {"torch": torch.__version__, "threads": torch.get_num_threads()}
     with torch.no_grad():
-        for n in (32, 64, 128):
+        for n in sides:
             x = torch.randn(1, 1, n, n, n)
-            out[f"forward_{n}"] = median_time(lambda: net(x))
+            out[f"forward_{n}"] = median_time(lambda: net(x), a.reps)
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
-    x = torch.randn(1, 1, 32, 32, 32)
+    for n in sides:
+        x = torch.randn(1, 1, n, n, n)
 
-    def step():
-        opt.zero_grad()
-        loss = net(x).pow(2).mean()
-        loss.backward()
-        opt.step()
+        def step():
+            opt.zero_grad()
+            loss = net(x).pow(2).mean()
+            loss.backward()
+            opt.step()
 
-    out["train_step_32"] = median_time(step)
+        out[f"train_step_{n}"] = median_time(step, a.reps)
     print(json.dumps(out, indent=1))
 
 

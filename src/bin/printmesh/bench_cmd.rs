@@ -9,6 +9,7 @@ use clap::Args;
 use printmesh::loss::chamfer;
 use printmesh::mesh::intersect::self_intersections;
 use printmesh::metrics::{OrientedPoints, compare};
+use printmesh::model::conv3::set_kernels;
 use printmesh::model::{DecoderTopology, UNet3dConfig};
 use printmesh::phantom::OrganPhantom;
 use printmesh::phantom::{PhantomOptions, generate};
@@ -35,6 +36,133 @@ pub struct BenchArgs {
     /// Replace an existing output file.
     #[arg(long)]
     force: bool,
+    /// Also time the same U-Net in PyTorch on the CPU with this Python (which must have
+    /// torch), from tests/reference/unet_torch.py built into this binary, and give the ratios.
+    #[arg(long, value_name = "PYTHON")]
+    torch: Option<PathBuf>,
+}
+
+/// tests/reference/unet_torch.py, run by `--torch` (fed to Python on its standard input).
+const TORCH_REFERENCE: &str = include_str!("../../../tests/reference/unet_torch.py");
+
+/// What the PyTorch reference measured: its version and threads, and seconds per benchmark
+/// (`forward_<side>`, `train_step_<side>`).
+struct TorchTimes {
+    version: String,
+    threads: u64,
+    seconds: std::collections::BTreeMap<String, f64>,
+}
+
+/// Runs the PyTorch reference with as many threads as flex uses here.
+fn torch_reference(
+    python: &std::path::Path,
+    sides: &[usize],
+    reps: u32,
+) -> Result<TorchTimes, String> {
+    use std::io::Write;
+    let threads = rayon::current_num_threads();
+    let sides: Vec<String> = sides.iter().map(|s| s.to_string()).collect();
+    println!(
+        "PyTorch reference ({}, {threads} threads) ...",
+        python.display()
+    );
+    let mut child = std::process::Command::new(python)
+        .args([
+            "-",
+            "--threads",
+            &threads.to_string(),
+            "--sides",
+            &sides.join(","),
+            "--reps",
+            &reps.to_string(),
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("could not run {}: {e}", python.display()))?;
+    child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(TORCH_REFERENCE.as_bytes())
+        .map_err(|e| {
+            format!(
+                "could not feed the PyTorch reference to {}: {e}",
+                python.display()
+            )
+        })?;
+    let out = child
+        .wait_with_output()
+        .map_err(|e| format!("the PyTorch reference failed: {e}"))?;
+    if !out.status.success() {
+        return Err(format!(
+            "the PyTorch reference failed ({}); is torch installed for {}?",
+            out.status,
+            python.display()
+        ));
+    }
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout)
+        .map_err(|e| format!("the PyTorch reference printed no JSON: {e}"))?;
+    let mut times = TorchTimes {
+        version: json["torch"].as_str().unwrap_or("?").to_string(),
+        threads: json["threads"].as_u64().unwrap_or(0),
+        seconds: Default::default(),
+    };
+    for (key, value) in json.as_object().into_iter().flatten() {
+        if let Some(s) = value
+            .as_f64()
+            .filter(|_| key.starts_with("forward_") || key.starts_with("train_step_"))
+        {
+            println!("{:<44} {:>10.4} s", format!("PyTorch {key}"), s);
+            times.seconds.insert(key.clone(), s);
+        }
+    }
+    Ok(times)
+}
+
+/// The flex rows as ratios to PyTorch's time for the same work (below 1: faster than PyTorch).
+fn torch_table(torch: &TorchTimes, rows: &[Row], sides: &[usize]) -> String {
+    let median = |name: &str| rows.iter().find(|r| r.name == name).map(|r| r.median_s);
+    let mut md = format!(
+        "\n## Against PyTorch\n\nThe same U-Net in PyTorch {} on the CPU ({} threads), \
+         tests/reference/unet_torch.py, run by this command (`--torch`) right after the rows \
+         above. Ratio: printmesh's median / PyTorch's (below 1: printmesh is faster).\n\n\
+         | benchmark | PyTorch s | flex s | flex / PyTorch | flex with burn's conv3d / PyTorch |\n|---|---|---|---|---|\n",
+        torch.version, torch.threads
+    );
+    for &n in sides {
+        for (what, key, ours) in [
+            (
+                "U-Net forward",
+                format!("forward_{n}"),
+                format!("U-Net forward {n}³"),
+            ),
+            (
+                "U-Net training step",
+                format!("train_step_{n}"),
+                format!("U-Net training step {n}³"),
+            ),
+        ] {
+            let Some(&t) = torch.seconds.get(&key) else {
+                continue;
+            };
+            let suffix = if what == "U-Net forward" {
+                ""
+            } else {
+                " autodiff"
+            };
+            let ratio =
+                |name: String| median(&name).map_or("–".to_string(), |s| format!("{:.2}", s / t));
+            let flex = median(&format!("{ours} (flex{suffix})"));
+            md.push_str(&format!(
+                "| {what} {n}³ | {t:.4} | {} | {} | {} |\n",
+                flex.map_or("–".to_string(), |s| format!("{s:.4}")),
+                ratio(format!("{ours} (flex{suffix})")),
+                ratio(format!("{ours} (flex, burn's conv3d{suffix})")),
+            ));
+        }
+    }
+    md
 }
 
 struct Row {
@@ -90,8 +218,8 @@ fn add(rows: &mut Vec<Row>, name: String, s: f64, throughput: String) {
     rows.push(row);
 }
 
-/// The network benchmarks on one device: U-Net forward per grid side, decoder per stage count.
-fn network(
+/// U-Net forward passes of the shipped heart model on one device, per grid side.
+fn unet_forward(
     rows: &mut Vec<Row>,
     reps: u32,
     name: &str,
@@ -118,7 +246,50 @@ fn network(
             ),
         );
     }
-    // Decoder stages on the 32³ features of the shipped model.
+    Ok(())
+}
+
+/// U-Net training steps of the shipped heart configuration on one device, per grid side:
+/// forward, the mean square of the logits, backward and Adam, as
+/// tests/reference/unet_torch.py times them in PyTorch.
+fn unet_training_steps(
+    rows: &mut Vec<Row>,
+    reps: u32,
+    name: &str,
+    device: Device,
+    heart: &[u8],
+    sides: &[usize],
+) -> Result<(), String> {
+    let device = device.autodiff();
+    let model = Model::from_bytes(heart, &device).map_err(|e| e.to_string())?;
+    for &n in sides {
+        let mut unet = model.net.unet.clone();
+        let mut opt = AdamConfig::new().init();
+        let x = Tensor::<5>::random([1, 1, n, n, n], Distribution::Normal(0.0, 1.0), &device);
+        let s = time(reps, || {
+            let loss = unet.forward(x.clone()).logits.powi_scalar(2).mean();
+            let grads = GradientsParams::from_grads(loss.backward(), &unet);
+            unet = opt.step(1e-4, unet.clone(), grads);
+        });
+        add(
+            rows,
+            format!("U-Net training step {n}³ ({name} autodiff)"),
+            s,
+            "forward + backward + Adam".into(),
+        );
+    }
+    Ok(())
+}
+
+/// The decoder's stages on the 32³ features of the shipped heart model, on one device.
+fn decoder_stages(
+    rows: &mut Vec<Row>,
+    reps: u32,
+    name: &str,
+    device: &Device,
+    heart: &[u8],
+) -> Result<(), String> {
+    let model = Model::from_bytes(heart, device).map_err(|e| e.to_string())?;
     let x = Tensor::<5>::random([1, 1, 32, 32, 32], Distribution::Normal(0.0, 1.0), device);
     let out = model.net.unet.forward(x);
     let v0 = model.topology.initial_vertices(device);
@@ -194,17 +365,24 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     } else {
         &[32, 64, 128]
     };
-    network(
-        &mut rows,
-        args.reps,
-        "flex",
-        &Device::flex(),
-        heart,
-        sides,
-        flops,
-    )?;
-
-    training_step(&mut rows, args.reps, "flex", Device::flex(), heart)?;
+    let cpu = Device::flex();
+    unet_forward(&mut rows, args.reps, "flex", &cpu, heart, sides, flops)?;
+    unet_training_steps(&mut rows, args.reps, "flex", cpu.clone(), heart, sides)?;
+    // The baseline of the same run: flex with burn's own 3×3×3 convolution.
+    set_kernels(false);
+    let burn_conv = "flex, burn's conv3d";
+    let result =
+        unet_forward(&mut rows, args.reps, burn_conv, &cpu, heart, sides, flops).and_then(|()| {
+            unet_training_steps(&mut rows, args.reps, burn_conv, cpu.clone(), heart, sides)
+        });
+    set_kernels(true);
+    result?;
+    decoder_stages(&mut rows, args.reps, "flex", &cpu, heart)?;
+    training_step(&mut rows, args.reps, "flex", cpu.clone(), heart)?;
+    let torch = match &args.torch {
+        Some(python) => Some(torch_reference(python, sides, args.reps)?),
+        None => None,
+    };
 
     // Chamfer 10k × 10k on the tensor backend, and the evaluation's exact CPU version.
     {
@@ -272,7 +450,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     // every benchmark after it.
     if args.wgpu {
         let device = Device::wgpu(DeviceKind::DefaultDevice);
-        network(&mut rows, args.reps, "wgpu", &device, heart, sides, flops)?;
+        unet_forward(&mut rows, args.reps, "wgpu", &device, heart, sides, flops)?;
+        decoder_stages(&mut rows, args.reps, "wgpu", &device, heart)?;
         training_step(&mut rows, args.reps, "wgpu", device, heart)?;
     }
 
@@ -299,6 +478,9 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
             r.throughput,
             r.peak_mib
         ));
+    }
+    if let Some(torch) = &torch {
+        md.push_str(&torch_table(torch, &rows, sides));
     }
     if let Some(path) = &args.output {
         crate::output::write_outputs(
