@@ -14,6 +14,7 @@ pub mod decoder;
 pub mod graph_conv;
 pub mod group_norm;
 pub mod sample;
+pub mod strided;
 pub mod unet;
 
 pub use decoder::{

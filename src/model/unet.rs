@@ -19,6 +19,7 @@ use burn::tensor::{Device, Tensor};
 
 use super::conv3::conv3;
 use super::group_norm::group_norm_leaky_relu;
+use super::strided;
 
 /// Configuration of a [`UNet3d`].
 #[derive(Config, Debug)]
@@ -218,14 +219,14 @@ impl UNet3d {
             h = self.encoder[l].forward(h);
             if l + 1 < levels {
                 skips.push(h.clone());
-                h = self.down[l].forward(h);
+                h = strided::down(&self.down[l], h);
             }
         }
         let mut features = Vec::with_capacity(levels);
         features.push(h.clone());
         for (k, (up, block)) in self.up.iter().zip(&self.decoder).enumerate() {
             let skip = skips[levels - 2 - k].clone();
-            h = block.forward(Tensor::cat(vec![up.forward(h), skip], 1));
+            h = block.forward(Tensor::cat(vec![strided::up(up, h), skip], 1));
             features.push(h.clone());
         }
         UNetOutput {

@@ -1,17 +1,20 @@
 //! The U-Net's own operations against burn's, values and all gradients, on the CPU (our
 //! kernels, hand-written backward) and on wgpu (burn's operations behind the same extension):
 //! the 3×3×3 convolution (`printmesh::model::conv3`) against `conv3d`, and the fused
-//! GroupNorm + LeakyReLU (`printmesh::model::group_norm`) against `GroupNorm` + `leaky_relu`.
+//! GroupNorm + LeakyReLU (`printmesh::model::group_norm`) against `GroupNorm` + `leaky_relu`,
+//! and the stride-2 steps (`printmesh::model::strided`) against `Conv3d` / `ConvTranspose3d`.
 
 use burn::backend::ops::ConvOptions;
 use burn::module::Param;
 use burn::nn::GroupNormConfig;
+use burn::nn::conv::{Conv3dConfig, ConvTranspose3dConfig};
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::conv3d;
 use burn::tensor::{Device, DeviceKind, Tensor, TensorData};
 use printmesh::model::conv3::conv3;
 use printmesh::model::conv3::kernel::Isa;
 use printmesh::model::group_norm::group_norm_leaky_relu;
+use printmesh::model::strided;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -214,4 +217,99 @@ fn group_norm_leaky_relu_on_wgpu_matches_the_cpu() {
         &norm_cases()[..1],
         1e-4,
     );
+}
+
+/// `(y, dL/dx, dL/dw, dL/db)` of `L = Σ g·y` for the down (2×2×2, stride 2) or up (transposed)
+/// convolution of the U-Net, by `printmesh::model::strided` or by burn's modules.
+fn run_strided(
+    device: &Device,
+    x: &Tensor<5>,
+    g_seed: u64,
+    upward: bool,
+    ours: bool,
+) -> [Vec<f32>; 4] {
+    let [_, c, ..] = x.dims();
+    let c_out = c + 3;
+    let x = Tensor::<5>::from_data(x.to_data(), device).require_grad();
+    let (y, weight, bias) = if upward {
+        let mut conv = ConvTranspose3dConfig::new([c, c_out], [2, 2, 2])
+            .with_stride([2, 2, 2])
+            .init(device);
+        let mut rng = ChaCha8Rng::seed_from_u64(g_seed);
+        conv.weight =
+            Param::from_tensor(random([c, c_out, 2, 2, 2], &mut rng, device).require_grad());
+        conv.bias = Some(Param::from_tensor(
+            random([c_out], &mut rng, device).require_grad(),
+        ));
+        let y = if ours {
+            strided::up(&conv, x.clone())
+        } else {
+            conv.forward(x.clone())
+        };
+        (y, conv.weight.val(), conv.bias.unwrap().val())
+    } else {
+        let mut conv = Conv3dConfig::new([c, c_out], [2, 2, 2])
+            .with_stride([2, 2, 2])
+            .init(device);
+        let mut rng = ChaCha8Rng::seed_from_u64(g_seed);
+        conv.weight =
+            Param::from_tensor(random([c_out, c, 2, 2, 2], &mut rng, device).require_grad());
+        conv.bias = Some(Param::from_tensor(
+            random([c_out], &mut rng, device).require_grad(),
+        ));
+        let y = if ours {
+            strided::down(&conv, x.clone())
+        } else {
+            conv.forward(x.clone())
+        };
+        (y, conv.weight.val(), conv.bias.unwrap().val())
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(g_seed + 1);
+    let g = random(y.dims(), &mut rng, device);
+    let grads = (y.clone() * g).sum().backward();
+    [
+        values(y),
+        values(x.grad(&grads).expect("x gradient")),
+        values(weight.grad(&grads).expect("weight gradient")),
+        values(bias.grad(&grads).expect("bias gradient")),
+    ]
+}
+
+fn check_strided(device: &Device, shapes: &[[usize; 5]]) {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let cpu = Device::flex();
+    for &shape in shapes {
+        let x = random(shape, &mut rng, &cpu);
+        for upward in [false, true] {
+            let reference = run_strided(&cpu.clone().autodiff(), &x, 11, upward, false);
+            let ours = run_strided(&device.clone().autodiff(), &x, 11, upward, true);
+            for (what, (a, r)) in ["output", "x gradient", "weight gradient", "bias gradient"]
+                .iter()
+                .zip(ours.iter().zip(&reference))
+            {
+                let scale = r.iter().fold(1f32, |m, v| m.max(v.abs()));
+                let diff = max_diff(a, r);
+                let step = if upward { "up" } else { "down" };
+                assert!(
+                    diff <= 1e-5 * scale,
+                    "{step} {what} of {shape:?}: off by {diff} (scale {scale})"
+                );
+            }
+        }
+    }
+}
+
+/// On the CPU the stride-2 steps as shuffles and matrix products match burn's convolutions.
+#[test]
+fn strided_steps_match_burns_convolutions_and_their_gradients_on_the_cpu() {
+    check_strided(
+        &Device::flex(),
+        &[[1, 3, 4, 6, 8], [2, 8, 2, 2, 4], [1, 1, 6, 4, 2]],
+    );
+}
+
+/// On wgpu (burn's reshape and permute behind the same extension) the results are the CPU's.
+#[test]
+fn strided_steps_on_wgpu_match_the_cpu() {
+    check_strided(&Device::wgpu(DeviceKind::DefaultDevice), &[[1, 3, 4, 6, 8]]);
 }

@@ -127,7 +127,7 @@ fn torch_table(torch: &TorchTimes, rows: &[Row], sides: &[usize]) -> String {
         "\n## Against PyTorch\n\nThe same U-Net in PyTorch {} on the CPU ({} threads), \
          tests/reference/unet_torch.py, run by this command (`--torch`) right after the rows \
          above. Ratio: printmesh's median / PyTorch's (below 1: printmesh is faster).\n\n\
-         | benchmark | PyTorch s | flex s | flex / PyTorch | flex with burn's conv3d / PyTorch |\n|---|---|---|---|---|\n",
+         | benchmark | PyTorch s | flex s | flex / PyTorch | flex with burn's own ops / PyTorch |\n|---|---|---|---|---|\n",
         torch.version, torch.threads
     );
     for &n in sides {
@@ -158,7 +158,7 @@ fn torch_table(torch: &TorchTimes, rows: &[Row], sides: &[usize]) -> String {
                 "| {what} {n}³ | {t:.4} | {} | {} | {} |\n",
                 flex.map_or("–".to_string(), |s| format!("{s:.4}")),
                 ratio(format!("{ours} (flex{suffix})")),
-                ratio(format!("{ours} (flex, burn's conv3d{suffix})")),
+                ratio(format!("{ours} (flex, burn's ops{suffix})")),
             ));
         }
     }
@@ -368,9 +368,9 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let cpu = Device::flex();
     unet_forward(&mut rows, args.reps, "flex", &cpu, heart, sides, flops)?;
     unet_training_steps(&mut rows, args.reps, "flex", cpu.clone(), heart, sides)?;
-    // The baseline of the same run: flex with burn's own 3×3×3 convolution.
+    // The baseline of the same run: flex with burn's own operations for all of the U-Net.
     set_kernels(false);
-    let burn_conv = "flex, burn's conv3d";
+    let burn_conv = "flex, burn's ops";
     let result =
         unet_forward(&mut rows, args.reps, burn_conv, &cpu, heart, sides, flops).and_then(|()| {
             unet_training_steps(&mut rows, args.reps, burn_conv, cpu.clone(), heart, sides)

@@ -16,6 +16,9 @@
 //!   weights for one input channel and tap are 8 consecutive floats (broadcast loads);
 //! - work is split over `(batch, output-channel block, depth)` rows (forward) or over depth
 //!   planes with per-thread partial sums (weight gradient), through rayon natively.
+// Off x86-64 (wasm32 included) only the shared scaffolding compiles and `Isa::None` is all
+// `Isa::detect` says, so the kernels' arguments and helpers go unused there.
+#![cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, dead_code))]
 
 /// Voxels of a row computed together: one AVX-512 register, two AVX2 registers.
 const LANES: usize = 16;

@@ -69,8 +69,9 @@ impl Conv3Backend for Cube {}
 /// Whether flex runs our kernels (true unless [`set_kernels`] turned them off).
 static KERNELS: AtomicBool = AtomicBool::new(true);
 
-/// Turns our CPU kernels (this convolution and [`crate::model::group_norm`]) on or off for
-/// the whole process; off, flex runs burn's own operations. For measuring one against the
+/// Turns our kernels (this convolution, [`crate::model::group_norm`] and
+/// [`crate::model::strided`]) on or off for the whole process; off, burn's own operations
+/// run. For measuring one against the
 /// other in the same run (`printmesh bench`).
 pub fn set_kernels(enabled: bool) {
     KERNELS.store(enabled, Ordering::Relaxed);
