@@ -42,6 +42,23 @@ pub struct BenchArgs {
     torch: Option<PathBuf>,
 }
 
+/// The machine a run measured: the CPU's model name (Linux), the threads, and which of the
+/// 3×3×3 convolution kernels runs (their speed differs by ISA, so figures only compare within
+/// one machine).
+fn machine() -> String {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let model = cpuinfo
+        .lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map_or("unknown CPU", str::trim);
+    format!(
+        "{model}, {} threads; 3×3×3 convolution kernels: {:?}",
+        rayon::current_num_threads(),
+        printmesh::model::conv3::kernel::Isa::detect()
+    )
+}
+
 /// tests/reference/unet_torch.py, run by `--torch` (fed to Python on its standard input).
 const TORCH_REFERENCE: &str = include_str!("../../../tests/reference/unet_torch.py");
 
@@ -359,6 +376,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     let heart = default_weights(Organ::Heart).ok_or("no shipped heart model in this build")?;
     let cfg = UNet3dConfig::new(1, 5).with_levels(4).with_base_channels(8);
     let flops = cfg.flops_per_voxel();
+    println!("Machine: {}", machine());
     println!("U-Net (shipped heart config: 4 levels, 8 base channels): {flops:.0} FLOP per voxel");
     let sides: &[usize] = if args.quick {
         &[32, 64]
@@ -460,13 +478,19 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         .find(|r| r.name.starts_with("U-Net forward 32³ (flex)"))
         .map_or(1.0, |r| r.median_s);
     let mut md = format!(
-        "# printmesh bench\n\n`printmesh bench --reps {}{}{}`; median of {} runs after a warm-up. \
+        "# printmesh bench\n\n`printmesh bench --reps {}{}{}{}` on {}; median of {} runs after a warm-up. \
          U-Net: {flops:.0} FLOP per voxel (convolutions). Ratio: median / U-Net forward 32³ \
          (flex) of the same run. Peak RSS: the process's resident peak while that benchmark ran \
          (its inputs included).\n\n| benchmark | median s | ratio | throughput | peak RSS MiB |\n|---|---|---|---|---|\n",
         args.reps,
         if args.quick { " --quick" } else { "" },
         if args.wgpu { " --wgpu" } else { "" },
+        if args.torch.is_some() {
+            " --torch PYTHON"
+        } else {
+            ""
+        },
+        machine(),
         args.reps
     );
     for r in &rows {

@@ -2,6 +2,7 @@
 
 mod bench_cmd;
 mod eval_cmd;
+mod heap;
 mod info_cmd;
 mod low_data_cmd;
 mod output;
@@ -75,6 +76,7 @@ impl DeviceArg {
 }
 
 fn main() -> ExitCode {
+    heap::retain_freed_memory();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Template(args) => template_cmd::run(args),

@@ -24,9 +24,10 @@
 const LANES: usize = 16;
 /// Output channels computed together in the forward kernel.
 const BLOCK: usize = 8;
-/// Rows of a depth plane whose weight-gradient sums are gathered in registers before they
-/// are added up (few enough that their input and gradient rows stay in L1).
-const GRAD_ROWS: usize = 4;
+/// Chunk steps a weight-gradient accumulator takes before its horizontal sum: enough that
+/// the sums cost little beside the FMAs, few enough that one output-channel block's
+/// gradient rows (8 channels × the rows they span) stay in L1.
+const GRAD_STEPS: usize = 32;
 
 /// The instruction set a kernel is compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,6 +87,11 @@ impl Dims {
     /// Whether the volume holds no element.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Rows of a weight-gradient block: [`GRAD_STEPS`] chunk steps, at least 4 rows.
+    fn grad_rows(&self) -> usize {
+        (GRAD_STEPS / self.chunks()).clamp(4, self.h.max(4))
     }
 
     fn chunks(&self) -> usize {
@@ -371,7 +377,7 @@ unsafe fn weight_grad_plane(
 mod x86 {
     //! The kernels proper. Pointer arithmetic stays inside the padded buffers: every row
     //! read is `LANES + 2` floats from a chunk start, and rows hold whole chunks + 2 halos.
-    use super::{BLOCK, GRAD_ROWS, LANES, Padded, Row, RowsOut};
+    use super::{BLOCK, LANES, Padded, Row, RowsOut};
     use std::arch::x86_64::*;
 
     /// Where the padded input row of channel `c`, plane `z`, row `y` starts.
@@ -392,37 +398,68 @@ mod x86 {
         unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), out.0.add(at), len) };
     }
 
+    /// `T` read from `p` whatever its alignment, as one plain load in every profile.
+    ///
+    /// core's `_mm*_loadu_ps` copy through `copy_nonoverlapping`, and `ptr::add` checks for
+    /// overflow, whose debug-build UB checks put branches and a stack round trip on every
+    /// load of these kernels (the dev profile, which tests and `printmesh bench` run, was
+    /// 4× slower); the kernels therefore read through this and step with `wrapping_add`.
+    ///
+    /// # Safety
+    /// `p` points at a readable `T` (alignment not required).
+    #[inline(always)]
+    unsafe fn read<T: Copy>(p: *const T) -> T {
+        #[repr(C, packed)]
+        #[derive(Clone, Copy)]
+        struct Unaligned<U: Copy>(U);
+        // SAFETY: forwarded from the caller; a packed struct has alignment 1.
+        unsafe { (*p.cast::<Unaligned<T>>()).0 }
+    }
+
+    /// Offsets from a padded row start to the rows of the 9 (kz, ky) taps, in weight order.
+    /// Every index the kernels form is computed outside their inner loops, which only step
+    /// pointers: in the (overflow-checked) dev profile an index expression per FMA cost 4×.
+    #[inline(always)]
+    fn tap_rows(x: &Padded) -> [usize; 9] {
+        let plane = x.rows * x.row;
+        let mut taps = [0; 9];
+        for (t, tap) in taps.iter_mut().enumerate() {
+            *tap = (t / 3) * plane + (t % 3) * x.row;
+        }
+        taps
+    }
+
     /// # Safety
     /// The CPU has AVX-512F; see [`super::forward_row`].
     #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn forward_row_avx512(row: &Row, out: &RowsOut) {
         let x = row.x;
-        let data = x.data.as_ptr();
-        let weights = row.weights.as_ptr();
+        let taps = tap_rows(x);
         let channels = (row.c_out - row.block * BLOCK).min(BLOCK);
+        let mut lanes = [0f32; LANES];
         for chunk in 0..x.dims.chunks() {
             let mut acc = [_mm512_setzero_ps(); BLOCK];
             for (o, a) in acc.iter_mut().enumerate() {
                 *a = _mm512_set1_ps(row.bias[o]);
             }
+            let mut w = row.weights.as_ptr();
             for c in 0..x.dims.c {
-                for kz in 0..3 {
-                    for ky in 0..3 {
-                        let start = row_start(x, row.n, c, row.z + kz, row.y + ky) + chunk * LANES;
-                        for kx in 0..3 {
-                            // SAFETY: `start + kx + 16 <= start + LANES + 2`, inside the row.
-                            let v = unsafe { _mm512_loadu_ps(data.add(start + kx)) };
-                            let w = (c * 27 + kz * 9 + ky * 3 + kx) * BLOCK;
-                            for (o, a) in acc.iter_mut().enumerate() {
-                                // SAFETY: the block's weights hold C_in·27·8 floats.
-                                let b = _mm512_set1_ps(unsafe { *weights.add(w + o) });
-                                *a = _mm512_fmadd_ps(b, v, *a);
-                            }
+                let start = row_start(x, row.n, c, row.z, row.y) + chunk * LANES;
+                for &tap in &taps {
+                    // The tap's row lies inside the padded volume (its halo).
+                    let p = x.data.as_ptr().wrapping_add(start + tap);
+                    for kx in 0..3 {
+                        // SAFETY: `kx + 16 <= LANES + 2`, inside the row.
+                        let v = unsafe { read(p.wrapping_add(kx).cast::<__m512>()) };
+                        for (o, a) in acc.iter_mut().enumerate() {
+                            // SAFETY: `w` walks the block's C_in·27·8 weights in order.
+                            let b = _mm512_set1_ps(unsafe { read(w.wrapping_add(o)) });
+                            *a = _mm512_fmadd_ps(b, v, *a);
                         }
+                        w = w.wrapping_add(BLOCK);
                     }
                 }
             }
-            let mut lanes = [0f32; LANES];
             for (o, a) in acc.iter().enumerate().take(channels) {
                 // SAFETY: `lanes` holds 16 floats.
                 unsafe { _mm512_storeu_ps(lanes.as_mut_ptr(), *a) };
@@ -437,12 +474,11 @@ mod x86 {
     #[target_feature(enable = "avx2,fma")]
     pub(super) unsafe fn forward_row_avx2(row: &Row, out: &RowsOut) {
         let x = row.x;
-        let data = x.data.as_ptr();
-        let weights = row.weights.as_ptr();
+        let taps = tap_rows(x);
         let channels = (row.c_out - row.block * BLOCK).min(BLOCK);
+        let mut lanes = [0f32; LANES];
         // Two passes of 4 channels × 2 registers: 8 accumulators of the 16 ymm registers.
-        for half in 0..2 {
-            let first = half * 4;
+        for first in [0, 4] {
             if first >= channels {
                 break;
             }
@@ -451,47 +487,39 @@ mod x86 {
                 for (o, a) in acc.iter_mut().enumerate() {
                     *a = [_mm256_set1_ps(row.bias[first + o]); 2];
                 }
+                let mut w = row.weights.as_ptr().wrapping_add(first);
                 for c in 0..x.dims.c {
-                    for kz in 0..3 {
-                        for ky in 0..3 {
-                            let start =
-                                row_start(x, row.n, c, row.z + kz, row.y + ky) + chunk * LANES;
-                            for kx in 0..3 {
-                                // SAFETY: both loads end by `start + kx + 16`, inside the row.
-                                let v = unsafe {
-                                    [
-                                        _mm256_loadu_ps(data.add(start + kx)),
-                                        _mm256_loadu_ps(data.add(start + kx + 8)),
-                                    ]
-                                };
-                                let w = (c * 27 + kz * 9 + ky * 3 + kx) * BLOCK + first;
-                                for (o, a) in acc.iter_mut().enumerate() {
-                                    // SAFETY: the block's weights hold C_in·27·8 floats.
-                                    let b = _mm256_set1_ps(unsafe { *weights.add(w + o) });
-                                    a[0] = _mm256_fmadd_ps(b, v[0], a[0]);
-                                    a[1] = _mm256_fmadd_ps(b, v[1], a[1]);
-                                }
+                    let start = row_start(x, row.n, c, row.z, row.y) + chunk * LANES;
+                    for &tap in &taps {
+                        // The tap's row lies inside the padded volume (its halo).
+                        let p = x.data.as_ptr().wrapping_add(start + tap);
+                        for kx in 0..3 {
+                            // SAFETY: both loads end by `kx + 16`, inside the row.
+                            let v = unsafe {
+                                [
+                                    read(p.wrapping_add(kx).cast::<__m256>()),
+                                    read(p.wrapping_add(kx + 8).cast::<__m256>()),
+                                ]
+                            };
+                            for (o, a) in acc.iter_mut().enumerate() {
+                                // SAFETY: `w` walks the block's C_in·27·8 weights in order.
+                                let b = _mm256_set1_ps(unsafe { read(w.wrapping_add(o)) });
+                                a[0] = _mm256_fmadd_ps(b, v[0], a[0]);
+                                a[1] = _mm256_fmadd_ps(b, v[1], a[1]);
                             }
+                            w = w.wrapping_add(BLOCK);
                         }
                     }
                 }
-                let mut lanes = [0f32; LANES];
                 for (o, a) in acc.iter().enumerate().take(channels - first) {
                     // SAFETY: `lanes` holds 16 floats.
                     unsafe {
                         _mm256_storeu_ps(lanes.as_mut_ptr(), a[0]);
-                        _mm256_storeu_ps(lanes.as_mut_ptr().add(8), a[1]);
+                        _mm256_storeu_ps(lanes.as_mut_ptr().wrapping_add(8), a[1]);
                     }
+                    let channel = row.block * BLOCK + first + o;
                     // SAFETY: `first + o < channels`, a real output channel.
-                    unsafe {
-                        store(
-                            row,
-                            out,
-                            row.block * BLOCK + first + o,
-                            chunk * LANES,
-                            &lanes,
-                        )
-                    };
+                    unsafe { store(row, out, channel, chunk * LANES, &lanes) };
                 }
             }
         }
@@ -506,8 +534,9 @@ mod x86 {
     /// # Safety
     /// The CPU has AVX-512F; see [`super::weight_grad_plane`].
     ///
-    /// 8 output channels × 3 taps along x = 24 accumulators, summed over blocks of
-    /// [`GRAD_ROWS`] rows whose input and gradient rows stay in L1.
+    /// 8 output channels × 3 taps along x = 24 accumulators, summed over blocks of rows
+    /// ([`super::Dims::grad_rows`]); the output-channel block is the outer loop so its
+    /// gradient rows stay in L1 while every input channel and tap passes over them.
     #[target_feature(enable = "avx512f,fma")]
     pub(super) unsafe fn weight_grad_plane_avx512(
         x: &Padded,
@@ -518,44 +547,52 @@ mod x86 {
         sums: &mut [f32],
     ) {
         let d = x.dims;
-        let xs = x.data.as_ptr();
-        let gs = grad.data.as_ptr();
+        let taps = tap_rows(x);
         let g_channel = grad.channel_volume();
-        for y0 in (0..d.h).step_by(GRAD_ROWS) {
-            for c in 0..d.c {
-                for kz in 0..3 {
-                    for ky in 0..3 {
-                        for first in (0..c_out).step_by(BLOCK) {
-                            let mut acc = [[_mm512_setzero_ps(); 3]; BLOCK];
-                            for y in y0..(y0 + GRAD_ROWS).min(d.h) {
-                                let xr = row_start(x, n, c, z + kz, y + ky);
-                                let gr = row_start(grad, n, first, z, y);
-                                for chunk in 0..d.chunks() {
-                                    let at = chunk * LANES;
-                                    // SAFETY: inside the padded rows (see the module doc).
-                                    let v = unsafe {
-                                        [
-                                            _mm512_loadu_ps(xs.add(xr + at)),
-                                            _mm512_loadu_ps(xs.add(xr + at + 1)),
-                                            _mm512_loadu_ps(xs.add(xr + at + 2)),
-                                        ]
-                                    };
-                                    for (o, a) in acc.iter_mut().enumerate() {
-                                        // SAFETY: the gradient's channels are padded to 8.
-                                        let g = unsafe {
-                                            _mm512_loadu_ps(gs.add(gr + o * g_channel + at))
-                                        };
-                                        a[0] = _mm512_fmadd_ps(g, v[0], a[0]);
-                                        a[1] = _mm512_fmadd_ps(g, v[1], a[1]);
-                                        a[2] = _mm512_fmadd_ps(g, v[2], a[2]);
-                                    }
+        let mut g_offsets = [0; BLOCK];
+        for (o, offset) in g_offsets.iter_mut().enumerate() {
+            *offset = o * g_channel;
+        }
+        let rows = d.grad_rows();
+        for y0 in (0..d.h).step_by(rows) {
+            let y1 = (y0 + rows).min(d.h);
+            for first in (0..c_out).step_by(BLOCK) {
+                for c in 0..d.c {
+                    for (t, &tap) in taps.iter().enumerate() {
+                        let mut acc = [[_mm512_setzero_ps(); 3]; BLOCK];
+                        for y in y0..y1 {
+                            // Both row starts lie inside their padded volumes.
+                            let mut xp =
+                                x.data.as_ptr().wrapping_add(row_start(x, n, c, z, y) + tap);
+                            let mut gp = grad
+                                .data
+                                .as_ptr()
+                                .wrapping_add(row_start(grad, n, first, z, y));
+                            for _ in 0..d.chunks() {
+                                // SAFETY: inside the padded rows (see the module doc).
+                                let v = unsafe {
+                                    [
+                                        read(xp.cast::<__m512>()),
+                                        read(xp.wrapping_add(1).cast::<__m512>()),
+                                        read(xp.wrapping_add(2).cast::<__m512>()),
+                                    ]
+                                };
+                                for (a, &offset) in acc.iter_mut().zip(&g_offsets) {
+                                    // SAFETY: the gradient's channels are padded to 8.
+                                    let g =
+                                        unsafe { read(gp.wrapping_add(offset).cast::<__m512>()) };
+                                    a[0] = _mm512_fmadd_ps(g, v[0], a[0]);
+                                    a[1] = _mm512_fmadd_ps(g, v[1], a[1]);
+                                    a[2] = _mm512_fmadd_ps(g, v[2], a[2]);
                                 }
+                                xp = xp.wrapping_add(LANES);
+                                gp = gp.wrapping_add(LANES);
                             }
-                            for (o, a) in acc.iter().enumerate().take(c_out - first) {
-                                let base = ((first + o) * d.c + c) * 27 + kz * 9 + ky * 3;
-                                for (kx, v) in a.iter().enumerate() {
-                                    sums[base + kx] += sum512(*v);
-                                }
+                        }
+                        for (o, a) in acc.iter().enumerate().take(c_out - first) {
+                            let base = ((first + o) * d.c + c) * 27 + t * 3;
+                            for (kx, v) in a.iter().enumerate() {
+                                sums[base + kx] += sum512(*v);
                             }
                         }
                     }
@@ -585,44 +622,51 @@ mod x86 {
         sums: &mut [f32],
     ) {
         let d = x.dims;
-        let xs = x.data.as_ptr();
-        let gs = grad.data.as_ptr();
+        let taps = tap_rows(x);
         let g_channel = grad.channel_volume();
-        for y0 in (0..d.h).step_by(GRAD_ROWS) {
-            for c in 0..d.c {
-                for kz in 0..3 {
-                    for ky in 0..3 {
-                        // 4 channels × 3 taps = 12 of the 16 ymm registers.
-                        for first in (0..c_out).step_by(4) {
-                            let mut acc = [[_mm256_setzero_ps(); 3]; 4];
-                            for y in y0..(y0 + GRAD_ROWS).min(d.h) {
-                                let xr = row_start(x, n, c, z + kz, y + ky);
-                                let gr = row_start(grad, n, first, z, y);
-                                for at in (0..d.chunks() * LANES).step_by(8) {
-                                    // SAFETY: inside the padded rows (see the module doc).
-                                    let v = unsafe {
-                                        [
-                                            _mm256_loadu_ps(xs.add(xr + at)),
-                                            _mm256_loadu_ps(xs.add(xr + at + 1)),
-                                            _mm256_loadu_ps(xs.add(xr + at + 2)),
-                                        ]
-                                    };
-                                    for (o, a) in acc.iter_mut().enumerate() {
-                                        // SAFETY: the gradient's channels are padded to 8.
-                                        let g = unsafe {
-                                            _mm256_loadu_ps(gs.add(gr + o * g_channel + at))
-                                        };
-                                        a[0] = _mm256_fmadd_ps(g, v[0], a[0]);
-                                        a[1] = _mm256_fmadd_ps(g, v[1], a[1]);
-                                        a[2] = _mm256_fmadd_ps(g, v[2], a[2]);
-                                    }
+        let g_offsets = [0, g_channel, 2 * g_channel, 3 * g_channel];
+        let steps = d.chunks() * LANES / 8;
+        let rows = d.grad_rows();
+        for y0 in (0..d.h).step_by(rows) {
+            let y1 = (y0 + rows).min(d.h);
+            // 4 channels × 3 taps = 12 of the 16 ymm registers.
+            for first in (0..c_out).step_by(4) {
+                for c in 0..d.c {
+                    for (t, &tap) in taps.iter().enumerate() {
+                        let mut acc = [[_mm256_setzero_ps(); 3]; 4];
+                        for y in y0..y1 {
+                            // Both row starts lie inside their padded volumes.
+                            let mut xp =
+                                x.data.as_ptr().wrapping_add(row_start(x, n, c, z, y) + tap);
+                            let mut gp = grad
+                                .data
+                                .as_ptr()
+                                .wrapping_add(row_start(grad, n, first, z, y));
+                            for _ in 0..steps {
+                                // SAFETY: inside the padded rows (see the module doc).
+                                let v = unsafe {
+                                    [
+                                        read(xp.cast::<__m256>()),
+                                        read(xp.wrapping_add(1).cast::<__m256>()),
+                                        read(xp.wrapping_add(2).cast::<__m256>()),
+                                    ]
+                                };
+                                for (a, &offset) in acc.iter_mut().zip(&g_offsets) {
+                                    // SAFETY: the gradient's channels are padded to 8.
+                                    let g =
+                                        unsafe { read(gp.wrapping_add(offset).cast::<__m256>()) };
+                                    a[0] = _mm256_fmadd_ps(g, v[0], a[0]);
+                                    a[1] = _mm256_fmadd_ps(g, v[1], a[1]);
+                                    a[2] = _mm256_fmadd_ps(g, v[2], a[2]);
                                 }
+                                xp = xp.wrapping_add(8);
+                                gp = gp.wrapping_add(8);
                             }
-                            for (o, a) in acc.iter().enumerate().take(c_out.saturating_sub(first)) {
-                                let base = ((first + o) * d.c + c) * 27 + kz * 9 + ky * 3;
-                                for (kx, v) in a.iter().enumerate() {
-                                    sums[base + kx] += sum256(*v);
-                                }
+                        }
+                        for (o, a) in acc.iter().enumerate().take(c_out.saturating_sub(first)) {
+                            let base = ((first + o) * d.c + c) * 27 + t * 3;
+                            for (kx, v) in a.iter().enumerate() {
+                                sums[base + kx] += sum256(*v);
                             }
                         }
                     }

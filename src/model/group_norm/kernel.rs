@@ -4,8 +4,10 @@
 //! Written by hand because the U-Net applies this pair after every 3×3×3 convolution, and
 //! burn composes it from about ten whole-tensor operations forward and twice as many
 //! backward (its LeakyReLU backward alone, a masked select, took 11 % of a 64³ training
-//! step); here each group's block of memory is read twice per direction. Plain loops over
-//! slices, which the compiler vectorises; the statistics are summed in f64.
+//! step); here each group's block of memory is read twice forward and three times backward.
+//! Plain loops over slices, which the compiler vectorises: sums run in 16 f32 lanes over
+//! blocks of [`SUM_BLOCK`] elements, then in f64 across blocks, so a group of a 128³ volume
+//! is summed as accurately as in f64 without a serial f64 chain per element.
 //!
 //! The formula is burn's `GroupNorm` (biased variance, `eps` inside the square root, a
 //! per-channel affine) then `leaky_relu` (slope where the value is below 0).
@@ -38,19 +40,55 @@ impl GroupDims {
     }
 }
 
-/// The mean and `1 / sqrt(var + eps)` of one group's values.
+/// Lanes of the f32 partial sums (one AVX-512 register, two AVX2 or four simd128 ones).
+const LANES: usize = 16;
+/// Elements summed in f32 lanes before the partial sums are added up in f64.
+const SUM_BLOCK: usize = 2048;
+
+/// `Σ f(a[i], b[i])` for both of `f`'s outputs, over slices of equal length.
+#[inline(always)]
+fn sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> [f32; 2]) -> [f64; 2] {
+    debug_assert_eq!(a.len(), b.len());
+    let mut total = [0f64; 2];
+    for (a, b) in a.chunks(SUM_BLOCK).zip(b.chunks(SUM_BLOCK)) {
+        let mut lanes = [[0f32; LANES]; 2];
+        let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+        let tail = a_chunks.remainder().iter().zip(b_chunks.remainder());
+        for (a, b) in a_chunks.zip(b_chunks) {
+            for l in 0..LANES {
+                let [p, q] = f(a[l], b[l]);
+                lanes[0][l] += p;
+                lanes[1][l] += q;
+            }
+        }
+        for (l, (&a, &b)) in tail.enumerate() {
+            let [p, q] = f(a, b);
+            lanes[0][l] += p;
+            lanes[1][l] += q;
+        }
+        for (total, lanes) in total.iter_mut().zip(&lanes) {
+            *total += lanes.iter().map(|&v| v as f64).sum::<f64>();
+        }
+    }
+    total
+}
+
+/// The mean and `1 / sqrt(var + eps)` of one group's values, in one pass: the sums are of
+/// the values shifted by the first one, which keeps `E[d²] − E[d]²` free of cancellation
+/// when the mean is large against the spread.
 fn statistics(values: &[f32], epsilon: f64) -> (f32, f32) {
     let count = values.len() as f64;
-    let mean = values.iter().map(|&v| v as f64).sum::<f64>() / count;
-    let var = values
-        .iter()
-        .map(|&v| {
-            let d = v as f64 - mean;
-            d * d
-        })
-        .sum::<f64>()
-        / count;
-    (mean as f32, (1.0 / (var + epsilon).sqrt()) as f32)
+    let shift = values.first().copied().unwrap_or(0.0);
+    let [sum, sum_sq] = sums(values, values, |v, _| {
+        let d = v - shift;
+        [d, d * d]
+    });
+    let mean = sum / count;
+    let var = (sum_sq / count - mean * mean).max(0.0);
+    (
+        (shift as f64 + mean) as f32,
+        (1.0 / (var + epsilon).sqrt()) as f32,
+    )
 }
 
 /// `f(index, chunk)` over chunks of `len` of `data`, in parallel where rayon is.
@@ -123,7 +161,7 @@ pub fn backward(
         .zip(channel_sums.chunks_mut(cpg))
         .collect();
     for_each_group(&mut work, 1, |index, item| {
-        let (dx, sums) = &mut item[0];
+        let (dx, channel_sums) = &mut item[0];
         let input = &x[index * per_group..][..per_group];
         let grad = &dy[index * per_group..][..per_group];
         let (mean, rstd) = statistics(input, epsilon);
@@ -132,16 +170,14 @@ pub fn backward(
         let (mut sum_dxhat, mut sum_dxhat_xhat) = (0f64, 0f64);
         for k in 0..cpg {
             let (g, b) = (gamma[first + k], beta[first + k]);
-            let (mut sum_du_xhat, mut sum_du) = (0f64, 0f64);
             let range = k * spatial..(k + 1) * spatial;
-            for (&v, &d) in input[range.clone()].iter().zip(&grad[range]) {
+            let [sum_du_xhat, sum_du] = sums(&input[range.clone()], &grad[range], |v, d| {
                 let xhat = (v - mean) * rstd;
                 let u = xhat * g + b;
                 let du = if u < 0.0 { d * slope } else { d };
-                sum_du_xhat += (du * xhat) as f64;
-                sum_du += du as f64;
-            }
-            sums[k] = [sum_du_xhat, sum_du];
+                [du * xhat, du]
+            });
+            channel_sums[k] = [sum_du_xhat, sum_du];
             sum_dxhat += sum_du * g as f64;
             sum_dxhat_xhat += sum_du_xhat * g as f64;
         }
@@ -247,5 +283,32 @@ mod tests {
             let d = numeric(&bd, c, &|b| loss(&xd, dims, &gd, b, &wd, eps, slope));
             assert!((dbeta[c] as f64 - d).abs() < 1e-3, "dbeta {c}");
         }
+    }
+
+    /// A group far larger than one summing block, whose mean is large against its spread:
+    /// the block-wise f32 sums must still give f64's statistics.
+    #[test]
+    fn statistics_of_a_large_offset_group_match_f64() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let values: Vec<f32> = (0..SUM_BLOCK * 5 + 37)
+            .map(|_| 1000.0 + rng.random_range(-0.5f32..0.5))
+            .collect();
+        let count = values.len() as f64;
+        let mean = values.iter().map(|&v| v as f64).sum::<f64>() / count;
+        let var = values
+            .iter()
+            .map(|&v| (v as f64 - mean).powi(2))
+            .sum::<f64>()
+            / count;
+        let (got_mean, got_rstd) = statistics(&values, 1e-5);
+        assert!(
+            (got_mean as f64 - mean).abs() < 1e-4,
+            "{got_mean} vs {mean}"
+        );
+        let rstd = 1.0 / (var + 1e-5).sqrt();
+        assert!(
+            (got_rstd as f64 / rstd - 1.0).abs() < 1e-4,
+            "{got_rstd} vs {rstd}"
+        );
     }
 }

@@ -1,0 +1,20 @@
+//! Keeps freed memory in the process instead of handing it back to the kernel.
+//!
+//! A 128³ volume of 8 channels is 64 MiB; glibc serves every allocation above 32 MiB with
+//! its own `mmap` and unmaps it on free, so each of the network's hundreds of tensors per
+//! step arrives as fresh pages that fault in one by one. On this project's 2-core VMs that
+//! was a third of a 128³ training step (system time), and an element-wise LeakyReLU ran at
+//! 2 GB/s. Serving large blocks from the heap and never trimming it reuses the same pages
+//! (`printmesh bench`: LeakyReLU 6×, the 128³ U-Net step faster). The resident size then stays
+//! at the run's peak, which is what a training or reconstruction run reaches anyway.
+
+/// Tells glibc's allocator to serve large blocks from its heap and keep freed memory.
+/// Elsewhere (other C libraries, other systems) the allocator keeps its own policy.
+pub fn retain_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only changes allocator parameters; called before any thread starts.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_MAX, 0);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
