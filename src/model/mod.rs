@@ -11,6 +11,7 @@
 pub mod align;
 pub mod conv3;
 pub mod decoder;
+mod flex_slices;
 pub mod graph_conv;
 pub mod group_norm;
 pub mod sample;

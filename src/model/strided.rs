@@ -13,7 +13,9 @@
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Cube, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::conv::{Conv3d, ConvTranspose3d};
-use burn::tensor::{DType, Shape, Tensor, TensorData};
+
+use super::flex_slices::{contiguous_f32, flex_tensor, values};
+use burn::tensor::Tensor;
 
 /// Backends that move 2×2×2 blocks to channels and back.
 #[backend_extension(Flex, Cube, Autodiff: cfg(not(target_arch = "wasm32")))]
@@ -112,29 +114,14 @@ fn for_each_plane(data: &mut [f32], len: usize, f: impl Fn(usize, &mut [f32]) + 
         .for_each(|(i, chunk)| f(i, chunk));
 }
 
-/// The `f32` values of a flex tensor, or `None` for another dtype.
-fn flex_values(tensor: &FloatTensor<Flex>) -> Option<Vec<f32>> {
-    (tensor.dtype() == DType::F32)
-        .then(|| {
-            tensor
-                .to_contiguous()
-                .as_slice::<f32>()
-                .map(<[f32]>::to_vec)
-        })
-        .flatten()
-}
-
-fn flex_tensor(values: Vec<f32>, shape: Vec<usize>) -> FloatTensor<Flex> {
-    burn::backend::flex::FlexTensor::from_data(TensorData::new(values, Shape::from(shape)))
-}
-
 impl ShuffleBackend for Flex {
     fn space_to_depth(x: FloatTensor<Self>) -> FloatTensor<Self> {
         let [n, c, d, h, w]: [usize; 5] = x.shape().dims();
-        let Some(values) = flex_values(&x) else {
+        let Some(x) = contiguous_f32(&x) else {
             return permuted_to_depth::<Self>(x);
         };
         let plane = d * h * w;
+        let values = values(&x);
         let mut out = vec![0f32; values.len()];
         for_each_plane(&mut out, plane, |i, blocks| {
             rows::to_blocks(&values[i * plane..][..plane], blocks, [d, h, w]);
@@ -145,10 +132,11 @@ impl ShuffleBackend for Flex {
     fn depth_to_space(x: FloatTensor<Self>, d: usize, h: usize, w: usize) -> FloatTensor<Self> {
         let [n, c8, _]: [usize; 3] = x.shape().dims();
         let c = c8 / 8;
-        let Some(values) = flex_values(&x) else {
+        let Some(x) = contiguous_f32(&x) else {
             return permuted_to_space::<Self>(x, d, h, w);
         };
         let plane = d * h * w;
+        let values = values(&x);
         let mut out = vec![0f32; values.len()];
         for_each_plane(&mut out, plane, |i, full| {
             rows::from_blocks(&values[i * plane..][..plane], full, [d, h, w]);

@@ -93,6 +93,7 @@ fn torch_reference(
             "--reps",
             &reps.to_string(),
         ])
+        .env("GLIBC_TUNABLES", crate::heap::GLIBC_TUNABLES)
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -143,9 +144,12 @@ fn torch_table(torch: &TorchTimes, rows: &[Row], sides: &[usize]) -> String {
     let mut md = format!(
         "\n## Against PyTorch\n\nThe same U-Net in PyTorch {} on the CPU ({} threads), \
          tests/reference/unet_torch.py, run by this command (`--torch`) right after the rows \
-         above. Ratio: printmesh's median / PyTorch's (below 1: printmesh is faster).\n\n\
+         above, with printmesh's allocator policy (`GLIBC_TUNABLES={}`: large blocks from the \
+         heap, never trimmed; PyTorch is faster with it). Ratio: printmesh's median / PyTorch's (below 1: printmesh is faster).\n\n\
          | benchmark | PyTorch s | flex s | flex / PyTorch | flex with burn's own ops / PyTorch |\n|---|---|---|---|---|\n",
-        torch.version, torch.threads
+        torch.version,
+        torch.threads,
+        crate::heap::GLIBC_TUNABLES
     );
     for &n in sides {
         for (what, key, ours) in [
@@ -200,9 +204,11 @@ fn peak_rss_mib() -> f64 {
         .map_or(f64::NAN, |kib| kib / 1024.0)
 }
 
-/// Starts a new peak-RSS measurement: writing 5 to clear_refs resets VmHWM to the current
-/// resident size (Linux ≥ 4.0; elsewhere the peak stays the process's so far).
+/// Starts a new peak-RSS measurement: the memory the last benchmarks freed goes back to the
+/// kernel (the CLI otherwise keeps it, `heap.rs`), then writing 5 to clear_refs resets VmHWM
+/// to the current resident size (Linux ≥ 4.0; elsewhere the peak stays the process's so far).
 fn reset_peak_rss() {
+    crate::heap::release_freed_memory();
     let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 

@@ -8,6 +8,11 @@
 //! (`printmesh bench`: LeakyReLU 6×, the 128³ U-Net step faster). The resident size then stays
 //! at the run's peak, which is what a training or reconstruction run reaches anyway.
 
+/// The same policy for a child process, as glibc tunables (`GLIBC_TUNABLES`): `printmesh
+/// bench --torch` gives it to the PyTorch reference so both sides allocate alike (PyTorch
+/// was 1.3–2× slower at 64³–128³ without it on the same VM).
+pub const GLIBC_TUNABLES: &str = "glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=2147483647";
+
 /// Tells glibc's allocator to serve large blocks from its heap and keep freed memory.
 /// Elsewhere (other C libraries, other systems) the allocator keeps its own policy.
 pub fn retain_freed_memory() {
@@ -16,5 +21,15 @@ pub fn retain_freed_memory() {
     unsafe {
         libc::mallopt(libc::M_MMAP_MAX, 0);
         libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+    }
+}
+
+/// Hands the memory freed so far back to the kernel (glibc's `malloc_trim`), for a caller
+/// that measures the resident size of what comes next: `printmesh bench` before each row.
+pub fn release_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns unused heap pages to the kernel.
+    unsafe {
+        libc::malloc_trim(0);
     }
 }

@@ -16,13 +16,13 @@ pub mod kernel;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use burn::backend::TensorMetadata;
-use burn::backend::flex::FlexTensor;
 use burn::backend::ops::ConvOptions;
 use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Cube, Dispatch, Flex, backend_extension};
-use burn::tensor::{DType, Shape, Tensor, TensorData};
+use burn::tensor::Tensor;
 
+use super::flex_slices::{contiguous_f32, flex_tensor, values};
 use kernel::{Dims, Isa};
 
 /// Stride 1, padding 1, no dilation, one group: the only convolution this extension runs.
@@ -85,26 +85,14 @@ pub fn kernels_on() -> bool {
 /// `tensor` made contiguous (free when it already is) where the kernels apply to it: turned
 /// on, `f32`, on a CPU with a supported ISA.
 fn kernel_input(tensor: &FloatTensor<Flex>) -> Option<FloatTensor<Flex>> {
-    let usable = kernels_on() && Isa::detect() != Isa::None && tensor.dtype() == DType::F32;
-    let contiguous = usable.then(|| tensor.to_contiguous())?;
-    contiguous.as_slice::<f32>().is_some().then_some(contiguous)
-}
-
-/// The values of a tensor [`kernel_input`] accepted.
-fn values(tensor: &FloatTensor<Flex>) -> &[f32] {
-    tensor
-        .as_slice::<f32>()
-        .expect("kernel_input checked the layout")
+    (kernels_on() && Isa::detect() != Isa::None)
+        .then(|| contiguous_f32(tensor))
+        .flatten()
 }
 
 /// The `[N, C, D, H, W]` sizes of a volume tensor.
 fn dims5(tensor: &FloatTensor<Flex>) -> [usize; 5] {
     tensor.shape().dims()
-}
-
-/// A flex tensor of `values` with `shape`.
-fn flex_tensor(values: Vec<f32>, shape: [usize; 5]) -> FloatTensor<Flex> {
-    FlexTensor::from_data(TensorData::new(values, Shape::from(shape.to_vec())))
 }
 
 impl Conv3Backend for Flex {

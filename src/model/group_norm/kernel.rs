@@ -55,6 +55,7 @@ fn sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> [f32; 2]) -> [f64; 2] {
         let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
         let tail = a_chunks.remainder().iter().zip(b_chunks.remainder());
         for (a, b) in a_chunks.zip(b_chunks) {
+            let (a, b) = (lanes_of(a), lanes_of(b));
             for l in 0..LANES {
                 let [p, q] = f(a[l], b[l]);
                 lanes[0][l] += p;
@@ -71,6 +72,40 @@ fn sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> [f32; 2]) -> [f64; 2] {
         }
     }
     total
+}
+
+/// LeakyReLU's derivative at `u`: a select between two constants, which the compiler turns
+/// into a vector blend (`if u < 0 { u · slope } else { u }` stayed a branch per element, 5×
+/// slower on random signs).
+#[inline(always)]
+fn leaky_slope(u: f32, slope: f32) -> f32 {
+    if u < 0.0 { slope } else { 1.0 }
+}
+
+/// A chunk of `chunks_exact(LANES)` as an array, so the lane loops have no bounds checks.
+#[inline(always)]
+fn lanes_of(chunk: &[f32]) -> &[f32; LANES] {
+    chunk.try_into().expect("a chunk of LANES floats")
+}
+
+/// `out[i] = f(a[i], b[i])` over slices of equal length, in chunks of [`LANES`] that the
+/// compiler vectorises (the plain zipped loop stayed scalar).
+#[inline(always)]
+fn map2(out: &mut [f32], a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) {
+    debug_assert!(out.len() == a.len() && a.len() == b.len());
+    let mut out_chunks = out.chunks_exact_mut(LANES);
+    let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let tail = a_chunks.remainder().iter().zip(b_chunks.remainder());
+    for ((out, a), b) in (&mut out_chunks).zip(a_chunks).zip(b_chunks) {
+        let out: &mut [f32; LANES] = out.try_into().expect("a chunk of LANES floats");
+        let (a, b) = (lanes_of(a), lanes_of(b));
+        for l in 0..LANES {
+            out[l] = f(a[l], b[l]);
+        }
+    }
+    for (out, (&a, &b)) in out_chunks.into_remainder().iter_mut().zip(tail) {
+        *out = f(a, b);
+    }
 }
 
 /// The mean and `1 / sqrt(var + eps)` of one group's values, in one pass: the sums are of
@@ -130,10 +165,10 @@ pub fn forward(
         {
             let scale = gamma[first + k] * rstd;
             let shift = beta[first + k] - mean * scale;
-            for (o, &v) in out.iter_mut().zip(input) {
+            map2(out, input, input, |v, _| {
                 let u = v * scale + shift;
-                *o = if u < 0.0 { u * slope } else { u };
-            }
+                u * leaky_slope(u, slope)
+            });
         }
     });
     out
@@ -174,7 +209,7 @@ pub fn backward(
             let [sum_du_xhat, sum_du] = sums(&input[range.clone()], &grad[range], |v, d| {
                 let xhat = (v - mean) * rstd;
                 let u = xhat * g + b;
-                let du = if u < 0.0 { d * slope } else { d };
+                let du = d * leaky_slope(u, slope);
                 [du * xhat, du]
             });
             channel_sums[k] = [sum_du_xhat, sum_du];
@@ -188,16 +223,17 @@ pub fn backward(
         for k in 0..cpg {
             let (g, b) = (gamma[first + k], beta[first + k]);
             let range = k * spatial..(k + 1) * spatial;
-            for ((out, &v), &d) in dx[range.clone()]
-                .iter_mut()
-                .zip(&input[range.clone()])
-                .zip(&grad[range])
-            {
-                let xhat = (v - mean) * rstd;
-                let u = xhat * g + b;
-                let du = if u < 0.0 { d * slope } else { d };
-                *out = rstd * (du * g - mean_dxhat - xhat * mean_dxhat_xhat);
-            }
+            map2(
+                &mut dx[range.clone()],
+                &input[range.clone()],
+                &grad[range],
+                |v, d| {
+                    let xhat = (v - mean) * rstd;
+                    let u = xhat * g + b;
+                    let du = d * leaky_slope(u, slope);
+                    rstd * (du * g - mean_dxhat - xhat * mean_dxhat_xhat)
+                },
+            );
         }
     });
     let mut dgamma = vec![0f32; dims.c];

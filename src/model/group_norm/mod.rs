@@ -9,8 +9,9 @@ pub mod kernel;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, Cube, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::GroupNorm;
-use burn::tensor::{DType, Shape, Tensor, TensorData};
+use burn::tensor::{DType, Shape, Tensor};
 
+use super::flex_slices::{contiguous_f32, flex_tensor, values};
 use kernel::GroupDims;
 
 /// `leaky_relu(group_norm(x) · gamma + beta)` from burn's own operations on any backend.
@@ -97,22 +98,6 @@ pub trait GroupNormKernels: Backend {
 
 impl GroupNormKernels for Cube {}
 
-/// The values of a flex tensor the kernels take (`f32`, contiguous), or `None`.
-fn flex_values(tensor: &FloatTensor<Flex>) -> Option<Vec<f32>> {
-    (tensor.dtype() == DType::F32)
-        .then(|| {
-            tensor
-                .to_contiguous()
-                .as_slice::<f32>()
-                .map(<[f32]>::to_vec)
-        })
-        .flatten()
-}
-
-fn flex_tensor(values: Vec<f32>, shape: Shape) -> FloatTensor<Flex> {
-    burn::backend::flex::FlexTensor::from_data(TensorData::new(values, shape))
-}
-
 impl GroupNormBackend for Flex {
     fn group_norm_leaky_relu(
         x: FloatTensor<Self>,
@@ -125,14 +110,23 @@ impl GroupNormBackend for Flex {
         if !Self::fused(&x) {
             return composed::<Self>(x, gamma, beta, groups, epsilon, slope);
         }
-        let (Some(xs), Some(gs), Some(bs)) =
-            (flex_values(&x), flex_values(&gamma), flex_values(&beta))
-        else {
+        let (Some(xs), Some(gs), Some(bs)) = (
+            contiguous_f32(&x),
+            contiguous_f32(&gamma),
+            contiguous_f32(&beta),
+        ) else {
             return composed::<Self>(x, gamma, beta, groups, epsilon, slope);
         };
         let shape = x.shape();
         let dims = group_dims(&shape, groups);
-        let out = kernel::forward(&xs, dims, &gs, &bs, epsilon, slope as f32);
+        let out = kernel::forward(
+            values(&xs),
+            dims,
+            values(&gs),
+            values(&bs),
+            epsilon,
+            slope as f32,
+        );
         flex_tensor(out, shape)
     }
 }
@@ -153,15 +147,17 @@ impl GroupNormKernels for Flex {
     ) -> [FloatTensor<Self>; 3] {
         let shape = x.shape();
         let dims = group_dims(&shape, groups);
-        let values = |t: &FloatTensor<Self>| flex_values(t).expect("fused() checked the dtype");
+        let input = |t: &FloatTensor<Self>| contiguous_f32(t).expect("fused() checked the dtype");
+        let (x, gamma, beta, output_grad) =
+            (input(&x), input(&gamma), input(&beta), input(&output_grad));
         let (dx, dgamma, dbeta) = kernel::backward(
-            &values(&x),
+            values(&x),
             dims,
-            &values(&gamma),
-            &values(&beta),
+            values(&gamma),
+            values(&beta),
             epsilon,
             slope as f32,
-            &values(&output_grad),
+            values(&output_grad),
         );
         let c = Shape::from(vec![dims.c]);
         [
