@@ -15,6 +15,7 @@ use burn::backend::{Backend, Cube, Dispatch, Flex, TensorMetadata, backend_exten
 use burn::nn::conv::{Conv3d, ConvTranspose3d};
 
 use super::flex_slices::{contiguous_f32, flex_tensor, values};
+use super::parallel::for_each_chunk;
 use burn::tensor::Tensor;
 
 /// Backends that move 2×2×2 blocks to channels and back.
@@ -99,21 +100,6 @@ mod rows {
     }
 }
 
-/// `f(index, chunk)` over chunks of `len` of `data`, in parallel where rayon is.
-fn for_each_plane(data: &mut [f32], len: usize, f: impl Fn(usize, &mut [f32]) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(len)
-            .enumerate()
-            .for_each(|(i, chunk)| f(i, chunk));
-    }
-    #[cfg(target_arch = "wasm32")]
-    data.chunks_mut(len)
-        .enumerate()
-        .for_each(|(i, chunk)| f(i, chunk));
-}
-
 impl ShuffleBackend for Flex {
     fn space_to_depth(x: FloatTensor<Self>) -> FloatTensor<Self> {
         let [n, c, d, h, w]: [usize; 5] = x.shape().dims();
@@ -123,7 +109,7 @@ impl ShuffleBackend for Flex {
         let plane = d * h * w;
         let values = values(&x);
         let mut out = vec![0f32; values.len()];
-        for_each_plane(&mut out, plane, |i, blocks| {
+        for_each_chunk(&mut out, plane, |i, blocks| {
             rows::to_blocks(&values[i * plane..][..plane], blocks, [d, h, w]);
         });
         flex_tensor(out, vec![n, 8 * c, plane / 8])
@@ -138,7 +124,7 @@ impl ShuffleBackend for Flex {
         let plane = d * h * w;
         let values = values(&x);
         let mut out = vec![0f32; values.len()];
-        for_each_plane(&mut out, plane, |i, full| {
+        for_each_chunk(&mut out, plane, |i, full| {
             rows::from_blocks(&values[i * plane..][..plane], full, [d, h, w]);
         });
         flex_tensor(out, vec![n, c, d, h, w])

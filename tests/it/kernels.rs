@@ -231,38 +231,37 @@ fn run_strided(
     let [_, c, ..] = x.dims();
     let c_out = c + 3;
     let x = Tensor::<5>::from_data(x.to_data(), device).require_grad();
-    let (y, weight, bias) = if upward {
+    let mut rng = ChaCha8Rng::seed_from_u64(g_seed);
+    // A transposed convolution's weight is [C_in, C_out, …], a convolution's [C_out, C_in, …].
+    let shape = if upward {
+        [c, c_out, 2, 2, 2]
+    } else {
+        [c_out, c, 2, 2, 2]
+    };
+    let weight = random(shape, &mut rng, device).require_grad();
+    let bias = random([c_out], &mut rng, device).require_grad();
+    let y = if upward {
         let mut conv = ConvTranspose3dConfig::new([c, c_out], [2, 2, 2])
             .with_stride([2, 2, 2])
             .init(device);
-        let mut rng = ChaCha8Rng::seed_from_u64(g_seed);
-        conv.weight =
-            Param::from_tensor(random([c, c_out, 2, 2, 2], &mut rng, device).require_grad());
-        conv.bias = Some(Param::from_tensor(
-            random([c_out], &mut rng, device).require_grad(),
-        ));
-        let y = if ours {
+        conv.weight = Param::from_tensor(weight.clone());
+        conv.bias = Some(Param::from_tensor(bias.clone()));
+        if ours {
             strided::up(&conv, x.clone())
         } else {
             conv.forward(x.clone())
-        };
-        (y, conv.weight.val(), conv.bias.unwrap().val())
+        }
     } else {
         let mut conv = Conv3dConfig::new([c, c_out], [2, 2, 2])
             .with_stride([2, 2, 2])
             .init(device);
-        let mut rng = ChaCha8Rng::seed_from_u64(g_seed);
-        conv.weight =
-            Param::from_tensor(random([c_out, c, 2, 2, 2], &mut rng, device).require_grad());
-        conv.bias = Some(Param::from_tensor(
-            random([c_out], &mut rng, device).require_grad(),
-        ));
-        let y = if ours {
+        conv.weight = Param::from_tensor(weight.clone());
+        conv.bias = Some(Param::from_tensor(bias.clone()));
+        if ours {
             strided::down(&conv, x.clone())
         } else {
             conv.forward(x.clone())
-        };
-        (y, conv.weight.val(), conv.bias.unwrap().val())
+        }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(g_seed + 1);
     let g = random(y.dims(), &mut rng, device);

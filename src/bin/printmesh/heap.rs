@@ -5,12 +5,13 @@
 //! step arrives as fresh pages that fault in one by one. On this project's 2-core VMs that
 //! was a third of a 128³ training step (system time), and an element-wise LeakyReLU ran at
 //! 2 GB/s. Serving large blocks from the heap and never trimming it reuses the same pages
-//! (`printmesh bench`: LeakyReLU 6×, the 128³ U-Net step faster). The resident size then stays
-//! at the run's peak, which is what a training or reconstruction run reaches anyway.
+//! (a timing loop of an 8 × 128³ LeakyReLU: 60 → 10 ms; conv3 1→8 at 128³: 73 → 18 ms).
+//! The resident size then stays at the run's peak, which is what a training or
+//! reconstruction run reaches anyway.
 
 /// The same policy for a child process, as glibc tunables (`GLIBC_TUNABLES`): `printmesh
 /// bench --torch` gives it to the PyTorch reference so both sides allocate alike (PyTorch
-/// was 1.3–2× slower at 64³–128³ without it on the same VM).
+/// was 1.3–2.3× slower without it on the same VM, results/bench_reference.md).
 pub const GLIBC_TUNABLES: &str = "glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=2147483647";
 
 /// Tells glibc's allocator to serve large blocks from its heap and keep freed memory.

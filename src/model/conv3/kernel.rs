@@ -20,6 +20,8 @@
 // `Isa::detect` says, so the kernels' arguments and helpers go unused there.
 #![cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, dead_code))]
 
+use crate::model::parallel::{for_each_chunk, for_each_index};
+
 /// Voxels of a row computed together: one AVX-512 register, two AVX2 registers.
 const LANES: usize = 16;
 /// Output channels computed together in the forward kernel.
@@ -120,7 +122,7 @@ impl Padded {
         let volume = planes * rows * row;
         let mut data = vec![0f32; dims.n * channels * volume];
         let src_volume = dims.d * dims.h * dims.w;
-        let copy = |(index, dst): (usize, &mut [f32])| {
+        let copy = |index: usize, dst: &mut [f32]| {
             let (n, c) = (index / channels, index % channels);
             if c >= dims.c {
                 return;
@@ -149,17 +151,6 @@ impl Padded {
     fn channel_volume(&self) -> usize {
         self.planes * self.rows * self.row
     }
-}
-
-/// `f(index, chunk)` over `data` split into chunks of `len`, in parallel where rayon is.
-fn for_each_chunk(data: &mut [f32], len: usize, f: impl Fn((usize, &mut [f32])) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(len).enumerate().for_each(f);
-    }
-    #[cfg(target_arch = "wasm32")]
-    data.chunks_mut(len).enumerate().for_each(f);
 }
 
 /// Weights `[C_out, C_in, 27]` regrouped as `[ceil(C_out / 8)][C_in][27][8]` (zeros past
@@ -247,17 +238,6 @@ pub fn forward(
     };
     for_each_index(dims.n * blocks * dims.d, task);
     out
-}
-
-/// `f(i)` for `i` in `0..count`, in parallel where rayon is.
-fn for_each_index(count: usize, f: impl Fn(usize) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        (0..count).into_par_iter().for_each(f);
-    }
-    #[cfg(target_arch = "wasm32")]
-    (0..count).for_each(f);
 }
 
 /// One output row of the forward on the detected ISA.

@@ -12,6 +12,8 @@
 //! The formula is burn's `GroupNorm` (biased variance, `eps` inside the square root, a
 //! per-channel affine) then `leaky_relu` (slope where the value is below 0).
 
+use crate::model::parallel::for_each_chunk;
+
 /// Sizes of the normalised tensor: batch, channels, groups and the elements per channel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct GroupDims {
@@ -126,21 +128,6 @@ fn statistics(values: &[f32], epsilon: f64) -> (f32, f32) {
     )
 }
 
-/// `f(index, chunk)` over chunks of `len` of `data`, in parallel where rayon is.
-fn for_each_group<T: Send>(data: &mut [T], len: usize, f: impl Fn(usize, &mut [T]) + Sync + Send) {
-    #[cfg(not(target_arch = "wasm32"))]
-    {
-        use rayon::prelude::*;
-        data.par_chunks_mut(len)
-            .enumerate()
-            .for_each(|(i, chunk)| f(i, chunk));
-    }
-    #[cfg(target_arch = "wasm32")]
-    data.chunks_mut(len)
-        .enumerate()
-        .for_each(|(i, chunk)| f(i, chunk));
-}
-
 /// `leaky_relu(group_norm(x) · gamma + beta, slope)`; `x` is `[N, C, …]` (`dims`), `gamma` and
 /// `beta` `[C]`.
 pub fn forward(
@@ -154,7 +141,7 @@ pub fn forward(
     assert_eq!(x.len(), dims.len(), "group norm input size");
     let mut out = vec![0f32; x.len()];
     let (per_group, spatial) = (dims.group_len(), dims.spatial);
-    for_each_group(&mut out, per_group, |index, out| {
+    for_each_chunk(&mut out, per_group, |index, out| {
         let input = &x[index * per_group..][..per_group];
         let (mean, rstd) = statistics(input, epsilon);
         let first = (index % dims.groups) * dims.channels_per_group();
@@ -195,7 +182,7 @@ pub fn backward(
         .chunks_mut(per_group)
         .zip(channel_sums.chunks_mut(cpg))
         .collect();
-    for_each_group(&mut work, 1, |index, item| {
+    for_each_chunk(&mut work, 1, |index, item| {
         let (dx, channel_sums) = &mut item[0];
         let input = &x[index * per_group..][..per_group];
         let grad = &dy[index * per_group..][..per_group];
