@@ -24,7 +24,7 @@ use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
-use super::graph_conv::{GraphConv, GraphConvConfig, Neighbourhood};
+use super::graph_conv::{GraphConv, GraphConvConfig, Neighbourhood, gather_vertices};
 use super::sample::FlatVolume;
 use crate::mesh::LabeledMesh;
 use crate::mesh::topology::Topology;
@@ -58,8 +58,8 @@ impl StageTopology {
     /// - `vertices`: `[B, V, 3]`
     /// - output: `[B, V + E, 3]`
     pub fn subdivide_positions(&self, vertices: Tensor<3>) -> Tensor<3> {
-        let a = vertices.clone().select(1, self.edge_a.clone());
-        let b = vertices.clone().select(1, self.edge_b.clone());
+        let a = gather_vertices(vertices.clone(), self.edge_a.clone());
+        let b = gather_vertices(vertices.clone(), self.edge_b.clone());
         Tensor::cat(vec![vertices, (a + b).mul_scalar(0.5)], 1)
     }
 }

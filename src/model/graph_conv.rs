@@ -86,13 +86,36 @@ impl Neighbourhood {
             "features have {n} vertices, neighbourhood {}",
             self.num_vertices
         );
-        let gathered: Tensor<4> = x
-            .select(1, self.index.clone())
-            .reshape([b, n, self.width, f]);
+        let gathered: Tensor<4> =
+            gather_vertices(x, self.index.clone()).reshape([b, n, self.width, f]);
         (gathered * self.weight.clone())
             .sum_dim(2)
             .reshape([b, n, f])
     }
+}
+
+/// `x.select(1, index)` for vertex features `x: [B, N, F]`, gathered as rows of a `[B·N, F]`
+/// matrix: flex's select and its backward (select_add) take a fast row-copy path for 2D
+/// tensors and an element-by-element one otherwise, which cost a sixth of a heart training
+/// step.
+///
+/// # Shapes
+///
+/// - `x`: `[B, N, F]`, `index`: `[M]` with values in `0..N`
+/// - output: `[B, M, F]`
+pub fn gather_vertices(x: Tensor<3>, index: Tensor<1, Int>) -> Tensor<3> {
+    let [b, n, f] = x.dims();
+    let m = index.dims()[0];
+    let rows = match b {
+        1 => index,
+        _ => Tensor::cat(
+            (0..b)
+                .map(|k| index.clone().add_scalar((k * n) as i64))
+                .collect(),
+            0,
+        ),
+    };
+    x.reshape([b * n, f]).select(0, rows).reshape([b, m, f])
 }
 
 /// Configuration of a [`GraphConv`].

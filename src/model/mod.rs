@@ -23,6 +23,6 @@ pub use decoder::{
     DecoderOutput, DecoderTopology, DeformStage, DeformStageConfig, MeshDecoder, MeshDecoderConfig,
     StageTopology,
 };
-pub use graph_conv::{GraphConv, GraphConvConfig, Neighbourhood};
+pub use graph_conv::{GraphConv, GraphConvConfig, Neighbourhood, gather_vertices};
 pub use sample::{FlatVolume, trilinear_sample};
 pub use unet::{UNet3d, UNet3dConfig, UNetOutput};

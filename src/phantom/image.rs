@@ -39,6 +39,14 @@ impl Modality {
         }
     }
 
+    /// The other one: CT ↔ MRI.
+    pub fn other(self) -> Self {
+        match self {
+            Modality::Ct => Modality::Mri,
+            Modality::Mri => Modality::Ct,
+        }
+    }
+
     /// Default bias strength: approximate standard deviation of the log gain (MRI only).
     pub fn default_bias(self) -> f64 {
         match self {

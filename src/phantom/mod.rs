@@ -169,6 +169,12 @@ pub struct PhantomOptions {
     /// vanishes; a case that loses a template wall is refused, `PhantomError::WallMissing`);
     /// only the heart implements it (other organs refuse a value above 1).
     pub anatomy_variation: f64,
+    /// Probability that a case is drawn with the other modality's scanner model (CT ↔ MRI)
+    /// instead of `modality`'s: a heart model trained on CT angiograms then also sees
+    /// bright-blood MR, where fat is nearly as bright as blood and the myocardium dark. Noise
+    /// and bias take that modality's defaults unless given. [`Phantom::modality`] tells which
+    /// a case got. Default 0 (never, and no draw: every case keeps its bytes); range [0, 1].
+    pub other_modality: f64,
 }
 
 impl Default for PhantomOptions {
@@ -188,6 +194,7 @@ impl Default for PhantomOptions {
             context: 1.0,
             random_appearance: 0.0,
             anatomy_variation: 1.0,
+            other_modality: 0.0,
         }
     }
 }
@@ -480,6 +487,7 @@ pub(crate) fn generate_with_stats(
     }
     let context = check_range("context", options.context, 1.0, 4.0)?;
     let random_appearance = check_range("random_appearance", options.random_appearance, 0.0, 1.0)?;
+    let other_modality = check_range("other_modality", options.other_modality, 0.0, 1.0)?;
     let variation = check_range("anatomy_variation", options.anatomy_variation, 1.0, 2.5)?;
     if variation > 1.0 && organ != Organ::Heart {
         return Err(invalid(
@@ -502,10 +510,13 @@ pub(crate) fn generate_with_stats(
         max_trans,
         context,
         random_appearance,
+        other_modality,
+        noise_given: options.noise.is_some(),
+        bias_given: options.bias.is_some(),
     };
     // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own (1–5);
-    // context placement (6), the body outline (7) and the random appearance (8–11) are drawn
-    // only when asked for, so that cases without them keep their bytes.
+    // context placement (6), the body outline (7), the random appearance (8–11) and the other
+    // modality (12) are drawn only when asked for, so that cases without them keep their bytes.
     let mut rng = Rng::new(seed, 0);
     match organ {
         Organ::Heart => build(
@@ -548,6 +559,38 @@ struct Resolved {
     max_trans: f64,
     context: f64,
     random_appearance: f64,
+    other_modality: f64,
+    noise_given: bool,
+    bias_given: bool,
+}
+
+impl Resolved {
+    /// This case's scanner model: stream 12 decides whether it takes the other modality
+    /// (drawn only when `other_modality` asks for it), with that modality's default noise
+    /// and bias unless the options gave them.
+    fn case_image(&self, seed: u64) -> image::ImageParams {
+        let modality =
+            match self.other_modality > 0.0 && Rng::new(seed, 12).unit() < self.other_modality {
+                true => self.modality.other(),
+                false => self.modality,
+            };
+        let own = modality == self.modality;
+        image::ImageParams {
+            modality,
+            noise: if own || self.noise_given {
+                self.noise
+            } else {
+                modality.default_noise()
+            },
+            blur_voxels: self.blur,
+            bias: if own || self.bias_given {
+                self.bias
+            } else {
+                modality.default_bias()
+            },
+            jitter: self.jitter,
+        }
+    }
 }
 
 fn build<O: OrganModel>(
@@ -702,13 +745,7 @@ fn build<O: OrganModel>(
         });
     }
 
-    let params = image::ImageParams {
-        modality: r.modality,
-        noise: r.noise,
-        blur_voxels: r.blur,
-        bias: r.bias,
-        jitter: r.jitter,
-    };
+    let params = r.case_image(seed);
     // Random appearance: stream 8 decides, then draws the parameters; 9–11 are its layers.
     let appearance = (r.random_appearance > 0.0)
         .then(|| {
@@ -748,7 +785,7 @@ fn build<O: OrganModel>(
             labels,
             tissue,
             parts: organ.parts().to_vec(),
-            modality: r.modality,
+            modality: params.modality,
             random_appearance: appearance.is_some(),
         },
         Stats { fixed, islands },

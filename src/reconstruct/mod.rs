@@ -385,12 +385,18 @@ pub async fn reconstruct_async(
             // Without a box from the user, the localiser (if any) says where to look; inside
             // that box, or the user's, the model's own first pass finds the organ (the box is
             // the neighbourhood it was trained on).
-            let roi = match (&model.localiser, roi) {
-                (Some(localiser), None) => Some(localise(model, localiser, scan, device).await?),
-                _ => roi,
+            let (roi, first, seg) = match (&model.localiser, roi) {
+                (Some(localiser), None) => {
+                    let guess = localise(model, localiser, scan, device).await?;
+                    let (roi, first, seg) = recentre(model, scan, guess, device).await?;
+                    (Some(roi), first, seg)
+                }
+                _ => {
+                    let first = model.first_mapping(scan, roi)?;
+                    let (seg, _) = segment(model, scan, &first, device).await?;
+                    (roi, first, seg)
+                }
             };
-            let first = model.first_mapping(scan, roi)?;
-            let (seg, _) = segment(model, scan, &first, device).await?;
             timer.lap("find region");
             crop_mapping(model, scan, &seg, &first, roi)?
         }
@@ -404,7 +410,7 @@ pub async fn reconstruct_async(
     // A whole-view model has had no first pass to check: what it marks must still be the
     // organ's size, or the template would be deformed into scattered noise.
     if pre.crop == Crop::Full {
-        let found = organ_box(&segmentation).ok_or_else(|| not_found(model))?;
+        let found = organ_box(&segmentation, scan).ok_or_else(|| not_found(model))?;
         check_organ_size(model, found.extent().max_element(), MARKED)?;
     }
     let (logits, features) = logits_features;
@@ -602,7 +608,7 @@ async fn localise(
     let pre = &model.meta.preprocessing;
     let first = localiser.first_mapping(scan, None)?;
     let (seg, _) = segment(localiser, scan, &first, device).await?;
-    let found = organ_box(&seg).ok_or_else(|| not_found(model))?;
+    let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
     check_organ_size(model, found.extent().max_element(), MARKED)?;
     let sized = match pre.organ_size_mm {
         Some([lo, hi]) => {
@@ -617,6 +623,48 @@ async fn localise(
     Ok(sized.with_margin(pre.crop_margin))
 }
 
+/// Most first passes of [`recentre`]: on the real cardiac MR of results/real the centre
+/// settles within 4 of them.
+const MAX_RECENTRE_PASSES: usize = 6;
+
+/// [`recentre`] stops when the centre moves less than this fraction of the box's largest
+/// side (about one grid voxel at 32³).
+const RECENTRE_TOLERANCE: f64 = 0.03;
+
+/// The fine model's own search around the localiser's `guess`: its first pass runs in the
+/// box, the box (size kept) moves to the centre of what it marked, until the centre stays put
+/// ([`RECENTRE_TOLERANCE`]) or [`MAX_RECENTRE_PASSES`] have run. A coarse localiser lands near
+/// the organ, not on it, and the fine model marks only what its box shows: on a box that cuts
+/// the heart it marks the part inside, so one pass cannot recover the rest, while each
+/// recentred pass shows more of it. Returns the last box, its grid and the segmentation on it.
+async fn recentre(
+    model: &Model,
+    scan: &ImageVolume,
+    guess: WorldBox,
+    device: &Device,
+) -> Result<(WorldBox, GridMapping, LabelVolume), ReconstructError> {
+    let mut roi = guess;
+    let half = roi.extent() * 0.5;
+    let mut pass = 1;
+    loop {
+        let first = model.first_mapping(scan, Some(roi))?;
+        let (seg, _) = segment(model, scan, &first, device).await?;
+        let Some(found) = organ_box(&seg, scan) else {
+            return Err(not_found(model));
+        };
+        let centre = (found.lo + found.hi) * 0.5;
+        let moved = (centre - (roi.lo + roi.hi) * 0.5).length();
+        if pass == MAX_RECENTRE_PASSES || moved < RECENTRE_TOLERANCE * roi.extent().max_element() {
+            return Ok((roi, first, seg));
+        }
+        roi = WorldBox {
+            lo: centre - half,
+            hi: centre + half,
+        };
+        pass += 1;
+    }
+}
+
 /// The grid of a `crop: labels` model's final pass: the organ its first pass (`seg` on
 /// `first`, inside `roi` when given) found, with the crop margin.
 fn crop_mapping(
@@ -629,7 +677,7 @@ fn crop_mapping(
     let pre = &model.meta.preprocessing;
     match (pre.resampling, roi) {
         (Resampling::Isotropic, _) => {
-            let found = organ_box(seg).ok_or_else(|| not_found(model))?;
+            let found = organ_box(seg, scan).ok_or_else(|| not_found(model))?;
             check_organ_size(model, found.extent().max_element(), MARKED)?;
             pre.resampling
                 .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
@@ -658,8 +706,10 @@ fn crop_mapping(
 
 /// The world box (RAS mm, voxel edges) of the largest 26-connected component of the
 /// predicted organ (every part together) on a world-aligned grid: a coarse first pass marks
-/// stray voxels elsewhere too, and a box around all of them would frame half the body.
-fn organ_box(seg: &LabelVolume) -> Option<WorldBox> {
+/// stray voxels elsewhere too, and a box around all of them would frame half the body. The
+/// box is cut to the scan's own: marks in the padding around a field of view that cuts the
+/// organ off (a slab) say nothing about where it is.
+fn organ_box(seg: &LabelVolume, scan: &ImageVolume) -> Option<WorldBox> {
     let organ: Vec<bool> = seg.data.iter().map(|&l| l != 0).collect();
     let c = components(seg.dims, &organ, Connectivity::TwentySix).ok()?;
     let largest = (0..c.sizes.len()).max_by_key(|&i| (c.sizes[i], std::cmp::Reverse(i)))?;
@@ -682,7 +732,7 @@ fn organ_box(seg: &LabelVolume) -> Option<WorldBox> {
             hi = hi.max(w);
         }
     }
-    Some(WorldBox { lo, hi })
+    WorldBox { lo, hi }.intersect(&WorldBox::of_voxels(scan, VoxelBox::all(scan.dims)))
 }
 
 /// What [`check_organ_size`] measures on a segmentation.

@@ -3,6 +3,7 @@
 //! (trilinear for images, nearest for labels), z-normalise intensities — and the inverse
 //! mapping from the network's normalised coordinates back to the scan's world.
 
+use super::orientation::WorldBox;
 use super::{GridError, ImageVolume, LabelVolume, Volume};
 use glam::{DMat4, DVec3};
 
@@ -158,6 +159,20 @@ impl GridMapping {
         let g = self.grid_to_world.inverse().transform_point3(w);
         let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
         g / n * 2.0 - DVec3::ONE
+    }
+
+    /// The world box (RAS mm) the grid's voxel centres span: where the network looked, in
+    /// the terms `--roi` takes.
+    pub fn world_box(&self) -> WorldBox {
+        let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
+        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+        for corner in 0..8 {
+            let g = DVec3::from_array(std::array::from_fn(|a| (corner >> a & 1) as f64 * n[a]));
+            let w = self.grid_to_world.transform_point3(g);
+            lo = lo.min(w);
+            hi = hi.max(w);
+        }
+        WorldBox { lo, hi }
     }
 
     /// The full normalised → world affine (for mapping whole meshes at once).

@@ -229,6 +229,42 @@ fn graph_conv_matches_hand_computation() {
     );
 }
 
+/// Batches of two: every batch gathers its own rows, and the gradient adds up on the rows
+/// gathered (row 2 of batch 1 twice), as `select` along the vertex axis would.
+#[test]
+fn gather_vertices_keeps_batches_apart_and_sums_gradients() {
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex().autodiff();
+    let x: Vec<f32> = (0..2 * 3 * 2).map(|v| v as f32).collect();
+    let xt = tensor(x.clone(), [2, 3, 2], &device).require_grad();
+    let index =
+        Tensor::<1, burn::tensor::Int>::from_data(TensorData::new(vec![2i64, 0, 2], [3]), &device);
+    let out = printmesh::model::gather_vertices(xt.clone(), index);
+    assert_eq!(out.dims(), [2, 3, 2]);
+    let got: Vec<f32> = out.clone().into_data().try_to_vec().unwrap();
+    let mut want = Vec::new();
+    for b in 0..2 {
+        for &i in &[2usize, 0, 2] {
+            want.extend_from_slice(&x[(b * 3 + i) * 2..(b * 3 + i) * 2 + 2]);
+        }
+    }
+    assert_eq!(got, want);
+    // d(sum of out · w)/dx: w = the output's own position, so each gathered row adds its weights.
+    let w: Vec<f32> = (0..12).map(|v| v as f32 + 1.0).collect();
+    let wt = tensor(w.clone(), [2, 3, 2], &device);
+    let grads = (out * wt).sum().backward();
+    let g: Vec<f32> = xt.grad(&grads).unwrap().into_data().try_to_vec().unwrap();
+    let mut want_g = vec![0.0f32; 12];
+    for b in 0..2 {
+        for (k, &i) in [2usize, 0, 2].iter().enumerate() {
+            for c in 0..2 {
+                want_g[(b * 3 + i) * 2 + c] += w[(b * 3 + k) * 2 + c];
+            }
+        }
+    }
+    assert_eq!(g, want_g);
+}
+
 #[test]
 fn neighbourhood_from_topology_matches_rows() {
     let _rng = crate::common::burn_rng_shared();

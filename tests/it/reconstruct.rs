@@ -359,6 +359,34 @@ fn shipped_heart_model_on_held_out_phantoms() {
     );
 }
 
+/// The shipped heart pair on hearts inside a torso (held-out body phantoms): the localiser's
+/// box lands near the heart, and the fine model's recentred passes move it onto the heart.
+/// On these two seeds a single pass in the localiser's box gave mesh Dice 0.19–0.66 per part
+/// (LV 0.37 and 0.31); the recentred search gives over 0.75 on every part.
+#[test]
+fn shipped_heart_pair_finds_the_heart_inside_a_torso() {
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let model = shipped_model(Organ::Heart, &device).expect("a heart model ships");
+    let options = PhantomOptions {
+        grid: Some([128; 3]),
+        context: 2.5,
+        random_appearance: 0.2,
+        ..PhantomOptions::default()
+    };
+    for seed in [2000u64, 2006] {
+        let p = generate(Organ::Heart, seed, &options).unwrap();
+        let rec = reconstruct(&model, &p.image, &device).unwrap();
+        let seg = rec.segmentation_on_scan(&p.image);
+        let dice = part_dice(&rec.mesh, &seg, &p.labels).unwrap();
+        let mesh: Vec<f64> = dice.iter().map(|d| d.mesh.unwrap_or(0.0)).collect();
+        println!("body seed {seed}: mesh Dice LV/RV/LA/RA {mesh:.3?}");
+        for (d, m) in dice.iter().zip(&mesh) {
+            assert!(*m > 0.75, "body seed {seed}: {} mesh Dice {m}", d.name);
+        }
+    }
+}
+
 /// The other shipped models: watertight parts, shared walls, and a mesh and a segmentation
 /// that find the organ (mean Dice over parts).
 #[test]

@@ -43,6 +43,10 @@ pub struct PhantomArgs {
     /// size, long-axis pose and chamber proportions.
     #[arg(long, default_value_t = 1.0)]
     anatomy_variation: f64,
+    /// Probability (0..=1) that a case is drawn with the other modality's scanner model (CT ↔
+    /// MRI; default 0).
+    #[arg(long, default_value_t = 0.0)]
+    other_modality: f64,
     /// Replace existing files.
     #[arg(long)]
     force: bool,
@@ -66,6 +70,7 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         context: args.context,
         random_appearance: args.random_appearance,
         anatomy_variation: args.anatomy_variation,
+        other_modality: args.other_modality,
         ..PhantomOptions::default()
     };
     let organ = args.organ;

@@ -163,6 +163,12 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         fit.parts_used,
         fit.linear.determinant().abs().cbrt()
     );
+    let b = rec.mapping.world_box();
+    println!(
+        "network box: {:.1},{:.1},{:.1},{:.1},{:.1},{:.1} (world mm, RAS; the grid's voxel centres, \
+         as --roi takes it)",
+        b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z
+    );
     let mesh = &rec.mesh;
     print_quality(mesh, &outcome.quality);
     print_part_volumes(&outcome.quality);
