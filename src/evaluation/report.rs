@@ -196,7 +196,8 @@ pub fn csv(rows: &[Row]) -> (String, String) {
         );
     }
     for r in rows {
-        let m = &r.method;
+        let m = csv_field(&r.method);
+        let case = csv_field(&r.case);
         for c in &r.metrics.classes {
             let (cd, nc) = match c.agreement {
                 Some(a) => (
@@ -206,7 +207,8 @@ pub fn csv(rows: &[Row]) -> (String, String) {
                 None => (String::new(), String::new()),
             };
             let kind = if c.is_wall { "wall" } else { "part" };
-            let _ = writeln!(classes, "{},{m},{},{kind},{cd},{nc}", r.case, c.name);
+            let name = csv_field(&c.name);
+            let _ = writeln!(classes, "{case},{m},{name},{kind},{cd},{nc}");
         }
         let dice: Vec<String> = r
             .metrics
@@ -217,8 +219,7 @@ pub fn csv(rows: &[Row]) -> (String, String) {
         let x = &r.metrics;
         let _ = writeln!(
             cases,
-            "{},{m},{},{},{},{},{},{},{},{},{},{:.3}",
-            r.case,
+            "{case},{m},{},{},{},{},{},{},{},{},{},{:.3}",
             dice.join(","),
             x.intersection_percent,
             x.gaps,
@@ -232,4 +233,31 @@ pub fn csv(rows: &[Row]) -> (String, String) {
         );
     }
     (classes, cases)
+}
+
+/// `text` as one CSV field (RFC 4180): quoted, with its quotes doubled, when it holds a comma,
+/// a quote or a line break — a method named "shipped (MR mix, 3,000 steps)" stays one column.
+/// Three lines of quoting do not call for a CSV crate.
+fn csv_field(text: &str) -> std::borrow::Cow<'_, str> {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\"")).into()
+    } else {
+        text.into()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::csv_field;
+
+    #[test]
+    fn csv_fields_with_commas_or_quotes_are_quoted() {
+        assert_eq!(csv_field("printmesh"), "printmesh");
+        assert_eq!(
+            csv_field("shipped (MR mix, 3,000 steps)"),
+            "\"shipped (MR mix, 3,000 steps)\""
+        );
+        assert_eq!(csv_field("the \"old\" one"), "\"the \"\"old\"\" one\"");
+        assert_eq!(csv_field("two\nlines"), "\"two\nlines\"");
+    }
 }

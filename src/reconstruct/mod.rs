@@ -623,8 +623,8 @@ async fn localise(
     Ok(sized.with_margin(pre.crop_margin))
 }
 
-/// Most first passes of [`recentre`]: on the real cardiac MR of results/real the centre
-/// settles within 4 of them.
+/// Most first passes of [`recentre`]: a bound on its cost, each pass being one resampling and
+/// one U-Net pass on the model's grid.
 const MAX_RECENTRE_PASSES: usize = 6;
 
 /// [`recentre`] stops when the centre moves less than this fraction of the box's largest

@@ -1210,6 +1210,66 @@ fn extreme_but_valid_options_still_give_valid_phantoms() {
     }
 }
 
+/// `other_modality`: at 1 a heart case (CT by default) is the bright-blood MR of the same
+/// anatomy — fat about as bright as blood, the myocardium far darker, lungs near black, no
+/// negative values — with the labels unchanged; at 0.5 some of 16 cases are each; at 0 no
+/// draw is made (the default case's bytes).
+#[test]
+fn other_modality_draws_the_other_scanner_model_per_case() {
+    let ct = make(Organ::Heart, 4, &PhantomOptions::default());
+    let all = PhantomOptions {
+        other_modality: 1.0,
+        ..Default::default()
+    };
+    let mr = make(Organ::Heart, 4, &all);
+    assert_eq!((ct.modality, mr.modality), (Modality::Ct, Modality::Mri));
+    assert_eq!(
+        ct.labels.data, mr.labels.data,
+        "the anatomy does not change"
+    );
+    let of = |p: &Phantom, t: Tissue| mean_where(p, |_, x| x == t as u8);
+    let (blood, fat, myo, lung) = (
+        of(&mr, Tissue::ArterialBlood),
+        of(&mr, Tissue::Fat),
+        of(&mr, Tissue::Myocardium),
+        of(&mr, Tissue::Lung),
+    );
+    println!("MR means: blood {blood:.0}, fat {fat:.0}, myocardium {myo:.0}, lung {lung:.0}");
+    assert!(
+        (fat / blood - 1.0).abs() < 0.2,
+        "fat {fat} vs blood {blood}"
+    );
+    assert!(
+        myo < 0.5 * blood && lung < 0.2 * blood,
+        "myocardium {myo}, lung {lung}"
+    );
+    assert!(mr.image.data.iter().all(|&v| v >= 0.0));
+    // In the CT the blood is bright and fat negative (HU).
+    assert!(of(&ct, Tissue::Fat) < 0.0 && of(&ct, Tissue::ArterialBlood) > 200.0);
+    let half = PhantomOptions {
+        other_modality: 0.5,
+        grid: Some([48; 3]),
+        ..Default::default()
+    };
+    let mri = (0..16)
+        .filter(|&s| make(Organ::Heart, s, &half).modality == Modality::Mri)
+        .count();
+    assert!((3..=13).contains(&mri), "{mri} of 16 cases MR");
+    let zero = PhantomOptions {
+        other_modality: 0.0,
+        ..Default::default()
+    };
+    assert_eq!(make(Organ::Heart, 4, &zero).image.data, ct.image.data);
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let opts = PhantomOptions {
+            other_modality: bad,
+            ..Default::default()
+        };
+        let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
+        assert!(e.contains("other_modality"), "{e}");
+    }
+}
+
 #[test]
 fn options_round_trip_through_json() {
     let opts = PhantomOptions {
