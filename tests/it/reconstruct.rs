@@ -362,7 +362,9 @@ fn shipped_heart_model_on_held_out_phantoms() {
 /// The shipped heart pair on hearts inside a torso (held-out body phantoms): the localiser's
 /// box lands near the heart, and the fine model's recentred passes move it onto the heart.
 /// On these two seeds a single pass in the localiser's box gave mesh Dice 0.19–0.66 per part
-/// (LV 0.37 and 0.31); the recentred search gives over 0.75 on every part.
+/// (LV 0.37 and 0.31) with the heart model shipped before this one
+/// (results/heart/mr_mix/before.safetensors); the recentred search gives over 0.75 on every
+/// part.
 #[test]
 fn shipped_heart_pair_finds_the_heart_inside_a_torso() {
     let _rng = crate::common::burn_rng_shared();
