@@ -1219,7 +1219,6 @@ async function runMode(mode, ctx) {
       const stats = snap?.stats;
       summary.heartSeconds = rec.seconds;
       summary.heartState = rec.state;
-      summary.heartSelfIntersections = stats?.self_intersections;
       check(mode, 'reconstruct heart (state "done")', rec.state === 'done' && stats, `${rec.sequence.join(' → ')} in ${fmt(rec.seconds, 1)} s${rec.state === 'error' ? `: ${recErr.text}` : ''}`);
       const fetched = await page.evaluate(() => ({ models: window.printmeshApp?.models ?? {}, bar: !!document.querySelector('#progress li.step[data-step="download model"] progress') }));
       const heartModels = ['heart', 'heart_localiser'].map((n) => fetched.models[n]);
@@ -1469,15 +1468,19 @@ async function runMode(mode, ctx) {
       }
     });
 
-    // ---- "Smooth away self-intersections": the same phantom, its folds removed
+    // ---- "Smooth away self-intersections": a phantom whose raw mesh folds (the heart's no
+    // longer does: results/heart/mr_mix), reconstructed without and then with the box checked
     if (runExtra) await section(mode, 'untangle section', async () => {
-      const l = await loadPhantom(page, 'heart', 1000);
+      const l = await loadPhantom(page, 'lungs', 1008);
+      const r0 = l.state === 'error' ? l : await reconstruct(page);
+      const raw = (await appSnapshot(page))?.stats?.self_intersections;
+      check(mode, 'untangle: lungs 1008 folds without it (the case the check needs)', r0.state === 'done' && raw > 0, `${r0.sequence.join(' → ')}; ${raw} self-intersecting pairs`);
+      if (!(raw > 0)) return;
       await page.check('#untangle');
-      const r = l.state === 'error' ? l : await reconstruct(page);
+      const r = await reconstruct(page);
       await page.uncheck('#untangle');
       const s = (await appSnapshot(page))?.stats;
-      const raw = summary.heartSelfIntersections;
-      check(mode, 'untangle: reconstruct heart 1000 with the box checked', r.state === 'done' && s?.untangle, `${r.sequence.join(' → ')}`);
+      check(mode, 'untangle: reconstruct lungs 1008 with the box checked', r.state === 'done' && s?.untangle, `${r.sequence.join(' → ')}`);
       if (!s?.untangle) return;
       const shown = await page.locator('#metric-untangle').textContent().catch(() => '');
       check(mode, 'untangle: the raw mesh\'s crossing pairs, smoothed to 0 (stats and #metrics)', s.untangle.before === raw && s.untangle.after === 0 && s.self_intersections === 0 && s.untangle.moved_vertices > 0 && shown.includes('→ 0'), `${raw} pairs in the raw mesh; untangle ${JSON.stringify(s.untangle)}; "${shown.trim()}"`);
