@@ -451,19 +451,16 @@ pub(crate) fn generate_with_stats(
         });
     }
     let modality = options.modality.unwrap_or(spec.modality);
-    let noise = check_range(
-        "noise",
-        options.noise.unwrap_or(modality.default_noise()),
-        0.0,
-        1e4,
-    )?;
+    // Given noise and bias are checked here; their defaults follow each case's modality.
+    let noise = options
+        .noise
+        .map(|v| check_range("noise", v, 0.0, 1e4))
+        .transpose()?;
     let blur = check_range("blur", options.blur, 0.0, 8.0)?;
-    let bias = check_range(
-        "bias",
-        options.bias.unwrap_or(modality.default_bias()),
-        0.0,
-        1.0,
-    )?;
+    let bias = options
+        .bias
+        .map(|v| check_range("bias", v, 0.0, 1.0))
+        .transpose()?;
     let jitter = check_range("intensity_jitter", options.intensity_jitter, 0.0, 0.5)?;
     let deformation = check_range("deformation", options.deformation, 0.0, 3.0)?;
     let max_rot = check_range(
@@ -511,8 +508,6 @@ pub(crate) fn generate_with_stats(
         context,
         random_appearance,
         other_modality,
-        noise_given: options.noise.is_some(),
-        bias_given: options.bias.is_some(),
     };
     // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own (1–5);
     // context placement (6), the body outline (7), the random appearance (8–11) and the other
@@ -550,9 +545,11 @@ pub(crate) fn generate_with_stats(
 #[derive(Clone, Copy)]
 struct Resolved {
     modality: Modality,
-    noise: f64,
+    /// As given (checked); `None` takes the case's modality's default.
+    noise: Option<f64>,
     blur: f64,
-    bias: f64,
+    /// As given (checked); `None` takes the case's modality's default.
+    bias: Option<f64>,
     jitter: f64,
     deformation: f64,
     max_rot: f64,
@@ -560,34 +557,24 @@ struct Resolved {
     context: f64,
     random_appearance: f64,
     other_modality: f64,
-    noise_given: bool,
-    bias_given: bool,
 }
 
 impl Resolved {
     /// This case's scanner model: stream 12 decides whether it takes the other modality
-    /// (drawn only when `other_modality` asks for it), with that modality's default noise
-    /// and bias unless the options gave them.
+    /// (drawn only when `other_modality` asks for it); noise and bias not given take that
+    /// modality's defaults.
     fn case_image(&self, seed: u64) -> image::ImageParams {
-        let modality =
-            match self.other_modality > 0.0 && Rng::new(seed, 12).unit() < self.other_modality {
-                true => self.modality.other(),
-                false => self.modality,
-            };
-        let own = modality == self.modality;
+        let other = self.other_modality > 0.0 && Rng::new(seed, 12).unit() < self.other_modality;
+        let modality = if other {
+            self.modality.other()
+        } else {
+            self.modality
+        };
         image::ImageParams {
             modality,
-            noise: if own || self.noise_given {
-                self.noise
-            } else {
-                modality.default_noise()
-            },
+            noise: self.noise.unwrap_or(modality.default_noise()),
             blur_voxels: self.blur,
-            bias: if own || self.bias_given {
-                self.bias
-            } else {
-                modality.default_bias()
-            },
+            bias: self.bias.unwrap_or(modality.default_bias()),
             jitter: self.jitter,
         }
     }

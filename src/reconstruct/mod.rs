@@ -773,20 +773,13 @@ fn extent_mm(positions: &[Vec3]) -> f64 {
 /// The scan-voxel box covering every foreground voxel of a grid segmentation.
 fn foreground_box(seg: &LabelVolume, map: &GridMapping, dims: [usize; 3]) -> Option<VoxelBox> {
     let grid_box = VoxelBox::of_labels(seg)?;
-    let mut lo = DVec3::splat(f64::INFINITY);
-    let mut hi = DVec3::splat(f64::NEG_INFINITY);
-    for corner in 0..8 {
-        let g = DVec3::from_array(std::array::from_fn(|a| {
-            if corner >> a & 1 == 1 {
-                grid_box.hi[a] as f64 + 0.5
-            } else {
-                grid_box.lo[a] as f64 - 0.5
-            }
-        }));
-        let v = map.grid_to_scan_voxel.transform_point3(g);
-        lo = lo.min(v);
-        hi = hi.max(v);
-    }
+    let corner = |c: [usize; 3], side: f64| DVec3::from_array(c.map(|v| v as f64 + side));
+    // The grid box's voxel edges mapped into scan voxel coordinates (not the world).
+    let WorldBox { lo, hi } = WorldBox::spanned(
+        map.grid_to_scan_voxel,
+        corner(grid_box.lo, -0.5),
+        corner(grid_box.hi, 0.5),
+    );
     let clip = |x: f64, a: usize| (x.round().max(0.0) as usize).min(dims[a] - 1);
     Some(VoxelBox {
         lo: std::array::from_fn(|a| clip(lo[a], a)),

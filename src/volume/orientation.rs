@@ -68,21 +68,29 @@ pub enum OrientationError {
 impl WorldBox {
     /// The bounding box of the voxel centres of `region` in `scan`'s world.
     pub fn of_voxels<T: Copy>(scan: &Volume<T>, region: VoxelBox) -> Self {
-        let mut lo = DVec3::splat(f64::INFINITY);
-        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        Self::spanned(
+            scan.affine,
+            DVec3::from_array(region.lo.map(|v| v as f64)),
+            DVec3::from_array(region.hi.map(|v| v as f64)),
+        )
+    }
+
+    /// The axis-aligned box around the image of the box `lo`..`hi` under `affine` (its eight
+    /// corners mapped; an affine map takes the box's extremes to corners).
+    pub fn spanned(affine: DMat4, lo: DVec3, hi: DVec3) -> Self {
+        let mut out = Self {
+            lo: DVec3::splat(f64::INFINITY),
+            hi: DVec3::splat(f64::NEG_INFINITY),
+        };
         for corner in 0..8 {
-            let v = DVec3::from_array(std::array::from_fn(|a| {
-                if corner >> a & 1 == 1 {
-                    region.hi[a] as f64
-                } else {
-                    region.lo[a] as f64
-                }
+            let p = DVec3::from_array(std::array::from_fn(|a| {
+                if corner >> a & 1 == 1 { hi[a] } else { lo[a] }
             }));
-            let w = scan.affine.transform_point3(v);
-            lo = lo.min(w);
-            hi = hi.max(w);
+            let w = affine.transform_point3(p);
+            out.lo = out.lo.min(w);
+            out.hi = out.hi.max(w);
         }
-        Self { lo, hi }
+        out
     }
 
     /// Parses `x0,y0,z0,x1,y1,z1` (world mm, RAS), as `--roi` takes it. The corners may come

@@ -165,14 +165,7 @@ impl GridMapping {
     /// the terms `--roi` takes.
     pub fn world_box(&self) -> WorldBox {
         let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
-        let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-        for corner in 0..8 {
-            let g = DVec3::from_array(std::array::from_fn(|a| (corner >> a & 1) as f64 * n[a]));
-            let w = self.grid_to_world.transform_point3(g);
-            lo = lo.min(w);
-            hi = hi.max(w);
-        }
-        WorldBox { lo, hi }
+        WorldBox::spanned(self.grid_to_world, DVec3::ZERO, n)
     }
 
     /// The full normalised → world affine (for mapping whole meshes at once).
