@@ -107,6 +107,9 @@ pub struct TrainConfig {
     /// Adam learning rate, `> 0`. Default 1e-4.
     #[serde(default = "default_lr")]
     pub lr: f64,
+    /// Cosine decay of the learning rate from `lr` (default: none, a constant `lr`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_decay: Option<LrDecay>,
     /// Total optimisation steps (required, `>= 1`; one case per step).
     pub steps: usize,
     /// Validate every this many steps. Default 0: never.
@@ -165,6 +168,18 @@ fn default_lr() -> f64 {
     1e-4
 }
 
+/// A cosine decay of the learning rate: from `lr` at step 0 to `final_lr` at step `steps`,
+/// then held there. Its own length, not the run's, so a resume that raises the run's `steps`
+/// keeps the rate of every step already taken.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LrDecay {
+    /// The rate at and after step `steps` (`> 0`, at most `lr`).
+    pub final_lr: f64,
+    /// Steps the decay takes (`>= 1`).
+    pub steps: usize,
+}
+
 /// Where the data-based template comes from.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -220,6 +235,18 @@ impl TrainConfig {
             Some(spec) => Ok(spec.clone()),
             None => TemplateSpec::from_json(self.organ.spec_json())
                 .map_err(|e| TrainError::Template(e.to_string())),
+        }
+    }
+
+    /// The learning rate of step `step` (0-based): `lr`, or its cosine decay.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        match self.lr_decay {
+            None => self.lr,
+            Some(d) => {
+                let t = (step as f64 / d.steps as f64).min(1.0);
+                let cosine = 0.5 * (1.0 + (std::f64::consts::PI * t).cos());
+                d.final_lr + (self.lr - d.final_lr) * cosine
+            }
         }
     }
 
@@ -296,6 +323,17 @@ impl TrainConfig {
         }
         if self.steps == 0 {
             return bad("steps must be >= 1".into());
+        }
+        if let Some(d) = self.lr_decay
+            && !(d.final_lr.is_finite()
+                && d.final_lr > 0.0
+                && d.final_lr <= self.lr
+                && d.steps >= 1)
+        {
+            return bad(format!(
+                "lr_decay: final_lr = {} must lie in (0, lr = {}] and steps = {} be >= 1",
+                d.final_lr, self.lr, d.steps
+            ));
         }
         if !(self.crop_margin.is_finite() && (0.0..=1.0).contains(&self.crop_margin)) {
             return bad(format!(

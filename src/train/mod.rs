@@ -62,7 +62,7 @@ use crate::weights::{
 };
 
 pub use checkpoint::{CHECKPOINT_FILE, Checkpoint, CheckpointHeader, checkpoint_path};
-pub use config::TrainConfig;
+pub use config::{LrDecay, TrainConfig};
 pub use step::{
     Augmentation, LoadedCase, LossValues, PreparedCase, StaticParts, View, forward_losses,
     load_case, prepare_case,
@@ -554,8 +554,8 @@ impl Trainer {
         Ok(p)
     }
 
-    /// Runs one optimisation step (forward, losses, backward, an Adam update with
-    /// `config.lr`) and returns its log row; nothing is written to disk.
+    /// Runs one optimisation step (forward, losses, backward, an Adam update at
+    /// `config.lr_at(step)`) and returns its log row; nothing is written to disk.
     pub fn train_step(&mut self) -> Result<StepLog, TrainError> {
         let t0 = Instant::now();
         let step = self.step;
@@ -584,7 +584,9 @@ impl Trainer {
         }
         let grads = losses.total.backward();
         let grads = GradientsParams::from_grads(grads, &self.net);
-        self.net = self.optimizer.step(self.config.lr, self.net.clone(), grads);
+        self.net = self
+            .optimizer
+            .step(self.config.lr_at(step), self.net.clone(), grads);
         self.step += 1;
         let row = StepLog {
             step,

@@ -6,6 +6,7 @@ use super::engine::{Engine, backend_error};
 use super::input::{Volume, VolumeData};
 use super::{ErrorKind, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
+use crate::model::conv3::kernel::Isa;
 use crate::reconstruct::scan_fit::scan_warnings;
 use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
 use crate::reconstruct::{self, Progress, ReconstructError};
@@ -53,6 +54,9 @@ struct StepTime {
 struct Stats<'a> {
     organ: &'a str,
     backend: &'a str,
+    /// On the CPU backend, the convolution kernels that ran: "Simd128" (ours, in WebAssembly
+    /// SIMD) or "None" (flex's own); absent on WebGPU.
+    cpu_kernels: Option<String>,
     scan: ScanSummary<'a>,
     #[serde(flatten)]
     mesh: MeshSummary,
@@ -193,6 +197,10 @@ async fn run(
     let stats = Stats {
         organ: organ.name(),
         backend,
+        cpu_kernels: (backend == "cpu").then(|| {
+            let on = crate::model::conv3::kernels_on();
+            format!("{:?}", if on { Isa::detect() } else { Isa::None })
+        }),
         scan: ScanSummary {
             name: &volume.name,
             dims: volume.image.dims,

@@ -1227,6 +1227,10 @@ async function runMode(mode, ctx) {
       if (rec.state !== 'done' || !stats) return;
       info(mode, `stats: backend ${stats.backend}, ${stats.vertices} vertices, ${stats.faces} faces, watertight ${stats.watertight}, self-intersections ${stats.self_intersections}, total ${fmt(stats.total_seconds, 2)} s`);
       info(mode, `timings: ${(stats.timings ?? []).map((t) => `${t.step} ${fmt(t.seconds, 2)}`).join(', ')}`);
+      // The CPU backend must run our WebAssembly-SIMD convolution (a wasm built without
+      // simd128, or kernels that fell back to flex's, fail here); WebGPU reports none.
+      if (stats.backend === 'cpu') check(mode, 'CPU backend: the convolutions ran on the WebAssembly SIMD kernels', stats.cpu_kernels === 'Simd128', `cpu_kernels ${stats.cpu_kernels}`);
+      else check(mode, 'WebGPU backend: no CPU kernels reported', stats.cpu_kernels == null, `cpu_kernels ${stats.cpu_kernels}`);
       if (stats.dice) info(mode, `Dice mesh / U-Net: ${stats.dice.map((x) => `${x.name} ${fmt(x.mesh)}/${fmt(x.segmentation)}`).join(', ')}`);
       if (ctx.native.heartDice) {
         // The page's Dice (mesh and U-Net) against the CLI's printout on the same phantom: the

@@ -991,3 +991,29 @@ fn bad_configs_give_clear_errors() {
         .to_string();
     assert!(err.contains("checkpoint.pmck"), "{err}");
 }
+
+/// The cosine decay: `lr` at step 0, the mean of the two rates half way, `final_lr` at its
+/// end and after (cos 0 = 1, cos π/2 = 0, cos π = −1); bad decays are refused by name.
+#[test]
+fn learning_rate_decays_on_a_cosine_and_holds() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny(dir.path(), 4, 10);
+    config.lr = 1e-3;
+    assert_eq!(config.lr_at(0), 1e-3);
+    assert_eq!(config.lr_at(500), 1e-3, "no decay: a constant rate");
+    config.lr_decay = Some(printmesh::train::LrDecay {
+        final_lr: 1e-4,
+        steps: 100,
+    });
+    assert!((config.lr_at(0) - 1e-3).abs() < 1e-15);
+    assert!((config.lr_at(50) - 5.5e-4).abs() < 1e-12);
+    assert!(config.lr_at(25) > config.lr_at(50) && config.lr_at(50) > config.lr_at(75));
+    assert!((config.lr_at(100) - 1e-4).abs() < 1e-15);
+    assert!((config.lr_at(7000) - 1e-4).abs() < 1e-15);
+    config.validate().expect("a valid decay");
+    for (final_lr, steps) in [(2e-3, 100), (0.0, 100), (f64::NAN, 100), (1e-4, 0)] {
+        config.lr_decay = Some(printmesh::train::LrDecay { final_lr, steps });
+        let e = config.validate().unwrap_err().to_string();
+        assert!(e.contains("lr_decay"), "{e}");
+    }
+}

@@ -1,5 +1,6 @@
 //! The 3×3×3 convolution (stride 1, padding 1) on plain `f32` slices in `[N, C, D, H, W]`
-//! order: forward, input gradient and weight gradient, with x86-64 AVX-512 and AVX2 kernels.
+//! order: forward, input gradient and weight gradient, with x86-64 AVX-512 and AVX2 kernels,
+//! and the forward in WebAssembly's 128-bit SIMD for the page.
 //!
 //! Written by hand because burn's flex backend runs these convolutions at about 10 GFLOP/s
 //! (tiled im2col + gemm, whose `[C_out × 27·C_in]` GEMMs are far too thin for the 8–64
@@ -7,7 +8,7 @@
 //! × 16 voxels of a row in registers reaches 70–190 GFLOP/s on the same two cores
 //! (`printmesh bench`). The kernels need no crate beyond `core::arch`; [`Isa::detect`] says
 //! which one this CPU runs, and [`Isa::None`] means "use burn's own convolution" (other CPUs,
-//! and wasm32, where the page's CPU backend keeps flex's path).
+//! and a wasm32 build without `simd128`).
 //!
 //! Layout tricks, shared by all three operations:
 //! - the input is copied once into a zero-padded volume whose rows are whole 16-float chunks
@@ -16,8 +17,8 @@
 //!   weights for one input channel and tap are 8 consecutive floats (broadcast loads);
 //! - work is split over `(batch, output-channel block, depth)` rows (forward) or over depth
 //!   planes with per-thread partial sums (weight gradient), through rayon natively.
-// Off x86-64 (wasm32 included) only the shared scaffolding compiles and `Isa::None` is all
-// `Isa::detect` says, so the kernels' arguments and helpers go unused there.
+// Off x86-64 only the shared scaffolding (and on wasm32 the forward) compiles, so some of the
+// kernels' arguments and helpers go unused there.
 #![cfg_attr(not(target_arch = "x86_64"), allow(unused_variables, dead_code))]
 
 use crate::model::parallel::{for_each_chunk, for_each_index};
@@ -38,6 +39,9 @@ pub enum Isa {
     Avx512,
     /// AVX2 with FMA: 8-lane registers, two per row chunk.
     Avx2,
+    /// WebAssembly's 128-bit SIMD (the browser build): 4-lane registers, no FMA. The forward
+    /// (and so the input gradient) only: the page never trains.
+    Simd128,
     /// None of the above: the caller uses burn's own convolution.
     None,
 }
@@ -45,6 +49,8 @@ pub enum Isa {
 impl Isa {
     /// The best kernel this CPU runs (checked once per call; the check is a cached cpuid).
     pub fn detect() -> Self {
+        #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+        return Isa::Simd128;
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx512f") {
@@ -56,7 +62,14 @@ impl Isa {
                 return Isa::Avx2;
             }
         }
+        #[allow(unreachable_code)]
         Isa::None
+    }
+
+    /// Whether [`weight_grad`] runs on this ISA (every one but [`Isa::Simd128`] and
+    /// [`Isa::None`]).
+    pub fn has_weight_grad(self) -> bool {
+        matches!(self, Isa::Avx512 | Isa::Avx2)
     }
 }
 
@@ -252,6 +265,9 @@ unsafe fn forward_row(isa: Isa, row: &Row, out: &RowsOut) {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: forwarded from the caller.
         Isa::Avx2 => unsafe { x86::forward_row_avx2(row, out) },
+        #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+        // SAFETY: forwarded from the caller.
+        Isa::Simd128 => unsafe { wasm::forward_row_simd128(row, out) },
         _ => unreachable!("conv3 kernel called without a supported ISA"),
     }
 }
@@ -353,61 +369,61 @@ unsafe fn weight_grad_plane(
     }
 }
 
+/// Where the padded input row of channel `c`, plane `z`, row `y` starts.
+#[inline(always)]
+fn row_start(x: &Padded, n: usize, c: usize, z: usize, y: usize) -> usize {
+    (n * x.channels + c) * x.channel_volume() + (z * x.rows + y) * x.row
+}
+
+/// Writes `len` lanes of `values` to the output row of channel `o` of the block.
+///
+/// # Safety
+/// `out` points at the `[N, C_out, D, H, W]` output; `o` is a real channel.
+unsafe fn store(row: &Row, out: &RowsOut, channel: usize, x0: usize, values: &[f32]) {
+    let d = row.x.dims;
+    let at = (((row.n * row.c_out + channel) * d.d + row.z) * d.h + row.y) * d.w + x0;
+    let len = LANES.min(d.w - x0);
+    // SAFETY: `at + len` stays inside the row of this channel (`x0 + len <= W`).
+    unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), out.0.add(at), len) };
+}
+
+/// `T` read from `p` whatever its alignment, as one plain load in every profile.
+///
+/// core's `_mm*_loadu_ps` copy through `copy_nonoverlapping`, and `ptr::add` checks for
+/// overflow, whose debug-build UB checks put branches and a stack round trip on every
+/// load of these kernels (the dev profile, which tests and `printmesh bench` run, was
+/// 4× slower); the kernels therefore read through this and step with `wrapping_add`.
+///
+/// # Safety
+/// `p` points at a readable `T` (alignment not required).
+#[inline(always)]
+unsafe fn read<T: Copy>(p: *const T) -> T {
+    #[repr(C, packed)]
+    #[derive(Clone, Copy)]
+    struct Unaligned<U: Copy>(U);
+    // SAFETY: forwarded from the caller; a packed struct has alignment 1.
+    unsafe { (*p.cast::<Unaligned<T>>()).0 }
+}
+
+/// Offsets from a padded row start to the rows of the 9 (kz, ky) taps, in weight order.
+/// Every index the kernels form is computed outside their inner loops, which only step
+/// pointers: in the (overflow-checked) dev profile an index expression per FMA cost 4×.
+#[inline(always)]
+fn tap_rows(x: &Padded) -> [usize; 9] {
+    let plane = x.rows * x.row;
+    let mut taps = [0; 9];
+    for (t, tap) in taps.iter_mut().enumerate() {
+        *tap = (t / 3) * plane + (t % 3) * x.row;
+    }
+    taps
+}
+
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     //! The kernels proper. Pointer arithmetic stays inside the padded buffers: every row
     //! read is `LANES + 2` floats from a chunk start, and rows hold whole chunks + 2 halos.
-    use super::{BLOCK, LANES, Padded, Row, RowsOut};
+    use super::{BLOCK, LANES, Padded, Row, RowsOut, read, row_start, store, tap_rows};
     use std::arch::x86_64::*;
-
-    /// Where the padded input row of channel `c`, plane `z`, row `y` starts.
-    #[inline(always)]
-    fn row_start(x: &Padded, n: usize, c: usize, z: usize, y: usize) -> usize {
-        (n * x.channels + c) * x.channel_volume() + (z * x.rows + y) * x.row
-    }
-
-    /// Writes `len` lanes of `values` to the output row of channel `o` of the block.
-    ///
-    /// # Safety
-    /// `out` points at the `[N, C_out, D, H, W]` output; `o` is a real channel.
-    unsafe fn store(row: &Row, out: &RowsOut, channel: usize, x0: usize, values: &[f32]) {
-        let d = row.x.dims;
-        let at = (((row.n * row.c_out + channel) * d.d + row.z) * d.h + row.y) * d.w + x0;
-        let len = LANES.min(d.w - x0);
-        // SAFETY: `at + len` stays inside the row of this channel (`x0 + len <= W`).
-        unsafe { std::ptr::copy_nonoverlapping(values.as_ptr(), out.0.add(at), len) };
-    }
-
-    /// `T` read from `p` whatever its alignment, as one plain load in every profile.
-    ///
-    /// core's `_mm*_loadu_ps` copy through `copy_nonoverlapping`, and `ptr::add` checks for
-    /// overflow, whose debug-build UB checks put branches and a stack round trip on every
-    /// load of these kernels (the dev profile, which tests and `printmesh bench` run, was
-    /// 4× slower); the kernels therefore read through this and step with `wrapping_add`.
-    ///
-    /// # Safety
-    /// `p` points at a readable `T` (alignment not required).
-    #[inline(always)]
-    unsafe fn read<T: Copy>(p: *const T) -> T {
-        #[repr(C, packed)]
-        #[derive(Clone, Copy)]
-        struct Unaligned<U: Copy>(U);
-        // SAFETY: forwarded from the caller; a packed struct has alignment 1.
-        unsafe { (*p.cast::<Unaligned<T>>()).0 }
-    }
-
-    /// Offsets from a padded row start to the rows of the 9 (kz, ky) taps, in weight order.
-    /// Every index the kernels form is computed outside their inner loops, which only step
-    /// pointers: in the (overflow-checked) dev profile an index expression per FMA cost 4×.
-    #[inline(always)]
-    fn tap_rows(x: &Padded) -> [usize; 9] {
-        let plane = x.rows * x.row;
-        let mut taps = [0; 9];
-        for (t, tap) in taps.iter_mut().enumerate() {
-            *tap = (t / 3) * plane + (t % 3) * x.row;
-        }
-        taps
-    }
 
     /// # Safety
     /// The CPU has AVX-512F; see [`super::forward_row`].
@@ -650,6 +666,75 @@ mod x86 {
                             }
                         }
                     }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+mod wasm {
+    //! The forward kernel in WebAssembly's 128-bit SIMD, as [`super::x86`]'s AVX2 one but with
+    //! 4-lane registers and a multiply and an add for each FMA. One 16-voxel chunk is done in
+    //! two halves of 8 voxels, so 4 channels × 2 registers of accumulators, the two input
+    //! registers and the broadcast weight fit in the 16 vector registers that V8 and
+    //! SpiderMonkey give it on x86-64 and ARM64.
+    use super::{BLOCK, LANES, Row, RowsOut, read, row_start, store, tap_rows};
+    use std::arch::wasm32::*;
+
+    /// # Safety
+    /// See [`super::forward_row`].
+    pub(super) unsafe fn forward_row_simd128(row: &Row, out: &RowsOut) {
+        let x = row.x;
+        let taps = tap_rows(x);
+        let channels = (row.c_out - row.block * BLOCK).min(BLOCK);
+        let mut lanes = [[0f32; LANES]; 4];
+        for first in [0, 4] {
+            if first >= channels {
+                break;
+            }
+            for chunk in 0..x.dims.chunks() {
+                for half in [0, LANES / 2] {
+                    let mut acc = [[f32x4_splat(0.0); 2]; 4];
+                    for (o, a) in acc.iter_mut().enumerate() {
+                        *a = [f32x4_splat(row.bias[first + o]); 2];
+                    }
+                    let mut w = row.weights.as_ptr().wrapping_add(first);
+                    for c in 0..x.dims.c {
+                        let start = row_start(x, row.n, c, row.z, row.y) + chunk * LANES + half;
+                        for &tap in &taps {
+                            // The tap's row lies inside the padded volume (its halo).
+                            let p = x.data.as_ptr().wrapping_add(start + tap);
+                            for kx in 0..3 {
+                                // SAFETY: both loads end by `half + kx + 8 <= LANES + 2`.
+                                let v = unsafe {
+                                    [
+                                        read(p.wrapping_add(kx).cast::<v128>()),
+                                        read(p.wrapping_add(kx + 4).cast::<v128>()),
+                                    ]
+                                };
+                                for (o, a) in acc.iter_mut().enumerate() {
+                                    // SAFETY: `w` walks the block's C_in·27·8 weights in order.
+                                    let b = f32x4_splat(unsafe { read(w.wrapping_add(o)) });
+                                    a[0] = f32x4_add(a[0], f32x4_mul(b, v[0]));
+                                    a[1] = f32x4_add(a[1], f32x4_mul(b, v[1]));
+                                }
+                                w = w.wrapping_add(BLOCK);
+                            }
+                        }
+                    }
+                    for (a, lanes) in acc.iter().zip(lanes.iter_mut()) {
+                        for (k, v) in a.iter().enumerate() {
+                            let to = lanes[half + 4 * k..][..4].as_mut_ptr().cast::<v128>();
+                            // SAFETY: `to` points at 4 floats of `lanes`.
+                            unsafe { std::ptr::write_unaligned(to, *v) };
+                        }
+                    }
+                }
+                for (o, lanes) in lanes.iter().enumerate().take(channels - first) {
+                    let channel = row.block * BLOCK + first + o;
+                    // SAFETY: `first + o < channels`, a real output channel.
+                    unsafe { store(row, out, channel, chunk * LANES, lanes) };
                 }
             }
         }

@@ -7,9 +7,10 @@
 //! about 10 GFLOP/s, and their input gradient through a transposed convolution with a scatter
 //! loop (results/profile_train_step.md); the kernels run 4–10× faster on the same cores.
 //! The model keeps burn's `Conv3d` modules (so the weights files are unchanged) and calls
-//! [`conv3`] with their parameters. Where the CPU has neither AVX-512 nor AVX2+FMA, or the
-//! tensors are not `f32`, or in the browser build (no such SIMD there), flex's own
-//! convolution runs: the result is the same to float tolerance either way.
+//! [`conv3`] with their parameters. Where the CPU has neither AVX-512 nor AVX2+FMA (nor, in the
+//! browser build, WebAssembly SIMD: forward and input gradient only there), or the tensors are
+//! not `f32`, flex's own convolution runs: the result is the same to float tolerance either
+//! way.
 
 pub mod kernel;
 
@@ -145,7 +146,10 @@ impl Conv3Backend for Flex {
         weight: FloatTensor<Self>,
         output_grad: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let (Some(xs), Some(gs)) = (kernel_input(&x), kernel_input(&output_grad)) else {
+        let inputs = Isa::detect()
+            .has_weight_grad()
+            .then(|| (kernel_input(&x), kernel_input(&output_grad)));
+        let Some((Some(xs), Some(gs))) = inputs else {
             return Self::conv3d_weight_backward(x, weight, output_grad, options());
         };
         let c_in = dims5(&xs)[1];
