@@ -14,7 +14,7 @@ pub mod decoder;
 mod flex_slices;
 pub mod graph_conv;
 pub mod group_norm;
-mod parallel;
+pub(crate) mod parallel;
 pub mod sample;
 pub mod strided;
 pub mod unet;

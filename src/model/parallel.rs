@@ -1,5 +1,6 @@
-//! Data-parallel loops of the CPU kernels (conv3, group_norm, strided): over rayon's threads
-//! natively, in order on one thread in wasm32, where rayon does not run.
+//! Data-parallel loops of the CPU kernels (conv3, group_norm, strided) and of the scan's
+//! resampling: over rayon's threads natively, in order on one thread in wasm32, where rayon
+//! does not run.
 
 /// `f(index, chunk)` over `data` split into chunks of `len`.
 pub(crate) fn for_each_chunk<T: Send>(

@@ -13,7 +13,7 @@
 //! need the scan's axes to be the grid's).
 
 use super::orientation::{OrientationError, WorldBox};
-use super::preprocess::{GridMapping, PreprocessError, resample_image, trilinear};
+use super::preprocess::{GridMapping, PreprocessError, linear, resample_image, trilinear};
 use super::{ImageVolume, Volume};
 use glam::{DMat3, DVec3};
 use serde::{Deserialize, Serialize};
@@ -106,20 +106,64 @@ pub fn resample_image_filtered(
         let reach = step.col(a).abs().max_element();
         (reach.ceil() as usize).clamp(1, MAX_SUBSAMPLES)
     });
-    // Sub-sample offsets in scan voxels, the footprint's centre at 0.
+    match scan_axes(&step) {
+        Some(axes) => map.volume(separable_box(image, map, counts, axes, pad)),
+        None => map.volume(supersampled_box(image, map, counts, pad)),
+    }
+}
+
+/// Offset of sub-sample `i` of `n` from its footprint's centre, in grid steps.
+fn subsample(i: usize, n: usize) -> f64 {
+    (i as f64 + 0.5) / n as f64 - 0.5
+}
+
+/// Whether a coordinate lies inside an axis of `n` voxels, or less than half a voxel out.
+fn inside_axis(x: f64, n: usize) -> bool {
+    x >= -0.5 && x <= n as f64 - 0.5
+}
+
+/// For each grid axis, the one scan axis it steps along, when the grid's axes are the
+/// scan's (up to order and sign: every crop without rotation of a scan read canonically or
+/// stored in any axis order); `None` for an oblique grid.
+fn scan_axes(step: &DMat3) -> Option<[usize; 3]> {
+    let size = step.abs().to_cols_array().into_iter().fold(0.0, f64::max);
+    let mut axes = [0; 3];
+    for (a, axis) in axes.iter_mut().enumerate() {
+        let col = step.col(a);
+        let mut on = (0..3).filter(|&b| col[b].abs() > 1e-9 * size);
+        *axis = on.next()?;
+        if on.next().is_some() {
+            return None;
+        }
+    }
+    (axes[0] != axes[1] && axes[1] != axes[2] && axes[0] != axes[2]).then_some(axes)
+}
+
+/// The filter for an oblique grid: every sub-sample interpolated on its own.
+fn supersampled_box(
+    image: &ImageVolume,
+    map: &GridMapping,
+    counts: [usize; 3],
+    pad: f32,
+) -> Vec<f32> {
+    let step = DMat3::from_mat4(map.grid_to_scan_voxel);
     let mut offsets = Vec::with_capacity(counts.iter().product());
     for s in 0..counts[2] {
         for r in 0..counts[1] {
             for q in 0..counts[0] {
-                let f = |i: usize, n: usize| (i as f64 + 0.5) / n as f64 - 0.5;
-                offsets.push(step * DVec3::new(f(q, counts[0]), f(r, counts[1]), f(s, counts[2])));
+                offsets.push(
+                    step * DVec3::new(
+                        subsample(q, counts[0]),
+                        subsample(r, counts[1]),
+                        subsample(s, counts[2]),
+                    ),
+                );
             }
         }
     }
-    let inside = |p: DVec3| (0..3).all(|a| p[a] >= -0.5 && p[a] <= image.dims[a] as f64 - 0.5);
+    let inside = |p: DVec3| (0..3).all(|a| inside_axis(p[a], image.dims[a]));
     let inv = 1.0 / offsets.len() as f64;
-    let data = map
-        .scan_points()
+    map.scan_points()
         .map(|centre| {
             let sum: f64 = offsets
                 .iter()
@@ -134,8 +178,96 @@ pub fn resample_image_filtered(
                 .sum();
             (sum * inv) as f32
         })
-        .collect();
-    map.volume(data)
+        .collect()
+}
+
+/// What one grid voxel's sub-samples put on the voxels of one scan axis: trilinear
+/// interpolation is a product of linear ones and "inside the scan" a product of per-axis
+/// tests, so the sum over all `n_x · n_y · n_z` sub-samples is the product of three sums of
+/// linear weights. The same filter as [`supersampled_box`], at a fraction of the reads.
+struct AxisFilter {
+    /// The first scan voxel with a weight.
+    first: usize,
+    /// Summed weights of voxels `first..first + weights.len()`.
+    weights: Vec<f64>,
+    /// Sub-samples inside the scan along this axis.
+    inside: usize,
+}
+
+impl AxisFilter {
+    /// The filter of a grid voxel whose footprint along a scan axis of `n` voxels is centred
+    /// at `centre`, one grid step (`step` scan voxels, signed) wide, with `count` sub-samples.
+    fn new(centre: f64, step: f64, count: usize, n: usize) -> Self {
+        let points: Vec<f64> = (0..count)
+            .map(|q| centre + step * subsample(q, count))
+            .filter(|&x| inside_axis(x, n))
+            .collect();
+        let taps: Vec<[(usize, f64); 2]> = points.iter().map(|&x| linear(n, x)).collect();
+        let first = taps.iter().map(|t| t[0].0).min().unwrap_or(0);
+        let last = taps.iter().map(|t| t[1].0).max().unwrap_or(0);
+        let mut weights = vec![0.0; last + 1 - first];
+        for &(i, w) in taps.iter().flatten() {
+            weights[i - first] += w;
+        }
+        Self {
+            first,
+            weights,
+            inside: points.len(),
+        }
+    }
+}
+
+/// [`supersampled_box`] for a grid whose axes are the scan's (`axes[a]`: the scan axis of
+/// grid axis `a`), computed axis by axis.
+fn separable_box(
+    image: &ImageVolume,
+    map: &GridMapping,
+    counts: [usize; 3],
+    axes: [usize; 3],
+    pad: f32,
+) -> Vec<f32> {
+    let m = map.grid_to_scan_voxel;
+    // Per grid axis, per grid index: the filter along the scan axis that grid axis steps.
+    let filters: [Vec<AxisFilter>; 3] = std::array::from_fn(|a| {
+        let (b, step) = (axes[a], m.col(a)[axes[a]]);
+        (0..map.grid[a])
+            .map(|i| {
+                let centre = step * i as f64 + m.w_axis[b];
+                AxisFilter::new(centre, step, counts[a], image.dims[b])
+            })
+            .collect()
+    });
+    let total = counts.iter().product::<usize>() as f64;
+    let [nx, ny, _] = map.grid;
+    let [dx, dy, _] = image.dims;
+    let mut out = vec![0f32; map.grid.iter().product()];
+    crate::model::parallel::for_each_chunk(&mut out, nx * ny, |k, slice| {
+        for (index, value) in slice.iter_mut().enumerate() {
+            let grid = [index % nx, index / nx, k];
+            // The filter along each scan axis (x, y, z of the scan).
+            let mut along: [&AxisFilter; 3] = [&filters[0][0]; 3];
+            for a in 0..3 {
+                along[axes[a]] = &filters[a][grid[a]];
+            }
+            let [fx, fy, fz] = along;
+            let mut sum = 0.0f64;
+            for (z, wz) in fz.weights.iter().enumerate() {
+                for (y, wy) in fy.weights.iter().enumerate() {
+                    let row = ((fz.first + z) * dy + fy.first + y) * dx + fx.first;
+                    let values = &image.data[row..row + fx.weights.len()];
+                    let line: f64 = values
+                        .iter()
+                        .zip(&fx.weights)
+                        .map(|(&v, w)| v as f64 * w)
+                        .sum();
+                    sum += wz * wy * line;
+                }
+            }
+            let inside = (fx.inside * fy.inside * fz.inside) as f64;
+            *value = ((sum + pad as f64 * (total - inside)) / total) as f32;
+        }
+    });
+    out
 }
 
 #[cfg(test)]
@@ -221,5 +353,69 @@ mod tests {
         );
         let out = resample_image_filtered(&scan, &map).unwrap();
         assert!(out.data.iter().all(|&v| (v - 7.5).abs() < 1e-5));
+    }
+
+    /// The separable filter equals sub-sampling every point, on grids whose axes are the
+    /// scan's in another order and sign, reaching past the scan (its minimum there), with
+    /// 1 to 8 sub-samples per axis; a rotated grid is left to the point-by-point filter.
+    #[test]
+    fn the_separable_filter_is_the_supersampled_one_on_axis_aligned_grids() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let dims = [23, 17, 11];
+        let data: Vec<f32> = (0..dims.iter().product::<usize>())
+            .map(|_| rng.random_range(-100.0f32..300.0))
+            .collect();
+        // Stored "AIL"-like: voxel axes permuted and flipped against RAS, anisotropic.
+        let affine = DMat4::from_cols(
+            glam::DVec4::new(0.0, -0.7, 0.0, 0.0),
+            glam::DVec4::new(0.0, 0.0, -1.1, 0.0),
+            glam::DVec4::new(-0.9, 0.0, 0.0, 0.0),
+            glam::DVec4::new(10.0, 20.0, 5.0, 1.0),
+        );
+        let scan = Volume::new(dims, data, affine).unwrap();
+        let whole = WorldBox::of_voxels(&scan, VoxelBox::all(dims));
+        for (grid, grow) in [
+            ([4, 5, 3], 0.3),
+            ([9, 9, 9], 0.0),
+            ([2, 3, 2], 1.0),
+            ([30, 4, 6], 0.1),
+        ] {
+            let world = whole.with_margin(grow);
+            let map = Resampling::Isotropic.mapping(&scan, world, grid).unwrap();
+            let step = DMat3::from_mat4(map.grid_to_scan_voxel);
+            let axes = scan_axes(&step).expect("an axis-aligned grid");
+            assert_eq!(
+                axes,
+                [2, 0, 1],
+                "RAS x is the scan's third axis, y its first, z its second"
+            );
+            let counts: [usize; 3] = std::array::from_fn(|a| {
+                (step.col(a).abs().max_element().ceil() as usize).clamp(1, MAX_SUBSAMPLES)
+            });
+            let pad = scan.data.iter().copied().fold(f32::INFINITY, f32::min);
+            let fast = separable_box(&scan, &map, counts, axes, pad);
+            let slow = supersampled_box(&scan, &map, counts, pad);
+            let worst = fast
+                .iter()
+                .zip(&slow)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(
+                worst < 1e-3,
+                "grid {grid:?}, counts {counts:?}: largest difference {worst}"
+            );
+            if grow >= 1.0 {
+                // The box doubled: its corner voxel lies wholly outside the scan.
+                assert!((fast[0] - pad).abs() < 1e-3 && (slow[0] - pad).abs() < 1e-3);
+            }
+        }
+        let rotated = GridMapping::new(&scan, VoxelBox::all(dims), [5; 3])
+            .unwrap()
+            .transformed(&scan, DMat3::from_axis_angle(DVec3::Z, 0.3));
+        assert_eq!(
+            scan_axes(&DMat3::from_mat4(rotated.grid_to_scan_voxel)),
+            None
+        );
     }
 }

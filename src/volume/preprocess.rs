@@ -304,26 +304,20 @@ pub(super) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
 /// The flat indices and weights of the 8 corners trilinear interpolation at `p` reads in a
 /// `dims` grid (clamped to it): computed once, they serve every volume on that grid.
 fn trilinear_corners(dims: [usize; 3], p: DVec3) -> [(usize, f64); 8] {
-    let mut base = [0usize; 3];
-    let mut frac = [0f64; 3];
-    for a in 0..3 {
-        let max = (dims[a] - 1) as f64;
-        let x = p[a].clamp(0.0, max);
-        let b = (x.floor() as usize).min(dims[a].saturating_sub(2));
-        base[a] = b;
-        frac[a] = if dims[a] == 1 { 0.0 } else { x - b as f64 };
-    }
-    let at = |a: usize, d: usize| (base[a] + d).min(dims[a] - 1);
+    let axes: [[(usize, f64); 2]; 3] = std::array::from_fn(|a| linear(dims[a], p[a]));
     std::array::from_fn(|corner| {
-        let d = [corner & 1, (corner >> 1) & 1, (corner >> 2) & 1];
-        let w: f64 = (0..3)
-            .map(|a| if d[a] == 1 { frac[a] } else { 1.0 - frac[a] })
-            .product();
-        (
-            at(0, d[0]) + dims[0] * (at(1, d[1]) + dims[1] * at(2, d[2])),
-            w,
-        )
+        let [(x, wx), (y, wy), (z, wz)] = std::array::from_fn(|a| axes[a][(corner >> a) & 1]);
+        (x + dims[0] * (y + dims[1] * z), wx * wy * wz)
     })
+}
+
+/// Linear interpolation at `x` along an axis of `n` voxels, clamped to it: the two voxels it
+/// reads and their weights (trilinear interpolation is the product of three of these).
+pub(super) fn linear(n: usize, x: f64) -> [(usize, f64); 2] {
+    let x = x.clamp(0.0, (n - 1) as f64);
+    let base = (x.floor() as usize).min(n.saturating_sub(2));
+    let frac = if n == 1 { 0.0 } else { x - base as f64 };
+    [(base, 1.0 - frac), ((base + 1).min(n - 1), frac)]
 }
 
 /// The weighted sum of `v` at `corners` (from [`trilinear_corners`] on `v`'s grid).
