@@ -163,8 +163,12 @@ fn supersampled_box(
     }
     let inside = |p: DVec3| (0..3).all(|a| inside_axis(p[a], image.dims[a]));
     let inv = 1.0 / offsets.len() as f64;
-    map.scan_points()
-        .map(|centre| {
+    let [nx, ny, _] = map.grid;
+    let mut out = vec![0f32; map.grid.iter().product()];
+    crate::model::parallel::for_each_chunk(&mut out, nx * ny, |k, slice| {
+        for (index, value) in slice.iter_mut().enumerate() {
+            let voxel = DVec3::new((index % nx) as f64, (index / nx) as f64, k as f64);
+            let centre = map.grid_to_scan_voxel.transform_point3(voxel);
             let sum: f64 = offsets
                 .iter()
                 .map(|&o| {
@@ -176,9 +180,10 @@ fn supersampled_box(
                     }
                 })
                 .sum();
-            (sum * inv) as f32
-        })
-        .collect()
+            *value = (sum * inv) as f32;
+        }
+    });
+    out
 }
 
 /// What one grid voxel's sub-samples put on the voxels of one scan axis: trilinear

@@ -377,6 +377,50 @@ fn training_step(
     Ok(())
 }
 
+/// The anti-aliased resampling of a scan the size of the real cardiac MR (510 × 640 × 83 at
+/// 0.7 × 0.7 × 1.1 mm) onto 32³ grids: over its whole field (the localiser's pass) and over a
+/// 130 mm box (a fine pass), computed axis by axis, and with the grid turned by 0.01° so that
+/// every sub-sample is interpolated on its own (the oblique path: the same run's baseline).
+fn resampling(rows: &mut Vec<Row>, reps: u32) -> Result<(), String> {
+    use glam::{DMat3, DMat4, DVec3};
+    use printmesh::volume::orientation::WorldBox;
+    use printmesh::volume::physical::{Resampling, resample_image_filtered};
+    use printmesh::volume::preprocess::VoxelBox;
+    let dims = [510, 640, 83];
+    let data = (0..dims.iter().product::<usize>())
+        .map(|i| (i % 251) as f32)
+        .collect();
+    let affine = DMat4::from_scale(DVec3::new(0.7, 0.7, 1.1));
+    let scan = printmesh::volume::Volume::new(dims, data, affine).map_err(|e| e.to_string())?;
+    let whole = WorldBox::of_voxels(&scan, VoxelBox::all(dims));
+    let centre = (whole.lo + whole.hi) * 0.5;
+    let organ = WorldBox {
+        lo: centre - DVec3::splat(65.0),
+        hi: centre + DVec3::splat(65.0),
+    };
+    for (what, world) in [("whole field", whole), ("130 mm box", organ)] {
+        let map = Resampling::Isotropic
+            .mapping(&scan, world, [32; 3])
+            .map_err(|e| e.to_string())?;
+        let turned = map.transformed(&scan, DMat3::from_rotation_z(1e-2f64.to_radians()));
+        let fast = time(reps, || {
+            let _ = resample_image_filtered(&scan, &map);
+        });
+        let slow = time(reps, || {
+            let _ = resample_image_filtered(&scan, &turned);
+        });
+        let name = |how: &str| format!("resampling 510×640×83 → 32³, {what} ({how})");
+        add(rows, name("axis by axis"), fast, "anti-aliased".into());
+        add(
+            rows,
+            name("every sub-sample, grid turned 0.01°"),
+            slow,
+            format!("{:.1}× the axis-by-axis time", slow / fast),
+        );
+    }
+    Ok(())
+}
+
 pub fn run(args: BenchArgs) -> Result<(), String> {
     let mut rows: Vec<Row> = Vec::new();
     let heart = default_weights(Organ::Heart).ok_or("no shipped heart model in this build")?;
@@ -469,6 +513,8 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
         s,
         format!("{:.2} Mvox/s", voxels / s / 1e6),
     );
+
+    resampling(&mut rows, args.reps)?;
 
     // Last: the wgpu runtime keeps its memory pool resident, which would count in the peak of
     // every benchmark after it.
