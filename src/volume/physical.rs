@@ -102,14 +102,20 @@ pub fn resample_image_filtered(
     let pad = image.data.iter().copied().fold(f32::INFINITY, f32::min);
     let pad = if pad.is_finite() { pad } else { 0.0 };
     let step = DMat3::from_mat4(map.grid_to_scan_voxel);
-    let counts: [usize; 3] = std::array::from_fn(|a| {
-        let reach = step.col(a).abs().max_element();
-        (reach.ceil() as usize).clamp(1, MAX_SUBSAMPLES)
-    });
+    let counts = subsample_counts(&step);
     match scan_axes(&step) {
         Some(axes) => map.volume(separable_box(image, map, counts, axes, pad)),
         None => map.volume(supersampled_box(image, map, counts, pad)),
     }
+}
+
+/// Sub-samples per grid axis: the grid step along it measured in scan voxels (`step`'s
+/// columns), rounded up, 1 to [`MAX_SUBSAMPLES`].
+fn subsample_counts(step: &DMat3) -> [usize; 3] {
+    std::array::from_fn(|a| {
+        let reach = step.col(a).abs().max_element();
+        (reach.ceil() as usize).clamp(1, MAX_SUBSAMPLES)
+    })
 }
 
 /// Offset of sub-sample `i` of `n` from its footprint's centre, in grid steps.
@@ -395,9 +401,7 @@ mod tests {
                 [2, 0, 1],
                 "RAS x is the scan's third axis, y its first, z its second"
             );
-            let counts: [usize; 3] = std::array::from_fn(|a| {
-                (step.col(a).abs().max_element().ceil() as usize).clamp(1, MAX_SUBSAMPLES)
-            });
+            let counts = subsample_counts(&step);
             let pad = scan.data.iter().copied().fold(f32::INFINITY, f32::min);
             let fast = separable_box(&scan, &map, counts, axes, pad);
             let slow = supersampled_box(&scan, &map, counts, pad);

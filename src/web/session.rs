@@ -6,7 +6,7 @@ use super::engine::{Engine, backend_error};
 use super::input::{Volume, VolumeData};
 use super::{ErrorKind, js_error, now_seconds};
 use crate::mesh::LabeledMesh;
-use crate::model::conv3::kernel::Isa;
+use crate::model::conv3::kernel_isa;
 use crate::reconstruct::scan_fit::scan_warnings;
 use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
 use crate::reconstruct::{self, Progress, ReconstructError};
@@ -197,10 +197,7 @@ async fn run(
     let stats = Stats {
         organ: organ.name(),
         backend,
-        cpu_kernels: (backend == "cpu").then(|| {
-            let on = crate::model::conv3::kernels_on();
-            format!("{:?}", if on { Isa::detect() } else { Isa::None })
-        }),
+        cpu_kernels: (backend == "cpu").then(|| format!("{:?}", kernel_isa())),
         scan: ScanSummary {
             name: &volume.name,
             dims: volume.image.dims,

@@ -83,10 +83,20 @@ pub fn kernels_on() -> bool {
     KERNELS.load(Ordering::Relaxed)
 }
 
+/// The instruction set our convolution kernels run on in this process: [`Isa::None`] when
+/// [`set_kernels`] turned them off or the CPU supports none.
+pub fn kernel_isa() -> Isa {
+    if kernels_on() {
+        Isa::detect()
+    } else {
+        Isa::None
+    }
+}
+
 /// `tensor` made contiguous (free when it already is) where the kernels apply to it: turned
 /// on, `f32`, on a CPU with a supported ISA.
 fn kernel_input(tensor: &FloatTensor<Flex>) -> Option<FloatTensor<Flex>> {
-    (kernels_on() && Isa::detect() != Isa::None)
+    (kernel_isa() != Isa::None)
         .then(|| contiguous_f32(tensor))
         .flatten()
 }
