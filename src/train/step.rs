@@ -148,6 +148,12 @@ pub struct Augmentation {
     /// After normalisation, x ↦ x·(1 + a·u) + a·v with u, v uniform in [−1, 1].
     #[serde(default)]
     pub intensity: f64,
+    /// Translation of the grid along every world axis by uniform in ±this × the grid box's
+    /// side: at inference the box comes from a localiser, a user or the model's own first
+    /// pass, never exactly centred on the organ, and a model that only ever saw centred boxes
+    /// marks the box's centre whatever lies there.
+    #[serde(default)]
+    pub shift: f64,
 }
 
 impl Augmentation {
@@ -164,6 +170,7 @@ impl Augmentation {
             ("rotation_deg", self.rotation_deg, 180.0),
             ("scale", self.scale, 0.5),
             ("intensity", self.intensity, 1.0),
+            ("shift", self.shift, 0.5),
         ] {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
                 return Err(TrainError::Config(format!(
@@ -174,8 +181,10 @@ impl Augmentation {
         Ok(())
     }
 
-    /// Draws one step's parameters: (world-space linear map, intensity gain, offset).
-    fn draw(&self, rng: &mut impl RngCore) -> (DMat3, f32, f32) {
+    /// Draws one step's parameters: (world-space linear map, translation as fractions of the
+    /// grid box's side, intensity gain, offset). The translation is drawn last and only when
+    /// on, so runs without it keep their RNG stream.
+    fn draw(&self, rng: &mut impl RngCore) -> (DMat3, DVec3, f32, f32) {
         let mut uniform = || unit_interval(rng) * 2.0 - 1.0;
         let axis = DVec3::new(uniform(), uniform(), uniform());
         let angle = (self.rotation_deg * uniform()).to_radians();
@@ -186,7 +195,12 @@ impl Augmentation {
             Some(axis) => DMat3::from_axis_angle(axis, angle),
             None => DMat3::IDENTITY,
         };
-        (rotation * scale, gain as f32, offset as f32)
+        let shift = if self.shift > 0.0 {
+            DVec3::new(uniform(), uniform(), uniform()) * self.shift
+        } else {
+            DVec3::ZERO
+        };
+        (rotation * scale, shift, gain as f32, offset as f32)
     }
 }
 
@@ -224,8 +238,12 @@ pub fn prepare_case(
     let augment = view.augmentation;
     let (mapping, gain, offset) = match rng {
         Some(rng) if !augment.is_off() => {
-            let (linear, gain, offset) = augment.draw(rng);
-            (base.transformed(&case.labels, linear), gain, offset)
+            let (linear, shift, gain, offset) = augment.draw(rng);
+            let side = base
+                .grid_to_world
+                .transform_vector3(DVec3::from_array(base.grid.map(|n| (n - 1) as f64)));
+            let shift = shift * side.abs();
+            (base.transformed(&case.labels, linear, shift), gain, offset)
         }
         _ => (base, 1.0, 0.0),
     };

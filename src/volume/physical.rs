@@ -361,6 +361,7 @@ mod tests {
         .transformed(
             &scan,
             DMat3::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 0.4),
+            DVec3::new(1.5, -2.0, 0.5),
         );
         let out = resample_image_filtered(&scan, &map).unwrap();
         assert!(out.data.iter().all(|&v| (v - 7.5).abs() < 1e-5));
@@ -421,7 +422,7 @@ mod tests {
         }
         let rotated = GridMapping::new(&scan, VoxelBox::all(dims), [5; 3])
             .unwrap()
-            .transformed(&scan, DMat3::from_axis_angle(DVec3::Z, 0.3));
+            .transformed(&scan, DMat3::from_axis_angle(DVec3::Z, 0.3), DVec3::ZERO);
         assert_eq!(
             scan_axes(&DMat3::from_mat4(rotated.grid_to_scan_voxel)),
             None

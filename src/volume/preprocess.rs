@@ -126,12 +126,18 @@ impl GridMapping {
     }
 
     /// The same grid moved in the world by `world_map` about the grid's centre (rotation and
-    /// scaling for training augmentation): the grid then samples the scan along the moved
-    /// axes, and meshes predicted on it map back through the moved `grid_to_world`.
-    pub fn transformed<T: Copy>(&self, scan: &Volume<T>, world_map: glam::DMat3) -> Self {
+    /// scaling for training augmentation), then translated by `shift` (world mm): the grid
+    /// then samples the scan along the moved axes, and meshes predicted on it map back
+    /// through the moved `grid_to_world`.
+    pub fn transformed<T: Copy>(
+        &self,
+        scan: &Volume<T>,
+        world_map: glam::DMat3,
+        shift: DVec3,
+    ) -> Self {
         let n = DVec3::from_array(self.grid.map(|n| (n - 1) as f64));
         let centre = self.grid_to_world.transform_point3(n * 0.5);
-        let about = DMat4::from_translation(centre)
+        let about = DMat4::from_translation(centre + shift)
             * DMat4::from_mat3(world_map)
             * DMat4::from_translation(-centre);
         let grid_to_world = about * self.grid_to_world;

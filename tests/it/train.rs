@@ -334,6 +334,7 @@ fn augmentation_moves_image_labels_and_surface_together() {
         rotation_deg: 40.0,
         scale: 0.2,
         intensity: 0.3,
+        shift: 0.15,
     };
     let view = View {
         augmentation: &strong,
@@ -377,6 +378,31 @@ fn augmentation_moves_image_labels_and_surface_together() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let again = prepare_case(&loaded, view, Some(&mut rng)).unwrap();
     assert_eq!(again.image, moved.image);
+    // A shift alone translates the grid: every surface point moves by the same offset in
+    // network coordinates, by at most the shift (±0.15 of the side is ±0.3 of [-1, 1]).
+    let shift_only = Augmentation {
+        shift: 0.15,
+        ..Augmentation::default()
+    };
+    let shifted = prepare_case(
+        &loaded,
+        View {
+            augmentation: &shift_only,
+            ..view
+        },
+        Some(&mut ChaCha8Rng::seed_from_u64(4)),
+    )
+    .unwrap();
+    let offset = shifted.surface.positions[0] - plain.surface.positions[0];
+    assert!(offset.length() > 0.01 && offset.abs().max_element() <= 0.3 + 1e-4);
+    for (a, b) in shifted
+        .surface
+        .positions
+        .iter()
+        .zip(&plain.surface.positions)
+    {
+        assert!((*a - *b - offset).length() < 1e-4, "not one translation");
+    }
     assert!(
         strong.validate().is_ok()
             && Augmentation {

@@ -402,7 +402,11 @@ fn resampling(rows: &mut Vec<Row>, reps: u32) -> Result<(), String> {
         let map = Resampling::Isotropic
             .mapping(&scan, world, [32; 3])
             .map_err(|e| e.to_string())?;
-        let turned = map.transformed(&scan, DMat3::from_rotation_z(1e-2f64.to_radians()));
+        let turned = map.transformed(
+            &scan,
+            DMat3::from_rotation_z(1e-2f64.to_radians()),
+            DVec3::ZERO,
+        );
         let fast = time(reps, || {
             let _ = resample_image_filtered(&scan, &map);
         });
