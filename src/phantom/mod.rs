@@ -23,6 +23,7 @@
 //! order (see `shape.rs`), so a seed gives the same bytes on every platform.
 
 mod body;
+mod distractors;
 mod heart;
 mod hippocampus;
 mod image;
@@ -175,6 +176,14 @@ pub struct PhantomOptions {
     /// and bias take that modality's defaults unless given. [`Phantom::modality`] tells which
     /// a case got. Default 0 (never, and no draw: every case keeps its bytes); range [0, 1].
     pub other_modality: f64,
+    /// Probability that a case gets distractors: 8–24 blobs (ellipsoids, 10–50 mm semi-axes)
+    /// and tubes (4–15 mm radius, 40–150 mm long) of blood, myocardium, fat, liver, muscle,
+    /// marrow or fluid, placed at random in the body (never in the air around it) and clear of the
+    /// organ's box, as a real field of view holds vessels, bowel and other organs that look like
+    /// the organ at a coarse resolution (`distractors.rs`). Labels and the organ's
+    /// neighbourhood are unchanged. Default 0 (never, and no draw: every case keeps its bytes);
+    /// range [0, 1].
+    pub distractors: f64,
 }
 
 impl Default for PhantomOptions {
@@ -195,6 +204,7 @@ impl Default for PhantomOptions {
             random_appearance: 0.0,
             anatomy_variation: 1.0,
             other_modality: 0.0,
+            distractors: 0.0,
         }
     }
 }
@@ -485,6 +495,7 @@ pub(crate) fn generate_with_stats(
     let context = check_range("context", options.context, 1.0, 4.0)?;
     let random_appearance = check_range("random_appearance", options.random_appearance, 0.0, 1.0)?;
     let other_modality = check_range("other_modality", options.other_modality, 0.0, 1.0)?;
+    let distractors = check_range("distractors", options.distractors, 0.0, 1.0)?;
     let variation = check_range("anatomy_variation", options.anatomy_variation, 1.0, 2.5)?;
     if variation > 1.0 && organ != Organ::Heart {
         return Err(invalid(
@@ -508,10 +519,12 @@ pub(crate) fn generate_with_stats(
         context,
         random_appearance,
         other_modality,
+        distractors,
     };
     // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own (1–5);
     // context placement (6), the body outline (7), the random appearance (8–11) and the other
-    // modality (12) are drawn only when asked for, so that cases without them keep their bytes.
+    // modality (12) and the distractors (13) are drawn only when asked for, so that cases without
+    // them keep their bytes.
     let mut rng = Rng::new(seed, 0);
     match organ {
         Organ::Heart => build(
@@ -557,6 +570,7 @@ struct Resolved {
     context: f64,
     random_appearance: f64,
     other_modality: f64,
+    distractors: f64,
 }
 
 impl Resolved {
@@ -684,6 +698,20 @@ fn build<O: OrganModel>(
     let body = (r.context > 1.0)
         .then(|| anatomy.body(&mut Rng::new(seed, 7), &extent))
         .flatten();
+    // Distractors: stream 13 decides, then draws them in the field of view.
+    let distractors = (r.distractors > 0.0)
+        .then(|| {
+            let mut rng = Rng::new(seed, 13);
+            let ends = |a: usize| (ax_end(&grid.axes[a], 0), ax_end(&grid.axes[a], 1));
+            let (x, y, z) = (ends(0), ends(1), ends(2));
+            let fov = Aabb {
+                min: DVec3::new(x.0, y.0, z.0),
+                max: DVec3::new(x.1, y.1, z.1),
+            };
+            (rng.unit() < r.distractors)
+                .then(|| distractors::Distractors::sample(&mut rng, &fov, &organ_box))
+        })
+        .flatten();
     let total = grid.len();
     let mut labels = vec![0u16; total];
     let mut tissue = vec![0u8; total];
@@ -702,6 +730,10 @@ fn build<O: OrganModel>(
                         (0, ts) => (0, b.tissue(q, w, ts)),
                         hit => hit,
                     },
+                };
+                let ts = match &distractors {
+                    Some(d) if l == 0 && ts != Tissue::Air => d.tissue(p).unwrap_or(ts),
+                    _ => ts,
                 };
                 let idx = i + dims[0] * j + plane * k;
                 labels[idx] = l;
@@ -777,6 +809,12 @@ fn build<O: OrganModel>(
         },
         Stats { fixed, islands },
     ))
+}
+
+/// The smallest (`side` 0) or largest (1) coordinate of a grid axis (axes may run downwards).
+fn ax_end(axis: &[f64], side: usize) -> f64 {
+    let (a, b) = (axis[0], axis[axis.len() - 1]);
+    if side == 0 { a.min(b) } else { a.max(b) }
 }
 
 /// Background pockets that do not reach the grid border would be unwanted gaps in the ground

@@ -382,8 +382,38 @@ pub enum Normalisation {
         /// Upper percentile, in (lo, 100].
         hi: f32,
     },
+    /// As `Percentiles`, with the percentiles, mean and std taken over the body only: the
+    /// voxels above a tenth of the way from the 2nd to the 98th percentile (FSL's "robust
+    /// range" threshold), which drops the air around the body and the padding outside the
+    /// field of view. Why: on a whole field of view the share of air and padding varies from
+    /// scan to scan far more than the body's own intensities do — a sagittal cardiac MR slab
+    /// fills a fifth of its isotropic box, a chest CT most of it — and a z-score over all
+    /// voxels then scales the same tissue differently (twice as bright on that slab as on the
+    /// phantoms). Every voxel, air included, is clipped and z-scored with the body's values.
+    BodyPercentiles {
+        /// Lower percentile of the body's voxels, in [0, 100).
+        lo: f32,
+        /// Upper percentile of the body's voxels, in (lo, 100].
+        hi: f32,
+    },
     /// Intensities as stored (already normalised, or a phantom).
     None,
+}
+
+/// Fewest voxels, as a fraction of all, that [`Normalisation::BodyPercentiles`] takes as the
+/// body; with fewer above the threshold (a nearly empty volume) it uses every voxel.
+const MIN_BODY_FRACTION: f64 = 0.01;
+
+/// The voxels of `data` that [`Normalisation::BodyPercentiles`] takes as the body.
+fn body_voxels(data: &[f32]) -> Vec<f32> {
+    let (p2, p98) = (percentile(data, 2.0), percentile(data, 98.0));
+    let threshold = p2 + 0.1 * (p98 - p2);
+    let body: Vec<f32> = data.iter().copied().filter(|&x| x > threshold).collect();
+    if (body.len() as f64) < MIN_BODY_FRACTION * data.len() as f64 {
+        data.to_vec()
+    } else {
+        body
+    }
 }
 
 impl Normalisation {
@@ -399,7 +429,7 @@ impl Normalisation {
             Normalisation::Window { lo, hi } if !(lo.is_finite() && hi.is_finite() && lo < hi) => {
                 format!("window [{lo}, {hi}] must be finite with lo < hi")
             }
-            Normalisation::Percentiles { lo, hi }
+            Normalisation::Percentiles { lo, hi } | Normalisation::BodyPercentiles { lo, hi }
                 if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi && hi <= 100.0) =>
             {
                 format!("percentiles [{lo}, {hi}] must satisfy 0 <= lo < hi <= 100")
@@ -429,6 +459,14 @@ pub fn normalise(image: &mut ImageVolume, how: Normalisation) {
                 *x = x.clamp(lo, hi);
             }
             mean_std(data)
+        }
+        Normalisation::BodyPercentiles { lo, hi } => {
+            let mut body = body_voxels(data);
+            let (lo, hi) = (percentile(&body, lo), percentile(&body, hi));
+            for x in data.iter_mut().chain(body.iter_mut()) {
+                *x = x.clamp(lo, hi);
+            }
+            mean_std(&body)
         }
     };
     let inv = if std > 0.0 && std.is_finite() {
@@ -692,6 +730,61 @@ mod tests {
         normalise(&mut plain, Normalisation::PerInstance);
         assert!((plain.data[999] - plain.data[0]).abs() < 0.02);
         assert!((img.data[999] - img.data[0]).abs() > 3.0);
+    }
+
+    #[test]
+    fn body_percentiles_do_not_depend_on_how_much_air_surrounds_the_body() {
+        // A "body" of 1000 voxels, values 100..=199, in 1000 or in 9000 voxels of air (0). The
+        // body's own mean and std, computed here, give its values in both; a plain percentile
+        // normalisation scales the same body differently.
+        let body: Vec<f32> = (0..1000).map(|v| (100 + v % 100) as f32).collect();
+        let n = body.len() as f64;
+        let mean = body.iter().map(|&x| x as f64).sum::<f64>() / n;
+        let std = (body.iter().map(|&x| (x as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let with_air = |air: usize, how: Normalisation| {
+            let mut data = body.clone();
+            data.extend(std::iter::repeat_n(0.0f32, air));
+            let mut img = Volume::new([data.len(), 1, 1], data, DMat4::IDENTITY).unwrap();
+            normalise(&mut img, how);
+            img.data
+        };
+        let how = Normalisation::BodyPercentiles { lo: 0.0, hi: 100.0 };
+        for air in [1000, 9000] {
+            let out = with_air(air, how);
+            for (o, x) in out.iter().zip(&body) {
+                assert!(
+                    (*o as f64 - (*x as f64 - mean) / std).abs() < 1e-4,
+                    "air {air}"
+                );
+            }
+            // Air is clipped to the body's lowest value (its 0th percentile here: 100).
+            let floor = (100.0 - mean) / std;
+            assert!(
+                (out[1000] as f64 - floor).abs() < 1e-4,
+                "air {air}: the air voxel"
+            );
+        }
+        let plain = Normalisation::Percentiles { lo: 0.0, hi: 100.0 };
+        let (a, b) = (with_air(1000, plain), with_air(9000, plain));
+        assert!(
+            (a[99] - a[0]) * 1.5 < b[99] - b[0],
+            "{} vs {}",
+            a[99] - a[0],
+            b[99] - b[0]
+        );
+        // An almost empty volume (the body under 1 % of it) falls back to every voxel.
+        let mut sparse = vec![0.0f32; 1000];
+        sparse[0] = 50.0;
+        let mut img = Volume::new([1000, 1, 1], sparse.clone(), DMat4::IDENTITY).unwrap();
+        normalise(&mut img, how);
+        let mut all = Volume::new([1000, 1, 1], sparse, DMat4::IDENTITY).unwrap();
+        normalise(&mut all, plain);
+        assert_eq!(img.data, all.data);
+        assert!(
+            Normalisation::BodyPercentiles { lo: 60.0, hi: 40.0 }
+                .check()
+                .is_err()
+        );
     }
 
     #[test]

@@ -1277,6 +1277,93 @@ fn other_modality_draws_the_other_scanner_model_per_case() {
     }
 }
 
+/// `distractors`: at 1 a heart case in a body gets blobs and tubes of ordinary tissue away from
+/// the heart. The labels are the same voxels as without them, the tissue changes only in the
+/// background and only inside the body (never in the air around it), and nowhere within 10 mm
+/// of the heart's labels; enough changes to matter (≥ 0.1 % of the field of view over 4 cases).
+/// At 0 no draw is made (the default case's bytes); values outside [0, 1] are refused.
+#[test]
+fn distractors_change_only_background_tissue_away_from_the_organ() {
+    let base = PhantomOptions {
+        grid: Some([64; 3]),
+        context: 3.0,
+        ..Default::default()
+    };
+    let with = PhantomOptions {
+        distractors: 1.0,
+        ..base.clone()
+    };
+    let mut changed = 0usize;
+    let mut total = 0usize;
+    for seed in 0..4 {
+        let plain = make(Organ::Heart, seed, &base);
+        let busy = make(Organ::Heart, seed, &with);
+        assert_eq!(plain.labels.data, busy.labels.data, "seed {seed}: labels");
+        let dims = plain.labels.dims;
+        let spacing: Vec<f64> = (0..3)
+            .map(|a| plain.labels.affine.col(a).truncate().length())
+            .collect();
+        let labelled: Vec<[usize; 3]> = (0..plain.labels.data.len())
+            .filter(|&i| plain.labels.data[i] != 0)
+            .map(|i| {
+                [
+                    i % dims[0],
+                    (i / dims[0]) % dims[1],
+                    i / (dims[0] * dims[1]),
+                ]
+            })
+            .collect();
+        for i in 0..plain.tissue.data.len() {
+            let (a, b) = (plain.tissue.data[i], busy.tissue.data[i]);
+            if a == b {
+                continue;
+            }
+            changed += 1;
+            assert_eq!(
+                plain.labels.data[i], 0,
+                "seed {seed}: a labelled voxel changed"
+            );
+            assert_ne!(a, Tissue::Air as u8, "seed {seed}: a distractor in the air");
+            let v = [
+                i % dims[0],
+                (i / dims[0]) % dims[1],
+                i / (dims[0] * dims[1]),
+            ];
+            let near = labelled.iter().any(|l| {
+                (0..3)
+                    .map(|k| ((v[k] as f64 - l[k] as f64) * spacing[k]).powi(2))
+                    .sum::<f64>()
+                    < 100.0
+            });
+            assert!(
+                !near,
+                "seed {seed}: voxel {v:?} changed within 10 mm of the heart"
+            );
+        }
+        total += plain.tissue.data.len();
+    }
+    assert!(
+        changed * 1000 >= total,
+        "only {changed} of {total} voxels changed"
+    );
+    let zero = PhantomOptions {
+        distractors: 0.0,
+        ..base.clone()
+    };
+    assert_eq!(
+        make(Organ::Heart, 1, &zero).image.data,
+        make(Organ::Heart, 1, &base).image.data
+    );
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let opts = PhantomOptions {
+            distractors: bad,
+            ..Default::default()
+        };
+        let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
+        assert!(e.contains("distractors"), "{e}");
+    }
+}
+
 #[test]
 fn options_round_trip_through_json() {
     let opts = PhantomOptions {

@@ -724,8 +724,10 @@ fn schema_matches_the_metadata() {
             hi: 600.0,
         },
         Normalisation::Percentiles { lo: 0.5, hi: 99.5 },
+        Normalisation::BodyPercentiles { lo: 0.5, hi: 99.5 },
     ];
-    for (i, organ) in Organ::ALL.into_iter().enumerate() {
+    // Every normalisation once, the organs in turn.
+    for (i, organ) in (0..norms.len()).map(|i| (i, Organ::ALL[i % Organ::ALL.len()])) {
         let mut m = meta(4);
         m.template.spec = TemplateSpec::from_json(organ.spec_json()).unwrap();
         m.template.classes = m.template.spec.class_table().unwrap();
@@ -736,7 +738,7 @@ fn schema_matches_the_metadata() {
         m.preprocessing.organ_size_mm = (i % 2 == 0).then_some([90.5, 160.25]);
         m.validate().unwrap();
         write(
-            &format!("{}.json", organ.name()),
+            &format!("{}_{i}.json", organ.name()),
             serde_json::to_value(&m).unwrap(),
             true,
         );

@@ -47,6 +47,10 @@ pub struct PhantomArgs {
     /// MRI; default 0).
     #[arg(long, default_value_t = 0.0)]
     other_modality: f64,
+    /// Probability (0..=1) that a case gets distractors: blobs and tubes of ordinary tissue
+    /// (blood, fat, liver, ...) in the body away from the organ (default 0).
+    #[arg(long, default_value_t = 0.0)]
+    distractors: f64,
     /// Replace existing files.
     #[arg(long)]
     force: bool,
@@ -71,6 +75,7 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         random_appearance: args.random_appearance,
         anatomy_variation: args.anatomy_variation,
         other_modality: args.other_modality,
+        distractors: args.distractors,
         ..PhantomOptions::default()
     };
     let organ = args.organ;
