@@ -62,8 +62,9 @@ fn distance_to_box(p: DVec3, b: &Aabb) -> f64 {
 }
 
 impl Distractors {
-    /// Draws 8–24 distractors with centres uniform in the field of view `fov`, each kept only
-    /// if it cannot reach `organ` (its bounding sphere clear of the box): ellipsoids of
+    /// Draws 8–24 distractors with centres uniform in the field of view `fov` within
+    /// [`BODY_REACH`] of `organ`, each kept only if it cannot reach `organ` (its bounding
+    /// sphere clear of the box; up to [`PLACEMENT_TRIES`] centres are drawn): ellipsoids of
     /// semi-axes 10–50 mm (60 %) or tubes 4–15 mm in radius and 40–150 mm long.
     pub fn sample(rng: &mut Rng, fov: &Aabb, organ: &Aabb) -> Self {
         // Centres where a body is: the field of view, but not beyond `BODY_REACH` of the organ
@@ -73,10 +74,11 @@ impl Distractors {
             max: fov.max.min(organ.max + BODY_REACH),
         };
         let fov = &near;
-        let count = COUNT.0 + (rng.unit() * (COUNT.1 - COUNT.0 + 1) as f64) as usize;
+        let count = (COUNT.0 + (rng.unit() * (COUNT.1 - COUNT.0 + 1) as f64) as usize).min(COUNT.1);
         let mut items = Vec::with_capacity(count);
-        for _ in 0..count.min(COUNT.1) {
-            let tissue = TISSUES[((rng.unit() * TISSUES.len() as f64) as usize).min(7)];
+        for _ in 0..count {
+            let pick = (rng.unit() * TISSUES.len() as f64) as usize;
+            let tissue = TISSUES[pick.min(TISSUES.len() - 1)];
             let tube = rng.unit() >= 0.6;
             let (r, len) = if tube {
                 (DVec3::splat(rng.range(4.0, 15.0)), rng.range(40.0, 150.0))
