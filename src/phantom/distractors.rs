@@ -147,16 +147,18 @@ impl Distractors {
 mod tests {
     use super::*;
 
+    /// The box of half-side `half` around the origin.
+    fn cube(half: f64) -> Aabb {
+        Aabb {
+            min: DVec3::splat(-half),
+            max: DVec3::splat(half),
+        }
+    }
+
     #[test]
     fn distractors_keep_clear_of_the_organ_box() {
-        let fov = Aabb {
-            min: DVec3::splat(-200.0),
-            max: DVec3::splat(200.0),
-        };
-        let organ = Aabb {
-            min: DVec3::splat(-60.0),
-            max: DVec3::splat(60.0),
-        };
+        let fov = cube(200.0);
+        let organ = cube(60.0);
         let mut placed = 0;
         for seed in 0..20 {
             let d = Distractors::sample(&mut Rng::new(seed, 13), &fov, &organ);
@@ -178,14 +180,8 @@ mod tests {
 
     #[test]
     fn a_field_of_view_inside_the_organ_box_gets_none() {
-        let organ = Aabb {
-            min: DVec3::splat(-100.0),
-            max: DVec3::splat(100.0),
-        };
-        let fov = Aabb {
-            min: DVec3::splat(-90.0),
-            max: DVec3::splat(90.0),
-        };
+        let organ = cube(100.0);
+        let fov = cube(90.0);
         for seed in 0..10 {
             assert_eq!(
                 Distractors::sample(&mut Rng::new(seed, 13), &fov, &organ).len(),

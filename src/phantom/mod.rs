@@ -702,11 +702,14 @@ fn build<O: OrganModel>(
     let distractors = (r.distractors > 0.0)
         .then(|| {
             let mut rng = Rng::new(seed, 13);
-            let ends = |a: usize| (ax_end(&grid.axes[a], 0), ax_end(&grid.axes[a], 1));
-            let (x, y, z) = (ends(0), ends(1), ends(2));
+            // The voxel centres' box (an axis may run downwards when flipped).
+            let (first, last) = (
+                DVec3::from_array(grid.axes.each_ref().map(|a| a[0])),
+                DVec3::from_array(grid.axes.each_ref().map(|a| a[a.len() - 1])),
+            );
             let fov = Aabb {
-                min: DVec3::new(x.0, y.0, z.0),
-                max: DVec3::new(x.1, y.1, z.1),
+                min: first.min(last),
+                max: first.max(last),
             };
             (rng.unit() < r.distractors)
                 .then(|| distractors::Distractors::sample(&mut rng, &fov, &organ_box))
@@ -809,12 +812,6 @@ fn build<O: OrganModel>(
         },
         Stats { fixed, islands },
     ))
-}
-
-/// The smallest (`side` 0) or largest (1) coordinate of a grid axis (axes may run downwards).
-fn ax_end(axis: &[f64], side: usize) -> f64 {
-    let (a, b) = (axis[0], axis[axis.len() - 1]);
-    if side == 0 { a.min(b) } else { a.max(b) }
 }
 
 /// Background pockets that do not reach the grid border would be unwanted gaps in the ground

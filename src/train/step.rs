@@ -239,9 +239,7 @@ pub fn prepare_case(
     let (mapping, gain, offset) = match rng {
         Some(rng) if !augment.is_off() => {
             let (linear, shift, gain, offset) = augment.draw(rng);
-            let last = DVec3::from_array(base.grid.map(|n| (n - 1) as f64));
-            let side = WorldBox::spanned(base.grid_to_world, DVec3::ZERO, last).extent();
-            let shift = shift * side;
+            let shift = shift * base.world_box().extent();
             (base.transformed(&case.labels, linear, shift), gain, offset)
         }
         _ => (base, 1.0, 0.0),

@@ -404,16 +404,24 @@ pub enum Normalisation {
 /// body; with fewer above the threshold (a nearly empty volume) it uses every voxel.
 const MIN_BODY_FRACTION: f64 = 0.01;
 
-/// The voxels of `data` that [`Normalisation::BodyPercentiles`] takes as the body.
-fn body_voxels(data: &[f32]) -> Vec<f32> {
-    let (p2, p98) = (percentile(data, 2.0), percentile(data, 98.0));
+/// The voxels of `data` that [`Normalisation::BodyPercentiles`] takes as the body (in their
+/// order in `data`) and the body's `lo`-th and `hi`-th percentiles, from one sort: the body is
+/// the sorted values' tail above the threshold.
+fn body_voxels(data: &[f32], lo: f32, hi: f32) -> (Vec<f32>, f32, f32) {
+    let sorted = sorted(data);
+    let (p2, p98) = (nearest_rank(&sorted, 2.0), nearest_rank(&sorted, 98.0));
     let threshold = p2 + 0.1 * (p98 - p2);
-    let body: Vec<f32> = data.iter().copied().filter(|&x| x > threshold).collect();
-    if (body.len() as f64) < MIN_BODY_FRACTION * data.len() as f64 {
-        data.to_vec()
-    } else {
-        body
+    let start = sorted.partition_point(|&x| x <= threshold);
+    let tail = &sorted[start..];
+    if (tail.len() as f64) < MIN_BODY_FRACTION * data.len() as f64 {
+        return (
+            data.to_vec(),
+            nearest_rank(&sorted, lo),
+            nearest_rank(&sorted, hi),
+        );
     }
+    let body = data.iter().copied().filter(|&x| x > threshold).collect();
+    (body, nearest_rank(tail, lo), nearest_rank(tail, hi))
 }
 
 impl Normalisation {
@@ -461,8 +469,7 @@ pub fn normalise(image: &mut ImageVolume, how: Normalisation) {
             mean_std(data)
         }
         Normalisation::BodyPercentiles { lo, hi } => {
-            let mut body = body_voxels(data);
-            let (lo, hi) = (percentile(&body, lo), percentile(&body, hi));
+            let (mut body, lo, hi) = body_voxels(data, lo, hi);
             for x in data.iter_mut().chain(body.iter_mut()) {
                 *x = x.clamp(lo, hi);
             }
@@ -489,11 +496,21 @@ fn mean_std(data: &[f32]) -> (f64, f64) {
 /// The `q`-th percentile (0..=100) of `data`, by the nearest rank on the sorted values
 /// (numpy's `method="nearest"` up to ties); 0 for no data.
 fn percentile(data: &[f32], q: f32) -> f32 {
-    if data.is_empty() {
-        return 0.0;
-    }
+    nearest_rank(&sorted(data), q)
+}
+
+/// A sorted copy of `data`.
+fn sorted(data: &[f32]) -> Vec<f32> {
     let mut sorted = data.to_vec();
     sorted.sort_unstable_by(f32::total_cmp);
+    sorted
+}
+
+/// [`percentile`] of already sorted values.
+fn nearest_rank(sorted: &[f32], q: f32) -> f32 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
     let rank = (q.clamp(0.0, 100.0) as f64 / 100.0 * (sorted.len() - 1) as f64).round() as usize;
     sorted[rank.min(sorted.len() - 1)]
 }

@@ -1300,18 +1300,19 @@ fn distractors_change_only_background_tissue_away_from_the_organ() {
         let busy = make(Organ::Heart, seed, &with);
         assert_eq!(plain.labels.data, busy.labels.data, "seed {seed}: labels");
         let dims = plain.labels.dims;
+        let ijk = |i: usize| {
+            [
+                i % dims[0],
+                (i / dims[0]) % dims[1],
+                i / (dims[0] * dims[1]),
+            ]
+        };
         let spacing: Vec<f64> = (0..3)
             .map(|a| plain.labels.affine.col(a).truncate().length())
             .collect();
         let labelled: Vec<[usize; 3]> = (0..plain.labels.data.len())
             .filter(|&i| plain.labels.data[i] != 0)
-            .map(|i| {
-                [
-                    i % dims[0],
-                    (i / dims[0]) % dims[1],
-                    i / (dims[0] * dims[1]),
-                ]
-            })
+            .map(ijk)
             .collect();
         for i in 0..plain.tissue.data.len() {
             let (a, b) = (plain.tissue.data[i], busy.tissue.data[i]);
@@ -1324,11 +1325,7 @@ fn distractors_change_only_background_tissue_away_from_the_organ() {
                 "seed {seed}: a labelled voxel changed"
             );
             assert_ne!(a, Tissue::Air as u8, "seed {seed}: a distractor in the air");
-            let v = [
-                i % dims[0],
-                (i / dims[0]) % dims[1],
-                i / (dims[0] * dims[1]),
-            ];
+            let v = ijk(i);
             let near = labelled.iter().any(|l| {
                 (0..3)
                     .map(|k| ((v[k] as f64 - l[k] as f64) * spacing[k]).powi(2))
