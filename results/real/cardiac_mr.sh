@@ -43,6 +43,15 @@ out=results/real/cardiac_mr.md
   echo "the fine model's recentred passes, and it was among the cases the shipped model was chosen"
   echo "on (results/heart/mr_mix/README.md)."
   echo
+  echo "The mask leaves out the myocardium, which printmesh's LV includes (MM-WHS labels, as the paper"
+  echo "merges them), and it holds stubs of the great vessels, which the template has no part for. So"
+  echo "a perfect mesh is not all inside it. On the Rodero heart, labelled in printmesh's convention,"
+  echo "the ground-truth labels themselves score Dice 0.855 with 74.7 % of their volume inside the"
+  echo "four blood pools alone (\`tests/tools/rodero_case.py\`, \`labels_against_blood_pool_1mm\` in its"
+  echo "case.json). For a heart of those proportions (the LV myocardium a quarter of the heart), a"
+  echo "perfect mesh has about 75 % of its volume inside this MR's mask, short of the issue's 85 %,"
+  echo "and a union Dice of about 0.85, less what the vessel stubs add to the mask."
+  echo
   echo "| model | input | union Dice | mesh inside the organ | mesh mL | mask mL | valid mesh |"
   echo "|---|---|---|---|---|---|---|"
   for i in "${!given[@]}"; do

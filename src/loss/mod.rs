@@ -6,7 +6,8 @@
 //! - [`chamfer`]: symmetric Chamfer distance between point clouds, and [`per_class_chamfer`],
 //!   with [`SurfaceSampler`] turning a predicted mesh into differentiable surface points.
 //! - [`regularise`]: edge length, edge-length uniformity, normal consistency, uniform
-//!   Laplacian, over index tensors precomputed once per template topology ([`MeshIndex`]).
+//!   Laplacian and the junction angle, over index tensors precomputed once per template
+//!   topology ([`MeshIndex`]).
 //! - [`voxel`]: cross-entropy and soft Dice on the U-Net's per-voxel class scores.
 //! - [`LossWeights`]: the λ of every term and the paper's combination of them.
 //!
@@ -19,7 +20,9 @@ pub mod regularise;
 pub mod voxel;
 
 pub use chamfer::{SurfaceSampler, chamfer, per_class_chamfer, supervised_classes};
-pub use regularise::{MeshIndex, edge_length, edge_uniformity, laplacian, normal_consistency};
+pub use regularise::{
+    MeshIndex, edge_length, edge_uniformity, junction_angle, laplacian, normal_consistency,
+};
 pub use voxel::{cross_entropy, cross_entropy_flat, one_hot_channels, soft_dice, soft_dice_flat};
 
 use burn::tensor::Tensor;
@@ -41,6 +44,8 @@ pub struct StageLosses {
     pub normal: Tensor<1>,
     /// [`laplacian`].
     pub laplacian: Tensor<1>,
+    /// [`junction_angle`].
+    pub junction: Tensor<1>,
 }
 
 /// The voxel-stream losses.
@@ -74,6 +79,10 @@ pub struct LossWeights {
     pub normal: f64,
     /// λ of [`laplacian`]. Default 0.1.
     pub laplacian: f64,
+    /// λ of [`junction_angle`]. Default 0 (off: the term is ours, not the paper's); configs
+    /// written before it existed read as 0.
+    #[serde(default)]
+    pub junction: f64,
     /// λ of [`cross_entropy`]. Default 1.
     pub cross_entropy: f64,
     /// λ of [`soft_dice`]. Default 1.
@@ -88,6 +97,7 @@ impl Default for LossWeights {
             uniformity: 1.0,
             normal: 0.1,
             laplacian: 0.1,
+            junction: 0.0,
             cross_entropy: 1.0,
             dice: 1.0,
         }
@@ -96,7 +106,7 @@ impl Default for LossWeights {
 
 impl LossWeights {
     /// The weighted mesh loss of one stage:
-    /// `λ_cd·chamfer + λ_e·edge + λ_u·uniformity + λ_n·normal + λ_l·laplacian`.
+    /// `λ_cd·chamfer + λ_e·edge + λ_u·uniformity + λ_n·normal + λ_l·laplacian + λ_j·junction`.
     ///
     /// # Shapes
     ///
@@ -107,6 +117,7 @@ impl LossWeights {
             + s.uniformity.clone().mul_scalar(self.uniformity)
             + s.normal.clone().mul_scalar(self.normal)
             + s.laplacian.clone().mul_scalar(self.laplacian)
+            + s.junction.clone().mul_scalar(self.junction)
     }
 
     /// Whether every mesh term's weight is 0: training then runs the U-Net alone (no decoder,
@@ -118,6 +129,7 @@ impl LossWeights {
             self.uniformity,
             self.normal,
             self.laplacian,
+            self.junction,
         ]
         .iter()
         .all(|&w| w == 0.0)

@@ -1,5 +1,7 @@
 //! Mesh regularisers on the whole predicted mesh: edge length, edge-length uniformity,
-//! normal consistency and the uniform Laplacian, following PyTorch3D for a batch of one mesh.
+//! normal consistency and the uniform Laplacian, following PyTorch3D for a batch of one mesh,
+//! and our junction-angle term for the edges where three or more faces meet (a shared wall
+//! meeting an outer surface), which PyTorch3D has no counterpart of.
 //!
 //! Their index tensors depend only on the template topology, which the network never changes
 //! (subdivision makes a new topology per stage): build a [`MeshIndex`] once per stage topology
@@ -37,6 +39,8 @@ pub struct MeshIndex {
     pair_a: Tensor<1, Int>,
     pair_b: Tensor<1, Int>,
     num_pairs: usize,
+    /// The face pairs (indices into the `pair_*` tensors) of edges with three or more faces.
+    junction_pairs: Tensor<1, Int>,
     /// Laplacian scatter: `sum[dst] += verts[src]` over every (vertex, neighbour), `[2E]`.
     lap_dst: Tensor<1, Int>,
     lap_src: Tensor<1, Int>,
@@ -60,6 +64,7 @@ impl MeshIndex {
     ) -> Self {
         let (mut lo, mut hi) = (Vec::new(), Vec::new());
         let (mut v0, mut v1, mut a, mut b) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut junction = Vec::new();
         for (e, &[p, q]) in topology.edges.iter().enumerate() {
             lo.push(p as i64);
             hi.push(q as i64);
@@ -75,6 +80,9 @@ impl MeshIndex {
                 .collect();
             for i in 0..opposite.len() {
                 for j in i + 1..opposite.len() {
+                    if opposite.len() > 2 {
+                        junction.push(v0.len() as i64);
+                    }
                     v0.push(p as i64);
                     v1.push(q as i64);
                     a.push(opposite[i] as i64);
@@ -110,6 +118,7 @@ impl MeshIndex {
             pair_a: int_tensor(a, device),
             pair_b: int_tensor(b, device),
             num_pairs,
+            junction_pairs: int_tensor(junction, device),
             lap_dst: int_tensor(dst, device),
             lap_src: int_tensor(src, device),
             inv_degree: TensorData::new(inv_degree, [num_vertices, 1]),
@@ -130,6 +139,11 @@ impl MeshIndex {
     /// Number of face pairs that share an edge (normal consistency terms).
     pub fn num_face_pairs(&self) -> usize {
         self.num_pairs
+    }
+
+    /// Number of face pairs on edges where three or more faces meet ([`junction_angle`] terms).
+    pub fn num_junction_pairs(&self) -> usize {
+        self.junction_pairs.dims()[0]
     }
 
     /// Number of vertices of the topology.
@@ -198,6 +212,12 @@ pub fn edge_uniformity(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
 /// - `verts`: `[V, 3]`
 /// - output: `[1]`
 pub fn normal_consistency(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
+    pair_cosines(verts, index).neg().add_scalar(1.0).mean()
+}
+
+/// `cos(n_f, n_g)` of every face pair sharing an edge, `[P, 1]`, with PyTorch3D's normals (see
+/// [`normal_consistency`]).
+fn pair_cosines(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<2> {
     let v0 = verts.clone().select(0, index.pair_v0.clone());
     let v1 = verts.clone().select(0, index.pair_v1.clone());
     let a = verts.clone().select(0, index.pair_a.clone());
@@ -209,8 +229,39 @@ pub fn normal_consistency(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
     let eps2 = COSINE_EPS * COSINE_EPS;
     let norm0 = n0.clone().powi_scalar(2).sum_dim(1).clamp_min(eps2).sqrt();
     let norm1 = n1.clone().powi_scalar(2).sum_dim(1).clamp_min(eps2).sqrt();
-    let cos = (n0 * n1).sum_dim(1) / (norm0 * norm1);
-    cos.neg().add_scalar(1.0).mean()
+    (n0 * n1).sum_dim(1) / (norm0 * norm1)
+}
+
+/// The cosine of [`junction_angle`]'s limit: `cos(n_f, n_g) = −cos θ` for two faces that open
+/// by θ about their edge, so −0.85 is θ ≈ 32°. The ground-truth surface of a lungs phantom
+/// (fissures meeting the pleura; seed 3000, `printmesh surface`) stays above it (its sharpest
+/// junction pair is at −0.83, the 1st percentile at −0.55), while the shipped lungs model's
+/// self-intersections sit where a wall lies flat on an outer sheet (−1).
+pub const JUNCTION_MIN_COS: f64 = -0.85;
+
+/// Junction angle: on the edges where three or more faces meet (a shared wall meeting the
+/// surfaces it divides), the mean over their face pairs of how far two sheets close in on
+/// each other beyond [`JUNCTION_MIN_COS`],
+///
+/// `(1/J) Σ_(junction pairs) max(0, JUNCTION_MIN_COS − cos(n_f, n_g))`
+///
+/// with the normals of [`normal_consistency`] (two faces folded onto each other score −1).
+/// Normal consistency cannot tell this from a sharp but legitimate junction, where one pair
+/// of every edge of three faces is far from coplanar: it pulls every junction towards flat,
+/// and smooths the whole mesh to get there. This term is zero until two sheets at a junction
+/// come within θ ≈ 32° of each other, and a wall folded onto a part's surface is where the
+/// network's own meshes intersect themselves. 0 on a mesh without such edges.
+///
+/// # Shapes
+///
+/// - `verts`: `[V, 3]`
+/// - output: `[1]`
+pub fn junction_angle(verts: &Tensor<2>, index: &MeshIndex) -> Tensor<1> {
+    if index.num_junction_pairs() == 0 {
+        return Tensor::<1>::zeros([1], (&verts.device(), verts.dtype()));
+    }
+    let cos = pair_cosines(verts, index).select(0, index.junction_pairs.clone());
+    cos.neg().add_scalar(JUNCTION_MIN_COS).clamp_min(0.0).mean()
 }
 
 /// Uniform Laplacian smoothing, PyTorch3D's `mesh_laplacian_smoothing(method="uniform")` for
@@ -293,6 +344,91 @@ mod tests {
         // origin, at distance 1.
         assert!((lap - 4.0 / 5.0).abs() < 1e-6, "{lap}");
         assert!((value(edge_length(&v, &index)) - 1.5).abs() < 1e-6);
+    }
+
+    /// Three faces on the edge (0,0,0)–(1,0,0), their third vertices at angles `phi` (degrees)
+    /// about it: sheets at 0 and 180° and one more at `phi`.
+    fn fan_of_three(phi: f64, device: &Device) -> (Tensor<2>, MeshIndex) {
+        let at = |deg: f64| {
+            let r = deg.to_radians();
+            [0.5, r.cos(), r.sin()]
+        };
+        let p = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            at(0.0),
+            at(phi),
+            at(180.0),
+        ];
+        let flat: Vec<f64> = p.iter().flatten().copied().collect();
+        let v = Tensor::from_data(
+            TensorData::new(flat, [5, 3]),
+            (device, burn::tensor::DType::F64),
+        );
+        let tris = [[0, 1, 2], [0, 1, 3], [0, 1, 4]];
+        (
+            v,
+            MeshIndex::new(5, &tris, &Topology::new(5, &tris), device),
+        )
+    }
+
+    #[test]
+    fn junction_angle_scores_only_sheets_closing_in_at_a_junction() {
+        let device = Device::flex();
+        // Sheets 20° apart: cos(n_f, n_g) = −cos 20°, below the limit by cos 20° − 0.85; the
+        // other two pairs open by 160° and 180°. The mean is over the edge's three pairs.
+        let (v, index) = fan_of_three(20.0, &device);
+        assert_eq!(index.num_junction_pairs(), 3);
+        let want = (20f64.to_radians().cos() + JUNCTION_MIN_COS) / 3.0;
+        let got = value(junction_angle(&v, &index));
+        assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        // A T-junction (90°, 90°, 180°) and 40° (above the 32° limit) score 0.
+        for phi in [90.0, 40.0] {
+            let (v, index) = fan_of_three(phi, &device);
+            assert_eq!(value(junction_angle(&v, &index)), 0.0, "{phi}°");
+        }
+        // A manifold mesh has no junction.
+        let tris = [[0, 1, 2], [0, 2, 3]];
+        let index = MeshIndex::new(4, &tris, &Topology::new(4, &tris), &device);
+        let v = verts(
+            &[[0.0; 3], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.1, 0.1, 0.0]],
+            &device,
+        );
+        assert_eq!(index.num_junction_pairs(), 0);
+        assert_eq!(value(junction_angle(&v, &index)), 0.0);
+    }
+
+    #[test]
+    fn junction_angle_gradient_opens_the_closing_sheets() {
+        let device = Device::flex().autodiff();
+        let (v, index) = fan_of_three(20.0, &device);
+        let v = v.require_grad();
+        let grads = junction_angle(&v, &index).backward();
+        let g: Vec<f64> = v.grad(&grads).unwrap().into_data().iter::<f64>().collect();
+        let x0: Vec<f64> = v.clone().into_data().iter::<f64>().collect();
+        // Central differences of the same function, in f64.
+        let f = |x: &[f64]| {
+            let t = Tensor::from_data(
+                TensorData::new(x.to_vec(), [5, 3]),
+                (&Device::flex(), burn::tensor::DType::F64),
+            );
+            let index = fan_of_three(20.0, &Device::flex()).1;
+            value(junction_angle(&t, &index))
+        };
+        for i in 0..x0.len() {
+            let (mut plus, mut minus) = (x0.clone(), x0.clone());
+            plus[i] += 1e-6;
+            minus[i] -= 1e-6;
+            let fd = (f(&plus) - f(&minus)) / 2e-6;
+            assert!((fd - g[i]).abs() < 1e-6, "d/dx[{i}]: {} vs {fd}", g[i]);
+        }
+        // A descent step on the middle sheet's vertex (index 3) turns it away from the sheet at 0°.
+        let (y, z) = (x0[10] - 0.1 * g[10], x0[11] - 0.1 * g[11]);
+        assert!(
+            z.atan2(y) > 20f64.to_radians(),
+            "{}",
+            z.atan2(y).to_degrees()
+        );
     }
 
     #[test]

@@ -372,6 +372,7 @@ impl TrainConfig {
             ("uniformity", w.uniformity),
             ("normal", w.normal),
             ("laplacian", w.laplacian),
+            ("junction", w.junction),
             ("cross_entropy", w.cross_entropy),
             ("dice", w.dice),
         ] {

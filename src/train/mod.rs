@@ -613,7 +613,7 @@ impl Trainer {
     /// Mean losses over the validation cases (fixed sample seeds; no update, no RNG use).
     pub fn validate(&mut self) -> Result<ValidationLog, TrainError> {
         let cases = self.val_cases.clone();
-        let mut sum = [0f64; 8];
+        let mut sum = [0f64; LossValues::NAMES.len()];
         for (i, case) in cases.iter().enumerate() {
             let loaded = self.loaded(case)?;
             let prepared = prepare_case(&loaded, self.config.view(false), None)?;
@@ -643,7 +643,8 @@ impl Trainer {
                 uniformity: m[4],
                 normal: m[5],
                 laplacian: m[6],
-                total: m[7],
+                junction: m[7],
+                total: m[8],
             },
         };
         self.validation.push(row.clone());
@@ -1011,7 +1012,9 @@ fn append_row(f: &mut std::fs::File, path: &Path, line: &str) -> Result<(), Trai
 
 /// Rewrites (atomically, when anything changes) a CSV log to `header` and its complete rows
 /// whose step (first column) is below `keep_below`. A last line without its newline is a row
-/// a kill tore, and any line of the wrong shape is damage: both are dropped with a note.
+/// a kill tore, and any line of the wrong shape is damage: both are dropped with a note. A log
+/// written before a loss term existed (its header names a subset of `header`'s columns) keeps
+/// its rows, read by column name, with 0 for the terms it lacks: they were not in its loss.
 /// Returns the rows kept and the notes; a missing log is left missing.
 fn repair_log(
     path: &Path,
@@ -1029,7 +1032,7 @@ fn repair_log(
         }
     };
     let text = String::from_utf8_lossy(&bytes);
-    let cells = header.split(',').count();
+    let columns: Vec<&str> = header.split(',').collect();
     let mut notes = Vec::new();
     let mut lines: Vec<&str> = text.split('\n').collect();
     let torn = lines.pop().unwrap_or_default();
@@ -1039,14 +1042,29 @@ fn repair_log(
             path.display()
         ));
     }
+    let written: Vec<&str> = lines
+        .first()
+        .map(|h| h.split(',').collect())
+        .unwrap_or_default();
+    // Where each of `header`'s columns is in an older log's rows (None: a term it lacked).
+    let older = written != columns && written.iter().all(|c| columns.contains(c));
+    let source: Vec<Option<usize>> = if older {
+        let at = |c: &&str| written.iter().position(|w| w == c);
+        columns.iter().map(at).collect()
+    } else {
+        (0..columns.len()).map(Some).collect()
+    };
+    let cells = if older { written.len() } else { columns.len() };
     let mut out = format!("{header}\n");
     let mut kept = 0;
     for (i, line) in lines.iter().enumerate().skip(1) {
-        let step = line.split(',').next().and_then(|s| s.parse::<usize>().ok());
+        let row: Vec<&str> = line.split(',').collect();
+        let step = row[0].parse::<usize>().ok();
         match step {
-            Some(s) if line.split(',').count() == cells => {
+            Some(s) if row.len() == cells => {
                 if s < keep_below {
-                    out.push_str(line);
+                    let cell = |c: &Option<usize>| c.map_or("0e0", |c| row[c]);
+                    out.push_str(&source.iter().map(cell).collect::<Vec<_>>().join(","));
                     out.push('\n');
                     kept += 1;
                 }
@@ -1068,4 +1086,46 @@ fn repair_log(
         })?;
     }
     Ok((kept, notes))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A log written before the junction term existed keeps every row on resume, the term 0.
+    #[test]
+    fn a_log_without_a_newer_term_keeps_its_rows_with_the_term_zero() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(TRAIN_LOG);
+        let old =
+            "step,case,cross_entropy,dice,chamfer,edge,uniformity,normal,laplacian,total,seconds";
+        let rows = [
+            "0,a,1,2,3,4,5,6,7,28,0.5",
+            "1,b,1,2,3,4,5,6,7,28,0.6",
+            "2,c,1,2,3,4,5,6,7,28,0.7",
+        ];
+        std::fs::write(&path, format!("{old}\n{}\n", rows.join("\n"))).unwrap();
+        let (kept, notes) = repair_log(&path, &train_header(), 2).unwrap();
+        assert_eq!(kept, 2);
+        assert!(
+            notes.iter().any(|n| n.contains("header rewritten")),
+            "{notes:?}"
+        );
+        let text = std::fs::read_to_string(&path).unwrap();
+        let header = train_header();
+        assert_eq!(
+            text,
+            format!("{header}\n0,a,1,2,3,4,5,6,7,0e0,28,0.5\n1,b,1,2,3,4,5,6,7,0e0,28,0.6\n")
+        );
+        // A header naming columns we do not know is not an older log: rows of another width
+        // are damage.
+        let newer = format!("{old},extra,more\n0,a,1,2,3,4,5,6,7,28,0.5,9,9\n");
+        std::fs::write(&path, newer).unwrap();
+        let (kept, notes) = repair_log(&path, &header, 5).unwrap();
+        assert_eq!(kept, 0);
+        assert!(
+            notes.iter().any(|n| n.contains("dropped line 2")),
+            "{notes:?}"
+        );
+    }
 }

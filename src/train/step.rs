@@ -8,7 +8,8 @@ use burn::tensor::{Device, Int, Tensor, TensorData};
 use crate::dataset::Case;
 use crate::loss::{
     MeshIndex, StageLosses, SurfaceSampler, VoxelLosses, cross_entropy, edge_length,
-    edge_uniformity, laplacian, normal_consistency, one_hot_channels, per_class_chamfer, soft_dice,
+    edge_uniformity, junction_angle, laplacian, normal_consistency, one_hot_channels,
+    per_class_chamfer, soft_dice,
 };
 use crate::mesh::{ClassTable, LabeledMesh};
 use crate::model::DecoderTopology;
@@ -316,13 +317,15 @@ pub struct LossValues {
     pub normal: f64,
     /// Laplacian smoothing regulariser.
     pub laplacian: f64,
+    /// Junction-angle regulariser (sheets closing in on each other where three faces meet).
+    pub junction: f64,
     /// The weighted sum that was minimised.
     pub total: f64,
 }
 
 impl LossValues {
     /// The fields' names in [`Self::as_array`] order: the CSV logs' column names.
-    pub const NAMES: [&'static str; 8] = [
+    pub const NAMES: [&'static str; 9] = [
         "cross_entropy",
         "dice",
         "chamfer",
@@ -330,11 +333,12 @@ impl LossValues {
         "uniformity",
         "normal",
         "laplacian",
+        "junction",
         "total",
     ];
 
     /// The values in [`Self::NAMES`] order.
-    pub fn as_array(&self) -> [f64; 8] {
+    pub fn as_array(&self) -> [f64; 9] {
         [
             self.cross_entropy,
             self.dice,
@@ -343,6 +347,7 @@ impl LossValues {
             self.uniformity,
             self.normal,
             self.laplacian,
+            self.junction,
             self.total,
         ]
     }
@@ -375,6 +380,7 @@ impl Losses {
             uniformity: mean(&|s| &s.uniformity),
             normal: mean(&|s| &s.normal),
             laplacian: mean(&|s| &s.laplacian),
+            junction: mean(&|s| &s.junction),
             total: scalar(&self.total),
         }
     }
@@ -473,6 +479,7 @@ pub fn forward_losses(
             uniformity: edge_uniformity(&verts, index),
             normal: normal_consistency(&verts, index),
             laplacian: laplacian(&verts, index),
+            junction: junction_angle(&verts, index),
         });
     }
     let total = config.loss_weights.total(&voxel, &stages);

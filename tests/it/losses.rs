@@ -275,6 +275,7 @@ fn total_combines_as_documented() {
         uniformity: s(3.0 * k),
         normal: s(4.0 * k),
         laplacian: s(5.0 * k),
+        junction: s(6.0 * k),
     };
     let voxel = VoxelLosses {
         cross_entropy: s(0.5),
@@ -286,12 +287,14 @@ fn total_combines_as_documented() {
         uniformity: 0.25,
         normal: 0.1,
         laplacian: 0.2,
+        junction: 0.5,
         cross_entropy: 2.0,
         dice: 4.0,
     };
-    // stage(k) = k (1 + 1 + 0.75 + 0.4 + 1) = 4.15 k; mean over k = 1, 2 -> 6.225; voxel = 1 + 1.
+    // stage(k) = k (1 + 1 + 0.75 + 0.4 + 1 + 3) = 7.15 k; mean over k = 1, 2 -> 10.725;
+    // voxel = 1 + 1.
     let got = scalar(w.total(&voxel, &[stage(1.0), stage(2.0)]));
-    assert_close("total", got, 2.0 + 6.225, 1e-6);
+    assert_close("total", got, 2.0 + 10.725, 1e-6);
     assert_close("total, no stage", scalar(w.total(&voxel, &[])), 2.0, 1e-6);
 }
 

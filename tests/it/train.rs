@@ -127,10 +127,10 @@ fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
     assert_eq!(rows.len(), 4);
     let header = std::fs::read_to_string(dir.path().join("train_log.csv")).unwrap();
     assert!(header.starts_with(
-        "step,case,cross_entropy,dice,chamfer,edge,uniformity,normal,laplacian,total,seconds"
+        "step,case,cross_entropy,dice,chamfer,edge,uniformity,normal,laplacian,junction,total,seconds"
     ));
     for row in &rows {
-        assert_eq!(row.len(), 11);
+        assert_eq!(row.len(), 12);
         for v in &row[2..] {
             assert!(v.parse::<f64>().unwrap().is_finite());
         }
@@ -476,8 +476,15 @@ fn voxels_only_training_moves_the_unet_alone_and_its_weights_give_no_mesh() {
         let l = &row.losses;
         assert!(l.cross_entropy > 0.0 && l.dice > 0.0, "{l:?}");
         assert_eq!(
-            [l.chamfer, l.edge, l.uniformity, l.normal, l.laplacian],
-            [0.0; 5],
+            [
+                l.chamfer,
+                l.edge,
+                l.uniformity,
+                l.normal,
+                l.laplacian,
+                l.junction
+            ],
+            [0.0; 6],
             "step {}",
             row.step
         );

@@ -44,7 +44,9 @@ myocardium/septum wins over any cavity, so a voxel of the septum is never RV. In
 tetrahedra (tissue) win over the cavities (blood).
 Labels are evaluated twice, exactly at voxel centres (no resampling): at 1.0 mm isotropic on the
 heart's box + 10 mm (labels_1mm.nii.gz, for the volumes checked against DATA.md: cavities about
-120 / 186 / 68 / 111 mL within 5 %) and on the scan's own grid (labels.nii.gz).
+120 / 186 / 68 / 111 mL within 5 %; and the labels' Dice and share inside against the four blood
+pools alone, what a perfect mesh would score against a blood-pool mask) and on the scan's own
+grid (labels.nii.gz).
 
 Image (HU), a CT-angiography-like scan from a body generator written here, independent of
 printmesh's phantom generator: blood LV 340, LA 320, aorta 345, pulmonary veins 320 (arterial
@@ -506,6 +508,18 @@ def main():
                 overlaps[f"{a}&{b}"] = n
     log(f"  aorta lumen {vols['aorta_lumen_ml_1mm']}; overlapping voxels {overlaps}")
     vols["overlap_voxels_1mm"] = overlaps
+    # What a perfect mesh in these labels' convention (the LV with its myocardium) scores against
+    # a blood-pool mask such as the cardiac MR's (results/real/cardiac_mr.md): the myocardium is
+    # outside it, so neither Dice nor the share inside can reach 1 there.
+    blood = np.zeros(lab1.shape, bool)
+    for p in PARTS:
+        blood |= m1[p]
+    whole = lab1 > 0
+    both = float((blood & whole).sum())
+    vols["labels_against_blood_pool_1mm"] = {
+        "dice": round(2 * both / float(blood.sum() + whole.sum()), 3),
+        "share_inside": round(both / float(whole.sum()), 3)}
+    log(f"  the labels against the blood pools alone: {vols['labels_against_blood_pool_1mm']}")
     report["volumes"] = vols
     nib.save(lps_image(lab1, g1), os.path.join(out_dir, "labels_1mm.nii.gz"))
     del m1

@@ -69,7 +69,7 @@ impl TrainObserver for Console {
         let l = &row.losses;
         println!(
             "step {}/{} {}: total {:.4} (ce {:.4} dice {:.4} cd {:.5} edge {:.5} \
-             unif {:.5} nc {:.4} lap {:.5}) {:.2}s/step ETA {}",
+             unif {:.5} nc {:.4} lap {:.5} junc {:.5}) {:.2}s/step ETA {}",
             p.completed,
             p.steps,
             row.case,
@@ -81,6 +81,7 @@ impl TrainObserver for Console {
             l.uniformity,
             l.normal,
             l.laplacian,
+            l.junction,
             p.seconds_per_step,
             hms(p.eta_seconds)
         );
