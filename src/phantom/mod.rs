@@ -184,6 +184,14 @@ pub struct PhantomOptions {
     /// neighbourhood are unchanged. Default 0 (never, and no draw: every case keeps its bytes);
     /// range [0, 1].
     pub distractors: f64,
+    /// Probability that a case's field of view is a slab: along one voxel axis, drawn at
+    /// random, it ends one voxel plus 0–4 mm past the organ's labels on either side (never
+    /// beyond the field of view it had), as a slab acquisition does. The sagittal cardiac MR
+    /// of `results/real/` is 91 mm wide with the heart touching both faces, so the organ's box
+    /// with its margin, and most of a whole-field view, lie outside the scan. The other axes
+    /// and every voxel kept are unchanged. Default 0 (never, and no draw: every case keeps its
+    /// bytes); range [0, 1].
+    pub slab: f64,
 }
 
 impl Default for PhantomOptions {
@@ -205,6 +213,7 @@ impl Default for PhantomOptions {
             anatomy_variation: 1.0,
             other_modality: 0.0,
             distractors: 0.0,
+            slab: 0.0,
         }
     }
 }
@@ -496,6 +505,7 @@ pub(crate) fn generate_with_stats(
     let random_appearance = check_range("random_appearance", options.random_appearance, 0.0, 1.0)?;
     let other_modality = check_range("other_modality", options.other_modality, 0.0, 1.0)?;
     let distractors = check_range("distractors", options.distractors, 0.0, 1.0)?;
+    let slab = check_range("slab", options.slab, 0.0, 1.0)?;
     let variation = check_range("anatomy_variation", options.anatomy_variation, 1.0, 2.5)?;
     if variation > 1.0 && organ != Organ::Heart {
         return Err(invalid(
@@ -520,11 +530,12 @@ pub(crate) fn generate_with_stats(
         random_appearance,
         other_modality,
         distractors,
+        slab,
     };
     // Anatomy has stream 0; pose, deformation, contrast, bias and noise have their own (1–5);
-    // context placement (6), the body outline (7), the random appearance (8–11) and the other
-    // modality (12) and the distractors (13) are drawn only when asked for, so that cases without
-    // them keep their bytes.
+    // context placement (6), the body outline (7), the random appearance (8–11), the other
+    // modality (12), the distractors (13) and the slab (14) are drawn only when asked for, so
+    // that cases without them keep their bytes.
     let mut rng = Rng::new(seed, 0);
     match organ {
         Organ::Heart => build(
@@ -571,6 +582,7 @@ struct Resolved {
     random_appearance: f64,
     other_modality: f64,
     distractors: f64,
+    slab: f64,
 }
 
 impl Resolved {
@@ -801,6 +813,21 @@ fn build<O: OrganModel>(
         Volume::new(dims, labels, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
     let tissue =
         Volume::new(dims, tissue, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
+    let (image, labels, tissue) = match slab_range(seed, r.slab, &labels) {
+        Some((first, last)) => {
+            let cut = |what: &str| PhantomError::Internal(format!("slab of the {what}"));
+            (
+                image.sub_volume(first, last).ok_or_else(|| cut("image"))?,
+                labels
+                    .sub_volume(first, last)
+                    .ok_or_else(|| cut("labels"))?,
+                tissue
+                    .sub_volume(first, last)
+                    .ok_or_else(|| cut("tissues"))?,
+            )
+        }
+        None => (image, labels, tissue),
+    };
     Ok((
         Phantom {
             image,
@@ -812,6 +839,39 @@ fn build<O: OrganModel>(
         },
         Stats { fixed, islands },
     ))
+}
+
+/// The voxel ranges a slab case keeps (`PhantomOptions::slab`): stream 14 decides, then draws
+/// the axis and the margin on each side. `None`: the whole field of view.
+fn slab_range(seed: u64, slab: f64, labels: &LabelVolume) -> Option<([usize; 3], [usize; 3])> {
+    if slab <= 0.0 {
+        return None;
+    }
+    let mut rng = Rng::new(seed, 14);
+    if rng.unit() >= slab {
+        return None;
+    }
+    let axis = ((rng.unit() * 3.0) as usize).min(2);
+    let margins = [rng.range(0.0, 4.0), rng.range(0.0, 4.0)];
+    let spacing = labels.spacing()[axis];
+    let n = labels.dims[axis];
+    let (mut lo, mut hi) = (n, 0);
+    for k in 0..labels.dims[2] {
+        for j in 0..labels.dims[1] {
+            for i in 0..labels.dims[0] {
+                if labels.get(i, j, k) != 0 {
+                    let v = [i, j, k][axis];
+                    (lo, hi) = (lo.min(v), hi.max(v));
+                }
+            }
+        }
+    }
+    let voxels = |mm: f64| 1 + (mm / spacing) as usize;
+    let mut first = [0; 3];
+    let mut last = labels.dims.map(|d| d - 1);
+    first[axis] = lo.saturating_sub(voxels(margins[0]));
+    last[axis] = (hi + voxels(margins[1])).min(n - 1);
+    Some((first, last))
 }
 
 /// Background pockets that do not reach the grid border would be unwanted gaps in the ground

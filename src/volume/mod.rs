@@ -181,6 +181,27 @@ impl<T: Copy> Volume<T> {
     pub fn with_data<U: Copy>(&self, data: Vec<U>) -> Result<Volume<U>, GridError> {
         Volume::new(self.dims, data, self.affine)
     }
+
+    /// The voxels `first[a] ..= last[a]` along each axis `a`, in the same world: the affine's
+    /// origin moves to voxel `first`, the axes are kept. `None` when a range is empty or leaves
+    /// the grid.
+    pub fn sub_volume(&self, first: [usize; 3], last: [usize; 3]) -> Option<Volume<T>> {
+        if (0..3).any(|a| first[a] > last[a] || last[a] >= self.dims[a]) {
+            return None;
+        }
+        let dims = [0, 1, 2].map(|a| last[a] - first[a] + 1);
+        let mut data = Vec::with_capacity(dims.iter().product());
+        for k in first[2]..=last[2] {
+            for j in first[1]..=last[1] {
+                let row = self.index(first[0], j, k);
+                data.extend_from_slice(&self.data[row..row + dims[0]]);
+            }
+        }
+        let origin = self.voxel_to_world(DVec3::from_array(first.map(|v| v as f64)));
+        let mut affine = self.affine;
+        affine.w_axis = origin.extend(1.0);
+        Volume::new(dims, data, affine).ok()
+    }
 }
 
 /// Whether a voxel → world affine is finite and invertible, tested scale-free
@@ -294,6 +315,32 @@ mod tests {
         );
         assert!((v.world_to_voxel(DVec3::new(9.0, 18.0, 33.0)) - DVec3::ONE).length() < 1e-12);
         assert_eq!(v.index(1, 2, 3), 1 + 2 * (2 + 3 * 3));
+    }
+
+    #[test]
+    fn a_sub_volume_keeps_each_voxel_at_its_world_position() {
+        let affine = DMat4::from_cols_array(&[
+            -1.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 3.0, 0.0, 10.0, 20.0, 30.0, 1.0,
+        ]);
+        let data: Vec<u16> = (0..4 * 5 * 6).collect();
+        let v = Volume::new([4, 5, 6], data, affine).unwrap();
+        let s = v.sub_volume([1, 0, 2], [2, 4, 5]).unwrap();
+        assert_eq!(s.dims, [2, 5, 4]);
+        for k in 0..4 {
+            for j in 0..5 {
+                for i in 0..2 {
+                    assert_eq!(s.get(i, j, k), v.get(i + 1, j, k + 2));
+                    let p = DVec3::new(i as f64, j as f64, k as f64);
+                    let q = DVec3::new(i as f64 + 1.0, j as f64, k as f64 + 2.0);
+                    assert_eq!(s.voxel_to_world(p), v.voxel_to_world(q));
+                }
+            }
+        }
+        assert!(
+            v.sub_volume([0, 0, 0], [4, 4, 5]).is_none(),
+            "past the grid"
+        );
+        assert!(v.sub_volume([2, 0, 0], [1, 4, 5]).is_none(), "empty");
     }
 
     #[test]

@@ -1361,6 +1361,101 @@ fn distractors_change_only_background_tissue_away_from_the_organ() {
     }
 }
 
+/// A slab case is the same phantom with one axis cut close to the organ: every voxel kept is
+/// the full case's voxel at the same world position, every labelled voxel is kept, and the
+/// cut leaves one voxel plus at most 4 mm of background on each side it cuts.
+#[test]
+fn a_slab_keeps_the_organ_and_cuts_one_axis_close_to_it() {
+    let base = PhantomOptions {
+        grid: Some([48; 3]),
+        context: 2.0,
+        ..Default::default()
+    };
+    let with = PhantomOptions {
+        slab: 1.0,
+        ..base.clone()
+    };
+    let mut axes_cut = [false; 3];
+    for seed in 0..6 {
+        let full = make(Organ::Heart, seed, &base);
+        let cut = make(Organ::Heart, seed, &with);
+        let changed: Vec<usize> = (0..3)
+            .filter(|&a| cut.labels.dims[a] != full.labels.dims[a])
+            .collect();
+        assert_eq!(changed.len(), 1, "seed {seed}: {:?}", cut.labels.dims);
+        let axis = changed[0];
+        axes_cut[axis] = true;
+        // The offset of the slab's first voxel in the full grid, from the two affines.
+        let origin = full
+            .labels
+            .world_to_voxel(cut.labels.affine.w_axis.truncate());
+        let offset = origin[axis].round() as usize;
+        assert!((origin[axis] - offset as f64).abs() < 1e-6, "{origin}");
+        assert_eq!(cut.labels.affine.x_axis, full.labels.affine.x_axis);
+        assert_eq!(cut.labels.affine.z_axis, full.labels.affine.z_axis);
+        let d = cut.labels.dims;
+        let mut along = (usize::MAX, 0);
+        for k in 0..d[2] {
+            for j in 0..d[1] {
+                for i in 0..d[0] {
+                    let mut f = [i, j, k];
+                    f[axis] += offset;
+                    let [fi, fj, fk] = f;
+                    assert_eq!(cut.image.get(i, j, k), full.image.get(fi, fj, fk));
+                    assert_eq!(cut.tissue.get(i, j, k), full.tissue.get(fi, fj, fk));
+                    assert_eq!(cut.labels.get(i, j, k), full.labels.get(fi, fj, fk));
+                    if cut.labels.get(i, j, k) != 0 {
+                        let v = [i, j, k][axis];
+                        along = (along.0.min(v), along.1.max(v));
+                    }
+                }
+            }
+        }
+        let count =
+            |p: &printmesh::phantom::Phantom| p.labels.data.iter().filter(|&&l| l != 0).count();
+        assert_eq!(
+            count(&cut),
+            count(&full),
+            "seed {seed}: labelled voxels lost"
+        );
+        // Background left on each side: one voxel plus 0–4 mm, or what the full field had.
+        let spacing = full.labels.spacing()[axis];
+        let most = 1 + (4.0 / spacing) as usize;
+        let before = along.0;
+        let after = d[axis] - 1 - along.1;
+        for (side, left, full_side) in [
+            ("first", before, along.0 + offset),
+            (
+                "last",
+                after,
+                full.labels.dims[axis] - 1 - (along.1 + offset),
+            ),
+        ] {
+            assert!(
+                (1..=most).contains(&left) || left == full_side,
+                "seed {seed}, axis {axis}, {side} side: {left} voxels of background (1..={most})"
+            );
+        }
+    }
+    assert!(axes_cut.iter().filter(|&&c| c).count() >= 2, "{axes_cut:?}");
+    let zero = PhantomOptions {
+        slab: 0.0,
+        ..base.clone()
+    };
+    assert_eq!(
+        make(Organ::Heart, 1, &zero).image,
+        make(Organ::Heart, 1, &base).image
+    );
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let opts = PhantomOptions {
+            slab: bad,
+            ..Default::default()
+        };
+        let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
+        assert!(e.contains("slab"), "{e}");
+    }
+}
+
 #[test]
 fn options_round_trip_through_json() {
     let opts = PhantomOptions {

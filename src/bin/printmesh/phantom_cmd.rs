@@ -51,6 +51,10 @@ pub struct PhantomArgs {
     /// (blood, fat, liver, ...) in the body away from the organ (default 0).
     #[arg(long, default_value_t = 0.0)]
     distractors: f64,
+    /// Probability (0..=1) that a case's field of view is a slab: one axis cut 1 voxel + 0–4 mm
+    /// past the organ, as a slab acquisition is (default 0).
+    #[arg(long, default_value_t = 0.0)]
+    slab: f64,
     /// Replace existing files.
     #[arg(long)]
     force: bool,
@@ -76,6 +80,7 @@ pub fn run(args: PhantomArgs) -> Result<(), String> {
         anatomy_variation: args.anatomy_variation,
         other_modality: args.other_modality,
         distractors: args.distractors,
+        slab: args.slab,
         ..PhantomOptions::default()
     };
     let organ = args.organ;
