@@ -32,6 +32,11 @@ pub struct CheckpointHeader {
     pub rng_word_pos: String,
     /// The config of the run that wrote the checkpoint.
     pub config: TrainConfig,
+    /// Smallest and largest organ size (mm) of the training cases loaded so far, which the
+    /// weights file records: a resumed run has not loaded the cases it met before. Absent in
+    /// checkpoints written before it was kept (their resumed runs record the cases they load).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub organ_size_mm: Option<[f64; 2]>,
 }
 
 /// A checkpoint in memory.

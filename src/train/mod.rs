@@ -214,6 +214,9 @@ pub struct Trainer {
     train_cases: Vec<Case>,
     val_cases: Vec<Case>,
     cache: HashMap<String, LoadedCase>,
+    /// The organ sizes (mm) of the training cases loaded before this run was resumed, from
+    /// its checkpoint: a resumed run has only loaded the cases it has met since.
+    sizes_before: Option<[f64; 2]>,
     rng: ChaCha8Rng,
     /// Steps completed.
     pub step: usize,
@@ -411,6 +414,7 @@ impl Trainer {
             train_cases: cases,
             val_cases,
             cache: HashMap::new(),
+            sizes_before: None,
             rng,
             step: 0,
             log: Vec::new(),
@@ -471,6 +475,7 @@ impl Trainer {
         rng.set_word_pos(parse("rng_word_pos", &ck.header.rng_word_pos, 10)?);
         t.rng = rng;
         t.step = ck.header.step;
+        t.sizes_before = ck.header.organ_size_mm;
         let kept = t.repair_logs(t.step)?;
         if kept != t.step {
             t.notes.push(format!(
@@ -678,6 +683,7 @@ impl Trainer {
                 rng_stream: self.rng.get_stream(),
                 rng_word_pos: self.rng.get_word_pos().to_string(),
                 config: self.config.clone(),
+                organ_size_mm: self.organ_size_range(),
             },
             model: model.to_vec(),
             optimizer: optimizer.to_vec(),
@@ -702,8 +708,8 @@ impl Trainer {
     }
 
     /// Smallest and largest organ size (mm, [`LoadedCase::organ_size_mm`]) over the training
-    /// cases loaded so far (after one epoch: all of them); `None` before any. Rounded to
-    /// 0.01 mm, so the weights file's JSON stores them exactly.
+    /// cases loaded so far (after one epoch: all of them), a resumed run's included; `None`
+    /// before any. Rounded to 0.01 mm, so the weights file's JSON stores them exactly.
     fn organ_size_range(&self) -> Option<[f64; 2]> {
         let round = |mm: f64| (mm * 100.0).round() / 100.0;
         let sizes = self
@@ -711,7 +717,8 @@ impl Trainer {
             .iter()
             .filter_map(|c| self.cache.get(&c.id))
             .map(|l| round(l.organ_size_mm));
-        sizes.fold(None, |r, s| match r {
+        let before = self.sizes_before.into_iter().flatten();
+        sizes.chain(before).fold(None, |r, s| match r {
             None => Some([s, s]),
             Some([lo, hi]) => Some([lo.min(s), hi.max(s)]),
         })

@@ -825,6 +825,46 @@ fn launch(cfg: &Path, run_dir: &Path, kill: Kill) -> Launch {
     }
 }
 
+/// A run resumed after most of its cases were met, or after it finished, has loaded few of its
+/// cases or none: its weights file still records the organ sizes of all of them (the
+/// localiser's size check reads them), byte for byte as the uninterrupted run's.
+#[test]
+fn resumed_runs_keep_the_organ_sizes_of_cases_met_before_the_resume() {
+    let _rng = crate::common::burn_rng_exclusive();
+    let root = tempfile::tempdir().unwrap();
+    let straight = root.path().join("straight");
+    Trainer::new(tiny(&straight, 4, 6))
+        .unwrap()
+        .run(&mut ())
+        .unwrap();
+    let want = std::fs::read(straight.join(WEIGHTS_FILE)).unwrap();
+    let sizes = |bytes: &[u8]| {
+        let model = printmesh::reconstruct::Model::from_bytes(bytes, &Device::flex()).unwrap();
+        model.meta.preprocessing.organ_size_mm
+    };
+    let range = sizes(&want).expect("the run records its organ sizes");
+    assert!(
+        range[0] < range[1],
+        "{range:?}: several cases of different sizes"
+    );
+    let resumed = root.path().join("resumed");
+    Trainer::new(tiny(&resumed, 4, 5))
+        .unwrap()
+        .run(&mut ())
+        .unwrap();
+    for steps in [6, 6] {
+        // The last step, then again on the finished run.
+        let mut t = Trainer::resume(tiny(&resumed, 4, steps)).unwrap();
+        t.run(&mut ()).unwrap();
+        let got = std::fs::read(resumed.join(WEIGHTS_FILE)).unwrap();
+        assert_eq!(sizes(&got), Some(range), "after resuming to {steps}");
+        assert!(
+            got == want,
+            "the weights differ from the uninterrupted run's"
+        );
+    }
+}
+
 #[test]
 fn killed_at_random_moments_a_run_resumes_to_the_uninterrupted_one() {
     let _rng = crate::common::burn_rng_exclusive();
@@ -917,8 +957,9 @@ fn killed_at_random_moments_a_run_resumes_to_the_uninterrupted_one() {
     let steps: Vec<String> = b.iter().map(|r| r[0].clone()).collect();
     assert_eq!(steps, (0..12).map(|s| s.to_string()).collect::<Vec<_>>());
     for (ra, rb) in a.iter().zip(&b) {
-        // step, case and every loss term, bit for bit ({:e} prints the shortest exact form).
-        assert_eq!(ra[..10], rb[..10]);
+        // step, case, every loss term and the total, bit for bit ({:e} prints the shortest
+        // exact form); only the seconds differ.
+        assert_eq!(ra[..ra.len() - 1], rb[..rb.len() - 1]);
     }
     for file in ["val_log.csv", "model.safetensors", "learning_curve.png"] {
         let x = std::fs::read(straight.join(file)).unwrap();
