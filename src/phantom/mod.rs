@@ -35,6 +35,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::surface::{Connectivity, components};
 use crate::template::Organ;
+use crate::volume::preprocess::VoxelBox;
 use crate::volume::{ImageVolume, LabelVolume, Volume};
 pub use image::{Modality, Tissue};
 use shape::{Aabb, Rng, SplineField};
@@ -813,17 +814,13 @@ fn build<O: OrganModel>(
         Volume::new(dims, labels, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
     let tissue =
         Volume::new(dims, tissue, affine).map_err(|e| PhantomError::Internal(e.to_string()))?;
-    let (image, labels, tissue) = match slab_range(seed, r.slab, &labels) {
-        Some((first, last)) => {
+    let (image, labels, tissue) = match slab_region(seed, r.slab, &labels) {
+        Some(region) => {
             let cut = |what: &str| PhantomError::Internal(format!("slab of the {what}"));
             (
-                image.sub_volume(first, last).ok_or_else(|| cut("image"))?,
-                labels
-                    .sub_volume(first, last)
-                    .ok_or_else(|| cut("labels"))?,
-                tissue
-                    .sub_volume(first, last)
-                    .ok_or_else(|| cut("tissues"))?,
+                image.sub_volume(&region).ok_or_else(|| cut("image"))?,
+                labels.sub_volume(&region).ok_or_else(|| cut("labels"))?,
+                tissue.sub_volume(&region).ok_or_else(|| cut("tissues"))?,
             )
         }
         None => (image, labels, tissue),
@@ -841,9 +838,9 @@ fn build<O: OrganModel>(
     ))
 }
 
-/// The voxel ranges a slab case keeps (`PhantomOptions::slab`): stream 14 decides, then draws
-/// the axis and the margin on each side. `None`: the whole field of view.
-fn slab_range(seed: u64, slab: f64, labels: &LabelVolume) -> Option<([usize; 3], [usize; 3])> {
+/// The voxels a slab case keeps (`PhantomOptions::slab`): stream 14 decides, then draws the
+/// axis and the margin on each side. `None`: the whole field of view.
+fn slab_region(seed: u64, slab: f64, labels: &LabelVolume) -> Option<VoxelBox> {
     if slab <= 0.0 {
         return None;
     }
@@ -853,25 +850,12 @@ fn slab_range(seed: u64, slab: f64, labels: &LabelVolume) -> Option<([usize; 3],
     }
     let axis = ((rng.unit() * 3.0) as usize).min(2);
     let margins = [rng.range(0.0, 4.0), rng.range(0.0, 4.0)];
-    let spacing = labels.spacing()[axis];
-    let n = labels.dims[axis];
-    let (mut lo, mut hi) = (n, 0);
-    for k in 0..labels.dims[2] {
-        for j in 0..labels.dims[1] {
-            for i in 0..labels.dims[0] {
-                if labels.get(i, j, k) != 0 {
-                    let v = [i, j, k][axis];
-                    (lo, hi) = (lo.min(v), hi.max(v));
-                }
-            }
-        }
-    }
-    let voxels = |mm: f64| 1 + (mm / spacing) as usize;
-    let mut first = [0; 3];
-    let mut last = labels.dims.map(|d| d - 1);
-    first[axis] = lo.saturating_sub(voxels(margins[0]));
-    last[axis] = (hi + voxels(margins[1])).min(n - 1);
-    Some((first, last))
+    let organ = VoxelBox::of_labels(labels)?;
+    let voxels = |mm: f64| 1 + (mm / labels.spacing()[axis]) as usize;
+    let mut region = VoxelBox::all(labels.dims);
+    region.lo[axis] = organ.lo[axis].saturating_sub(voxels(margins[0]));
+    region.hi[axis] = (organ.hi[axis] + voxels(margins[1])).min(region.hi[axis]);
+    Some(region)
 }
 
 /// Background pockets that do not reach the grid border would be unwanted gaps in the ground

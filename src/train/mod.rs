@@ -1053,14 +1053,12 @@ fn repair_log(
         .first()
         .map(|h| h.split(',').collect())
         .unwrap_or_default();
-    // Where each of `header`'s columns is in an older log's rows (None: a term it lacked).
+    // An older log: where each of `header`'s columns is in its rows (None: a term it lacked).
     let older = written != columns && written.iter().all(|c| columns.contains(c));
-    let source: Vec<Option<usize>> = if older {
+    let source: Option<Vec<Option<usize>>> = older.then(|| {
         let at = |c: &&str| written.iter().position(|w| w == c);
         columns.iter().map(at).collect()
-    } else {
-        (0..columns.len()).map(Some).collect()
-    };
+    });
     let cells = if older { written.len() } else { columns.len() };
     let mut out = format!("{header}\n");
     let mut kept = 0;
@@ -1070,8 +1068,13 @@ fn repair_log(
         match step {
             Some(s) if row.len() == cells => {
                 if s < keep_below {
-                    let cell = |c: &Option<usize>| c.map_or("0e0", |c| row[c]);
-                    out.push_str(&source.iter().map(cell).collect::<Vec<_>>().join(","));
+                    match &source {
+                        Some(source) => {
+                            let cell = |c: &Option<usize>| c.map_or("0e0", |c| row[c]);
+                            out.push_str(&source.iter().map(cell).collect::<Vec<_>>().join(","));
+                        }
+                        None => out.push_str(line),
+                    }
                     out.push('\n');
                     kept += 1;
                 }

@@ -11,6 +11,7 @@ use glam::{DMat3, DMat4, DVec3};
 pub mod archive;
 mod decode;
 use decode::VoxelValue;
+use preprocess::VoxelBox;
 pub mod dicom;
 pub mod error;
 pub mod metaimage;
@@ -182,22 +183,23 @@ impl<T: Copy> Volume<T> {
         Volume::new(self.dims, data, self.affine)
     }
 
-    /// The voxels `first[a] ..= last[a]` along each axis `a`, in the same world: the affine's
-    /// origin moves to voxel `first`, the axes are kept. `None` when a range is empty or leaves
-    /// the grid.
-    pub fn sub_volume(&self, first: [usize; 3], last: [usize; 3]) -> Option<Volume<T>> {
-        if (0..3).any(|a| first[a] > last[a] || last[a] >= self.dims[a]) {
+    /// The voxels of `region` (inclusive, as [`VoxelBox`] is), in the same world: the affine's
+    /// origin moves to the region's first voxel, the axes are kept. `None` when the region is
+    /// empty or leaves the grid.
+    pub fn sub_volume(&self, region: &VoxelBox) -> Option<Volume<T>> {
+        let VoxelBox { lo, hi } = *region;
+        if (0..3).any(|a| lo[a] > hi[a] || hi[a] >= self.dims[a]) {
             return None;
         }
-        let dims = [0, 1, 2].map(|a| last[a] - first[a] + 1);
+        let dims = [0, 1, 2].map(|a| hi[a] - lo[a] + 1);
         let mut data = Vec::with_capacity(dims.iter().product());
-        for k in first[2]..=last[2] {
-            for j in first[1]..=last[1] {
-                let row = self.index(first[0], j, k);
+        for k in lo[2]..=hi[2] {
+            for j in lo[1]..=hi[1] {
+                let row = self.index(lo[0], j, k);
                 data.extend_from_slice(&self.data[row..row + dims[0]]);
             }
         }
-        let origin = self.voxel_to_world(DVec3::from_array(first.map(|v| v as f64)));
+        let origin = self.voxel_to_world(DVec3::from_array(lo.map(|v| v as f64)));
         let mut affine = self.affine;
         affine.w_axis = origin.extend(1.0);
         Volume::new(dims, data, affine).ok()
@@ -324,7 +326,8 @@ mod tests {
         ]);
         let data: Vec<u16> = (0..4 * 5 * 6).collect();
         let v = Volume::new([4, 5, 6], data, affine).unwrap();
-        let s = v.sub_volume([1, 0, 2], [2, 4, 5]).unwrap();
+        let region = |lo, hi| VoxelBox { lo, hi };
+        let s = v.sub_volume(&region([1, 0, 2], [2, 4, 5])).unwrap();
         assert_eq!(s.dims, [2, 5, 4]);
         for k in 0..4 {
             for j in 0..5 {
@@ -337,10 +340,13 @@ mod tests {
             }
         }
         assert!(
-            v.sub_volume([0, 0, 0], [4, 4, 5]).is_none(),
+            v.sub_volume(&region([0, 0, 0], [4, 4, 5])).is_none(),
             "past the grid"
         );
-        assert!(v.sub_volume([2, 0, 0], [1, 4, 5]).is_none(), "empty");
+        assert!(
+            v.sub_volume(&region([2, 0, 0], [1, 4, 5])).is_none(),
+            "empty"
+        );
     }
 
     #[test]

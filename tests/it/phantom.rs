@@ -1262,18 +1262,34 @@ fn other_modality_draws_the_other_scanner_model_per_case() {
         .filter(|&s| make(Organ::Heart, s, &half).modality == Modality::Mri)
         .count();
     assert!((3..=13).contains(&mri), "{mri} of 16 cases MR");
-    let zero = PhantomOptions {
-        other_modality: 0.0,
-        ..Default::default()
-    };
-    assert_eq!(make(Organ::Heart, 4, &zero).image.data, ct.image.data);
+    probability_option_is_off_at_zero_and_range_checked(
+        "other_modality",
+        4,
+        &PhantomOptions::default(),
+        |o, p| o.other_modality = p,
+    );
+}
+
+/// A probability option of `PhantomOptions` (`set` writes it): at 0 no draw is made, so seed
+/// `seed` keeps the bytes it has with `base`, and values outside [0, 1] are refused by name.
+fn probability_option_is_off_at_zero_and_range_checked(
+    name: &str,
+    seed: u64,
+    base: &PhantomOptions,
+    set: fn(&mut PhantomOptions, f64),
+) {
+    let mut zero = base.clone();
+    set(&mut zero, 0.0);
+    assert_eq!(
+        make(Organ::Heart, seed, &zero).image,
+        make(Organ::Heart, seed, base).image,
+        "{name} = 0"
+    );
     for bad in [-0.1, 1.5, f64::NAN] {
-        let opts = PhantomOptions {
-            other_modality: bad,
-            ..Default::default()
-        };
+        let mut opts = PhantomOptions::default();
+        set(&mut opts, bad);
         let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
-        assert!(e.contains("other_modality"), "{e}");
+        assert!(e.contains(name), "{e}");
     }
 }
 
@@ -1343,22 +1359,9 @@ fn distractors_change_only_background_tissue_away_from_the_organ() {
         changed * 1000 >= total,
         "only {changed} of {total} voxels changed"
     );
-    let zero = PhantomOptions {
-        distractors: 0.0,
-        ..base.clone()
-    };
-    assert_eq!(
-        make(Organ::Heart, 1, &zero).image.data,
-        make(Organ::Heart, 1, &base).image.data
-    );
-    for bad in [-0.1, 1.5, f64::NAN] {
-        let opts = PhantomOptions {
-            distractors: bad,
-            ..Default::default()
-        };
-        let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
-        assert!(e.contains("distractors"), "{e}");
-    }
+    probability_option_is_off_at_zero_and_range_checked("distractors", 1, &base, |o, p| {
+        o.distractors = p
+    });
 }
 
 /// A slab case is the same phantom with one axis cut close to the organ: every voxel kept is
@@ -1438,22 +1441,7 @@ fn a_slab_keeps_the_organ_and_cuts_one_axis_close_to_it() {
         }
     }
     assert!(axes_cut.iter().filter(|&&c| c).count() >= 2, "{axes_cut:?}");
-    let zero = PhantomOptions {
-        slab: 0.0,
-        ..base.clone()
-    };
-    assert_eq!(
-        make(Organ::Heart, 1, &zero).image,
-        make(Organ::Heart, 1, &base).image
-    );
-    for bad in [-0.1, 1.5, f64::NAN] {
-        let opts = PhantomOptions {
-            slab: bad,
-            ..Default::default()
-        };
-        let e = generate(Organ::Heart, 1, &opts).unwrap_err().to_string();
-        assert!(e.contains("slab"), "{e}");
-    }
+    probability_option_is_off_at_zero_and_range_checked("slab", 1, &base, |o, p| o.slab = p);
 }
 
 #[test]
