@@ -246,6 +246,7 @@ pub fn run(
             }],
             voxel_baseline: true,
             untangled: false,
+            fitted: false,
             points_per_class: c.points_per_class,
             wall_tolerance_mm: None,
             seed: 0,

@@ -25,6 +25,7 @@ use crate::mesh::LabeledMesh;
 use crate::mesh::untangle::{UNTANGLE_PASSES, untangle};
 use crate::metrics::{CaseMetrics, EvalCase, evaluate_mesh};
 use crate::phantom::OrganPhantom;
+use crate::reconstruct::fit::{FIT_PASSES, fit_to_probabilities};
 use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
 use crate::reconstruct::{Model, ReconstructError, reconstruct};
@@ -98,6 +99,11 @@ pub struct EvalConfig {
     /// smoothed away), as the method `"<name> + untangle"`. Default false.
     #[serde(default)]
     pub untangled: bool,
+    /// Also the first model's mesh fitted to its U-Net's probabilities
+    /// ([`crate::reconstruct::fit`], `printmesh reconstruct --fit`), as the method
+    /// `"<name> + fit"`. Default false.
+    #[serde(default)]
+    pub fitted: bool,
     /// Points sampled per class and surface for Chamfer and normal consistency, in
     /// `1..=1000000`. Default 5000.
     #[serde(default = "default_points")]
@@ -310,6 +316,9 @@ pub fn evaluate(
                     if k == 0 && config.untangled {
                         methods.push(format!("{name} + untangle"));
                     }
+                    if k == 0 && config.fitted {
+                        methods.push(format!("{name} + fit"));
+                    }
                     if k == 0 && config.voxel_baseline {
                         methods.push(VOXEL_BASELINE.to_string());
                     }
@@ -329,6 +338,12 @@ pub fn evaluate(
                 let mut mesh = rec.mesh.clone();
                 untangle(&mut mesh, UNTANGLE_PASSES);
                 push(&format!("{name} + untangle"), &mesh, seconds + clock() - t1)?;
+            }
+            if k == 0 && config.fitted {
+                let t1 = clock();
+                let mut mesh = rec.mesh.clone();
+                fit_to_probabilities(&mut mesh, &rec.probabilities, FIT_PASSES);
+                push(&format!("{name} + fit"), &mesh, seconds + clock() - t1)?;
             }
             if k == 0 && config.voxel_baseline {
                 let t1 = clock();

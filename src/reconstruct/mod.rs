@@ -14,6 +14,7 @@
 //! per-step timings natively and in the browser.
 
 pub mod defaults;
+pub mod fit;
 pub mod scan_fit;
 pub mod service;
 
@@ -72,6 +73,10 @@ pub enum ReconstructError {
         size_mm: f64,
         /// Smallest and largest organ size in training (mm).
         trained_mm: [f64; 2],
+        /// What the pass marked, on the scan's voxel grid (each scan voxel takes its grid
+        /// voxel's label), so the user can see where the network looked; `None` where no
+        /// segmentation was at hand.
+        marked: Option<Box<LabelVolume>>,
     },
     /// The weights were trained for voxels only ([`crate::weights::ModelMeta::mesh_trained`]):
     /// their decoder is untrained, so they give no mesh (the organ's name).
@@ -88,6 +93,38 @@ pub enum ReconstructError {
     /// Ground-truth labels that cannot be compared with the reconstruction.
     #[error("ground truth: {0}")]
     Truth(String),
+}
+
+impl ReconstructError {
+    /// The segmentation a "not found" pass marked ([`ReconstructError::RegionImplausible`]),
+    /// on the scan's voxel grid: where the network looked instead of the organ.
+    pub fn marked(&self) -> Option<&LabelVolume> {
+        match self {
+            Self::RegionImplausible { marked, .. } => marked.as_deref(),
+            _ => None,
+        }
+    }
+
+    /// This error with `seg` (on the grid `map` of `scan`) as what the pass marked, if it is
+    /// a [`ReconstructError::RegionImplausible`]; any other error is returned as it is.
+    fn marking(self, seg: &LabelVolume, map: &GridMapping, scan: &ImageVolume) -> Self {
+        match self {
+            Self::RegionImplausible {
+                organ,
+                what,
+                size_mm,
+                trained_mm,
+                ..
+            } => Self::RegionImplausible {
+                organ,
+                what,
+                size_mm,
+                trained_mm,
+                marked: Some(Box::new(labels_to_scan(seg, map, scan.dims, scan.affine))),
+            },
+            other => other,
+        }
+    }
 }
 
 /// A loaded model, ready to reconstruct.
@@ -284,6 +321,24 @@ pub struct Reconstruction {
 }
 
 impl Reconstruction {
+    /// Fits the final mesh to the U-Net's class probabilities ([`fit::fit_to_probabilities`],
+    /// walls stay shared), adds it as the last teaching stage, and times the step with
+    /// `clock` (seconds since any fixed instant).
+    pub fn fit(&mut self, clock: &dyn Fn() -> f64) -> fit::FitReport {
+        let t0 = clock();
+        let report =
+            fit::fit_to_probabilities(&mut self.mesh, &self.probabilities, fit::FIT_PASSES);
+        self.stages.push(StageMesh {
+            name: "fitted to probabilities".into(),
+            mesh: self.mesh.clone(),
+        });
+        self.timings.push(Timing {
+            step: "fit",
+            seconds: clock() - t0,
+        });
+        report
+    }
+
     /// Smooths the final mesh's self-intersections away ([`untangle`], walls stay shared),
     /// shows the same mesh as the last teaching stage, and times the step with `clock`
     /// (seconds since any fixed instant).
@@ -411,7 +466,8 @@ pub async fn reconstruct_async(
     // organ's size, or the template would be deformed into scattered noise.
     if pre.crop == Crop::Full {
         let found = organ_box(&segmentation, scan).ok_or_else(|| not_found(model))?;
-        check_organ_size(model, found.extent().max_element(), MARKED)?;
+        check_organ_size(model, found.extent().max_element(), MARKED)
+            .map_err(|e| e.marking(&segmentation, &mapping, scan))?;
     }
     let (logits, features) = logits_features;
     let probabilities = class_probabilities(logits.clone(), &mapping).await?;
@@ -494,7 +550,8 @@ pub async fn reconstruct_async(
         });
     }
     let mesh = stages.last().expect("at least one stage").mesh.clone();
-    check_organ_size(model, extent_mm(&mesh.positions), "mesh")?;
+    check_organ_size(model, extent_mm(&mesh.positions), "mesh")
+        .map_err(|e| e.marking(&segmentation, &mapping, scan))?;
     timer.lap("mesh");
     Ok(Reconstruction {
         mesh,
@@ -609,7 +666,8 @@ async fn localise(
     let first = localiser.first_mapping(scan, None)?;
     let (seg, _) = segment(localiser, scan, &first, device).await?;
     let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
-    check_organ_size(model, found.extent().max_element(), MARKED)?;
+    check_organ_size(model, found.extent().max_element(), MARKED)
+        .map_err(|e| e.marking(&seg, &first, scan))?;
     let sized = match pre.organ_size_mm {
         Some([lo, hi]) => {
             let (centre, half) = ((found.lo + found.hi) * 0.5, DVec3::splat((lo + hi) * 0.25));
@@ -678,7 +736,8 @@ fn crop_mapping(
     match (pre.resampling, roi) {
         (Resampling::Isotropic, _) => {
             let found = organ_box(seg, scan).ok_or_else(|| not_found(model))?;
-            check_organ_size(model, found.extent().max_element(), MARKED)?;
+            check_organ_size(model, found.extent().max_element(), MARKED)
+                .map_err(|e| e.marking(seg, first, scan))?;
             pre.resampling
                 .mapping(scan, found.with_margin(pre.crop_margin), pre.grid)
         }
@@ -756,6 +815,7 @@ fn check_organ_size(
             what,
             size_mm,
             trained_mm: [lo, hi],
+            marked: None,
         });
     }
     Ok(())

@@ -11,6 +11,7 @@ use std::borrow::Cow;
 use burn::tensor::Device;
 
 use super::defaults::{default_localiser, default_weights};
+use super::fit::FitReport;
 use super::{Model, PartDice, Progress, ReconstructError, Reconstruction, Timing, part_dice};
 use crate::mesh::LabeledMesh;
 use crate::mesh::quality::QualityReport;
@@ -251,7 +252,10 @@ pub struct Request<'a> {
     /// A whole-organ mask on the scan's grid (any non-zero voxel is the organ), for a scan
     /// whose parts are not labelled: reports how well the union of the parts covers it.
     pub organ_mask: Option<&'a LabelVolume>,
-    /// Smooth self-intersections away after the decoder ([`Reconstruction::untangle`]).
+    /// Fit the decoder's mesh to the U-Net's probabilities ([`Reconstruction::fit`]).
+    pub fit: bool,
+    /// Smooth self-intersections away after the decoder (and the fit, when asked for;
+    /// [`Reconstruction::untangle`]).
     pub untangle: bool,
 }
 
@@ -316,9 +320,11 @@ pub struct Outcome {
     pub dice: Option<Vec<PartDice>>,
     /// The parts' union against [`Request::organ_mask`], when given.
     pub organ: Option<OrganOverlap>,
+    /// What fitting the mesh to the probabilities did, when asked for.
+    pub fit: Option<FitReport>,
     /// What smoothing the self-intersections away did, when asked for.
     pub untangle: Option<UntangleReport>,
-    /// Every step's time: the pipeline's steps, `untangle` when run, then `checks`.
+    /// Every step's time: the pipeline's steps, `fit` and `untangle` when run, then `checks`.
     pub timings: Vec<Timing>,
     /// Where the scan does not look like the model's training data
     /// ([`super::scan_fit::scan_warnings`]), for the user to see beside the result.
@@ -352,6 +358,12 @@ pub async fn run(
     let warnings = super::scan_fit::scan_warnings(scan, model.training_range());
     let mut reconstruction =
         super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
+    let fit = if request.fit {
+        progress.step("fit").await;
+        Some(reconstruction.fit(clock))
+    } else {
+        None
+    };
     let untangle = if request.untangle {
         progress.step("untangle").await;
         Some(reconstruction.untangle(clock))
@@ -381,6 +393,7 @@ pub async fn run(
         quality,
         dice,
         organ,
+        fit,
         untangle,
         timings,
         warnings,

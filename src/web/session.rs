@@ -173,6 +173,7 @@ async fn run(
         roi,
         truth: volume.truth.as_ref(),
         organ_mask: None,
+        fit: false,
         untangle,
     };
     let outcome =

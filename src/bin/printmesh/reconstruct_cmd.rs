@@ -7,14 +7,14 @@ use clap::Args;
 use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::scan_fit::scan_warnings;
-use printmesh::reconstruct::service::{self, Request, Weights, load_model};
+use printmesh::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
 use printmesh::reconstruct::{Model, PartDice};
 use printmesh::template::Organ;
 use printmesh::volume::orientation::WorldBox;
 use printmesh::volume::{
     ImageVolume, LabelVolume, ReadOptions, WriteOptions, read_volume_path, write_nifti,
 };
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Args)]
@@ -59,6 +59,12 @@ pub struct ReconstructArgs {
     /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
     #[arg(long)]
     stages: bool,
+    /// Fit the decoder's mesh to the U-Net's class probabilities: every vertex moves along its
+    /// surface's normal to where the inside class stops being the most probable, the
+    /// connectivity (shared walls, closed parts) unchanged, and the folds this makes in thin
+    /// places smoothed away. Closer to the truth on the held-out phantoms (results/fit/).
+    #[arg(long)]
+    fit: bool,
     /// Smooth self-intersections away after the decoder: where faces of the deformed template
     /// cross, the vertices around them are relaxed (local Laplacian) until none cross, walls
     /// staying shared. For meshes meant for printing or simulation; off by default, as in the
@@ -145,10 +151,21 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         roi: args.roi,
         truth: truth.as_ref(),
         organ_mask: organ_mask.as_ref(),
+        fit: args.fit,
         untangle: args.untangle,
     };
-    let outcome = burn::tensor::read_sync(service::run(model, request, &device, &clock, &mut ()))
-        .map_err(|e| e.to_string())?;
+    let outcome =
+        match burn::tensor::read_sync(service::run(model, request, &device, &clock, &mut ())) {
+            Ok(outcome) => outcome,
+            Err(e) => return Err(failed(&e, args.segmentation.as_deref(), args.force)),
+        };
+    if let Some(r) = &outcome.fit {
+        println!(
+            "fit: {} passes, vertices moved {:.2} mm on average, {:.2} mm at most; {} \
+             self-intersecting face pairs it made -> {}",
+            r.passes, r.mean_move_mm, r.max_move_mm, r.untangle.before, r.untangle.after
+        );
+    }
     if let Some(r) = &outcome.untangle {
         println!(
             "untangle: {} self-intersecting face pairs -> {} ({} passes, {} vertices moved)",
@@ -237,6 +254,33 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         write_outputs(&path, files, args.force)?;
     }
     Ok(())
+}
+
+/// The message for a failed reconstruction. When the organ was not found and `--segmentation`
+/// was given, what the network marked instead is written there, so the user can overlay it on
+/// the scan and see where it looked.
+fn failed(e: &ServiceError, segmentation: Option<&Path>, force: bool) -> String {
+    let (Some(path), ServiceError::Reconstruct(inner)) = (segmentation, e) else {
+        return e.to_string();
+    };
+    let Some(marked) = inner.marked() else {
+        return e.to_string();
+    };
+    let written = write_nifti(
+        marked,
+        &WriteOptions {
+            gzip: path.to_string_lossy().ends_with(".gz"),
+        },
+    )
+    .map_err(|w| w.to_string())
+    .and_then(|bytes| write_outputs(path, vec![ExportFile::whole(bytes)], force));
+    match written {
+        Ok(()) => format!(
+            "{e}\nwhat the network marked instead is in {} (overlay it on the scan)",
+            path.display()
+        ),
+        Err(w) => format!("{e}\n(what it marked could not be written: {w})"),
+    }
 }
 
 /// The scan, its ground truth if known, and the phantom's organ.

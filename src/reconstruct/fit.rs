@@ -1,0 +1,288 @@
+//! Fitting the decoder's mesh to the U-Net's own class probabilities, after the decoder.
+//!
+//! The decoder places the template's surfaces from sampled U-Net features in a few stages,
+//! and on the held-out phantoms its surfaces lie farther from the truth than the boundaries
+//! of the same U-Net's probabilities (`results/*/tables.md`: the voxel baseline's Chamfer is
+//! lower on most classes). [`fit_to_probabilities`] closes that gap without giving up what the
+//! template guarantees: every vertex moves, the connectivity does not, so walls stay shared,
+//! every part stays closed and no gap or overlap can appear.
+//!
+//! Each pass moves every vertex along the normal of each surface it lies on — a part's outer
+//! surface (part against background) or a wall (part `a` against part `b`) — to where the
+//! inside class stops being the most probable, searched within a few grid voxels, and takes
+//! the mean where it lies on several (where walls meet). A seam where a wall meets the
+//! background moves along the outer surfaces' mean normal to where the background starts. A
+//! part's outer surface that runs into another part stops a quarter voxel short: two outer
+//! sheets fitted to one boundary would pinch off background between them. The steps are
+//! damped and bounded by the local edge length, a tangential Laplacian step keeps the
+//! triangles regular, and the few folds left in thin places are smoothed away at the end
+//! ([`untangle`]). A vertex that sees no boundary stays where the decoder put it.
+//!
+//! Hand-written: no crate fits a multi-part mesh with shared walls to a probability field.
+
+use glam::{DMat4, DVec3, Vec3};
+
+use crate::mesh::topology::Topology;
+use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
+use crate::mesh::{ClassKind, LabeledMesh};
+use crate::volume::ImageVolume;
+use crate::volume::preprocess::trilinear;
+
+/// Passes [`fit_to_probabilities`] runs in the CLI, the page and the evaluation.
+pub const FIT_PASSES: usize = 20;
+
+/// How far a vertex looks for its boundary along its normal, in grid voxels.
+const SEARCH_VOXELS: f64 = 2.0;
+
+/// Samples per side of the search along the normal.
+const SEARCH_STEPS: usize = 8;
+
+/// The share of the found move a pass takes (the rest comes in later passes, once the
+/// neighbours have moved too): damps the oscillation of a vertex between two boundaries.
+const STEP: f64 = 0.5;
+
+/// The share of the tangential Laplacian move per pass.
+const SMOOTH: f32 = 0.3;
+
+/// How far (grid voxels) a part's outer surface stops short of another part it meets.
+const SEPARATION: f64 = 0.25;
+
+/// The largest move of a vertex in one pass, as a share of its mean edge length.
+const MAX_MOVE: f64 = 0.2;
+
+/// What [`fit_to_probabilities`] did.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct FitReport {
+    /// Passes run.
+    pub passes: usize,
+    /// Mean distance (mm) between each vertex's position before and after.
+    pub mean_move_mm: f64,
+    /// Largest such distance (mm).
+    pub max_move_mm: f64,
+    /// The folds the fit made in thin places, smoothed away after it.
+    pub untangle: UntangleReport,
+}
+
+/// Moves the vertices of `mesh` (world mm) onto the boundaries of `probabilities` (one volume
+/// per class on the network grid, background first, then the parts in the order of
+/// `mesh.classes.parts()`) in `passes` passes (see the module doc).
+///
+/// # Panics
+///
+/// If `probabilities` does not hold one volume per part plus background, all on one grid.
+pub fn fit_to_probabilities(
+    mesh: &mut LabeledMesh,
+    probabilities: &[ImageVolume],
+    passes: usize,
+) -> FitReport {
+    let parts: Vec<u32> = mesh.classes.parts().collect();
+    assert_eq!(
+        probabilities.len(),
+        parts.len() + 1,
+        "one probability volume per part plus background"
+    );
+    let grid = &probabilities[0];
+    assert!(probabilities.iter().all(|p| p.dims == grid.dims));
+    let channel = |part: u32| 1 + parts.iter().position(|&p| p == part).expect("a part");
+    // (inside, outside) probability channels of each face: its normal points from one to the
+    // other (a part's faces out of the part, a wall's out of part `a`).
+    let sides: Vec<(usize, usize)> = mesh
+        .face_class
+        .iter()
+        .map(|&c| match mesh.classes.classes[c as usize].kind {
+            ClassKind::Part => (channel(c), 0),
+            ClassKind::Wall { a, b } => (channel(a), channel(b)),
+        })
+        .collect();
+    let to_voxel = grid.affine.inverse();
+    let voxel_mm = grid.spacing().min_element();
+    let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
+    let start = mesh.positions.clone();
+
+    for _ in 0..passes {
+        let surfaces = surface_normals(mesh, &sides);
+        let moves: Vec<DVec3> = (0..start.len())
+            .map(|v| {
+                let x = mesh.positions[v].as_dvec3();
+                // No vertex moves farther than a share of its mean edge length in one pass,
+                // so neighbours cannot pass each other.
+                let ring = topology.vertex_neighbors.row(v);
+                let edge = ring
+                    .iter()
+                    .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
+                    .sum::<f64>()
+                    / ring.len().max(1) as f64;
+                let field = Field {
+                    probabilities,
+                    to_voxel,
+                    voxel_mm,
+                };
+                (field.vertex_move(x, &surfaces.of_vertex[v]) * STEP)
+                    .clamp_length_max(MAX_MOVE * edge)
+            })
+            .collect();
+        for (p, m) in mesh.positions.iter_mut().zip(&moves) {
+            *p += m.as_vec3();
+        }
+        smooth_tangentially(mesh, &topology, &surfaces.vertex_normal);
+    }
+    let moved: Vec<f64> = start
+        .iter()
+        .zip(&mesh.positions)
+        .map(|(a, b)| f64::from(a.distance(*b)))
+        .collect();
+    let untangle = untangle(mesh, UNTANGLE_PASSES);
+    FitReport {
+        passes,
+        mean_move_mm: moved.iter().sum::<f64>() / moved.len().max(1) as f64,
+        max_move_mm: moved.iter().copied().fold(0.0, f64::max),
+        untangle,
+    }
+}
+
+/// The surfaces each vertex lies on, as (inside, outside) probability channels with their
+/// area-weighted normal (pointing from inside to outside), and each vertex's mean normal.
+struct SurfaceNormals {
+    of_vertex: Vec<Vec<((usize, usize), DVec3)>>,
+    vertex_normal: Vec<DVec3>,
+}
+
+fn surface_normals(mesh: &LabeledMesh, sides: &[(usize, usize)]) -> SurfaceNormals {
+    let n = mesh.positions.len();
+    let mut out = SurfaceNormals {
+        of_vertex: vec![Vec::new(); n],
+        vertex_normal: vec![DVec3::ZERO; n],
+    };
+    for (t, &side) in mesh.triangles.iter().zip(sides) {
+        let [a, b, c] = t.map(|v| mesh.positions[v as usize].as_dvec3());
+        let normal = (b - a).cross(c - a);
+        for &v in t {
+            let entries = &mut out.of_vertex[v as usize];
+            match entries.iter_mut().find(|(s, _)| *s == side) {
+                Some((_, acc)) => *acc += normal,
+                None => entries.push((side, normal)),
+            }
+            out.vertex_normal[v as usize] += normal;
+        }
+    }
+    out
+}
+
+/// The class probabilities, sampled in world millimetres.
+struct Field<'a> {
+    probabilities: &'a [ImageVolume],
+    to_voxel: DMat4,
+    voxel_mm: f64,
+}
+
+impl Field<'_> {
+    /// The most probable class at world point `x`.
+    fn winner(&self, x: DVec3) -> usize {
+        let p = self.to_voxel.transform_point3(x);
+        (0..self.probabilities.len())
+            .max_by(|&a, &b| {
+                trilinear(&self.probabilities[a], p)
+                    .total_cmp(&trilinear(&self.probabilities[b], p))
+            })
+            .unwrap_or(0)
+    }
+
+    /// The move from `x` along `dir` to where the classes `inside` stop being more probable
+    /// than every other class (within [`SEARCH_VOXELS`]); `None` where they do not stop there.
+    fn probe(&self, x: DVec3, dir: DVec3, inside: &[usize]) -> Option<DVec3> {
+        let g = |t: f64| {
+            let p = self.to_voxel.transform_point3(x + dir * t);
+            let (mut ours, mut rival) = (f32::MIN, f32::MIN);
+            for (c, volume) in self.probabilities.iter().enumerate() {
+                let value = trilinear(volume, p);
+                if inside.contains(&c) {
+                    ours = ours.max(value);
+                } else {
+                    rival = rival.max(value);
+                }
+            }
+            ours - rival
+        };
+        boundary_offset(g, SEARCH_VOXELS * self.voxel_mm).map(|t| dir * t)
+    }
+
+    /// The move of a vertex at `x` on `surfaces` ((inside, outside) channels and normal).
+    fn vertex_move(&self, x: DVec3, surfaces: &[((usize, usize), DVec3)]) -> DVec3 {
+        let outer: Vec<DVec3> = surfaces
+            .iter()
+            .filter(|((_, outside), _)| *outside == 0)
+            .filter_map(|(_, n)| n.try_normalize())
+            .collect();
+        let found: Vec<DVec3> = if !outer.is_empty() && outer.len() < surfaces.len() {
+            // Where a wall meets the background: the seam moves, along the mean of the outer
+            // surfaces' normals, to where the background starts.
+            let parts: Vec<usize> = surfaces
+                .iter()
+                .flat_map(|&((a, b), _)| [a, b])
+                .filter(|&c| c != 0)
+                .collect();
+            outer
+                .iter()
+                .sum::<DVec3>()
+                .try_normalize()
+                .and_then(|dir| self.probe(x, dir, &parts))
+                .into_iter()
+                .collect()
+        } else {
+            surfaces
+                .iter()
+                .filter_map(|&((inside, outside), n)| {
+                    let n = n.try_normalize()?;
+                    let m = self.probe(x, n, &[inside])?;
+                    // A part's outer surface that meets another part there (where their wall
+                    // is smaller than their contact) stops short of it: two outer sheets
+                    // fitted to one boundary would pinch off background between them.
+                    let beyond = self.winner(x + m + n * (0.5 * self.voxel_mm));
+                    Some(if outside == 0 && beyond != 0 {
+                        m - n * (SEPARATION * self.voxel_mm)
+                    } else {
+                        m
+                    })
+                })
+                .collect()
+        };
+        if found.is_empty() {
+            DVec3::ZERO
+        } else {
+            found.iter().sum::<DVec3>() / found.len() as f64
+        }
+    }
+}
+
+/// Where along the normal, within ±`reach`, `g` (inside minus outside probability) crosses
+/// from positive to negative, nearest to 0 (linear between samples); `None` when it does not
+/// cross there, so a vertex that sees no boundary stays where the decoder put it.
+fn boundary_offset(g: impl Fn(f64) -> f32, reach: f64) -> Option<f64> {
+    let h = reach / SEARCH_STEPS as f64;
+    let n = SEARCH_STEPS as i64;
+    let samples: Vec<(f64, f32)> = (-n..=n).map(|i| (i as f64 * h, g(i as f64 * h))).collect();
+    samples
+        .windows(2)
+        .filter(|w| w[0].1 > 0.0 && w[1].1 <= 0.0)
+        .map(|w| {
+            let ((t0, g0), (t1, g1)) = (w[0], w[1]);
+            t0 + (t1 - t0) * f64::from(g0 / (g0 - g1))
+        })
+        .min_by(|a, b| a.abs().total_cmp(&b.abs()))
+}
+
+/// One damped Laplacian step with the component along each vertex's normal removed: evens
+/// out the triangles without moving the surface off the boundary it was fitted to.
+fn smooth_tangentially(mesh: &mut LabeledMesh, topology: &Topology, normals: &[DVec3]) {
+    let old = mesh.positions.clone();
+    for (v, p) in mesh.positions.iter_mut().enumerate() {
+        let ring = topology.vertex_neighbors.row(v);
+        if ring.is_empty() {
+            continue;
+        }
+        let mean = ring.iter().map(|&n| old[n as usize]).sum::<Vec3>() / ring.len() as f32;
+        let lap = mean - old[v];
+        let n = normals[v].as_vec3().normalize_or_zero();
+        *p = old[v] + (lap - n * lap.dot(n)) * SMOOTH;
+    }
+}
