@@ -98,6 +98,7 @@ pub fn fit_to_probabilities(
     let voxel_mm = grid.spacing().min_element();
     let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
     let start = mesh.positions.clone();
+    let classes = vertex_classes(mesh);
 
     for _ in 0..passes {
         let surfaces = surface_normals(mesh, &sides);
@@ -117,14 +118,21 @@ pub fn fit_to_probabilities(
                     to_voxel,
                     voxel_mm,
                 };
-                (field.vertex_move(x, &surfaces.of_vertex[v]) * STEP)
+                let seam = match seam_neighbours(v, &topology, &classes)[..] {
+                    [a, b] if classes[v].len() > 1 => (mesh.positions[a as usize]
+                        - mesh.positions[b as usize])
+                        .as_dvec3()
+                        .try_normalize(),
+                    _ => None,
+                };
+                (field.vertex_move(x, &surfaces.of_vertex[v], seam) * STEP)
                     .clamp_length_max(MAX_MOVE * edge)
             })
             .collect();
         for (p, m) in mesh.positions.iter_mut().zip(&moves) {
             *p += m.as_vec3();
         }
-        smooth_tangentially(mesh, &topology, &surfaces.vertex_normal);
+        smooth_tangentially(mesh, &topology, &classes, &surfaces.vertex_normal);
     }
     let moved: Vec<f64> = start
         .iter()
@@ -206,26 +214,59 @@ impl Field<'_> {
         boundary_offset(g, SEARCH_VOXELS * self.voxel_mm).map(|t| dir * t)
     }
 
-    /// The move of a vertex at `x` on `surfaces` ((inside, outside) channels and normal).
-    fn vertex_move(&self, x: DVec3, surfaces: &[((usize, usize), DVec3)]) -> DVec3 {
-        let outer: Vec<DVec3> = surfaces
-            .iter()
-            .filter(|((_, outside), _)| *outside == 0)
-            .filter_map(|(_, n)| n.try_normalize())
-            .collect();
-        let found: Vec<DVec3> = if !outer.is_empty() && outer.len() < surfaces.len() {
-            // Where a wall meets the background: the seam moves, along the mean of the outer
-            // surfaces' normals, to where the background starts.
-            let parts: Vec<usize> = surfaces
-                .iter()
-                .flat_map(|&((a, b), _)| [a, b])
-                .filter(|&c| c != 0)
-                .collect();
-            outer
-                .iter()
-                .sum::<DVec3>()
-                .try_normalize()
-                .and_then(|dir| self.probe(x, dir, &parts))
+    /// The move from `x` within the plane across `tangent` (a seam's direction) to the
+    /// nearest sampled point within [`SEARCH_VOXELS`] where the classes `meeting` are most
+    /// nearly equally probable and no other class beats them; `None` when `x` itself is best.
+    fn triple_point(&self, x: DVec3, tangent: DVec3, meeting: &[usize]) -> Option<DVec3> {
+        let u = tangent.any_orthonormal_vector();
+        let w = tangent.cross(u);
+        let cost = |y: DVec3| {
+            let p = self.to_voxel.transform_point3(y);
+            let values: Vec<f32> = self.probabilities.iter().map(|v| trilinear(v, p)).collect();
+            let ours: Vec<f32> = meeting.iter().map(|&c| values[c]).collect();
+            let low = ours.iter().copied().fold(f32::MAX, f32::min);
+            let spread = ours.iter().copied().fold(f32::MIN, f32::max) - low;
+            let beaten = (0..values.len())
+                .filter(|c| !meeting.contains(c))
+                .map(|c| (values[c] - low).max(0.0))
+                .fold(0.0, f32::max);
+            spread + beaten
+        };
+        let h = SEARCH_VOXELS * self.voxel_mm / SEARCH_STEPS as f64;
+        let n = SEARCH_STEPS as i64;
+        let mut best = (cost(x), DVec3::ZERO);
+        for i in -n..=n {
+            for j in -n..=n {
+                let m = (u * i as f64 + w * j as f64) * h;
+                let c = cost(x + m);
+                // Ties go to the nearer point, so a seam already in place stays.
+                if c < best.0 || (c == best.0 && m.length() < best.1.length()) {
+                    best = (c, m);
+                }
+            }
+        }
+        (best.1 != DVec3::ZERO).then_some(best.1)
+    }
+
+    /// The move of a vertex at `x` on `surfaces` ((inside, outside) channels and normal);
+    /// `seam` is the seam's direction there, for a vertex on one.
+    fn vertex_move(
+        &self,
+        x: DVec3,
+        surfaces: &[((usize, usize), DVec3)],
+        seam: Option<DVec3>,
+    ) -> DVec3 {
+        let meeting: Vec<usize> = {
+            let mut c: Vec<usize> = surfaces.iter().flat_map(|&((a, b), _)| [a, b]).collect();
+            c.sort_unstable();
+            c.dedup();
+            c
+        };
+        let found: Vec<DVec3> = if meeting.len() >= 3 {
+            // On a seam, where three classes meet (a wall and the background, or three
+            // parts): the seam moves, across itself, to the nearest point where the three are
+            // equally probable, so a wall smaller than the parts' contact grows to it.
+            seam.and_then(|tangent| self.triple_point(x, tangent, &meeting))
                 .into_iter()
                 .collect()
         } else {
@@ -271,18 +312,68 @@ fn boundary_offset(g: impl Fn(f64) -> f32, reach: f64) -> Option<f64> {
         .min_by(|a, b| a.abs().total_cmp(&b.abs()))
 }
 
-/// One damped Laplacian step with the component along each vertex's normal removed: evens
-/// out the triangles without moving the surface off the boundary it was fitted to.
-fn smooth_tangentially(mesh: &mut LabeledMesh, topology: &Topology, normals: &[DVec3]) {
+/// The classes of the faces around each vertex, sorted: one class inside a surface, two or
+/// more on a seam (where a wall meets outer surfaces, or walls meet).
+fn vertex_classes(mesh: &LabeledMesh) -> Vec<Vec<u32>> {
+    let mut classes = vec![Vec::new(); mesh.positions.len()];
+    for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
+        for &v in t {
+            let list: &mut Vec<u32> = &mut classes[v as usize];
+            if let Err(at) = list.binary_search(&c) {
+                list.insert(at, c);
+            }
+        }
+    }
+    classes
+}
+
+/// The neighbours of `v` on the same seam as `v` (their classes include all of `v`'s); for a
+/// vertex inside one surface, every neighbour.
+fn seam_neighbours(v: usize, topology: &Topology, classes: &[Vec<u32>]) -> Vec<u32> {
+    topology
+        .vertex_neighbors
+        .row(v)
+        .iter()
+        .copied()
+        .filter(|&n| {
+            classes[v]
+                .iter()
+                .all(|c| classes[n as usize].binary_search(c).is_ok())
+        })
+        .collect()
+}
+
+/// One damped Laplacian step that keeps the surfaces where the fit put them: a vertex inside
+/// a surface moves only within it (the component along its normal removed), a vertex on a
+/// seam only along the seam (towards the mean of its neighbours on the same seam), and a
+/// vertex where seams meet not at all.
+fn smooth_tangentially(
+    mesh: &mut LabeledMesh,
+    topology: &Topology,
+    classes: &[Vec<u32>],
+    normals: &[DVec3],
+) {
     let old = mesh.positions.clone();
     for (v, p) in mesh.positions.iter_mut().enumerate() {
         let ring = topology.vertex_neighbors.row(v);
-        if ring.is_empty() {
-            continue;
-        }
-        let mean = ring.iter().map(|&n| old[n as usize]).sum::<Vec3>() / ring.len() as f32;
-        let lap = mean - old[v];
-        let n = normals[v].as_vec3().normalize_or_zero();
-        *p = old[v] + (lap - n * lap.dot(n)) * SMOOTH;
+        let lap = if classes[v].len() == 1 {
+            if ring.is_empty() {
+                continue;
+            }
+            let mean = ring.iter().map(|&n| old[n as usize]).sum::<Vec3>() / ring.len() as f32;
+            let lap = mean - old[v];
+            let n = normals[v].as_vec3().normalize_or_zero();
+            lap - n * lap.dot(n)
+        } else {
+            let on_seam: Vec<Vec3> = seam_neighbours(v, topology, classes)
+                .iter()
+                .map(|&n| old[n as usize])
+                .collect();
+            if on_seam.len() != 2 {
+                continue;
+            }
+            (on_seam[0] + on_seam[1]) * 0.5 - old[v]
+        };
+        *p = old[v] + lap * SMOOTH;
     }
 }
