@@ -22,6 +22,7 @@
 
 use glam::{DMat4, DVec3, Vec3};
 
+use crate::mesh::intersect::self_intersections;
 use crate::mesh::topology::Topology;
 use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
 use crate::mesh::{ClassKind, LabeledMesh};
@@ -30,6 +31,10 @@ use crate::volume::preprocess::trilinear;
 
 /// Passes [`fit_to_probabilities`] runs in the CLI, the page and the evaluation.
 pub const FIT_PASSES: usize = 20;
+
+/// The smoothing budget for the folds a fit makes: more than for the decoder's own few
+/// folds, as a fit on a noisy real scan makes far more ([`UNTANGLE_PASSES`]).
+const FIT_UNTANGLE_PASSES: usize = 3 * UNTANGLE_PASSES;
 
 /// How far a vertex looks for its boundary along its normal, in grid voxels.
 const SEARCH_VOXELS: f64 = 2.0;
@@ -55,12 +60,16 @@ const MAX_MOVE: f64 = 0.2;
 pub struct FitReport {
     /// Passes run.
     pub passes: usize,
-    /// Mean distance (mm) between each vertex's position before and after.
+    /// Mean distance (mm) between each vertex's position before and after the fit (before the
+    /// folds were smoothed).
     pub mean_move_mm: f64,
     /// Largest such distance (mm).
     pub max_move_mm: f64,
     /// The folds the fit made in thin places, smoothed away after it.
     pub untangle: UntangleReport,
+    /// Whether the fitted mesh was kept: `false` when folds were left after smoothing, more
+    /// than the mesh had before the fit, and the mesh was given back as it came.
+    pub kept: bool,
 }
 
 /// Moves the vertices of `mesh` (world mm) onto the boundaries of `probabilities` (one volume
@@ -98,6 +107,7 @@ pub fn fit_to_probabilities(
     let voxel_mm = grid.spacing().min_element();
     let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
     let start = mesh.positions.clone();
+    let folds_before = self_intersections(&mesh.positions, &mesh.triangles).len();
     let classes = vertex_classes(mesh);
 
     for _ in 0..passes {
@@ -139,12 +149,18 @@ pub fn fit_to_probabilities(
         .zip(&mesh.positions)
         .map(|(a, b)| f64::from(a.distance(*b)))
         .collect();
-    let untangle = untangle(mesh, UNTANGLE_PASSES);
+    let untangle = untangle(mesh, FIT_UNTANGLE_PASSES);
+    // The fit never hands back a mesh that folds more than the one it was given.
+    let kept = untangle.after <= folds_before;
+    if !kept {
+        mesh.positions = start;
+    }
     FitReport {
         passes,
         mean_move_mm: moved.iter().sum::<f64>() / moved.len().max(1) as f64,
         max_move_mm: moved.iter().copied().fold(0.0, f64::max),
         untangle,
+        kept,
     }
 }
 
@@ -232,12 +248,16 @@ impl Field<'_> {
                 .fold(0.0, f32::max);
             spread + beaten
         };
-        let h = SEARCH_VOXELS * self.voxel_mm / SEARCH_STEPS as f64;
+        let reach = SEARCH_VOXELS * self.voxel_mm;
+        let h = reach / SEARCH_STEPS as f64;
         let n = SEARCH_STEPS as i64;
         let mut best = (cost(x), DVec3::ZERO);
         for i in -n..=n {
             for j in -n..=n {
                 let m = (u * i as f64 + w * j as f64) * h;
+                if m.length() > reach {
+                    continue;
+                }
                 let c = cost(x + m);
                 // Ties go to the nearer point, so a seam already in place stays.
                 if c < best.0 || (c == best.0 && m.length() < best.1.length()) {

@@ -165,6 +165,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
              self-intersecting face pairs it made -> {}",
             r.passes, r.mean_move_mm, r.max_move_mm, r.untangle.before, r.untangle.after
         );
+        if !r.kept {
+            println!("fit: not kept (it left more folds than the decoder's mesh had)");
+        }
     }
     if let Some(r) = &outcome.untangle {
         println!(
