@@ -397,3 +397,126 @@ fn smooth_tangentially(
         *p = old[v] + lap * SMOOTH;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::geometry::enclosed_volume;
+    use crate::surface::voxelise_part;
+    use crate::template::{Organ, Template};
+    use glam::DMat4;
+
+    #[test]
+    fn the_boundary_is_the_sign_change_nearest_zero_interpolated_linearly() {
+        // A linear g crosses exactly where it is zero, also between samples.
+        let t = boundary_offset(|t| (0.7 - t) as f32, 2.0).unwrap();
+        assert!((t - 0.7).abs() < 1e-6, "{t}");
+        let t = boundary_offset(|t| (-1.3 - t) as f32, 2.0).unwrap();
+        assert!((t + 1.3).abs() < 1e-6, "{t}");
+        // Two crossings from inside to outside: the nearer one.
+        let g = |t: f64| {
+            if t < 0.0 {
+                (-1.5 - t) as f32
+            } else {
+                (0.5 - t) as f32
+            }
+        };
+        assert!((boundary_offset(g, 2.0).unwrap() - 0.5).abs() < 1e-6);
+        // Outside to inside is not a boundary of the inside class; nor is no crossing.
+        assert_eq!(boundary_offset(|t| (t - 0.5) as f32, 2.0), None);
+        assert_eq!(boundary_offset(|_| 1.0, 2.0), None);
+    }
+
+    /// The heart template at `scale` mm per template unit, and one-hot probabilities of the
+    /// same template at `truth_scale` on a 3.5 mm grid around it.
+    fn heart_and_probabilities(scale: f32, truth_scale: f32) -> (LabeledMesh, Vec<ImageVolume>) {
+        let template = Template::preset(Organ::Heart, 2).unwrap().mesh;
+        let scaled = |s: f32| {
+            let mut m = template.clone();
+            m.map_positions(|p| p * s);
+            m
+        };
+        let truth = scaled(truth_scale);
+        let dims = [36; 3];
+        let h = 3.5;
+        let affine = DMat4::from_scale_rotation_translation(
+            DVec3::splat(h),
+            glam::DQuat::IDENTITY,
+            DVec3::splat(-17.5 * h),
+        );
+        let inside: Vec<Vec<bool>> = truth
+            .classes
+            .parts()
+            .map(|p| voxelise_part(&truth, p, dims, affine).unwrap())
+            .collect();
+        let n = dims.iter().product::<usize>();
+        let background = (0..n)
+            .map(|i| f32::from(!inside.iter().any(|m| m[i])))
+            .collect();
+        let mut probabilities = vec![ImageVolume::new(dims, background, affine).unwrap()];
+        for m in &inside {
+            let data = m.iter().map(|&b| f32::from(b)).collect();
+            probabilities.push(ImageVolume::new(dims, data, affine).unwrap());
+        }
+        (scaled(scale), probabilities)
+    }
+
+    fn part_volumes(mesh: &LabeledMesh) -> Vec<f64> {
+        mesh.classes
+            .parts()
+            .map(|p| enclosed_volume(&mesh.positions, &mesh.closed_surface_triangles(p)))
+            .collect()
+    }
+
+    #[test]
+    fn a_mesh_too_small_grows_to_the_parts_the_probabilities_show_walls_kept() {
+        // The truth is the template 15 % larger: every part 52 % larger in volume.
+        let (mut mesh, probabilities) = heart_and_probabilities(40.0, 46.0);
+        let (truth, _) = heart_and_probabilities(46.0, 46.0);
+        let before = mesh.clone();
+        let report = fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
+        assert!(report.kept, "{report:?}");
+        assert_eq!(
+            mesh.triangles, before.triangles,
+            "the connectivity is the template's"
+        );
+        assert_eq!(mesh.face_class, before.face_class);
+        mesh.validate().unwrap();
+        assert!(self_intersections(&mesh.positions, &mesh.triangles).is_empty());
+        for ((start, fitted), wanted) in part_volumes(&before)
+            .iter()
+            .zip(part_volumes(&mesh))
+            .zip(part_volumes(&truth))
+        {
+            assert!(*start < 0.7 * wanted, "{start} {wanted}");
+            assert!(
+                (fitted / wanted - 1.0).abs() < 0.12,
+                "fitted {fitted:.0} mm³ against {wanted:.0} (started at {start:.0})"
+            );
+        }
+    }
+
+    #[test]
+    fn a_mesh_on_the_boundaries_stays_within_a_voxel() {
+        let (mut mesh, probabilities) = heart_and_probabilities(46.0, 46.0);
+        let report = fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
+        // The one-hot boundary lies within half a voxel (1.75 mm) of the surface it came from.
+        assert!(report.mean_move_mm < 1.0, "{report:?}");
+        assert_eq!(report.untangle.before, 0, "{report:?}");
+    }
+
+    #[test]
+    fn probabilities_without_the_organ_leave_the_parts_as_they_were() {
+        // All background: no part is more probable anywhere, so no vertex finds a boundary;
+        // only the tangential smoothing moves vertices, within their surfaces.
+        let (mut mesh, mut probabilities) = heart_and_probabilities(40.0, 40.0);
+        for (c, p) in probabilities.iter_mut().enumerate() {
+            p.data.fill(if c == 0 { 1.0 } else { 0.0 });
+        }
+        let before = part_volumes(&mesh);
+        let report = fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
+        for (a, b) in before.iter().zip(part_volumes(&mesh)) {
+            assert!((b / a - 1.0).abs() < 0.02, "{a} -> {b} ({report:?})");
+        }
+    }
+}

@@ -346,3 +346,108 @@ fn untangle_writes_an_intersection_free_mesh() {
         "{out}"
     );
 }
+
+/// The mean of the "Dice per part, mesh" line `reconstruct` prints for a phantom.
+fn printed_mesh_dice(out: &str) -> f64 {
+    let line = out
+        .lines()
+        .find(|l| l.contains("Dice per part, mesh"))
+        .unwrap_or_else(|| panic!("no mesh Dice in\n{out}"));
+    let values: Vec<f64> = line
+        .split(':')
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|cell| cell.split_whitespace().last().unwrap().parse().unwrap())
+        .collect();
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+/// `reconstruct --fit`: the mesh fitted to the U-Net's probabilities overlaps the phantom's
+/// truth better than the decoder's, has the same triangles and no self-intersection, and is
+/// the last teaching stage.
+#[test]
+fn fit_writes_a_mesh_closer_to_the_truth_with_the_same_triangles() {
+    use printmesh::mesh::intersect::self_intersections;
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("raw.glb");
+    let fitted = dir.path().join("fitted.glb");
+    let a = printmesh(&["reconstruct", "--phantom", "heart:1003", "-o", arg(&raw)]);
+    assert!(a.status.success(), "{}", text(&a.stderr));
+    let b = printmesh(&[
+        "reconstruct",
+        "--phantom",
+        "heart:1003",
+        "--fit",
+        "--stages",
+        "-o",
+        arg(&fitted),
+    ]);
+    assert!(b.status.success(), "{}", text(&b.stderr));
+    let out = text(&b.stdout);
+    assert!(out.contains("fit: 20 passes"), "{out}");
+    let (before, after) = (printed_mesh_dice(&text(&a.stdout)), printed_mesh_dice(&out));
+    assert!(after > before + 0.02, "Dice {before:.3} -> {after:.3}");
+    let (p0, t0) = glb_geometry(&raw);
+    let (p1, t1) = glb_geometry(&fitted);
+    assert_eq!(t0, t1);
+    assert!(p0 != p1);
+    assert_eq!(self_intersections(&p1, &t1).len(), 0);
+    let stages: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("fitted_"))
+        .collect();
+    let last = stages
+        .iter()
+        .find(|n| n.ends_with("_fitted_to_probabilities.glb"))
+        .unwrap_or_else(|| panic!("no fitted stage among {stages:?}"));
+    let (p2, _) = glb_geometry(&dir.path().join(last));
+    assert_eq!(p2, p1, "the last stage is the mesh written");
+}
+
+/// When the organ is not found, `--segmentation` gets what the network marked instead, on
+/// the scan's grid, and the message says where it is. A hippocampus inside a whole head is a
+/// field of view the shipped whole-view model never saw: it deforms its template across the
+/// head, and the mesh is far larger than any hippocampus in training.
+#[test]
+fn not_found_writes_what_the_network_marked() {
+    use printmesh::volume::{ReadOptions, read_volume_path};
+    let dir = tempfile::tempdir().unwrap();
+    let made = printmesh(&[
+        "phantom",
+        "--organ",
+        "hippocampus",
+        "--seed",
+        "1000",
+        "--context",
+        "3",
+        "-o",
+        arg(dir.path()),
+    ]);
+    assert!(made.status.success(), "{}", text(&made.stderr));
+    let scan = dir.path().join("hippocampus_1000_image.nii.gz");
+    let marks = dir.path().join("marks.nii.gz");
+    let run = printmesh(&[
+        "reconstruct",
+        arg(&scan),
+        "--organ",
+        "hippocampus",
+        "-o",
+        arg(&dir.path().join("mesh.glb")),
+        "--segmentation",
+        arg(&marks),
+    ]);
+    assert!(!run.status.success());
+    let err = text(&run.stderr);
+    assert!(
+        err.contains("was not found") && err.contains("what the network marked instead is in"),
+        "{err}"
+    );
+    assert!(!dir.path().join("mesh.glb").exists());
+    let opts = ReadOptions::default();
+    let image = read_volume_path(&scan, &opts).unwrap().volume;
+    let labels = read_volume_path(&marks, &opts).unwrap().volume;
+    assert_eq!((labels.dims, labels.affine), (image.dims, image.affine));
+    assert!(labels.data.iter().any(|&v| v != 0.0), "nothing marked");
+}

@@ -18,7 +18,8 @@ fn eval_cli_writes_the_papers_tables() {
         format!(
             r#"{{"organ": "heart",
                 "dataset": {{"layout": {{"kind": "synthetic", "organ": "heart", "count": 1, "first_seed": 1005}}}},
-                "points_per_class": 3000, "untangled": true, "output_dir": {out:?}}}"#
+                "points_per_class": 3000, "untangled": true, "fitted": true,
+                "output_dir": {out:?}}}"#
         ),
     )
     .unwrap();
@@ -48,7 +49,8 @@ fn eval_cli_writes_the_papers_tables() {
         .skip(1)
         .map(|l| l.split(',').collect())
         .collect();
-    assert_eq!(rows.len(), 3 * 8, "{classes}"); // printmesh, + untangle, voxel baseline
+    // printmesh, + untangle, + fit, voxel baseline
+    assert_eq!(rows.len(), 4 * 8, "{classes}");
     let value = |method: &str, class: &str, col: usize| -> Option<f64> {
         let row = rows.iter().find(|r| r[1] == method && r[2] == class)?;
         row[col].parse().ok()
@@ -85,6 +87,27 @@ fn eval_cli_writes_the_papers_tables() {
     assert_eq!(overlap(&untangled), 0.0);
     assert!(overlap(&ours) < 0.05, "{}", overlap(&ours));
     assert_eq!(ours[col("watertight_parts")], "4");
+    // Fitted to the U-Net's probabilities, the mesh overlaps the truth better (results/fit/:
+    // mean Dice of the chambers up by 0.05-0.07 on each of 30 heart phantoms) and keeps the
+    // template's guarantees: walls shared, parts closed, nothing crossing.
+    let fitted = row("printmesh + fit");
+    let mean_dice = |r: &[&str]| {
+        ["LV", "RV", "LA", "RA"]
+            .iter()
+            .map(|p| r[col(&format!("dice_{p}"))].parse::<f64>().unwrap())
+            .sum::<f64>()
+            / 4.0
+    };
+    assert!(
+        mean_dice(&fitted) > mean_dice(&ours) + 0.02,
+        "fit {} decoder {}",
+        mean_dice(&fitted),
+        mean_dice(&ours)
+    );
+    assert_eq!(overlap(&fitted), 0.0);
+    assert_eq!(fitted[col("self_intersections")], "0");
+    assert_eq!(fitted[col("gaps")], "0");
+    assert_eq!(fitted[col("watertight_parts")], "4");
     // Nothing is overwritten without --force.
     let again = Command::new(env!("CARGO_BIN_EXE_printmesh"))
         .args(["eval", "--config", crate::common::path_str(&config)])

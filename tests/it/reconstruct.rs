@@ -527,6 +527,19 @@ fn a_found_region_of_implausible_size_is_not_the_organ() {
                 text.contains("was not found") && text.contains("--roi"),
                 "{text}"
             );
+            // What it marked comes with the error, on the scan's own grid, where the heart is:
+            // what `--segmentation` writes for the user to overlay.
+            let marked = e.marked().expect("the marks of the pass");
+            assert_eq!((marked.dims, marked.affine), (p.image.dims, p.image.affine));
+            let (mut heart, mut hits) = (0usize, 0usize);
+            for (&m, &t) in marked.data.iter().zip(&p.labels.data) {
+                heart += (t != 0) as usize;
+                hits += (m != 0 && t != 0) as usize;
+            }
+            assert!(
+                hits as f64 > 0.9 * heart as f64,
+                "{hits} of the heart's {heart} voxels marked"
+            );
         }
         other => panic!("expected RegionImplausible, got {:?}", other.map(|_| ())),
     }
@@ -562,6 +575,8 @@ fn a_mesh_far_larger_than_the_organ_is_not_the_organ() {
         ) => {
             assert!(size_mm > 2.0 * largest, "{size_mm} mm");
             assert!(e.to_string().contains("the mesh is"), "{e}");
+            let marked = e.marked().expect("the segmentation the mesh came from");
+            assert_eq!(marked.dims, p.image.dims);
         }
         other => panic!(
             "expected RegionImplausible for the mesh, got {:?}",
