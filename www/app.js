@@ -327,6 +327,7 @@ async function reconstructOnce(organ) {
     organ,
     weights: app.weights?.bytes ?? null,
     untangle: byId('untangle').checked,
+    fit: byId('fit').checked,
     roi: byId('roi').value.trim() || null,
   };
   const onProgress = (step, model) => {

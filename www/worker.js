@@ -140,9 +140,9 @@ const OPS = {
     return null;
   },
 
-  async reconstruct({ id, organ, weights, untangle, roi }, progress) {
+  async reconstruct({ id, organ, weights, untangle, roi, fit }, progress) {
     if (!weights) await ensureShippedModels(organ, (model) => progress('download model', model));
-    const rec = await pm.reconstruct(engine, held(id), organ, weights, (step) => progress(step), untangle, roi);
+    const rec = await pm.reconstruct(engine, held(id), organ, weights, (step) => progress(step), untangle, roi, fit);
     try {
       return rec.to_transfer();
     } finally {

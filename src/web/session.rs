@@ -61,6 +61,8 @@ struct Stats<'a> {
     #[serde(flatten)]
     mesh: MeshSummary,
     dice: Option<Vec<reconstruct::PartDice>>,
+    /// What fitting the mesh to the probabilities did, when asked for.
+    fit: Option<reconstruct::fit::FitReport>,
     /// What smoothing the self-intersections away did, when asked for.
     untangle: Option<crate::mesh::untangle::UntangleReport>,
     timings: Vec<StepTime>,
@@ -92,8 +94,12 @@ impl Progress for JsProgress {
 
 /// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`; with
 /// `roi` ("x0,y0,z0,x1,y1,z1", world mm, RAS, as the command line's `--roi`) only inside that
-/// box. Resolves to a [`Reconstruction`]; rejects with a typed error.
+/// box; with `fit`, the mesh fitted to the U-Net's probabilities (the command line's `--fit`).
+/// Resolves to a [`Reconstruction`]; rejects with a typed error.
 #[wasm_bindgen]
+// The page's options are positional JavaScript arguments, optional ones last, so that older
+// calls without the newer ones keep working.
+#[allow(clippy::too_many_arguments)]
 pub fn reconstruct(
     engine: &Engine,
     volume: &Volume,
@@ -102,6 +108,7 @@ pub fn reconstruct(
     on_progress: Option<js_sys::Function>,
     untangle: Option<bool>,
     roi: Option<String>,
+    fit: Option<bool>,
 ) -> js_sys::Promise {
     let device = engine.device.clone();
     let backend = engine.backend();
@@ -110,7 +117,7 @@ pub fn reconstruct(
     let organ = organ.to_string();
     wasm_bindgen_futures::future_to_promise(async move {
         let engine = (&device, backend.as_str(), max_buffer_bytes);
-        let untangle = untangle.unwrap_or(false);
+        let (untangle, fit) = (untangle.unwrap_or(false), fit.unwrap_or(false));
         let roi = match roi.as_deref().map(str::trim).filter(|t| !t.is_empty()) {
             Some(text) => Some(
                 WorldBox::parse(text)
@@ -123,7 +130,7 @@ pub fn reconstruct(
             volume,
             &organ,
             weights,
-            (untangle, roi),
+            Options { untangle, fit, roi },
             JsProgress(on_progress),
         )
         .await
@@ -136,12 +143,19 @@ pub fn reconstruct(
     })
 }
 
+/// What the page asked for besides the scan and the model.
+struct Options {
+    untangle: bool,
+    fit: bool,
+    roi: Option<WorldBox>,
+}
+
 async fn run(
     (device, backend, max_buffer_bytes): (&burn::tensor::Device, &str, u64),
     volume: Rc<VolumeData>,
     organ: &str,
     weights: Option<Vec<u8>>,
-    (untangle, roi): (bool, Option<WorldBox>),
+    Options { untangle, fit, roi }: Options,
     mut progress: JsProgress,
 ) -> Result<SessionData, JsValue> {
     let start = now_seconds();
@@ -173,7 +187,7 @@ async fn run(
         roi,
         truth: volume.truth.as_ref(),
         organ_mask: None,
-        fit: false,
+        fit,
         untangle,
     };
     let outcome =
@@ -206,6 +220,7 @@ async fn run(
         },
         mesh: summarise(&outcome.reconstruction.mesh, &outcome.quality),
         dice: outcome.dice,
+        fit: outcome.fit,
         untangle: outcome.untangle,
         timings,
         total_seconds: now_seconds() - start,

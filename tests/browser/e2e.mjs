@@ -1491,6 +1491,26 @@ async function runMode(mode, ctx) {
       check(mode, 'untangle: a step of its own in the timings', (s.timings ?? []).some((t) => t.step === 'untangle'), (s.timings ?? []).map((t) => t.step).join(', '));
     });
 
+    // ---- "Fit the mesh to the network's probabilities": the same phantom without and with
+    // the box checked; the fitted mesh overlaps the truth better and keeps the guarantees
+    if (runExtra) await section(mode, 'fit section', async () => {
+      const l = await loadPhantom(page, 'heart', 1003);
+      const r0 = l.state === 'error' ? l : await reconstruct(page);
+      const s0 = (await appSnapshot(page))?.stats;
+      const meanDice = (s) => { const d = (s?.dice ?? []).map((p) => p.mesh); return d.length ? d.reduce((a, b) => a + b, 0) / d.length : NaN; };
+      check(mode, 'fit: heart 1003 reconstructs without it', r0.state === 'done' && !s0?.fit && Number.isFinite(meanDice(s0)), `${r0.sequence.join(' → ')}; fit ${JSON.stringify(s0?.fit)}`);
+      await page.check('#fit');
+      const r = await reconstruct(page);
+      await page.uncheck('#fit');
+      const s = (await appSnapshot(page))?.stats;
+      check(mode, 'fit: reconstruct heart 1003 with the box checked', r.state === 'done' && s?.fit?.kept === true, `${r.sequence.join(' → ')}; ${JSON.stringify(s?.fit)}`);
+      if (!s?.fit) return;
+      check(mode, 'fit: mean Dice of the mesh up by more than 0.02, no self-intersection, watertight', meanDice(s) > meanDice(s0) + 0.02 && s.self_intersections === 0 && s.watertight, `Dice ${fmt(meanDice(s0), 3)} → ${fmt(meanDice(s), 3)}; ${s.self_intersections} pairs`);
+      check(mode, 'fit: the same faces per class as without it', JSON.stringify((s.classes ?? []).map((c) => c.faces)) === JSON.stringify((s0.classes ?? []).map((c) => c.faces)), '');
+      const shown = await page.locator('#metric-fit').textContent().catch(() => '');
+      check(mode, 'fit: a step of its own in the timings, and shown in #metrics', (s.timings ?? []).some((t) => t.step === 'fit') && shown.includes('vertices moved'), `${(s.timings ?? []).map((t) => t.step).join(', ')}; "${shown.trim()}"`);
+    });
+
     // ---- a real NIfTI through the real reader
     if (runExtra) await section(mode, 'real-file section', async () => {
       const k = await stateCount(page);

@@ -25,6 +25,12 @@ export function showMetrics(stats) {
       kv('watertight', yesNo(!!stats.watertight), 'every part closed, oriented, manifold, χ = 2', 'metric-watertight'),
       kv('self-intersections', h('span', { class: stats.self_intersections ? 'bad' : 'good' }, fmtInt(stats.self_intersections)),
         'intersecting face pairs', 'metric-self-intersections'),
+      stats.fit
+        ? kv('fitted', stats.fit.kept
+          ? `vertices moved ${fmt(stats.fit.mean_move_mm, 2)} mm on average, ${fmt(stats.fit.max_move_mm, 1)} mm at most; ${fmtInt(stats.fit.untangle.before)} folds it made → ${fmtInt(stats.fit.untangle.after)}`
+          : 'not kept: it left more folds than the decoder\'s mesh had',
+        'the mesh fitted to the network\'s class probabilities', 'metric-fit')
+        : null,
       stats.untangle
         ? kv('smoothed away', `${fmtInt(stats.untangle.before)} → ${fmtInt(stats.untangle.after)} pairs, ${fmtInt(stats.untangle.moved_vertices)} vertices moved`,
           'self-intersections before and after smoothing the folds', 'metric-untangle')
