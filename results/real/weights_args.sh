@@ -1,6 +1,7 @@
 # Sourced by the results/real/*.sh scripts: their arguments name the models to run, one table
 # row set each. An argument is `shipped` (the shipped model and localiser), WEIGHTS.safetensors,
-# or WEIGHTS.safetensors,LOCALISER.safetensors (a fine model with its own localiser). Sets:
+# or WEIGHTS.safetensors,LOCALISER.safetensors (a fine model with its own localiser); any of them
+# with `+fit` appended runs `reconstruct --fit` (the mesh fitted to the U-Net's probabilities). Sets:
 #   given[i]       the argument as written (the row's name);
 #   model_args[i]  the reconstruct options for it ("" for the shipped model), paths made
 #                  absolute so that they survive the scripts' cd to the repository root.
@@ -8,8 +9,10 @@
 given=(); model_args=()
 for w in "${@:-shipped}"; do
   given+=("$w")
-  if [ "$w" = shipped ]; then model_args+=(""); continue; fi
+  fit=""
+  if [[ "$w" == *+fit ]]; then fit=" --fit"; w="${w%+fit}"; fi
+  if [ "$w" = shipped ]; then model_args+=("${fit# }"); continue; fi
   a="--weights $(realpath -m -- "${w%%,*}")"
   [[ "$w" != *,* ]] || a+=" --localiser $(realpath -m -- "${w#*,}")"
-  model_args+=("$a")
+  model_args+=("$a$fit")
 done

@@ -7,16 +7,18 @@
 //! template guarantees: every vertex moves, the connectivity does not, so walls stay shared,
 //! every part stays closed and no gap or overlap can appear.
 //!
-//! Each pass moves every vertex along the normal of each surface it lies on — a part's outer
-//! surface (part against background) or a wall (part `a` against part `b`) — to where the
-//! inside class stops being the most probable, searched within a few grid voxels, and takes
-//! the mean where it lies on several (where walls meet). A seam where a wall meets the
-//! background moves along the outer surfaces' mean normal to where the background starts. A
-//! part's outer surface that runs into another part stops a quarter voxel short: two outer
-//! sheets fitted to one boundary would pinch off background between them. The steps are
-//! damped and bounded by the local edge length, a tangential Laplacian step keeps the
-//! triangles regular, and the few folds left in thin places are smoothed away at the end
-//! ([`untangle`]). A vertex that sees no boundary stays where the decoder put it.
+//! Each pass moves every vertex inside one surface — a part's outer surface (part against
+//! background) or a wall (part `a` against part `b`) — along its normal to where the inside
+//! class stops being the most probable, searched within a few grid voxels. A vertex on a seam,
+//! where three classes meet (a wall and the background, or three parts), moves across the seam
+//! to the nearest point where those three are equally probable, so a wall smaller than the
+//! parts' real contact grows towards it. A part's outer surface that runs into another part
+//! stops a quarter voxel short: two outer sheets fitted to one boundary would pinch off
+//! background between them. The steps are damped and bounded by the local edge length; a
+//! tangential Laplacian step keeps the triangles regular (surface vertices move within their
+//! surface, seam vertices along their seam); and the folds left in thin places are smoothed
+//! away at the end ([`untangle`]). A vertex that sees no boundary stays where the decoder put
+//! it, and a fit that leaves more folds than the decoder's mesh had is not kept.
 //!
 //! Hand-written: no crate fits a multi-part mesh with shared walls to a probability field.
 
@@ -65,7 +67,8 @@ pub struct FitReport {
     pub mean_move_mm: f64,
     /// Largest such distance (mm).
     pub max_move_mm: f64,
-    /// The folds the fit made in thin places, smoothed away after it.
+    /// The self-intersections of the fitted mesh (mostly made by the fit in thin places, the
+    /// decoder's own among them), smoothed away after it.
     pub untangle: UntangleReport,
     /// Whether the fitted mesh was kept: `false` when folds were left after smoothing, more
     /// than the mesh had before the fit, and the mesh was given back as it came.
@@ -103,13 +106,17 @@ pub fn fit_to_probabilities(
             ClassKind::Wall { a, b } => (channel(a), channel(b)),
         })
         .collect();
-    let to_voxel = grid.affine.inverse();
-    let voxel_mm = grid.spacing().min_element();
+    let (to_voxel, voxel_mm) = (grid.affine.inverse(), grid.spacing().min_element());
     let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
     let start = mesh.positions.clone();
     let folds_before = self_intersections(&mesh.positions, &mesh.triangles).len();
     let classes = vertex_classes(mesh);
 
+    let field = Field {
+        probabilities,
+        to_voxel,
+        voxel_mm,
+    };
     for _ in 0..passes {
         let surfaces = surface_normals(mesh, &sides);
         let moves: Vec<DVec3> = (0..start.len())
@@ -123,11 +130,6 @@ pub fn fit_to_probabilities(
                     .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
                     .sum::<f64>()
                     / ring.len().max(1) as f64;
-                let field = Field {
-                    probabilities,
-                    to_voxel,
-                    voxel_mm,
-                };
                 let seam = match seam_neighbours(v, &topology, &classes)[..] {
                     [a, b] if classes[v].len() > 1 => (mesh.positions[a as usize]
                         - mesh.positions[b as usize])

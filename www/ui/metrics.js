@@ -27,7 +27,7 @@ export function showMetrics(stats) {
         'intersecting face pairs', 'metric-self-intersections'),
       stats.fit
         ? kv('fitted', stats.fit.kept
-          ? `vertices moved ${fmt(stats.fit.mean_move_mm, 2)} mm on average, ${fmt(stats.fit.max_move_mm, 1)} mm at most; ${fmtInt(stats.fit.untangle.before)} folds it made → ${fmtInt(stats.fit.untangle.after)}`
+          ? `vertices moved ${fmt(stats.fit.mean_move_mm, 2)} mm on average, ${fmt(stats.fit.max_move_mm, 1)} mm at most; self-intersecting pairs after it ${fmtInt(stats.fit.untangle.before)} → ${fmtInt(stats.fit.untangle.after)} (smoothed)`
           : 'not kept: it left more folds than the decoder\'s mesh had',
         'the mesh fitted to the network\'s class probabilities', 'metric-fit')
         : null,

@@ -161,8 +161,8 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         };
     if let Some(r) = &outcome.fit {
         println!(
-            "fit: {} passes, vertices moved {:.2} mm on average, {:.2} mm at most; {} \
-             self-intersecting face pairs it made -> {}",
+            "fit: {} passes, vertices moved {:.2} mm on average, {:.2} mm at most; \
+             self-intersecting face pairs after it {} -> {} (smoothed)",
             r.passes, r.mean_move_mm, r.max_move_mm, r.untangle.before, r.untangle.after
         );
         if !r.kept {
