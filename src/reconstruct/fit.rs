@@ -28,8 +28,9 @@ use crate::mesh::intersect::self_intersections;
 use crate::mesh::topology::Topology;
 use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
 use crate::mesh::{ClassKind, LabeledMesh};
+use crate::model::parallel::for_each_chunk;
 use crate::volume::ImageVolume;
-use crate::volume::preprocess::trilinear;
+use crate::volume::preprocess::trilinear_each;
 
 /// Passes [`fit_to_probabilities`] runs in the CLI, the page and the evaluation.
 pub const FIT_PASSES: usize = 20;
@@ -53,6 +54,9 @@ const SMOOTH: f32 = 0.3;
 
 /// How far (grid voxels) a part's outer surface stops short of another part it meets.
 const SEPARATION: f64 = 0.25;
+
+/// Vertices per parallel task of a pass.
+const MOVES_PER_TASK: usize = 256;
 
 /// The largest move of a vertex in one pass, as a share of its mean edge length.
 const MAX_MOVE: f64 = 0.2;
@@ -119,28 +123,33 @@ pub fn fit_to_probabilities(
     };
     for _ in 0..passes {
         let surfaces = surface_normals(mesh, &sides);
-        let moves: Vec<DVec3> = (0..start.len())
-            .map(|v| {
-                let x = mesh.positions[v].as_dvec3();
-                // No vertex moves farther than a share of its mean edge length in one pass,
-                // so neighbours cannot pass each other.
-                let ring = topology.vertex_neighbors.row(v);
-                let edge = ring
-                    .iter()
-                    .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
-                    .sum::<f64>()
-                    / ring.len().max(1) as f64;
-                let seam = match seam_neighbours(v, &topology, &classes)[..] {
-                    [a, b] if classes[v].len() > 1 => (mesh.positions[a as usize]
-                        - mesh.positions[b as usize])
-                        .as_dvec3()
-                        .try_normalize(),
-                    _ => None,
-                };
-                (field.vertex_move(x, &surfaces.of_vertex[v], seam) * STEP)
-                    .clamp_length_max(MAX_MOVE * edge)
-            })
-            .collect();
+        let move_of = |v: usize| {
+            let x = mesh.positions[v].as_dvec3();
+            // No vertex moves farther than a share of its mean edge length in one pass, so
+            // neighbours cannot pass each other.
+            let ring = topology.vertex_neighbors.row(v);
+            let edge = ring
+                .iter()
+                .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
+                .sum::<f64>()
+                / ring.len().max(1) as f64;
+            let seam = match seam_neighbours(v, &topology, &classes)[..] {
+                [a, b] if classes[v].len() > 1 => (mesh.positions[a as usize]
+                    - mesh.positions[b as usize])
+                    .as_dvec3()
+                    .try_normalize(),
+                _ => None,
+            };
+            (field.vertex_move(x, &surfaces.of_vertex[v], seam) * STEP)
+                .clamp_length_max(MAX_MOVE * edge)
+        };
+        // Each vertex's move reads only the positions before the pass: any order, any thread.
+        let mut moves = vec![DVec3::ZERO; start.len()];
+        for_each_chunk(&mut moves, MOVES_PER_TASK, |i, chunk| {
+            for (k, m) in chunk.iter_mut().enumerate() {
+                *m = move_of(i * MOVES_PER_TASK + k);
+            }
+        });
         for (p, m) in mesh.positions.iter_mut().zip(&moves) {
             *p += m.as_vec3();
         }
@@ -202,25 +211,28 @@ struct Field<'a> {
 }
 
 impl Field<'_> {
+    /// Every class's probability at world point `x`, into `out` (one value per class).
+    fn values(&self, x: DVec3, out: &mut [f32]) {
+        trilinear_each(self.probabilities, self.to_voxel.transform_point3(x), out);
+    }
+
     /// The most probable class at world point `x`.
     fn winner(&self, x: DVec3) -> usize {
-        let p = self.to_voxel.transform_point3(x);
-        (0..self.probabilities.len())
-            .max_by(|&a, &b| {
-                trilinear(&self.probabilities[a], p)
-                    .total_cmp(&trilinear(&self.probabilities[b], p))
-            })
+        let mut values = vec![0.0; self.probabilities.len()];
+        self.values(x, &mut values);
+        (0..values.len())
+            .max_by(|&a, &b| values[a].total_cmp(&values[b]))
             .unwrap_or(0)
     }
 
     /// The move from `x` along `dir` to where the classes `inside` stop being more probable
     /// than every other class (within [`SEARCH_VOXELS`]); `None` where they do not stop there.
     fn probe(&self, x: DVec3, dir: DVec3, inside: &[usize]) -> Option<DVec3> {
+        let mut values = vec![0.0; self.probabilities.len()];
         let g = |t: f64| {
-            let p = self.to_voxel.transform_point3(x + dir * t);
+            self.values(x + dir * t, &mut values);
             let (mut ours, mut rival) = (f32::MIN, f32::MIN);
-            for (c, volume) in self.probabilities.iter().enumerate() {
-                let value = trilinear(volume, p);
+            for (c, &value) in values.iter().enumerate() {
                 if inside.contains(&c) {
                     ours = ours.max(value);
                 } else {
@@ -238,12 +250,12 @@ impl Field<'_> {
     fn triple_point(&self, x: DVec3, tangent: DVec3, meeting: &[usize]) -> Option<DVec3> {
         let u = tangent.any_orthonormal_vector();
         let w = tangent.cross(u);
-        let cost = |y: DVec3| {
-            let p = self.to_voxel.transform_point3(y);
-            let values: Vec<f32> = self.probabilities.iter().map(|v| trilinear(v, p)).collect();
-            let ours: Vec<f32> = meeting.iter().map(|&c| values[c]).collect();
-            let low = ours.iter().copied().fold(f32::MAX, f32::min);
-            let spread = ours.iter().copied().fold(f32::MIN, f32::max) - low;
+        let mut values = vec![0.0; self.probabilities.len()];
+        let mut cost = |y: DVec3| {
+            self.values(y, &mut values);
+            let ours = meeting.iter().map(|&c| values[c]);
+            let low = ours.clone().fold(f32::MAX, f32::min);
+            let spread = ours.fold(f32::MIN, f32::max) - low;
             let beaten = (0..values.len())
                 .filter(|c| !meeting.contains(c))
                 .map(|c| (values[c] - low).max(0.0))
@@ -320,7 +332,7 @@ impl Field<'_> {
 /// Where along the normal, within ±`reach`, `g` (inside minus outside probability) crosses
 /// from positive to negative, nearest to 0 (linear between samples); `None` when it does not
 /// cross there, so a vertex that sees no boundary stays where the decoder put it.
-fn boundary_offset(g: impl Fn(f64) -> f32, reach: f64) -> Option<f64> {
+fn boundary_offset(mut g: impl FnMut(f64) -> f32, reach: f64) -> Option<f64> {
     let h = reach / SEARCH_STEPS as f64;
     let n = SEARCH_STEPS as i64;
     let samples: Vec<(f64, f32)> = (-n..=n).map(|i| (i as f64 * h, g(i as f64 * h))).collect();

@@ -307,6 +307,18 @@ pub(crate) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
     sample(v, &trilinear_corners(v.dims, p))
 }
 
+/// Trilinear interpolation of every volume of `volumes` (all on one grid) at continuous voxel
+/// coordinates `p`, clamped to the grid, into `out`: the corners are found once for all.
+pub(crate) fn trilinear_each(volumes: &[ImageVolume], p: DVec3, out: &mut [f32]) {
+    let Some(first) = volumes.first() else {
+        return;
+    };
+    let corners = trilinear_corners(first.dims, p);
+    for (o, v) in out.iter_mut().zip(volumes) {
+        *o = sample(v, &corners);
+    }
+}
+
 /// The flat indices and weights of the 8 corners trilinear interpolation at `p` reads in a
 /// `dims` grid (clamped to it): computed once, they serve every volume on that grid.
 fn trilinear_corners(dims: [usize; 3], p: DVec3) -> [(usize, f64); 8] {

@@ -13,7 +13,8 @@ use printmesh::model::conv3::set_kernels;
 use printmesh::model::{DecoderTopology, UNet3dConfig};
 use printmesh::phantom::OrganPhantom;
 use printmesh::phantom::{PhantomOptions, generate};
-use printmesh::reconstruct::{Model, defaults::default_weights};
+use printmesh::reconstruct::fit::{FIT_PASSES, fit_to_probabilities};
+use printmesh::reconstruct::{Model, defaults::default_weights, reconstruct};
 use printmesh::surface::{LabelSpec, extract};
 use printmesh::template::{Organ, Template};
 use std::path::PathBuf;
@@ -519,6 +520,23 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
     );
 
     resampling(&mut rows, args.reps)?;
+
+    // The fit of `reconstruct --fit`, on the shipped heart model's mesh and probabilities of
+    // a phantom (the reconstruction itself is timed by the rows above, not here).
+    {
+        let model = Model::from_bytes(heart, &cpu).map_err(|e| e.to_string())?;
+        let rec = reconstruct(&model, &phantom.image, &cpu).map_err(|e| e.to_string())?;
+        let s = time(args.reps, || {
+            let mut mesh = rec.mesh.clone();
+            let _ = fit_to_probabilities(&mut mesh, &rec.probabilities, FIT_PASSES);
+        });
+        add(
+            &mut rows,
+            format!("fit to probabilities heart ({FIT_PASSES} passes)"),
+            s,
+            format!("{} vertices", rec.mesh.num_vertices()),
+        );
+    }
 
     // Last: the wgpu runtime keeps its memory pool resident, which would count in the peak of
     // every benchmark after it.
