@@ -39,6 +39,7 @@ const app = {
   volumeId: 0, // the page's id for `volume` (the worker holds a scan under its id)
   scanFiles: null, // the File objects the shown scan was read from (the series picker reads them again)
   rec: null,
+  marked: null, // what a reconstruction that found no organ marked (a MarkedScan), while shown
   stats: null,
   weights: null, // { name, bytes } or null (shipped model)
   stage: 0,
@@ -58,6 +59,7 @@ window.printmeshApp = {
   get graphicsApi() { return app.view?.graphicsApi ?? null; },
   get volume() { return app.volume; },
   get reconstruction() { return app.rec; },
+  get marked() { return app.marked; },
   get viewer() { return app.view?.viewer ?? null; },
   get engine() { return app.engine; },
   get worker() { return app.compute?.worker ?? null; },
@@ -167,6 +169,7 @@ function setVolume(vol, id) {
   if (organ) selectOrgan(organ);
   // The scan itself on the slice views (the region is drawn on it), until it is reconstructed.
   slices.setVolume(vol);
+  dropMarks();
   region.volumeChanged();
   if (old && old !== vol) old.free?.();
 }
@@ -299,11 +302,34 @@ async function reconstruct() {
       else progress.finish(false);
       // Why the scan may not suit the model (e.g. beside "the heart was not found").
       for (const w of err?.warnings ?? []) progress.note(`Warning: ${w}.`);
+      if (err?.marks) showMarks(err);
       throw err;
     } finally {
       app.running = false;
     }
   }, `reconstructing ${organ}`);
+}
+
+/**
+ * The organ was not found: the slice views show what the network marked instead, over the
+ * scan, and the message says so (the overlay checkbox hides them).
+ */
+function showMarks(err) {
+  try {
+    const marked = app.volume.with_marks(err.marks);
+    slices.setReconstruction(marked);
+    dropMarks();
+    app.marked = marked;
+    err.message += ' The slice views show what the network marked instead, in magenta.';
+  } catch (e) {
+    console.warn('the marks of the failed reconstruction cannot be shown:', e);
+  }
+}
+
+/** Frees the marks of a failed reconstruction once the slice views show something else. */
+function dropMarks() {
+  app.marked?.free();
+  app.marked = null;
 }
 
 /**
@@ -363,6 +389,7 @@ async function adoptReconstruction(rec, stats) {
   showMetrics(stats);
   await nextPaint();
   slices.setReconstruction(rec);
+  dropMarks();
   await nextPaint();
 
   // Not caught here: a failure to show the mesh is this action's error.

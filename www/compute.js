@@ -94,6 +94,8 @@ export class Compute {
     err.panic = error.panic;
     // The scan warnings of a failed reconstruction (why the scan may not suit the model).
     err.warnings = error.warnings ?? null;
+    // What a reconstruction that found no organ marked instead, one label per scan voxel.
+    err.marks = error.marks ?? null;
     err.inWorker = true;
     if (error.name === 'RuntimeError') this.broken = true;
     p.reject(err);

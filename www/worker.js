@@ -170,7 +170,9 @@ async function run({ id, op, args }) {
     const name = err?.name && err.name !== 'Error' ? err.name : 'Error';
     const panic = name === 'RuntimeError' ? takePanic() : null;
     const warnings = Array.isArray(err?.warnings) ? err.warnings.map(String) : null;
-    self.postMessage({ id, ok: false, error: { name, message: String(err?.message ?? err), panic, warnings } });
+    // "Not found": what the network marked instead (one label per scan voxel), moved, not copied.
+    const marks = err?.marks instanceof Uint16Array ? err.marks : null;
+    self.postMessage({ id, ok: false, error: { name, message: String(err?.message ?? err), panic, warnings, marks } }, marks ? [marks.buffer] : []);
   }
 }
 

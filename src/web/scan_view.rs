@@ -8,7 +8,8 @@ use super::input::Volume;
 use super::session::SliceImage;
 use super::{ErrorKind, js_error};
 use crate::view::region::{self, format_box};
-use crate::view::slices::render_slice;
+use crate::view::slices::{Overlay, render_slice};
+use crate::volume::LabelVolume;
 use crate::volume::orientation::WorldBox;
 use crate::volume::preprocess::VoxelBox;
 use wasm_bindgen::prelude::*;
@@ -32,6 +33,23 @@ impl Volume {
         render_slice(&d.image, d.window(), axis, index, None, None)
             .map(SliceImage::from)
             .map_err(|e| js_error(ErrorKind::Argument, e))
+    }
+
+    /// This scan with `marks` over it (one label per voxel, x fastest, 0 = unmarked): what a
+    /// reconstruction that found no organ marked instead (the rejected error's `marks`).
+    /// Throws `ArgumentError` when `marks` does not have one value per voxel.
+    pub fn with_marks(&self, marks: Vec<u16>) -> Result<MarkedScan, JsValue> {
+        let image = &self.data.image;
+        let labels = LabelVolume::new(image.dims, marks, image.affine).map_err(|e| {
+            js_error(
+                ErrorKind::Argument,
+                format!("marks for a {:?} scan: {e}", image.dims),
+            )
+        })?;
+        Ok(MarkedScan {
+            volume: self.data.clone(),
+            marks: labels,
+        })
     }
 
     /// The region a rectangle dragged on a slice along `axis` selects: `x0, y0, x1, y1` are
@@ -112,5 +130,59 @@ impl Volume {
         let _ = set("world", js_sys::Float64Array::from(&corners[..]).into());
         let _ = set("text", format_box(&world).into());
         o.into()
+    }
+}
+
+/// A scan with what a "not found" reconstruction marked on it, shown as the slice views show a
+/// reconstruction (`slice_count`, `slice`), the marks in one colour whatever part they name.
+#[wasm_bindgen]
+pub struct MarkedScan {
+    volume: std::rc::Rc<super::input::VolumeData>,
+    marks: LabelVolume,
+}
+
+/// The colour of the marks (magenta): neither a part's colour nor the region outline's yellow,
+/// since the marks are not the parts.
+const MARK_COLOUR: [u8; 3] = [230, 60, 230];
+
+#[wasm_bindgen]
+impl MarkedScan {
+    /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
+    pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
+        self.volume.image.dims.get(axis).copied().ok_or_else(|| {
+            js_error(
+                ErrorKind::Argument,
+                format!("slice axis {axis}: use 0, 1 or 2"),
+            )
+        })
+    }
+
+    /// Slice `index` along voxel axis `axis`, with the marks over it when `show_marks`
+    /// (`_show_outline` is there for the views' one call for both: there is no mesh).
+    pub fn slice(
+        &self,
+        axis: usize,
+        index: usize,
+        show_marks: bool,
+        _show_outline: bool,
+    ) -> Result<SliceImage, JsValue> {
+        let top = self.marks.data.iter().copied().max().unwrap_or(0) as usize;
+        let mut colours = vec![MARK_COLOUR; top + 1];
+        colours[0] = [0, 0, 0];
+        let overlay = Overlay {
+            labels: &self.marks,
+            colours: &colours,
+            opacity: 0.45,
+        };
+        render_slice(
+            &self.volume.image,
+            self.volume.window(),
+            axis,
+            index,
+            show_marks.then_some(&overlay),
+            None,
+        )
+        .map(SliceImage::from)
+        .map_err(|e| js_error(ErrorKind::Argument, e))
     }
 }

@@ -197,7 +197,20 @@ async fn run(
             // the model too: the warnings a finished run would show beside its mesh.
             Err(e) => {
                 let warnings = scan_warnings(&volume.image, loaded.model.training_range());
-                return Err(with_warnings(service_error(e), &warnings));
+                // "Not found": what the network marked instead, one label per scan voxel,
+                // for the page to show over the scan (`Volume::with_marks`).
+                let marks = match &e {
+                    ServiceError::Reconstruct(r) => {
+                        r.marked().map(|m| js_sys::Uint16Array::from(&m.data[..]))
+                    }
+                    _ => None,
+                };
+                let error = with_warnings(service_error(e), &warnings);
+                if let Some(marks) = marks {
+                    // Setting a property of a fresh Error object cannot fail.
+                    let _ = js_sys::Reflect::set(&error, &"marks".into(), &marks);
+                }
+                return Err(error);
             }
         };
 

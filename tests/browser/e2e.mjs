@@ -1511,6 +1511,39 @@ async function runMode(mode, ctx) {
       check(mode, 'fit: a step of its own in the timings, and shown in #metrics', (s.timings ?? []).some((t) => t.step === 'fit') && shown.includes('vertices moved'), `${(s.timings ?? []).map((t) => t.step).join(', ')}; "${shown.trim()}"`);
     });
 
+    // ---- "not found": the slice views show what the network marked instead
+    if (runExtra && ctx.headPath) await section(mode, 'not-found section', async () => {
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', ctx.headPath);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      if (!check(mode, 'not found: load a hippocampus inside a whole head', l.state !== 'error', l.sequence.join(' → '))) return;
+      const colourful = async () => (await page.evaluate(() => [0, 1, 2].map((i) => {
+        const c = document.getElementById(`slice-${i}`);
+        const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
+        let n = 0;
+        // The scan alone is grey (r = g = b); the marks' magenta is not.
+        for (let p = 0; p < d.length; p += 4) if (d[p] - d[p + 1] > 60 && d[p + 2] - d[p + 1] > 60) n++;
+        return n;
+      }))).reduce((a, b) => a + b, 0);
+      const before = await colourful();
+      await page.selectOption('#organ-select', 'hippocampus');
+      const r = await reconstruct(page);
+      const e = await errorText(page);
+      check(mode, 'not found: the run fails, saying so and where the marks are', r.state === 'error' && e.text.includes('was not found') && e.text.includes('marked instead'), `${r.sequence.join(' → ')}: "${e.text}"`);
+      const marked = await page.evaluate(() => !!window.printmeshApp.marked);
+      await page.waitForTimeout(300);
+      const shown = await colourful();
+      const segEnabled = await page.isEnabled('#slice-seg');
+      let hidden = -1;
+      if (segEnabled) {
+        await page.uncheck('#slice-seg');
+        await page.waitForTimeout(300);
+        hidden = await colourful();
+        await page.check('#slice-seg');
+      }
+      check(mode, 'not found: the slice views show the marks, and the overlay box hides them', marked && before === 0 && shown > 100 && hidden === 0, `marked ${marked}; magenta px before ${before}, after ${shown}, overlay off ${hidden}`);
+    });
+
     // ---- a real NIfTI through the real reader
     if (runExtra) await section(mode, 'real-file section', async () => {
       const k = await stateCount(page);
@@ -1779,6 +1812,11 @@ async function main(ctx) {
   ctx.phantomPath = join(phDir, ctx.phantomName);
   if (!check('native', 'phantom --organ heart --seed 1 (a real .nii.gz)', ph.code === 0 && existsSync(ctx.phantomPath), `${fmt(ph.seconds, 2)} s, ${(await readdir(phDir).catch(() => [])).join(' ')}`)) return;
   ctx.phantomGz = await readFile(ctx.phantomPath);
+  // A hippocampus inside a whole head: a field of view the whole-view model never saw, which it
+  // deforms its template across ("not found"; the page then shows what it marked).
+  const head = await run(BIN, ['phantom', '--organ', 'hippocampus', '--seed', '1000', '--context', '3', '-o', phDir, '--force']);
+  ctx.headPath = join(phDir, 'hippocampus_1000_image.nii.gz');
+  if (!check('native', 'phantom --organ hippocampus --seed 1000 --context 3', head.code === 0 && existsSync(ctx.headPath), head.stderr.trim())) ctx.headPath = null;
   const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
