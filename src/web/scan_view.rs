@@ -18,12 +18,7 @@ use wasm_bindgen::prelude::*;
 impl Volume {
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
-        self.data.image.dims.get(axis).copied().ok_or_else(|| {
-            js_error(
-                ErrorKind::Argument,
-                format!("slice axis {axis}: use 0, 1 or 2"),
-            )
-        })
+        slice_count(&self.data, axis)
     }
 
     /// Slice `index` along voxel axis `axis`: the scan alone, in grey, exactly as a
@@ -149,12 +144,7 @@ const MARK_COLOUR: [u8; 3] = [230, 60, 230];
 impl MarkedScan {
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
-        self.volume.image.dims.get(axis).copied().ok_or_else(|| {
-            js_error(
-                ErrorKind::Argument,
-                format!("slice axis {axis}: use 0, 1 or 2"),
-            )
-        })
+        slice_count(&self.volume, axis)
     }
 
     /// Slice `index` along voxel axis `axis`, with the marks over it when `show_marks`
@@ -185,4 +175,18 @@ impl MarkedScan {
         .map(SliceImage::from)
         .map_err(|e| js_error(ErrorKind::Argument, e))
     }
+}
+
+/// Number of slices of `volume`'s scan along voxel axis `axis`, for every object the slice
+/// views show (a scan, a reconstruction of it, the marks on it).
+pub(crate) fn slice_count(
+    volume: &super::input::VolumeData,
+    axis: usize,
+) -> Result<usize, JsValue> {
+    volume.image.dims.get(axis).copied().ok_or_else(|| {
+        js_error(
+            ErrorKind::Argument,
+            format!("slice axis {axis}: use 0, 1 or 2"),
+        )
+    })
 }

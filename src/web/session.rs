@@ -330,18 +330,7 @@ impl Reconstruction {
 
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
-        self.data
-            .volume
-            .image
-            .dims
-            .get(axis)
-            .copied()
-            .ok_or_else(|| {
-                js_error(
-                    ErrorKind::Argument,
-                    format!("slice axis {axis}: use 0, 1 or 2"),
-                )
-            })
+        super::scan_view::slice_count(&self.data.volume, axis)
     }
 
     /// Slice `index` along voxel axis `axis`, with the segmentation overlay and the mesh's
