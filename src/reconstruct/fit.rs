@@ -114,7 +114,7 @@ pub fn fit_to_probabilities(
     let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
     let start = mesh.positions.clone();
     let folds_before = self_intersections(&mesh.positions, &mesh.triangles).len();
-    let classes = vertex_classes(mesh);
+    let places = places(mesh, &topology);
 
     let field = Field {
         probabilities,
@@ -133,14 +133,16 @@ pub fn fit_to_probabilities(
                 .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
                 .sum::<f64>()
                 / ring.len().max(1) as f64;
-            let seam = match seam_neighbours(v, &topology, &classes)[..] {
-                [a, b] if classes[v].len() > 1 => (mesh.positions[a as usize]
-                    - mesh.positions[b as usize])
+            let seam = match places[v] {
+                Place::Seam([a, b]) => (mesh.positions[a as usize] - mesh.positions[b as usize])
                     .as_dvec3()
                     .try_normalize(),
                 _ => None,
             };
-            (field.vertex_move(x, &surfaces.of_vertex[v], seam) * STEP)
+            (field
+                .vertex_move(x, &surfaces.of_vertex[v], seam)
+                .unwrap_or(DVec3::ZERO)
+                * STEP)
                 .clamp_length_max(MAX_MOVE * edge)
         };
         // Each vertex's move reads only the positions before the pass: any order, any thread.
@@ -153,7 +155,7 @@ pub fn fit_to_probabilities(
         for (p, m) in mesh.positions.iter_mut().zip(&moves) {
             *p += m.as_vec3();
         }
-        smooth_tangentially(mesh, &topology, &classes, &surfaces.vertex_normal);
+        smooth_tangentially(mesh, &topology, &places, &surfaces.vertex_normal);
     }
     let moved: Vec<f64> = start
         .iter()
@@ -283,49 +285,37 @@ impl Field<'_> {
     }
 
     /// The move of a vertex at `x` on `surfaces` ((inside, outside) channels and normal);
-    /// `seam` is the seam's direction there, for a vertex on one.
+    /// `seam` is the seam's direction there, for a vertex on one. `None`: it stays.
     fn vertex_move(
         &self,
         x: DVec3,
         surfaces: &[((usize, usize), DVec3)],
         seam: Option<DVec3>,
-    ) -> DVec3 {
-        let meeting: Vec<usize> = {
-            let mut c: Vec<usize> = surfaces.iter().flat_map(|&((a, b), _)| [a, b]).collect();
-            c.sort_unstable();
-            c.dedup();
-            c
-        };
-        let found: Vec<DVec3> = if meeting.len() >= 3 {
+    ) -> Option<DVec3> {
+        let mut meeting: Vec<usize> = surfaces.iter().flat_map(|&((a, b), _)| [a, b]).collect();
+        meeting.sort_unstable();
+        meeting.dedup();
+        if meeting.len() >= 3 {
             // On a seam, where three classes meet (a wall and the background, or three
             // parts): the seam moves, across itself, to the nearest point where the three are
             // equally probable, so a wall smaller than the parts' contact grows to it.
-            seam.and_then(|tangent| self.triple_point(x, tangent, &meeting))
-                .into_iter()
-                .collect()
-        } else {
-            surfaces
-                .iter()
-                .filter_map(|&((inside, outside), n)| {
-                    let n = n.try_normalize()?;
-                    let m = self.probe(x, n, &[inside])?;
-                    // A part's outer surface that meets another part there (where their wall
-                    // is smaller than their contact) stops short of it: two outer sheets
-                    // fitted to one boundary would pinch off background between them.
-                    let beyond = self.winner(x + m + n * (0.5 * self.voxel_mm));
-                    Some(if outside == 0 && beyond != 0 {
-                        m - n * (SEPARATION * self.voxel_mm)
-                    } else {
-                        m
-                    })
-                })
-                .collect()
-        };
-        if found.is_empty() {
-            DVec3::ZERO
-        } else {
-            found.iter().sum::<DVec3>() / found.len() as f64
+            return self.triple_point(x, seam?, &meeting);
         }
+        // Fewer than three classes meet only inside one surface.
+        let &[((inside, outside), n)] = surfaces else {
+            return None;
+        };
+        let n = n.try_normalize()?;
+        let m = self.probe(x, n, &[inside])?;
+        // A part's outer surface that meets another part there (where their wall is smaller
+        // than their contact) stops short of it: two outer sheets fitted to one boundary would
+        // pinch off background between them.
+        let beyond = self.winner(x + m + n * (0.5 * self.voxel_mm));
+        Some(if outside == 0 && beyond != 0 {
+            m - n * (SEPARATION * self.voxel_mm)
+        } else {
+            m
+        })
     }
 }
 
@@ -346,9 +336,21 @@ fn boundary_offset(mut g: impl FnMut(f64) -> f32, reach: f64) -> Option<f64> {
         .min_by(|a, b| a.abs().total_cmp(&b.abs()))
 }
 
-/// The classes of the faces around each vertex, sorted: one class inside a surface, two or
-/// more on a seam (where a wall meets outer surfaces, or walls meet).
-fn vertex_classes(mesh: &LabeledMesh) -> Vec<Vec<u32>> {
+/// Where a vertex lies, which decides how it moves and how it is smoothed.
+#[derive(Clone, Copy)]
+enum Place {
+    /// Inside one surface: all its faces have one class.
+    Surface,
+    /// On a seam (where a wall meets outer surfaces, or walls meet), between its two
+    /// neighbours along the seam (those whose faces have every class its faces have).
+    Seam([u32; 2]),
+    /// Where seams meet (or a seam ends): it is not smoothed and finds no seam direction.
+    Corner,
+}
+
+/// The [`Place`] of every vertex; the connectivity never changes, so neither do they.
+fn places(mesh: &LabeledMesh, topology: &Topology) -> Vec<Place> {
+    // The classes of the faces around each vertex, sorted.
     let mut classes = vec![Vec::new(); mesh.positions.len()];
     for (t, &c) in mesh.triangles.iter().zip(&mesh.face_class) {
         for &v in t {
@@ -358,21 +360,26 @@ fn vertex_classes(mesh: &LabeledMesh) -> Vec<Vec<u32>> {
             }
         }
     }
-    classes
-}
-
-/// The neighbours of `v` on the same seam as `v` (their classes include all of `v`'s); for a
-/// vertex inside one surface, every neighbour.
-fn seam_neighbours(v: usize, topology: &Topology, classes: &[Vec<u32>]) -> Vec<u32> {
-    topology
-        .vertex_neighbors
-        .row(v)
-        .iter()
-        .copied()
-        .filter(|&n| {
-            classes[v]
+    (0..classes.len())
+        .map(|v| {
+            if classes[v].len() == 1 {
+                return Place::Surface;
+            }
+            let along: Vec<u32> = topology
+                .vertex_neighbors
+                .row(v)
                 .iter()
-                .all(|c| classes[n as usize].binary_search(c).is_ok())
+                .copied()
+                .filter(|&n| {
+                    classes[v]
+                        .iter()
+                        .all(|c| classes[n as usize].binary_search(c).is_ok())
+                })
+                .collect();
+            match along[..] {
+                [a, b] => Place::Seam([a, b]),
+                _ => Place::Corner,
+            }
         })
         .collect()
 }
@@ -384,29 +391,24 @@ fn seam_neighbours(v: usize, topology: &Topology, classes: &[Vec<u32>]) -> Vec<u
 fn smooth_tangentially(
     mesh: &mut LabeledMesh,
     topology: &Topology,
-    classes: &[Vec<u32>],
+    places: &[Place],
     normals: &[DVec3],
 ) {
     let old = mesh.positions.clone();
     for (v, p) in mesh.positions.iter_mut().enumerate() {
-        let ring = topology.vertex_neighbors.row(v);
-        let lap = if classes[v].len() == 1 {
-            if ring.is_empty() {
-                continue;
+        let lap = match places[v] {
+            Place::Surface => {
+                let ring = topology.vertex_neighbors.row(v);
+                if ring.is_empty() {
+                    continue;
+                }
+                let mean = ring.iter().map(|&n| old[n as usize]).sum::<Vec3>() / ring.len() as f32;
+                let lap = mean - old[v];
+                let n = normals[v].as_vec3().normalize_or_zero();
+                lap - n * lap.dot(n)
             }
-            let mean = ring.iter().map(|&n| old[n as usize]).sum::<Vec3>() / ring.len() as f32;
-            let lap = mean - old[v];
-            let n = normals[v].as_vec3().normalize_or_zero();
-            lap - n * lap.dot(n)
-        } else {
-            let on_seam: Vec<Vec3> = seam_neighbours(v, topology, classes)
-                .iter()
-                .map(|&n| old[n as usize])
-                .collect();
-            if on_seam.len() != 2 {
-                continue;
-            }
-            (on_seam[0] + on_seam[1]) * 0.5 - old[v]
+            Place::Seam([a, b]) => (old[a as usize] + old[b as usize]) * 0.5 - old[v],
+            Place::Corner => continue,
         };
         *p = old[v] + lap * SMOOTH;
     }

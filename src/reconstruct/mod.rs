@@ -107,23 +107,11 @@ impl ReconstructError {
 
     /// This error with `seg` (on the grid `map` of `scan`) as what the pass marked, if it is
     /// a [`ReconstructError::RegionImplausible`]; any other error is returned as it is.
-    fn marking(self, seg: &LabelVolume, map: &GridMapping, scan: &ImageVolume) -> Self {
-        match self {
-            Self::RegionImplausible {
-                organ,
-                what,
-                size_mm,
-                trained_mm,
-                ..
-            } => Self::RegionImplausible {
-                organ,
-                what,
-                size_mm,
-                trained_mm,
-                marked: Some(Box::new(labels_to_scan(seg, map, scan.dims, scan.affine))),
-            },
-            other => other,
+    fn marking(mut self, seg: &LabelVolume, map: &GridMapping, scan: &ImageVolume) -> Self {
+        if let Self::RegionImplausible { marked, .. } = &mut self {
+            *marked = Some(Box::new(labels_to_scan(seg, map, scan.dims, scan.affine)));
         }
+        self
     }
 }
 

@@ -303,7 +303,7 @@ fn onto_scan(
 }
 
 /// Trilinear interpolation at continuous voxel coordinates `p`, clamped to the volume.
-pub(crate) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
+pub(super) fn trilinear(v: &ImageVolume, p: DVec3) -> f32 {
     sample(v, &trilinear_corners(v.dims, p))
 }
 

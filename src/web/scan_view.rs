@@ -41,9 +41,14 @@ impl Volume {
                 format!("marks for a {:?} scan: {e}", image.dims),
             )
         })?;
+        // One colour for every label the marks hold (found once, not per slice drawn).
+        let top = labels.data.iter().copied().max().unwrap_or(0) as usize;
+        let mut colours = vec![MARK_COLOUR; top + 1];
+        colours[0] = [0, 0, 0];
         Ok(MarkedScan {
             volume: self.data.clone(),
             marks: labels,
+            colours,
         })
     }
 
@@ -134,6 +139,8 @@ impl Volume {
 pub struct MarkedScan {
     volume: std::rc::Rc<super::input::VolumeData>,
     marks: LabelVolume,
+    /// The overlay colour of each label value (0 is not drawn).
+    colours: Vec<[u8; 3]>,
 }
 
 /// The colour of the marks (magenta): neither a part's colour nor the region outline's yellow,
@@ -156,12 +163,9 @@ impl MarkedScan {
         show_marks: bool,
         _show_outline: bool,
     ) -> Result<SliceImage, JsValue> {
-        let top = self.marks.data.iter().copied().max().unwrap_or(0) as usize;
-        let mut colours = vec![MARK_COLOUR; top + 1];
-        colours[0] = [0, 0, 0];
         let overlay = Overlay {
             labels: &self.marks,
-            colours: &colours,
+            colours: &self.colours,
             opacity: 0.45,
         };
         render_slice(

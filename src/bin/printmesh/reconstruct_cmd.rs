@@ -244,14 +244,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     }
     let mut files = vec![(args.output.clone(), main)];
     if let Some(path) = &args.segmentation {
-        let bytes = write_nifti(
-            &outcome.segmentation,
-            &WriteOptions {
-                gzip: path.to_string_lossy().ends_with(".gz"),
-            },
-        )
-        .map_err(|e| e.to_string())?;
-        files.push((path.clone(), vec![ExportFile::whole(bytes)]));
+        files.push((path.clone(), vec![nifti_file(&outcome.segmentation, path)?]));
     }
     for (path, files) in files {
         write_outputs(&path, files, args.force)?;
@@ -269,14 +262,7 @@ fn failed(e: &ServiceError, segmentation: Option<&Path>, force: bool) -> String 
     let Some(marked) = inner.marked() else {
         return e.to_string();
     };
-    let written = write_nifti(
-        marked,
-        &WriteOptions {
-            gzip: path.to_string_lossy().ends_with(".gz"),
-        },
-    )
-    .map_err(|w| w.to_string())
-    .and_then(|bytes| write_outputs(path, vec![ExportFile::whole(bytes)], force));
+    let written = nifti_file(marked, path).and_then(|file| write_outputs(path, vec![file], force));
     match written {
         Ok(()) => format!(
             "{e}\nwhat the network marked instead is in {} (overlay it on the scan)",
@@ -284,6 +270,14 @@ fn failed(e: &ServiceError, segmentation: Option<&Path>, force: bool) -> String 
         ),
         Err(w) => format!("{e}\n(what it marked could not be written: {w})"),
     }
+}
+
+/// `labels` as the NIfTI file `path` names (gzipped for .nii.gz).
+fn nifti_file(labels: &LabelVolume, path: &Path) -> Result<ExportFile, String> {
+    let gzip = path.to_string_lossy().ends_with(".gz");
+    write_nifti(labels, &WriteOptions { gzip })
+        .map(ExportFile::whole)
+        .map_err(|e| e.to_string())
 }
 
 /// The scan, its ground truth if known, and the phantom's organ.
