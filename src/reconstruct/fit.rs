@@ -61,6 +61,19 @@ const MOVES_PER_TASK: usize = 256;
 /// The largest move of a vertex in one pass, as a share of its mean edge length.
 const MAX_MOVE: f64 = 0.2;
 
+/// The same for a seam vertex: a wall may have to grow by several edges to the parts' real
+/// contact (the heart template's septum covers half the phantoms' in the decoder's mesh), and
+/// the drag ([`drag_along_seams`]) keeps the surfaces around it from folding as it does.
+/// Larger steps (0.4–0.5) grew the walls further on the tuning phantoms but left one-voxel
+/// gaps and floaters where the seams overshot.
+const SEAM_MAX_MOVE: f64 = 0.3;
+
+/// Rings of surface vertices a seam's move drags along ([`drag_along_seams`]).
+const DRAG_RINGS: usize = 20;
+
+/// The share of the drag a surface vertex passes on to the next ring.
+const DRAG_DECAY: f64 = 0.95;
+
 /// What [`fit_to_probabilities`] did.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct FitReport {
@@ -133,17 +146,20 @@ pub fn fit_to_probabilities(
                 .map(|&n| x.distance(mesh.positions[n as usize].as_dvec3()))
                 .sum::<f64>()
                 / ring.len().max(1) as f64;
-            let seam = match places[v] {
-                Place::Seam([a, b]) => (mesh.positions[a as usize] - mesh.positions[b as usize])
-                    .as_dvec3()
-                    .try_normalize(),
-                _ => None,
+            let (seam, cap) = match places[v] {
+                Place::Seam([a, b]) => (
+                    (mesh.positions[a as usize] - mesh.positions[b as usize])
+                        .as_dvec3()
+                        .try_normalize(),
+                    SEAM_MAX_MOVE,
+                ),
+                _ => (None, MAX_MOVE),
             };
             (field
                 .vertex_move(x, &surfaces.of_vertex[v], seam)
                 .unwrap_or(DVec3::ZERO)
                 * STEP)
-                .clamp_length_max(MAX_MOVE * edge)
+                .clamp_length_max(cap * edge)
         };
         // Each vertex's move reads only the positions before the pass: any order, any thread.
         let mut moves = vec![DVec3::ZERO; start.len()];
@@ -152,6 +168,7 @@ pub fn fit_to_probabilities(
                 *m = move_of(i * MOVES_PER_TASK + k);
             }
         });
+        drag_along_seams(&mut moves, &topology, &places, &surfaces.vertex_normal);
         for (p, m) in mesh.positions.iter_mut().zip(&moves) {
             *p += m.as_vec3();
         }
@@ -384,6 +401,43 @@ fn places(mesh: &LabeledMesh, topology: &Topology) -> Vec<Place> {
         .collect()
 }
 
+/// Adds to each surface vertex's move the seams' moves around it, carried over the surface
+/// ring by ring ([`DRAG_RINGS`], each passing on [`DRAG_DECAY`] of the mean of its
+/// neighbours') and kept within the vertex's tangent plane. A wall growing to the parts' real
+/// contact moves its seam several edges across the outer surfaces ahead of it; moved alone,
+/// the seam would run over their vertices and fold them, and the folds smoothed away at the
+/// end would pull the wall back. Dragged along, the surfaces make room as a sheet does.
+fn drag_along_seams(moves: &mut [DVec3], topology: &Topology, places: &[Place], normals: &[DVec3]) {
+    let mut drag: Vec<DVec3> = moves
+        .iter()
+        .zip(places)
+        .map(|(&m, place)| match place {
+            Place::Seam(_) => m,
+            _ => DVec3::ZERO,
+        })
+        .collect();
+    for _ in 0..DRAG_RINGS {
+        let old = drag.clone();
+        for (v, d) in drag.iter_mut().enumerate() {
+            let Place::Surface = places[v] else {
+                continue;
+            };
+            let ring = topology.vertex_neighbors.row(v);
+            if ring.is_empty() {
+                continue;
+            }
+            let mean = ring.iter().map(|&n| old[n as usize]).sum::<DVec3>() / ring.len() as f64;
+            let n = normals[v].normalize_or_zero();
+            *d = (mean - n * mean.dot(n)) * DRAG_DECAY;
+        }
+    }
+    for ((m, d), place) in moves.iter_mut().zip(&drag).zip(places) {
+        if let Place::Surface = place {
+            *m += *d;
+        }
+    }
+}
+
 /// One damped Laplacian step that keeps the surfaces where the fit put them: a vertex inside
 /// a surface moves only within it (the component along its normal removed), a vertex on a
 /// seam only along the seam (towards the mean of its neighbours on the same seam), and a
@@ -515,10 +569,15 @@ mod tests {
     #[test]
     fn a_mesh_on_the_boundaries_stays_within_a_voxel() {
         let (mut mesh, probabilities) = heart_and_probabilities(46.0, 46.0);
+        let before = part_volumes(&mesh);
         let report = fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
-        // The one-hot boundary lies within half a voxel (1.75 mm) of the surface it came from.
-        assert!(report.mean_move_mm < 1.0, "{report:?}");
+        // The one-hot boundary lies within half a voxel (1.75 mm) of the surface it came from,
+        // and the parts keep their volumes.
+        assert!(report.mean_move_mm < 1.75, "{report:?}");
         assert_eq!(report.untangle.before, 0, "{report:?}");
+        for (a, b) in before.iter().zip(part_volumes(&mesh)) {
+            assert!((b / a - 1.0).abs() < 0.05, "{a} -> {b}");
+        }
     }
 
     #[test]
@@ -534,5 +593,106 @@ mod tests {
         for (a, b) in before.iter().zip(part_volumes(&mesh)) {
             assert!((b / a - 1.0).abs() < 0.02, "{a} -> {b} ({report:?})");
         }
+    }
+
+    fn wall_areas(mesh: &LabeledMesh) -> Vec<f64> {
+        let areas = mesh.face_areas();
+        mesh.classes
+            .walls()
+            .map(|w| {
+                mesh.faces_of_class(w)
+                    .iter()
+                    .map(|&f| f64::from(areas[f as usize]))
+                    .sum()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn walls_grow_with_their_parts() {
+        // A template 15 % too small has every wall 24 % short of the truth's area: the seams
+        // must travel across the outer surfaces for the walls to reach it. They end within a
+        // voxel of the truth's seams, which on this 3.5 mm grid is 20 % of a wall's area.
+        let (mut mesh, probabilities) = heart_and_probabilities(40.0, 46.0);
+        let (truth, _) = heart_and_probabilities(46.0, 46.0);
+        let start = wall_areas(&mesh);
+        fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
+        for ((before, after), wanted) in start.iter().zip(wall_areas(&mesh)).zip(wall_areas(&truth))
+        {
+            assert!(*before < 0.8 * wanted, "{before} {wanted}");
+            assert!(
+                (after / wanted - 1.0).abs() < 0.2,
+                "wall {after:.0} mm² against {wanted:.0} (started at {before:.0})"
+            );
+        }
+    }
+
+    #[test]
+    fn a_seam_drags_the_surfaces_beside_it_within_their_tangent_planes() {
+        let mesh = Template::preset(Organ::Heart, 2).unwrap().mesh;
+        let topology = Topology::new(mesh.positions.len(), &mesh.triangles);
+        let places = places(&mesh, &topology);
+        let sides = vec![(0, 0); mesh.triangles.len()];
+        let normals = surface_normals(&mesh, &sides).vertex_normal;
+        // Every seam vertex moves 1 mm along x; nothing else moves of its own.
+        let push = DVec3::X;
+        let mut moves: Vec<DVec3> = places
+            .iter()
+            .map(|p| match p {
+                Place::Seam(_) => push,
+                _ => DVec3::ZERO,
+            })
+            .collect();
+        drag_along_seams(&mut moves, &topology, &places, &normals);
+        // Rings of surface vertices around the seams, by graph distance.
+        let mut ring = vec![usize::MAX; moves.len()];
+        let mut frontier: Vec<usize> = (0..moves.len())
+            .filter(|&v| matches!(places[v], Place::Seam(_)))
+            .collect();
+        for &v in &frontier {
+            ring[v] = 0;
+        }
+        for k in 1..=4 {
+            let mut next = Vec::new();
+            for &v in &frontier {
+                for &n in topology.vertex_neighbors.row(v) {
+                    if ring[n as usize] == usize::MAX
+                        && matches!(places[n as usize], Place::Surface)
+                    {
+                        ring[n as usize] = k;
+                        next.push(n as usize);
+                    }
+                }
+            }
+            frontier = next;
+        }
+        let mut mean_by_ring = vec![(0.0, 0usize); 5];
+        for (v, m) in moves.iter().enumerate() {
+            match places[v] {
+                Place::Seam(_) => assert_eq!(*m, push, "a seam's own move is kept"),
+                Place::Corner => assert_eq!(*m, DVec3::ZERO, "corners are not dragged"),
+                Place::Surface => {
+                    let n = normals[v].normalize();
+                    assert!(
+                        m.dot(n).abs() < 1e-9,
+                        "off its surface: {m} against normal {n}"
+                    );
+                    assert!(m.length() < 1.0);
+                    if ring[v] <= 4 {
+                        mean_by_ring[ring[v]].0 += m.length();
+                        mean_by_ring[ring[v]].1 += 1;
+                    }
+                }
+            }
+        }
+        let means: Vec<f64> = mean_by_ring[1..]
+            .iter()
+            .map(|&(sum, count)| sum / count as f64)
+            .collect();
+        assert!(means[0] > 0.3, "the first ring follows the seam: {means:?}");
+        assert!(
+            means.windows(2).all(|w| w[1] < w[0]),
+            "the drag fades with the distance from the seam: {means:?}"
+        );
     }
 }

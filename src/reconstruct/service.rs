@@ -252,7 +252,8 @@ pub struct Request<'a> {
     /// A whole-organ mask on the scan's grid (any non-zero voxel is the organ), for a scan
     /// whose parts are not labelled: reports how well the union of the parts covers it.
     pub organ_mask: Option<&'a LabelVolume>,
-    /// Fit the decoder's mesh to the U-Net's probabilities ([`Reconstruction::fit`]).
+    /// Fit the decoder's mesh to the U-Net's probabilities ([`Reconstruction::fit`]), as the
+    /// command line and the page do unless told not to.
     pub fit: bool,
     /// Smooth self-intersections away after the decoder (and the fit, when asked for;
     /// [`Reconstruction::untangle`]).

@@ -94,7 +94,8 @@ impl Progress for JsProgress {
 
 /// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`; with
 /// `roi` ("x0,y0,z0,x1,y1,z1", world mm, RAS, as the command line's `--roi`) only inside that
-/// box; with `fit`, the mesh fitted to the U-Net's probabilities (the command line's `--fit`).
+/// box; the mesh fitted to the U-Net's probabilities unless `fit` is false (the command line's
+/// `--no-fit`).
 /// Resolves to a [`Reconstruction`]; rejects with a typed error.
 #[wasm_bindgen]
 // The page's options are positional JavaScript arguments, optional ones last, so that older
@@ -117,7 +118,7 @@ pub fn reconstruct(
     let organ = organ.to_string();
     wasm_bindgen_futures::future_to_promise(async move {
         let engine = (&device, backend.as_str(), max_buffer_bytes);
-        let (untangle, fit) = (untangle.unwrap_or(false), fit.unwrap_or(false));
+        let (untangle, fit) = (untangle.unwrap_or(false), fit.unwrap_or(true));
         let roi = match roi.as_deref().map(str::trim).filter(|t| !t.is_empty()) {
             Some(text) => Some(
                 WorldBox::parse(text)

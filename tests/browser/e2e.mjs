@@ -1166,6 +1166,11 @@ async function runMode(mode, ctx) {
       if (startState !== 'ready') return summary;
     }
 
+    // The page fits the mesh to the network's probabilities by default (as the CLI does); the
+    // sections below test the network's own mesh, the fit section turns the fit back on.
+    check(mode, '"Fit the mesh to the network\'s probabilities" is checked by default', await page.isChecked('#fit').catch(() => false), '');
+    await page.uncheck('#fit');
+
     // ---- backend
     const adapter = await probeAdapter(page);
     const snap0 = await appSnapshot(page);
@@ -1492,7 +1497,8 @@ async function runMode(mode, ctx) {
     });
 
     // ---- "Fit the mesh to the network's probabilities": the same phantom without and with
-    // the box checked; the fitted mesh overlaps the truth better and keeps the guarantees
+    // the box checked (the page's default); the fitted mesh overlaps the truth better and
+    // keeps the guarantees
     if (runExtra) await section(mode, 'fit section', async () => {
       const l = await loadPhantom(page, 'heart', 1003);
       const r0 = l.state === 'error' ? l : await reconstruct(page);
@@ -1736,6 +1742,7 @@ async function runMode(mode, ctx) {
       const t1 = performance.now();
       await page.goto(target, { waitUntil: 'load', timeout: STARTUP_TIMEOUT_MS });
       await page.waitForFunction(() => ['ready', 'error', 'done'].includes(document.body?.dataset.state), null, { timeout: STARTUP_TIMEOUT_MS, polling: 200 });
+      await page.uncheck('#fit');
       const warmS = (performance.now() - t1) / 1000;
       info(mode, `time to "ready": cold ${fmt(startS, 2)} s (fresh profile), warm ${fmt(warmS, 2)} s (the page loaded again)`);
       summary.readyCold = startS;

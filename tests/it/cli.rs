@@ -302,7 +302,7 @@ fn glb_geometry(path: &Path) -> (Vec<glam::Vec3>, Vec<[u32; 3]>) {
     (positions, triangles)
 }
 
-/// `reconstruct --untangle` on a phantom whose raw mesh folds (lungs 1009: 33 crossing face
+/// `reconstruct --no-fit --untangle` on a phantom whose raw mesh folds (lungs 1009: 33 crossing face
 /// pairs): the file written has no self-intersection, the same triangles, and vertices moved
 /// only near the folds.
 #[test]
@@ -311,12 +311,21 @@ fn untangle_writes_an_intersection_free_mesh() {
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("raw.glb");
     let fixed = dir.path().join("fixed.glb");
-    let a = printmesh(&["reconstruct", "--phantom", "lungs:1009", "-o", arg(&raw)]);
+    // The decoder's own mesh (`--no-fit`): the fit smooths its own folds away already.
+    let a = printmesh(&[
+        "reconstruct",
+        "--phantom",
+        "lungs:1009",
+        "--no-fit",
+        "-o",
+        arg(&raw),
+    ]);
     assert!(a.status.success(), "{}", text(&a.stderr));
     let b = printmesh(&[
         "reconstruct",
         "--phantom",
         "lungs:1009",
+        "--no-fit",
         "--untangle",
         "-o",
         arg(&fixed),
@@ -363,22 +372,29 @@ fn printed_mesh_dice(out: &str) -> f64 {
     values.iter().sum::<f64>() / values.len() as f64
 }
 
-/// `reconstruct --fit`: the mesh fitted to the U-Net's probabilities overlaps the phantom's
-/// truth better than the decoder's, has the same triangles and no self-intersection, and is
-/// the last teaching stage.
+/// `reconstruct` fits the mesh to the U-Net's probabilities unless given `--no-fit`: the
+/// fitted mesh overlaps the phantom's truth better than the decoder's own, has the same
+/// triangles and no self-intersection, and is the last teaching stage.
 #[test]
 fn fit_writes_a_mesh_closer_to_the_truth_with_the_same_triangles() {
     use printmesh::mesh::intersect::self_intersections;
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("raw.glb");
     let fitted = dir.path().join("fitted.glb");
-    let a = printmesh(&["reconstruct", "--phantom", "heart:1003", "-o", arg(&raw)]);
+    let a = printmesh(&[
+        "reconstruct",
+        "--phantom",
+        "heart:1003",
+        "--no-fit",
+        "-o",
+        arg(&raw),
+    ]);
     assert!(a.status.success(), "{}", text(&a.stderr));
+    assert!(!text(&a.stdout).contains("fit:"), "{}", text(&a.stdout));
     let b = printmesh(&[
         "reconstruct",
         "--phantom",
         "heart:1003",
-        "--fit",
         "--stages",
         "-o",
         arg(&fitted),

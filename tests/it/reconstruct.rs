@@ -240,6 +240,8 @@ fn cli_writes_a_valid_glb_and_a_segmentation_on_the_scan_grid() {
         "--segmentation".into(),
         s(&d("seg.nii.gz")),
         "--stages".into(),
+        // The library's `reconstruct` below is the decoder's mesh, not fitted.
+        "--no-fit".into(),
     ];
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let out = printmesh(&args);

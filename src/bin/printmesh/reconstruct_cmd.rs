@@ -59,12 +59,15 @@ pub struct ReconstructArgs {
     /// aligned template and each decoder stage (MESH_0_template.glb, MESH_1_aligned_template.glb, ...).
     #[arg(long)]
     stages: bool,
-    /// Fit the decoder's mesh to the U-Net's class probabilities: every vertex moves along its
-    /// surface's normal to where the inside class stops being the most probable, the
-    /// connectivity (shared walls, closed parts) unchanged, and the folds this makes in thin
-    /// places smoothed away. Closer to the truth on the held-out phantoms (results/fit/).
+    /// Keep the decoder's own mesh. By default it is fitted to the U-Net's class
+    /// probabilities: every vertex moves along its surface's normal to where the inside class
+    /// stops being the most probable (a wall's seam across the wall, to where the parts stop
+    /// touching), the connectivity (shared walls, closed parts) unchanged, and the folds this
+    /// makes in thin places smoothed away. The fit is closer to the truth on the held-out
+    /// phantoms (results/fit/); the decoder's own mesh is what the paper's tables report as
+    /// "printmesh".
     #[arg(long)]
-    fit: bool,
+    no_fit: bool,
     /// Smooth self-intersections away after the decoder: where faces of the deformed template
     /// cross, the vertices around them are relaxed (local Laplacian) until none cross, walls
     /// staying shared. For meshes meant for printing or simulation; off by default, as in the
@@ -151,7 +154,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         roi: args.roi,
         truth: truth.as_ref(),
         organ_mask: organ_mask.as_ref(),
-        fit: args.fit,
+        fit: !args.no_fit,
         untangle: args.untangle,
     };
     let outcome =
