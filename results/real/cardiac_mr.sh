@@ -74,6 +74,9 @@ out=results/real/cardiac_mr.md
   done
   done
   echo
+  echo "Rows named \`…+nofit\` are the decoder's own mesh (\`reconstruct --no-fit\`); every other row is"
+  echo "fitted to the U-Net's probabilities, as \`reconstruct\` does by default (\`results/fit/\`)."
+  echo
   echo "The shipped heart model is a fine model trained on the heart's box in body phantoms, CT and"
   echo "bright-blood MR (physical preprocessing, 30 % random contrasts, 30 % of the rest MR, normal"
   echo "consistency and Laplacian weights 0.25), with a localiser trained on whole fields of view for"

@@ -120,6 +120,8 @@ as `--organ-mask` prints them; the mesh's and the mask's volumes; the CLI's vali
 whether the anterior part (head) lies anterior of the posterior part (body and tail), by the
 area-weighted centroids of their closed surfaces in the written `.glb` (RAS world mm); how far
 the mean of the two part centroids lies from the AAL side's centroid (mm); seconds per run.
+Rows named `…+nofit` are the decoder's own mesh (`reconstruct --no-fit`); every other row is
+fitted to the U-Net's probabilities, as `reconstruct` does by default (`results/fit/`).
 
 | input | side | union Dice | mesh inside the hippocampus | mesh mL | AAL mL | valid | head anterior of body | centroid off (mm) | s |
 |---|---|---|---|---|---|---|---|---|---|""")

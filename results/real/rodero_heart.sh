@@ -158,6 +158,8 @@ LV, RA right of LA, by RAS centroids) for the mesh (area-weighted centroid of ea
 surface in the written `.glb`, whose positions are RAS world mm) and for the U-Net segmentation
 (`--segmentation`); how far each mesh part's centroid lies from its label's centroid (the order
 check compares signs only, so a misplaced chamber can pass it); seconds per run.
+Rows named `…+nofit` are the decoder's own mesh (`reconstruct --no-fit`); every other row is
+fitted to the U-Net's probabilities, as `reconstruct` does by default (`results/fit/`).
 
 | input | Dice mesh LV / RV / LA / RA | Dice U-Net LV / RV / LA / RA | union Dice | mesh inside the heart | mesh mL | valid | anatomical order, mesh | mesh centroid off (mm) LV / RV / LA / RA | anatomical order, U-Net | s |
 |---|---|---|---|---|---|---|---|---|---|---|""")

@@ -100,7 +100,7 @@ pub struct EvalConfig {
     #[serde(default)]
     pub untangled: bool,
     /// Also the first model's mesh fitted to its U-Net's probabilities
-    /// ([`crate::reconstruct::fit`], `printmesh reconstruct --fit`), as the method
+    /// ([`crate::reconstruct::fit`], what `printmesh reconstruct` writes unless given `--no-fit`), as the method
     /// `"<name> + fit"`. Default false.
     #[serde(default)]
     pub fitted: bool,

@@ -666,7 +666,7 @@ mod tests {
             }
             frontier = next;
         }
-        let mut mean_by_ring = vec![(0.0, 0usize); 5];
+        let mut mean_by_ring = [(0.0, 0usize); 5];
         for (v, m) in moves.iter().enumerate() {
             match places[v] {
                 Place::Seam(_) => assert_eq!(*m, push, "a seam's own move is kept"),

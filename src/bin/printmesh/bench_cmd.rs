@@ -521,7 +521,7 @@ pub fn run(args: BenchArgs) -> Result<(), String> {
 
     resampling(&mut rows, args.reps)?;
 
-    // The fit of `reconstruct --fit`, on the shipped heart model's mesh and probabilities of
+    // The fit `reconstruct` runs by default, on the shipped heart model's mesh and probabilities of
     // a phantom (the reconstruction itself is timed by the rows above, not here).
     {
         let model = Model::from_bytes(heart, &cpu).map_err(|e| e.to_string())?;
