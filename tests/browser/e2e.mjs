@@ -1790,15 +1790,17 @@ async function main(ctx) {
   if (!(await bundleChecks())) return;
 
   // Native references: the heart phantom 1000, the hippocampus phantom 1000, and a NIfTI
-  // written by the CLI (reconstructed natively too, for the real-file check).
+  // written by the CLI (reconstructed natively too, for the real-file check). All of them the
+  // decoder's own mesh (`--no-fit`), as the page's sections reconstruct with the fit unchecked.
+  const NETWORK_MESH = ['--no-fit'];
   const nat = join(out, 'native');
   await mkdir(nat, { recursive: true });
-  const heart = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', ...PAGE_MODELS.heart, '-o', join(nat, 'native.glb'), '--force']);
+  const heart = await run(BIN, ['reconstruct', ...NETWORK_MESH, '--phantom', 'heart:1000', ...PAGE_MODELS.heart, '-o', join(nat, 'native.glb'), '--force']);
   check('native', 'reconstruct --phantom heart:1000', heart.code === 0, `${fmt(heart.seconds, 2)} s${heart.code ? ': ' + heart.stderr.trim() : ''}`);
   if (heart.code === 0) ctx.native.heart = parseGlb(await readFile(join(nat, 'native.glb')));
   if (heart.code === 0) ctx.native.heartDice = parseCliDice(heart.stdout);
   // What the f16 rounding costs: the CLI's own embedded f32 models on the same phantom.
-  const heart32 = await run(BIN, ['reconstruct', '--phantom', 'heart:1000', '-o', join(nat, 'native_f32.glb'), '--force']);
+  const heart32 = await run(BIN, ['reconstruct', ...NETWORK_MESH, '--phantom', 'heart:1000', '-o', join(nat, 'native_f32.glb'), '--force']);
   if (heart.code === 0 && heart32.code === 0) {
     const cmp = compareGlbs(ctx.native.heart, parseGlb(await readFile(join(nat, 'native_f32.glb'))));
     // The CLI's validity report (components, each part closed / oriented / manifold / Euler,
@@ -1810,7 +1812,7 @@ async function main(ctx) {
   } else {
     check('native', 'reconstruct --phantom heart:1000 with the embedded f32 models', false, heart32.stderr.trim());
   }
-  const hip = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', ...PAGE_MODELS.hippocampus, '-o', join(nat, 'native_hippocampus.glb'), '--force']);
+  const hip = await run(BIN, ['reconstruct', ...NETWORK_MESH, '--phantom', 'hippocampus:1000', ...PAGE_MODELS.hippocampus, '-o', join(nat, 'native_hippocampus.glb'), '--force']);
   check('native', 'reconstruct --phantom hippocampus:1000', hip.code === 0, `${fmt(hip.seconds, 2)} s${hip.code ? ': ' + hip.stderr.trim() : ''}`);
   if (hip.code === 0) ctx.native.hippocampus = parseGlb(await readFile(join(nat, 'native_hippocampus.glb')));
   const phDir = join(out, 'phantom');
@@ -1824,19 +1826,19 @@ async function main(ctx) {
   const head = await run(BIN, ['phantom', '--organ', 'hippocampus', '--seed', '1000', '--context', '3', '-o', phDir, '--force']);
   ctx.headPath = join(phDir, 'hippocampus_1000_image.nii.gz');
   if (!check('native', 'phantom --organ hippocampus --seed 1000 --context 3', head.code === 0 && existsSync(ctx.headPath), head.stderr.trim())) ctx.headPath = null;
-  const file = await run(BIN, ['reconstruct', ctx.phantomPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_file.glb'), '--force']);
+  const file = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.phantomPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));
   // A real DICOM series (the cardiac MR of cardiacmodelgenerator, tests/tools/fetch_test_data.sh):
   // the page reads its folder and must give the native mesh of the same folder.
   ctx.dicomDir = join(process.env.PRINTMESH_DATA || join(homedir(), '.cache', 'printmesh', 'data'), 'cardiacmodelgenerator-0.1.9', 'ExampleData', 'patient27');
   if (existsSync(ctx.dicomDir)) {
-    const dcm = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_dicom.glb'), '--force']);
+    const dcm = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_dicom.glb'), '--force']);
     check('native', 'reconstruct the DICOM folder patient27 --organ heart', dcm.code === 0, `${fmt(dcm.seconds, 2)} s${dcm.code ? ': ' + dcm.stderr.trim() : ''}`);
     if (dcm.code === 0) ctx.native.dicom = parseGlb(await readFile(join(nat, 'native_dicom.glb')));
     // The heart's box (world mm) with a margin, as a user would type it into the page.
     ctx.dicomRoi = '-6.0,-136.9,-64.6,102.2,-48.3,54.3';
-    const dcmRoi = await run(BIN, ['reconstruct', ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
+    const dcmRoi = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.dicomDir, '--organ', 'heart', ...PAGE_MODELS.heart, '--roi', ctx.dicomRoi, '-o', join(nat, 'native_dicom_roi.glb'), '--force']);
     check('native', `reconstruct the DICOM folder with --roi ${ctx.dicomRoi}`, dcmRoi.code === 0, `${fmt(dcmRoi.seconds, 2)} s${dcmRoi.code ? ': ' + dcmRoi.stderr.trim() : ''}`);
     if (dcmRoi.code === 0) ctx.native.dicomRoi = parseGlb(await readFile(join(nat, 'native_dicom_roi.glb')));
     // The same folder holding two series, as an export with a scout beside the volume: its
@@ -1867,7 +1869,7 @@ with zipfile.ZipFile(${JSON.stringify(ctx.dicomZip)}, 'w', zipfile.ZIP_DEFLATED)
   }
   // A scan in which the heart model finds no heart (the hippocampus phantom: a 59 mm field of
   // view): the CLI's error and its `warning:` lines, which the page must show too.
-  const notFound = await run(BIN, ['reconstruct', '--phantom', 'hippocampus:1000', '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_not_found.glb'), '--force']);
+  const notFound = await run(BIN, ['reconstruct', ...NETWORK_MESH, '--phantom', 'hippocampus:1000', '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_not_found.glb'), '--force']);
   ctx.notFoundWarnings = notFound.stdout.split('\n').filter((l) => l.startsWith('warning: ')).map((l) => l.slice('warning: '.length));
   check('native', 'reconstruct --phantom hippocampus:1000 --organ heart: not found, with a warning', notFound.code !== 0 && /the heart was not found/.test(notFound.stderr) && ctx.notFoundWarnings.length >= 1, `${JSON.stringify(ctx.notFoundWarnings)}; ${notFound.stderr.trim().split('\n').pop()}`);
   // The same phantom as MetaImage .mhd + .raw, written by SimpleITK (an independent writer):
@@ -1890,7 +1892,7 @@ with zipfile.ZipFile(${JSON.stringify(ctx.dicomZip)}, 'w', zipfile.ZIP_DEFLATED)
     ctx.region = null;
   }
   if (check('native', 'nibabel stores the phantom LPS and computes the drawn region\'s box', ctx.region?.codes === 'LPS', ctx.region ? `${ctx.region.codes} ${ctx.region.shape.join('×')}, region i ${REGION_VOXELS.lo[0]}..${REGION_VOXELS.hi[0]}, j ${REGION_VOXELS.lo[1]}..${REGION_VOXELS.hi[1]}, k ${REGION_VOXELS.lo[2]}..${REGION_VOXELS.hi[2]} → ${ctx.region.roi}` : py.stderr.trim().split('\n').pop())) {
-    const lpsRoi = await run(BIN, ['reconstruct', ctx.lpsPath, '--organ', 'heart', ...PAGE_MODELS.heart, `--roi=${ctx.region.roi}`, '-o', join(nat, 'native_lps_roi.glb'), '--force']);
+    const lpsRoi = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.lpsPath, '--organ', 'heart', ...PAGE_MODELS.heart, `--roi=${ctx.region.roi}`, '-o', join(nat, 'native_lps_roi.glb'), '--force']);
     check('native', `reconstruct heart_1_lps.nii.gz --roi=${ctx.region.roi}`, lpsRoi.code === 0, `${fmt(lpsRoi.seconds, 2)} s${lpsRoi.code ? ': ' + lpsRoi.stderr.trim() : ''}`);
     if (lpsRoi.code === 0) ctx.native.lpsRoi = parseGlb(await readFile(join(nat, 'native_lps_roi.glb')));
   }
@@ -1902,7 +1904,7 @@ img = nib.load(${JSON.stringify(ctx.phantomPath)})
 a = img.affine.copy(); a[:3, 2] *= 3
 nib.save(nib.Nifti1Image(np.asarray(img.dataobj), a), ${JSON.stringify(ctx.thickPath)})`]);
   const thickRec = thick.code === 0
-    ? await run(BIN, ['reconstruct', ctx.thickPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_thick.glb'), '--force'])
+    ? await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.thickPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_thick.glb'), '--force'])
     : thick;
   ctx.thickWarnings = thickRec.code === 0
     ? thickRec.stdout.split('\n').filter((l) => l.startsWith('warning: ')).map((l) => l.slice('warning: '.length))

@@ -68,6 +68,10 @@ pub struct ReconstructArgs {
     /// "printmesh".
     #[arg(long)]
     no_fit: bool,
+    /// The default since the release after the one that added it; still accepted so that
+    /// scripts written for that release run.
+    #[arg(long, hide = true, conflicts_with = "no_fit")]
+    fit: bool,
     /// Smooth self-intersections away after the decoder: where faces of the deformed template
     /// cross, the vertices around them are relaxed (local Laplacian) until none cross, walls
     /// staying shared. For meshes meant for printing or simulation; off by default, as in the
@@ -154,7 +158,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         roi: args.roi,
         truth: truth.as_ref(),
         organ_mask: organ_mask.as_ref(),
-        fit: !args.no_fit,
+        fit: args.fit || !args.no_fit,
         untangle: args.untangle,
     };
     let outcome =
