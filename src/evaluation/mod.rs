@@ -28,7 +28,7 @@ use crate::phantom::OrganPhantom;
 use crate::reconstruct::fit::{FIT_PASSES, fit_to_probabilities};
 use crate::reconstruct::service::with_shipped_localiser;
 use crate::reconstruct::service::{ServiceError, Weights};
-use crate::reconstruct::{Model, ReconstructError, reconstruct};
+use crate::reconstruct::{Model, ReconstructError, reconstruct, voxel_segmentation};
 use crate::surface::{LabelSpec, extract};
 use crate::template::Organ;
 use crate::volume::ReadOptions;
@@ -89,17 +89,19 @@ pub struct EvalConfig {
     /// The cases; default: 10 synthetic phantoms with seeds 1000.. (never used in training).
     #[serde(default)]
     pub dataset: Option<DatasetConfig>,
-    /// The mesh models; default: the shipped model of `organ`, named "printmesh".
+    /// The models; default: the shipped model of `organ`, named "printmesh". Weights trained
+    /// for voxels only (a plain U-Net: every mesh loss weight 0) are evaluated as a voxel
+    /// result, their segmentation meshed as the voxel baseline's is.
     #[serde(default)]
     pub models: Vec<ModelEntry>,
-    /// Also the voxel baseline (from the first model's U-Net). Default true.
+    /// Also the voxel baseline (from the first mesh model's U-Net). Default true.
     #[serde(default = "default_true")]
     pub voxel_baseline: bool,
-    /// Also the first model's mesh after `printmesh reconstruct --untangle` (self-intersections
+    /// Also the first mesh model's mesh after `printmesh reconstruct --untangle` (self-intersections
     /// smoothed away), as the method `"<name> + untangle"`. Default false.
     #[serde(default)]
     pub untangled: bool,
-    /// Also the first model's mesh fitted to its U-Net's probabilities
+    /// Also the first mesh model's mesh fitted to its U-Net's probabilities
     /// ([`crate::reconstruct::fit`], what `printmesh reconstruct` writes unless given `--no-fit`), as the method
     /// `"<name> + fit"`. Default false.
     #[serde(default)]
@@ -273,6 +275,8 @@ pub fn evaluate(
     let spec = LabelSpec::from_named(config.organ.parts());
     let mut rows = Vec::new();
     let mut failures = Vec::new();
+    // The derived methods (untangle, fit, the voxel baseline) come from the first mesh model.
+    let first_mesh_model = models.iter().position(|(_, m)| m.meta.model.mesh_trained);
     for case in &cases {
         let (image, labels) = case
             .load(&ReadOptions::default())
@@ -306,6 +310,26 @@ pub fn evaluate(
         };
         for (k, (name, model)) in models.iter().enumerate() {
             let t0 = clock();
+            if !model.meta.model.mesh_trained {
+                // Voxels-only weights (a plain U-Net): their segmentation, meshed.
+                match voxel_segmentation(model, &image, device) {
+                    Ok(seg) => {
+                        let mesh = extract(&seg, &spec).map_err(EvalError::in_case(&case.id))?;
+                        push(name, &mesh, clock() - t0)?;
+                    }
+                    Err(
+                        e @ (ReconstructError::NothingFound(_)
+                        | ReconstructError::RegionImplausible { .. }),
+                    ) => failures.push(Failure {
+                        case: case.id.clone(),
+                        method: name.clone(),
+                        message: e.to_string(),
+                    }),
+                    Err(e) => return Err(EvalError::in_case(&case.id)(e)),
+                }
+                continue;
+            }
+            let derived = Some(k) == first_mesh_model;
             let rec = match reconstruct(model, &image, device) {
                 Ok(rec) => rec,
                 Err(
@@ -313,13 +337,13 @@ pub fn evaluate(
                     | ReconstructError::RegionImplausible { .. }),
                 ) => {
                     let mut methods = vec![name.clone()];
-                    if k == 0 && config.untangled {
+                    if derived && config.untangled {
                         methods.push(format!("{name} + untangle"));
                     }
-                    if k == 0 && config.fitted {
+                    if derived && config.fitted {
                         methods.push(format!("{name} + fit"));
                     }
-                    if k == 0 && config.voxel_baseline {
+                    if derived && config.voxel_baseline {
                         methods.push(VOXEL_BASELINE.to_string());
                     }
                     failures.extend(methods.into_iter().map(|method| Failure {
@@ -333,19 +357,19 @@ pub fn evaluate(
             };
             let seconds = clock() - t0;
             push(name, &rec.mesh, seconds)?;
-            if k == 0 && config.untangled {
+            if derived && config.untangled {
                 let t1 = clock();
                 let mut mesh = rec.mesh.clone();
                 untangle(&mut mesh, UNTANGLE_PASSES);
                 push(&format!("{name} + untangle"), &mesh, seconds + clock() - t1)?;
             }
-            if k == 0 && config.fitted {
+            if derived && config.fitted {
                 let t1 = clock();
                 let mut mesh = rec.mesh.clone();
                 fit_to_probabilities(&mut mesh, &rec.probabilities, FIT_PASSES);
                 push(&format!("{name} + fit"), &mesh, seconds + clock() - t1)?;
             }
-            if k == 0 && config.voxel_baseline {
+            if derived && config.voxel_baseline {
                 let t1 = clock();
                 let mesh = extract(&rec.segmentation_on_scan(&image), &spec)
                     .map_err(EvalError::in_case(&case.id))?;

@@ -407,56 +407,9 @@ pub async fn reconstruct_async(
     if !model.meta.model.mesh_trained {
         return Err(ReconstructError::VoxelsOnly(model.name().to_string()));
     }
-    if scan.dims.iter().any(|&n| n < 2) {
-        return Err(ReconstructError::Scan(format!(
-            "dimensions {:?}: a volume needs at least 2 voxels along every axis",
-            scan.dims
-        )));
-    }
-    if let Some(i) = scan.data.iter().position(|v| !v.is_finite()) {
-        return Err(ReconstructError::Scan(format!(
-            "voxel {i} is {} (NaN or infinite)",
-            scan.data[i]
-        )));
-    }
     let mut timer = Timer::new(clock);
-    let pre = &model.meta.preprocessing;
-    let mapping = match pre.crop {
-        Crop::Full => model.first_mapping(scan, roi)?,
-        Crop::Labels => {
-            progress.step("find region").await;
-            // Without a box from the user, the localiser (if any) says where to look; inside
-            // that box, or the user's, the model's own first pass finds the organ (the box is
-            // the neighbourhood it was trained on).
-            let (roi, first, seg) = match (&model.localiser, roi) {
-                (Some(localiser), None) => {
-                    let guess = localise(model, localiser, scan, device).await?;
-                    let (roi, first, seg) = recentre(model, scan, guess, device).await?;
-                    (Some(roi), first, seg)
-                }
-                _ => {
-                    let first = model.first_mapping(scan, roi)?;
-                    let (seg, _) = segment(model, scan, &first, device).await?;
-                    (roi, first, seg)
-                }
-            };
-            timer.lap("find region");
-            crop_mapping(model, scan, &seg, &first, roi)?
-        }
-    };
-    progress.step("preprocess + u-net").await;
-    let (segmentation, logits_features) = segment(model, scan, &mapping, device).await?;
-    timer.lap("preprocess + u-net");
-    if segmentation.data.iter().all(|&l| l == 0) {
-        return Err(not_found(model));
-    }
-    // A whole-view model has had no first pass to check: what it marks must still be the
-    // organ's size, or the template would be deformed into scattered noise.
-    if pre.crop == Crop::Full {
-        let found = organ_box(&segmentation, scan).ok_or_else(|| not_found(model))?;
-        check_organ_size(model, found.extent().max_element(), MARKED)
-            .map_err(|e| e.marking(&segmentation, &mapping, scan))?;
-    }
+    let (mapping, segmentation, logits_features) =
+        network_pass(model, scan, roi, device, &mut timer, progress).await?;
     let (logits, features) = logits_features;
     let probabilities = class_probabilities(logits.clone(), &mapping).await?;
 
@@ -550,6 +503,104 @@ pub async fn reconstruct_async(
         alignment,
         timings: timer.laps,
     })
+}
+
+/// The network's pass over `scan` that both the mesh and the voxel segmentation start from:
+/// the scan's checks, the grid (for a crop model: the localiser's search or the model's own
+/// first pass, then the organ's box), the U-Net on it, and the checks that it found an organ
+/// of the organ's size. Returns the grid, its segmentation and the U-Net's (logits, features).
+async fn network_pass(
+    model: &Model,
+    scan: &ImageVolume,
+    roi: Option<WorldBox>,
+    device: &Device,
+    timer: &mut Timer<'_>,
+    progress: &mut impl Progress,
+) -> Result<(GridMapping, LabelVolume, LogitsAndFeatures), ReconstructError> {
+    if scan.dims.iter().any(|&n| n < 2) {
+        return Err(ReconstructError::Scan(format!(
+            "dimensions {:?}: a volume needs at least 2 voxels along every axis",
+            scan.dims
+        )));
+    }
+    if let Some(i) = scan.data.iter().position(|v| !v.is_finite()) {
+        return Err(ReconstructError::Scan(format!(
+            "voxel {i} is {} (NaN or infinite)",
+            scan.data[i]
+        )));
+    }
+    let pre = &model.meta.preprocessing;
+    let mapping = match pre.crop {
+        Crop::Full => model.first_mapping(scan, roi)?,
+        Crop::Labels => {
+            progress.step("find region").await;
+            // Without a box from the user, the localiser (if any) says where to look; inside
+            // that box, or the user's, the model's own first pass finds the organ (the box is
+            // the neighbourhood it was trained on).
+            let (roi, first, seg) = match (&model.localiser, roi) {
+                (Some(localiser), None) => {
+                    let guess = localise(model, localiser, scan, device).await?;
+                    let (roi, first, seg) = recentre(model, scan, guess, device).await?;
+                    (Some(roi), first, seg)
+                }
+                _ => {
+                    let first = model.first_mapping(scan, roi)?;
+                    let (seg, _) = segment(model, scan, &first, device).await?;
+                    (roi, first, seg)
+                }
+            };
+            timer.lap("find region");
+            crop_mapping(model, scan, &seg, &first, roi)?
+        }
+    };
+    progress.step("preprocess + u-net").await;
+    let (segmentation, logits_features) = segment(model, scan, &mapping, device).await?;
+    timer.lap("preprocess + u-net");
+    if segmentation.data.iter().all(|&l| l == 0) {
+        return Err(not_found(model));
+    }
+    // A whole-view model has had no first pass to check: what it marks must still be the
+    // organ's size, or the template would be deformed into scattered noise.
+    if pre.crop == Crop::Full {
+        let found = organ_box(&segmentation, scan).ok_or_else(|| not_found(model))?;
+        check_organ_size(model, found.extent().max_element(), MARKED)
+            .map_err(|e| e.marking(&segmentation, &mapping, scan))?;
+    }
+    Ok((mapping, segmentation, logits_features))
+}
+
+/// The U-Net's segmentation of `scan` (inside `roi` when given) on the scan's own grid, with
+/// no mesh: the grid found as [`reconstruct_async`] finds it, the class probabilities
+/// resampled trilinearly onto the scan, then the argmax ([`Reconstruction::segmentation_on_scan`]).
+/// It runs voxels-only weights too (every mesh loss weight 0 in training): a plain U-Net,
+/// `printmesh eval`'s second voxel baseline.
+pub async fn voxel_segmentation_async(
+    model: &Model,
+    scan: &ImageVolume,
+    roi: Option<WorldBox>,
+    device: &Device,
+) -> Result<LabelVolume, ReconstructError> {
+    let clock = || 0.0;
+    let mut timer = Timer::new(&clock);
+    let (mapping, _, (logits, _)) =
+        network_pass(model, scan, roi, device, &mut timer, &mut ()).await?;
+    let probabilities = class_probabilities(logits, &mapping).await?;
+    Ok(probabilities_to_scan(
+        &probabilities,
+        &mapping,
+        scan.dims,
+        scan.affine,
+    ))
+}
+
+/// [`voxel_segmentation_async`] of the whole scan, blocking.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn voxel_segmentation(
+    model: &Model,
+    scan: &ImageVolume,
+    device: &Device,
+) -> Result<LabelVolume, ReconstructError> {
+    burn::tensor::read_sync(voxel_segmentation_async(model, scan, None, device))
 }
 
 /// `mesh` with outward normals. The losses do not see the winding (Chamfer, and normal

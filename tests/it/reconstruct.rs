@@ -382,6 +382,13 @@ fn shipped_heart_pair_finds_the_heart_inside_a_torso() {
         let p = generate(Organ::Heart, seed, &options).unwrap();
         let rec = reconstruct(&model, &p.image, &device).unwrap();
         let seg = rec.segmentation_on_scan(&p.image);
+        // The segmentation alone (what a voxels-only model gives) is the same pass: the
+        // localiser's search, the recentred box, the crop, the same probabilities.
+        let alone = printmesh::reconstruct::voxel_segmentation(&model, &p.image, &device).unwrap();
+        assert!(
+            alone == seg,
+            "body seed {seed}: the segmentation alone differs"
+        );
         let dice = part_dice(&rec.mesh, &seg, &p.labels).unwrap();
         let mesh: Vec<f64> = dice.iter().map(|d| d.mesh.unwrap_or(0.0)).collect();
         println!("body seed {seed}: mesh Dice LV/RV/LA/RA {mesh:.3?}");

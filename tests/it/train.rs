@@ -502,6 +502,53 @@ fn voxels_only_training_moves_the_unet_alone_and_its_weights_give_no_mesh() {
         panic!("weights trained for voxels only gave a mesh");
     };
     assert!(e.to_string().contains("voxels only"), "{e}");
+    // Its segmentation alone it gives: on the scan's grid, labels of its parts.
+    let seg = printmesh::reconstruct::voxel_segmentation(&model, &p.image, &device).unwrap();
+    assert_eq!((seg.dims, seg.affine), (p.image.dims, p.image.affine));
+    assert!(seg.data.iter().all(|&l| l <= 2));
+    // `printmesh eval` scores it as a voxel result; the derived methods (the voxel baseline)
+    // still come from the first mesh model, listed after it.
+    let eval_dir = tempfile::tempdir().unwrap();
+    let config = printmesh::evaluation::EvalConfig::from_json(&format!(
+        r#"{{"organ": "hippocampus", "points_per_class": 500, "output_dir": {:?},
+            "dataset": {{"layout": {{"kind": "synthetic", "organ": "hippocampus", "count": 1, "first_seed": 1001}}}}}}"#,
+        eval_dir.path()
+    ))
+    .unwrap();
+    let models = vec![
+        (
+            "plain U-Net".to_string(),
+            printmesh::reconstruct::Model::from_bytes(&bytes, &device).unwrap(),
+        ),
+        (
+            "printmesh".to_string(),
+            printmesh::reconstruct::service::shipped_model(Organ::Hippocampus, &device).unwrap(),
+        ),
+    ];
+    let ev =
+        printmesh::evaluation::evaluate(&config, &models, &device, &|| 0.0, &mut |_| {}).unwrap();
+    // The 4-step U-Net marks far more than a hippocampus on this case: a result the
+    // evaluation records under its name, as it does for a mesh model that misses.
+    let scored: Vec<&str> = ev.rows.iter().map(|r| r.method.as_str()).collect();
+    let missed: Vec<&str> = ev.failures.iter().map(|f| f.method.as_str()).collect();
+    assert_eq!(
+        (scored.as_slice(), missed.as_slice()),
+        (
+            ["printmesh", printmesh::evaluation::VOXEL_BASELINE].as_slice(),
+            ["plain U-Net"].as_slice()
+        ),
+        "{:?}",
+        ev.failures
+    );
+    assert!(
+        ev.failures[0].message.contains("was not found"),
+        "{:?}",
+        ev.failures
+    );
+    // The voxel baseline is the shipped model's (good), not the plain U-Net's.
+    let d: Vec<f64> = ev.rows[1].metrics.dice.iter().flatten().copied().collect();
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    assert!(d.len() == 2 && mean > 0.7, "{d:?}");
     // It is accepted as the localiser of a model of the same organ.
     let shipped = printmesh::reconstruct::service::shipped_model(Organ::Hippocampus, &device)
         .unwrap()
