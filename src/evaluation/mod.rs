@@ -310,6 +310,30 @@ pub fn evaluate(
         };
         for (k, (name, model)) in models.iter().enumerate() {
             let t0 = clock();
+            let derived = Some(k) == first_mesh_model;
+            // A model that finds no organ on the case fails its own method and those derived
+            // from it; any other error stops the evaluation.
+            let mut methods = vec![name.clone()];
+            if derived && config.untangled {
+                methods.push(format!("{name} + untangle"));
+            }
+            if derived && config.fitted {
+                methods.push(format!("{name} + fit"));
+            }
+            if derived && config.voxel_baseline {
+                methods.push(VOXEL_BASELINE.to_string());
+            }
+            let mut missed = |e: ReconstructError| match e {
+                ReconstructError::NothingFound(_) | ReconstructError::RegionImplausible { .. } => {
+                    failures.extend(methods.iter().map(|method| Failure {
+                        case: case.id.clone(),
+                        method: method.clone(),
+                        message: e.to_string(),
+                    }));
+                    Ok(())
+                }
+                e => Err(EvalError::in_case(&case.id)(e)),
+            };
             if !model.meta.model.mesh_trained {
                 // Voxels-only weights (a plain U-Net): their segmentation, meshed.
                 match voxel_segmentation(model, &image, device) {
@@ -317,43 +341,16 @@ pub fn evaluate(
                         let mesh = extract(&seg, &spec).map_err(EvalError::in_case(&case.id))?;
                         push(name, &mesh, clock() - t0)?;
                     }
-                    Err(
-                        e @ (ReconstructError::NothingFound(_)
-                        | ReconstructError::RegionImplausible { .. }),
-                    ) => failures.push(Failure {
-                        case: case.id.clone(),
-                        method: name.clone(),
-                        message: e.to_string(),
-                    }),
-                    Err(e) => return Err(EvalError::in_case(&case.id)(e)),
+                    Err(e) => missed(e)?,
                 }
                 continue;
             }
-            let derived = Some(k) == first_mesh_model;
             let rec = match reconstruct(model, &image, device) {
                 Ok(rec) => rec,
-                Err(
-                    e @ (ReconstructError::NothingFound(_)
-                    | ReconstructError::RegionImplausible { .. }),
-                ) => {
-                    let mut methods = vec![name.clone()];
-                    if derived && config.untangled {
-                        methods.push(format!("{name} + untangle"));
-                    }
-                    if derived && config.fitted {
-                        methods.push(format!("{name} + fit"));
-                    }
-                    if derived && config.voxel_baseline {
-                        methods.push(VOXEL_BASELINE.to_string());
-                    }
-                    failures.extend(methods.into_iter().map(|method| Failure {
-                        case: case.id.clone(),
-                        method,
-                        message: e.to_string(),
-                    }));
+                Err(e) => {
+                    missed(e)?;
                     continue;
                 }
-                Err(e) => return Err(EvalError::in_case(&case.id)(e)),
             };
             let seconds = clock() - t0;
             push(name, &rec.mesh, seconds)?;

@@ -539,7 +539,7 @@ mod tests {
     }
 
     #[test]
-    fn a_mesh_too_small_grows_to_the_parts_the_probabilities_show_walls_kept() {
+    fn a_mesh_too_small_grows_to_the_parts_the_probabilities_show_walls_with_them() {
         // The truth is the template 15 % larger: every part 52 % larger in volume.
         let (mut mesh, probabilities) = heart_and_probabilities(40.0, 46.0);
         let (truth, _) = heart_and_probabilities(46.0, 46.0);
@@ -553,15 +553,31 @@ mod tests {
         assert_eq!(mesh.face_class, before.face_class);
         mesh.validate().unwrap();
         assert!(self_intersections(&mesh.positions, &mesh.triangles).is_empty());
-        for ((start, fitted), wanted) in part_volumes(&before)
-            .iter()
-            .zip(part_volumes(&mesh))
-            .zip(part_volumes(&truth))
-        {
-            assert!(*start < 0.7 * wanted, "{start} {wanted}");
+        let parts = [&before, &mesh, &truth].map(part_volumes);
+        assert_grew_to("part, mm³", &parts, 0.7, 0.12);
+        // Every wall starts 24 % short of the truth's area: the seams must travel across the
+        // outer surfaces for the walls to reach it. They end within a voxel of the truth's
+        // seams, which on this 3.5 mm grid is 20 % of a wall's area.
+        let walls = [&before, &mesh, &truth].map(wall_areas);
+        assert_grew_to("wall, mm²", &walls, 0.8, 0.2);
+    }
+
+    /// Each of the `[start, fitted, wanted]` values started below `short` × wanted and was
+    /// fitted to within `tolerance` of it.
+    fn assert_grew_to(
+        what: &str,
+        [start, fitted, wanted]: &[Vec<f64>; 3],
+        short: f64,
+        tolerance: f64,
+    ) {
+        for ((s, f), w) in start.iter().zip(fitted).zip(wanted) {
             assert!(
-                (fitted / wanted - 1.0).abs() < 0.12,
-                "fitted {fitted:.0} mm³ against {wanted:.0} (started at {start:.0})"
+                *s < short * w,
+                "{what}: started at {s:.0}, the truth {w:.0}"
+            );
+            assert!(
+                (f / w - 1.0).abs() < tolerance,
+                "{what}: fitted {f:.0} against {w:.0} (started at {s:.0})"
             );
         }
     }
@@ -606,25 +622,6 @@ mod tests {
                     .sum()
             })
             .collect()
-    }
-
-    #[test]
-    fn walls_grow_with_their_parts() {
-        // A template 15 % too small has every wall 24 % short of the truth's area: the seams
-        // must travel across the outer surfaces for the walls to reach it. They end within a
-        // voxel of the truth's seams, which on this 3.5 mm grid is 20 % of a wall's area.
-        let (mut mesh, probabilities) = heart_and_probabilities(40.0, 46.0);
-        let (truth, _) = heart_and_probabilities(46.0, 46.0);
-        let start = wall_areas(&mesh);
-        fit_to_probabilities(&mut mesh, &probabilities, FIT_PASSES);
-        for ((before, after), wanted) in start.iter().zip(wall_areas(&mesh)).zip(wall_areas(&truth))
-        {
-            assert!(*before < 0.8 * wanted, "{before} {wanted}");
-            assert!(
-                (after / wanted - 1.0).abs() < 0.2,
-                "wall {after:.0} mm² against {wanted:.0} (started at {before:.0})"
-            );
-        }
     }
 
     #[test]
