@@ -1,6 +1,6 @@
 //! The training configuration (JSON, unknown fields refused).
 
-use crate::dataset::{DatasetConfig, Layout};
+use crate::dataset::{Case, DatasetConfig, Layout};
 use crate::loss::LossWeights;
 use crate::phantom::OrganPhantom;
 use crate::template::{Organ, TemplateSpec};
@@ -27,6 +27,12 @@ pub struct TrainConfig {
     /// The cases. Default: 16 synthetic phantoms of `organ` (seeds 0..16).
     #[serde(default)]
     pub dataset: Option<DatasetConfig>,
+    /// More training cases, after `dataset`'s (whose last `validation_cases` stay the
+    /// validation set; none of these is used for validation): e.g. phantoms beside cases
+    /// made from a real label map, so one model learns both. Their case ids are prefixed
+    /// `extraK_` (K from 1), so two datasets may share seeds or file names. Default none.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub extra_datasets: Vec<DatasetConfig>,
     /// Network input grid `[x, y, z]`, each side `>= 4` and divisible by
     /// `2^(unet_levels-1)`. Default `[32, 32, 32]`.
     #[serde(default = "default_grid")]
@@ -229,6 +235,28 @@ impl TrainConfig {
         })
     }
 
+    /// The training and validation cases: `dataset`'s, its last `validation_cases` held out
+    /// for validation, then every case of `extra_datasets` for training (ids prefixed
+    /// `extraK_`).
+    pub fn cases(&self) -> Result<(Vec<Case>, Vec<Case>), TrainError> {
+        let mut train = self.dataset().cases()?;
+        if self.validation_cases >= train.len() {
+            return Err(TrainError::Config(format!(
+                "validation_cases = {} leaves no training case (the dataset has {})",
+                self.validation_cases,
+                train.len()
+            )));
+        }
+        let validation = train.split_off(train.len() - self.validation_cases);
+        for (k, d) in self.extra_datasets.iter().enumerate() {
+            train.extend(d.cases()?.into_iter().map(|c| Case {
+                id: format!("extra{}_{}", k + 1, c.id),
+                ..c
+            }));
+        }
+        Ok((train, validation))
+    }
+
     /// The template spec: `template`, or the organ's preset.
     pub fn template_spec(&self) -> Result<TemplateSpec, TrainError> {
         match &self.template {
@@ -380,24 +408,26 @@ impl TrainConfig {
                 return bad(format!("loss_weights.{name} = {v} must be finite and >= 0"));
             }
         }
-        if let Some(DatasetConfig {
-            layout: Layout::Synthetic { organ, count, .. },
-            ..
-        }) = &self.dataset
-        {
+        let datasets = self.dataset.iter().map(|d| ("dataset".to_string(), d));
+        let extra = (self.extra_datasets.iter().enumerate())
+            .map(|(k, d)| (format!("extra_datasets[{k}]"), d));
+        for (name, d) in datasets.chain(extra) {
+            let Layout::Synthetic { organ, count, .. } = &d.layout else {
+                continue;
+            };
             if *organ != self.organ {
                 return bad(format!(
-                    "dataset is synthetic {} but organ is {}",
+                    "{name} is synthetic {} but organ is {}",
                     organ.name(),
                     self.organ.name()
                 ));
             }
             if *count == 0 {
-                return bad("dataset.layout.count must be >= 1".into());
+                return bad(format!("{name}.layout.count must be >= 1"));
             }
             // The cases are listed before training: a count is memory.
             if let Err(e) = Layout::check_count(*count) {
-                return bad(e.to_string());
+                return bad(format!("{name}: {e}"));
             }
         }
         if self.output_dir.as_os_str().is_empty() {

@@ -354,15 +354,7 @@ impl Trainer {
         .map_err(|e| TrainError::Template(e.to_string()))?;
         let classes = template.mesh.classes.clone();
         let parts = classes.parts().count();
-        let mut cases = config.dataset().cases()?;
-        if config.validation_cases >= cases.len() {
-            return Err(TrainError::Config(format!(
-                "validation_cases = {} leaves no training case (the dataset has {})",
-                config.validation_cases,
-                cases.len()
-            )));
-        }
-        let val_cases = cases.split_off(cases.len() - config.validation_cases);
+        let (cases, val_cases) = config.cases()?;
         let topology = DecoderTopology::new(&template.mesh, config.decoder_stages, &device)
             .map_err(|e| TrainError::Config(e.to_string()))?;
         let supervised = supervised_classes(&classes);

@@ -92,6 +92,64 @@ fn csv_rows(dir: &Path) -> Vec<Vec<String>> {
         .collect()
 }
 
+/// `extra_datasets` add training cases after the dataset's own, under prefixed ids (the
+/// same seeds twice are two cases), and never a validation case; a wrong organ there is
+/// named by its place in the list.
+#[test]
+fn extra_datasets_train_beside_the_dataset_and_never_validate() {
+    let _rng = crate::common::burn_rng_exclusive();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = tiny(dir.path(), 3, 8);
+    cfg.validation_cases = 1;
+    cfg.validation_every = 8;
+    let extra = |organ: &str, count: u64| -> printmesh::dataset::DatasetConfig {
+        serde_json::from_str(&format!(
+            r#"{{"layout": {{"kind": "synthetic", "organ": "{organ}", "count": {count},
+                 "options": {{"grid": [32, 32, 32], "context": 2.0}}}}}}"#
+        ))
+        .unwrap()
+    };
+    cfg.extra_datasets = vec![extra("hippocampus", 2)];
+    let (train_cases, validation) = cfg.cases().unwrap();
+    let ids = |cases: &[printmesh::dataset::Case]| -> Vec<String> {
+        cases.iter().map(|c| c.id.clone()).collect()
+    };
+    assert_eq!(
+        ids(&train_cases),
+        [
+            "hippocampus_0",
+            "hippocampus_1",
+            "extra1_hippocampus_0",
+            "extra1_hippocampus_1"
+        ]
+    );
+    assert_eq!(ids(&validation), ["hippocampus_2"]);
+    // The extra cases are the phantoms of their own options, not the dataset's.
+    let printmesh::dataset::CaseSource::Phantom { options, .. } = &train_cases[2].source else {
+        panic!("a phantom case");
+    };
+    assert_eq!(options.context, 2.0);
+    let back = TrainConfig::from_json(&cfg.to_json()).unwrap();
+    assert_eq!(back.extra_datasets, cfg.extra_datasets);
+
+    let t = train(cfg.clone(), Start::New, &mut Recorder::default()).unwrap();
+    let trained: std::collections::BTreeSet<&str> = t.log.iter().map(|r| r.case.as_str()).collect();
+    println!("cases trained on: {trained:?}");
+    assert!(
+        trained.iter().any(|c| c.starts_with("extra1_")),
+        "{trained:?}"
+    );
+    assert!(!trained.contains("hippocampus_2"), "{trained:?}");
+    assert_eq!(t.validation.last().map(|v| v.cases), Some(1));
+
+    cfg.extra_datasets.push(extra("heart", 1));
+    let err = cfg.validate().unwrap_err().to_string();
+    assert!(
+        err.contains("extra_datasets[1] is synthetic heart but organ is hippocampus"),
+        "{err}"
+    );
+}
+
 #[test]
 fn tiny_run_logs_finite_losses_validates_and_checkpoints() {
     let _rng = crate::common::burn_rng_exclusive();
