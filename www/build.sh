@@ -37,4 +37,4 @@ printf 'www/pkg: %s bytes raw, %s bytes gzip -9\n' "$(stat -c %s "$wasm")" "$(gz
 # that the page fetches on first use (www/worker.js). Half the bytes; the accuracy cost is in
 # www/README.md ("Size and speed").
 node www/tools/f16.mjs www/models models/heart.safetensors models/heart_localiser.safetensors \
-  models/hippocampus.safetensors models/lungs.safetensors
+  models/hippocampus.safetensors models/hippocampus_localiser.safetensors models/lungs.safetensors

@@ -9,8 +9,11 @@
 #   results/real/colin27_hippocampus.sh [WEIGHTS.safetensors[,LOCALISER.safetensors] | shipped ...]
 #
 # Rows per weights (default: the shipped model): `--roi` = each side's AAL box + 10 % (as a user
-# would draw it), and the whole head given with `--organ hippocampus` only (the model reconstructs
-# one hippocampus: that row is scored against the side the mesh lies in, by its centroid's x).
+# would draw it), the right side's box + 40 % (drawn loosely), and the whole head given with
+# `--organ hippocampus` only (the model reconstructs one hippocampus: that row is scored against
+# the side the mesh lies in, by its centroid's x), and the right half of the head (x >= -5 mm)
+# with `--organ hippocampus` only: localisation in a field that holds only the held-out side. The shipped model trained on cases made from
+# Colin27's LEFT hemisphere (models/colin27_cases.py); the right one it never saw.
 set -euo pipefail
 source "$(dirname "$0")/weights_args.sh"
 cd "$(dirname "$0")/../.."
@@ -20,30 +23,46 @@ data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}/mricron-data"
 work="$(mktemp -d)"; trap 'rm -rf "$work"' EXIT
 scan="$data/ch2.nii.gz"
 
-python3 - "$data/aal.nii.gz" "$work" <<'PY'
+python3 - "$data/aal.nii.gz" "$scan" "$work" <<'PY'
 import sys
 import nibabel as nib, numpy as np
 aal = nib.load(sys.argv[1])
 labels = np.asarray(aal.dataobj)
 for value, side in ((37, "left"), (38, "right")):
     nib.save(nib.Nifti1Image((labels == value).astype(np.uint8), aal.affine),
-             f"{sys.argv[2]}/{side}.nii.gz")
+             f"{sys.argv[3]}/{side}.nii.gz")
+# The right half of the head (x >= -5 mm, RAS): a field of view as large as a hemisphere that
+# holds only the held-out hippocampus, with its mask on the same grid.
+t1 = nib.load(sys.argv[2])
+i0 = int(round((-5.0 - t1.affine[0, 3]) / t1.affine[0, 0]))
+half = t1.affine.copy()
+half[0, 3] += i0 * t1.affine[0, 0]
+nib.save(nib.Nifti1Image(np.asarray(t1.dataobj)[i0:], half), f"{sys.argv[3]}/right_half_scan.nii.gz")
+nib.save(nib.Nifti1Image((labels[i0:] == 38).astype(np.uint8), half),
+         f"{sys.argv[3]}/right_half_mask.nii.gz")
 PY
 for side in left right; do
   python3 tests/tools/mask_box.py "$work/$side.nii.gz" > "$work/$side.roi"
 done
+python3 tests/tools/mask_box.py "$work/right.nii.gz" 0.4 > "$work/right_loose.roi"
 
 # One run per weights, input and mask; runs.tsv: weights, input, mask side, exit status, seconds.
 n=0
 for i in "${!given[@]}"; do
   read -r -a wargs <<< "${model_args[$i]}"
-  for input in left right whole; do
-    args=(); [ "$input" = whole ] || args=(--roi "$(cat "$work/$input.roi")")
+  for input in left right right_loose right_half whole; do
+    args=(); input_scan="$scan"
+    case "$input" in
+      whole) ;;
+      right_half) input_scan="$work/right_half_scan.nii.gz" ;;
+      *) args=(--roi "$(cat "$work/$input.roi")") ;;
+    esac
     for side in left right; do
-      [ "$input" = whole ] || [ "$input" = "$side" ] || continue
+      [ "$input" = whole ] || [ "${input%%_*}" = "$side" ] || continue
+      mask="$work/$side.nii.gz"; [ "$input" = right_half ] && mask="$work/right_half_mask.nii.gz"
       t0=$SECONDS; rc=0
-      "$bin" reconstruct "$scan" --organ hippocampus "${wargs[@]}" "${args[@]}" \
-        --organ-mask "$work/$side.nii.gz" -o "$work/run$n.glb" > "$work/run$n.log" 2>&1 || rc=$?
+      "$bin" reconstruct "$input_scan" --organ hippocampus "${wargs[@]}" "${args[@]}" \
+        --organ-mask "$mask" -o "$work/run$n.glb" > "$work/run$n.log" 2>&1 || rc=$?
       printf '%s\t%s\t%s\t%s\t%s\n' "${given[$i]}" "$input" "$side" "$rc" "$((SECONDS - t0))" >> "$work/runs.tsv"
       n=$((n + 1))
     done
@@ -68,7 +87,10 @@ for value, side in ((37, "left"), (38, "right")):
     idx = np.argwhere(labels == value)
     mask[side] = {"centroid": (aal.affine @ np.append(idx.mean(0), 1))[:3],
                   "ml": len(idx) * abs(np.linalg.det(aal.affine[:3, :3])) / 1000}
-rois = {s: open(os.path.join(work, f"{s}.roi")).read().strip() for s in ("left", "right")}
+rois = {s: open(os.path.join(work, f"{s}.roi")).read().strip()
+        for s in ("left", "right", "right_loose")}
+ROI_NAME = {"left": "left AAL box + 10 %", "right": "right AAL box + 10 %",
+            "right_loose": "right AAL box + 40 %, drawn loosely"}
 
 runs = [line.rstrip("\n").split("\t") for line in open(os.path.join(work, "runs.tsv"))]
 rows = []
@@ -81,8 +103,9 @@ for n, (weights, inp, side, rc, secs) in enumerate(runs):
         mesh_side = "left" if np.mean([c[0] for c in cen.values()]) < 0 else "right"
         if side != mesh_side:
             continue
-    label = (f"`--roi {rois[inp]}` ({inp} AAL box + 10 %)" if inp != "whole"
-             else "whole head, `--organ hippocampus` only")
+    label = {"whole": "whole head, `--organ hippocampus` only",
+             "right_half": "the right half of the head (x ≥ −5 mm), `--organ hippocampus` only"
+             }.get(inp) or f"`--roi {rois[inp]}` ({ROI_NAME[inp]})"
     if weights != "shipped":
         label = f"`{weights}`: {label}"
     if rc != "0":
@@ -104,8 +127,17 @@ for n, (weights, inp, side, rc, secs) in enumerate(runs):
 
 print("""# The shipped hippocampus model on a real T1 brain (Colin27, AAL hippocampi)
 
-Written by `results/real/colin27_hippocampus.sh` (issue 12, item 6). Never used in training or
-tuning.
+Written by `results/real/colin27_hippocampus.sh` (issue 12, item 6).
+
+**Held out: the right hippocampus only.** The shipped hippocampus model and its localiser were
+trained on cases made from this brain's LEFT hemisphere (`models/colin27_cases.py`: its T1 and
+AAL's left hippocampus, deformed and re-imaged; no case shows a voxel right of the midline), so
+the left rows are a training case. The right hippocampus (AAL 38) and the right hemisphere's
+image were never in training: a hippocampus the model never saw, of the same subject and scan.
+It was looked at once while the recipe was chosen: a first model trained on these cases alone
+did well on the right side's box but grew on looser boxes (on both sides), which is why the
+shipped model also sees whole cases (`full_view_fraction`, results/hippocampus/colin27/). The
+whole-head rows show both hemispheres.
 
 **Scan.** Colin27 (`ch2.nii.gz` of Debian's `mricron-data`): a real T1-weighted MR of one
 subject (the average of 27 scans), 181 × 217 × 181 voxels at 1 mm, stored RAS. **Reference:**

@@ -14,6 +14,9 @@ static HIPPOCAMPUS: &[u8] = include_bytes!("../../models/hippocampus.safetensors
 static LUNGS: &[u8] = include_bytes!("../../models/lungs.safetensors");
 #[cfg(not(target_arch = "wasm32"))]
 static HEART_LOCALISER: &[u8] = include_bytes!("../../models/heart_localiser.safetensors");
+#[cfg(not(target_arch = "wasm32"))]
+static HIPPOCAMPUS_LOCALISER: &[u8] =
+    include_bytes!("../../models/hippocampus_localiser.safetensors");
 
 /// The shipped weights file of `organ`, if one ships.
 #[cfg(not(target_arch = "wasm32"))]
@@ -32,7 +35,8 @@ pub fn default_weights(organ: Organ) -> Option<&'static [u8]> {
 pub fn default_localiser(organ: Organ) -> Option<&'static [u8]> {
     match organ {
         Organ::Heart => Some(HEART_LOCALISER),
-        Organ::Hippocampus | Organ::Lungs => None,
+        Organ::Hippocampus => Some(HIPPOCAMPUS_LOCALISER),
+        Organ::Lungs => None,
     }
 }
 
@@ -41,7 +45,7 @@ pub fn default_localiser(organ: Organ) -> Option<&'static [u8]> {
 pub fn shipped_files(organ: Organ) -> &'static [&'static str] {
     match organ {
         Organ::Heart => &["heart", "heart_localiser"],
-        Organ::Hippocampus => &["hippocampus"],
+        Organ::Hippocampus => &["hippocampus", "hippocampus_localiser"],
         Organ::Lungs => &["lungs"],
     }
 }

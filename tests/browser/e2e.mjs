@@ -99,15 +99,15 @@ const TOL_FRACTION_WITHIN_005 = 0.99;
 // The page fetches its shipped models (the wasm embeds none): www/models/NAME.safetensors,
 // f16 copies of models/NAME.safetensors made by www/build.sh (www/tools/f16.mjs). The native
 // CLI embeds the f32 originals; every native reference here is reconstructed with the page's
-// f16 files instead (--weights, and --localiser for the heart, as the shipped heart model
-// has), so the comparisons below measure the page against native on the same weights, not
+// f16 files instead (--weights, and --localiser for the heart and the hippocampus, as their
+// shipped models have), so the comparisons below measure the page against native on the same weights, not
 // the f16 rounding (which moves vertices by up to 0.02 mm on the heart phantom, 0.12 mm on
 // the lungs: www/README.md).
-const SHIPPED_MODELS = ['heart', 'heart_localiser', 'hippocampus', 'lungs'];
+const SHIPPED_MODELS = ['heart', 'heart_localiser', 'hippocampus', 'hippocampus_localiser', 'lungs'];
 const modelPath = (name) => join(REPO, 'www', 'models', `${name}.safetensors`);
 const PAGE_MODELS = {
   heart: ['--weights', modelPath('heart'), '--localiser', modelPath('heart_localiser')],
-  hippocampus: ['--weights', modelPath('hippocampus')],
+  hippocampus: ['--weights', modelPath('hippocampus'), '--localiser', modelPath('hippocampus_localiser')],
 };
 // The two-series DICOM folder (the series picker): these files of patient27 get their own
 // Series Instance UID, the others have none.

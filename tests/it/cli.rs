@@ -423,9 +423,9 @@ fn fit_writes_a_mesh_closer_to_the_truth_with_the_same_triangles() {
 }
 
 /// When the organ is not found, `--segmentation` gets what the network marked instead, on
-/// the scan's grid, and the message says where it is. A hippocampus inside a whole head is a
-/// field of view the shipped whole-view model never saw: it deforms its template across the
-/// head, and the mesh is far larger than any hippocampus in training.
+/// the scan's grid, and the message says where it is. In this phantom head (seed 1000, field
+/// of view up to 3× the hippocampus) the shipped localiser marks a region a fifth of a
+/// hippocampus's size (about 10 mm across), and the size check refuses it.
 #[test]
 fn not_found_writes_what_the_network_marked() {
     use printmesh::volume::{ReadOptions, read_volume_path};

@@ -40,7 +40,7 @@ shown here either.
 Writes MSD Task04's layout (imagesTr/hippocampus_NNN.nii.gz, labelsTr/...), read by
 `"layout": {"kind": "msd_hippocampus"}`. Needs numpy, scipy and nibabel.
 
-    make_cases.py [--heads] OUT_DIR [COUNT]
+    models/colin27_cases.py [--heads] OUT_DIR [COUNT]
 """
 
 import os
