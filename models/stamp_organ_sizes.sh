@@ -1,18 +1,19 @@
 #!/usr/bin/env bash
 # Records the organ sizes seen in training (preprocessing.organ_size_mm: the smallest and largest
 # side of the labels' world box, over the training cases) in the weights files of models trained
-# before `printmesh train` recorded them (hippocampus, lungs). Only the header's metadata changes:
+# before `printmesh train` recorded them (the lungs; and the hippocampus model since replaced). Only the header's metadata changes:
 # the tensors' bytes stay as they are. The sizes are those `train` computes
 # (LoadedCase::organ_size_mm, rounded to 0.01 mm), here from the same phantoms (seeds 0-59 of
 # the configs' 64, the last 4 being validation), written by `printmesh phantom` and measured with
 # nibabel; checked by reproducing the heart model's recorded [110.08, 135.15] from its phantoms.
-# Usage: models/stamp_organ_sizes.sh [organ ...]   (default: hippocampus lungs)
+# Usage: models/stamp_organ_sizes.sh [organ ...]   (default: lungs; the hippocampus model trained
+# since records its own)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --locked --bin printmesh
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-for organ in "${@:-hippocampus lungs}"; do
+for organ in "${@:-lungs}"; do
   for o in $organ; do
     ./target/debug/printmesh phantom --organ "$o" --seed 0 --count 60 -o "$work/$o" >/dev/null
     python3 - "$work/$o/$o" 60 "models/$o.safetensors" <<'PY'

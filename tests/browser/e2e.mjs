@@ -1821,8 +1821,8 @@ async function main(ctx) {
   ctx.phantomPath = join(phDir, ctx.phantomName);
   if (!check('native', 'phantom --organ heart --seed 1 (a real .nii.gz)', ph.code === 0 && existsSync(ctx.phantomPath), `${fmt(ph.seconds, 2)} s, ${(await readdir(phDir).catch(() => [])).join(' ')}`)) return;
   ctx.phantomGz = await readFile(ctx.phantomPath);
-  // A hippocampus inside a whole head: a field of view the whole-view model never saw, which it
-  // deforms its template across ("not found"; the page then shows what it marked).
+  // A hippocampus inside a phantom head whose localiser pass marks a region a fifth of a
+  // hippocampus's size ("not found"; the page then shows what it marked).
   const head = await run(BIN, ['phantom', '--organ', 'hippocampus', '--seed', '1000', '--context', '3', '-o', phDir, '--force']);
   ctx.headPath = join(phDir, 'hippocampus_1000_image.nii.gz');
   if (!check('native', 'phantom --organ hippocampus --seed 1000 --context 3', head.code === 0 && existsSync(ctx.headPath), head.stderr.trim())) ctx.headPath = null;

@@ -556,13 +556,16 @@ fn a_found_region_of_implausible_size_is_not_the_organ() {
 
 /// A whole-view model that sees the hippocampus inside a whole head (a field of view it never
 /// saw in training) deforms its template across the head: the mesh, far larger than any
-/// hippocampus in training, is reported as "not found" instead of returned. The shipped model
-/// records the sizes its training phantoms had (models/stamp_organ_sizes.sh).
+/// hippocampus in training, is reported as "not found" instead of returned. The model is the
+/// hippocampus model shipped before the one trained on Colin27 too (results/hippocampus/):
+/// a whole-view model, its organ sizes recorded by models/stamp_organ_sizes.sh.
 #[test]
 fn a_mesh_far_larger_than_the_organ_is_not_the_organ() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
-    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+    let path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("results/hippocampus/previous.safetensors");
+    let model = Model::from_bytes(&std::fs::read(path).unwrap(), &device).unwrap();
     assert_eq!(model.meta.preprocessing.crop, Crop::Full);
     let [_, largest] = model
         .meta
