@@ -312,12 +312,16 @@ async function reconstruct() {
 
 /**
  * The organ was not found: the slice views show what the network marked instead, over the
- * scan, and the message says so (the overlay checkbox hides them).
+ * scan, at the slices that hold most of it, and the message says so (the overlay checkbox
+ * hides them).
  */
 function showMarks(err) {
   try {
     const marked = app.volume.with_marks(err.marks);
     slices.setReconstruction(marked);
+    // The middle slices may miss a small marked region: show the slices that hold most of it.
+    const busiest = marked.busiest_slices();
+    if (busiest) slices.goTo(Array.from(busiest));
     dropMarks();
     app.marked = marked;
     err.message += ' The slice views show what the network marked instead, in magenta.';

@@ -294,6 +294,35 @@ fn draw_line(image: &mut SliceImage, a: (f64, f64), b: (f64, f64), colour: [u8; 
     }
 }
 
+/// Along each voxel axis, the slice holding the most labelled (non-zero) voxels of `labels`
+/// (the first such slice on a tie), or `None` when nothing is labelled: where the views must
+/// look to show a small region (what the network marked in a scan where it found no organ),
+/// which the middle slices usually miss.
+pub fn busiest_slices(labels: &LabelVolume) -> Option<[usize; 3]> {
+    let [ni, nj, nk] = labels.dims;
+    let mut counts = [vec![0usize; ni], vec![0usize; nj], vec![0usize; nk]];
+    for (n, &v) in labels.data.iter().enumerate() {
+        if v != 0 {
+            let (i, j, k) = (n % ni, (n / ni) % nj, n / (ni * nj));
+            counts[0][i] += 1;
+            counts[1][j] += 1;
+            counts[2][k] += 1;
+        }
+    }
+    let busiest = |c: &[usize]| {
+        // max_by_key keeps the last maximum: search the reversed indices for the first.
+        (0..c.len())
+            .rev()
+            .max_by_key(|&s| c[s])
+            .filter(|&s| c[s] > 0)
+    };
+    Some([
+        busiest(&counts[0])?,
+        busiest(&counts[1])?,
+        busiest(&counts[2])?,
+    ])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,6 +348,21 @@ mod tests {
             ImageVolume::new(dims, data, affine).unwrap(),
             LabelVolume::new(dims, labels, affine).unwrap(),
         )
+    }
+
+    #[test]
+    fn the_busiest_slices_hold_the_most_marks_and_nothing_marked_has_none() {
+        let (_, mut labels) = scan_and_labels();
+        // The box i 5..10, j 4..8, k 3..6 has as many marks in each of its slices: the first.
+        assert_eq!(busiest_slices(&labels), Some([5, 4, 3]));
+        // Three more marks in slice i 8 (at j 12, k 3..6): i 8 now leads; j and k keep theirs.
+        for k in 3..6 {
+            let n = 8 + 20 * (12 + 16 * k);
+            labels.data[n] = 2;
+        }
+        assert_eq!(busiest_slices(&labels), Some([8, 4, 3]));
+        labels.data.iter_mut().for_each(|v| *v = 0);
+        assert_eq!(busiest_slices(&labels), None);
     }
 
     #[test]

@@ -8,7 +8,7 @@ use super::input::Volume;
 use super::session::SliceImage;
 use super::{ErrorKind, js_error};
 use crate::view::region::{self, format_box};
-use crate::view::slices::{Overlay, render_slice};
+use crate::view::slices::{Overlay, busiest_slices, render_slice};
 use crate::volume::LabelVolume;
 use crate::volume::orientation::WorldBox;
 use crate::volume::preprocess::VoxelBox;
@@ -152,6 +152,13 @@ impl MarkedScan {
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
         slice_count(&self.volume, axis)
+    }
+
+    /// Along each voxel axis, the slice holding the most marks (`[i, j, k]`), for the views to
+    /// show them (the middle slices may miss a small marked region); `undefined` when nothing
+    /// is marked.
+    pub fn busiest_slices(&self) -> Option<Vec<usize>> {
+        busiest_slices(&self.marks).map(|s| s.to_vec())
     }
 
     /// Slice `index` along voxel axis `axis`, with the marks over it when `show_marks`

@@ -1114,7 +1114,9 @@ fn bad_configs_give_clear_errors() {
         "models/heart.json",
         "models/heart_localiser.json",
         "models/hippocampus.json",
+        "models/hippocampus_localiser.json",
         "models/lungs.json",
+        "results/hippocampus/colin27/mixed16.train.json",
         "results/heart/independent.train.json",
         "results/heart/no_walls.train.json",
     ] {

@@ -101,6 +101,15 @@ export class SliceViews {
     this.views.forEach((_, i) => this.draw(i));
   }
 
+  /** Moves the sliders to slice `indices[i]` along each axis (clamped) and draws them. */
+  goTo(indices) {
+    this.views.forEach((v, i) => {
+      const at = Math.min(Math.max(0, Number(indices[i]) || 0), Math.max(0, v.count - 1));
+      v.input.value = String(at);
+    });
+    this.drawAll();
+  }
+
   /** Draws axis `i` now (coalesced into one frame while a slider moves). */
   draw(i) {
     const v = this.views[i];
