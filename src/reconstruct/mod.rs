@@ -543,6 +543,18 @@ async fn network_pass(
                     let (roi, first, seg) = recentre(model, scan, guess, device).await?;
                     (Some(roi), first, seg)
                 }
+                // A box larger than any the model was trained on (drawn loosely) makes its
+                // first pass mark too much, and a crop around those marks frames more than the
+                // organ: the marks only say where to look, and the model's own passes search
+                // there with a box of the organ's size, as after a localiser.
+                (_, Some(user)) if too_loose(model, &user) => {
+                    let first = model.first_mapping(scan, Some(user))?;
+                    let (seg, _) = segment(model, scan, &first, device).await?;
+                    let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
+                    let guess = organ_sized(model, found);
+                    let (roi, first, seg) = recentre(model, scan, guess, device).await?;
+                    (Some(roi), first, seg)
+                }
                 _ => {
                     let first = model.first_mapping(scan, roi)?;
                     let (seg, _) = segment(model, scan, &first, device).await?;
@@ -701,12 +713,18 @@ async fn localise(
     scan: &ImageVolume,
     device: &Device,
 ) -> Result<WorldBox, ReconstructError> {
-    let pre = &model.meta.preprocessing;
     let first = localiser.first_mapping(scan, None)?;
     let (seg, _) = segment(localiser, scan, &first, device).await?;
     let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
     check_organ_size(model, found.extent().max_element(), MARKED)
         .map_err(|e| e.marking(&seg, &first, scan))?;
+    Ok(organ_sized(model, found))
+}
+
+/// A box of the organ's mean size in training (+ the crop margin) centred on `found`, or
+/// `found` with the margin when the model records no sizes.
+fn organ_sized(model: &Model, found: WorldBox) -> WorldBox {
+    let pre = &model.meta.preprocessing;
     let sized = match pre.organ_size_mm {
         Some([lo, hi]) => {
             let (centre, half) = ((found.lo + found.hi) * 0.5, DVec3::splat((lo + hi) * 0.25));
@@ -717,7 +735,24 @@ async fn localise(
         }
         None => found,
     };
-    Ok(sized.with_margin(pre.crop_margin))
+    sized.with_margin(pre.crop_margin)
+}
+
+/// How much larger than the largest box of its training a user's box may be before a
+/// `crop: labels` model searches it as a region instead of framing the organ in it.
+const LOOSE_BOX: f64 = 1.1;
+
+/// Whether `roi` is larger than any box the model saw in training (the largest organ with the
+/// crop margin on both sides, [`LOOSE_BOX`] times): only for isotropic crops of models that
+/// record their organ sizes.
+fn too_loose(model: &Model, roi: &WorldBox) -> bool {
+    let pre = &model.meta.preprocessing;
+    match (pre.resampling, pre.organ_size_mm) {
+        (Resampling::Isotropic, Some([_, largest])) => {
+            roi.extent().max_element() > LOOSE_BOX * largest * (1.0 + 2.0 * pre.crop_margin)
+        }
+        _ => false,
+    }
 }
 
 /// Most first passes of [`recentre`]: a bound on its cost, each pass being one resampling and

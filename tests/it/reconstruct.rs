@@ -398,6 +398,71 @@ fn shipped_heart_pair_finds_the_heart_inside_a_torso() {
     }
 }
 
+/// A box drawn far too loosely (the hippocampus's box grown by 150 % on every side: about
+/// twice as large as any box of training) is searched with a box of the hippocampus's size,
+/// not framed whole: the mesh matches the truth as it does with a tight box, and the
+/// network's last box is the organ's size. Framed whole, the same box gave Dice 0.54 / 0.65
+/// and a 67 mm network box (the release before this test).
+#[test]
+fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
+    use printmesh::volume::orientation::WorldBox;
+    use printmesh::volume::preprocess::VoxelBox;
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+    let options = PhantomOptions {
+        grid: Some([96; 3]),
+        context: 2.5,
+        random_appearance: 0.3,
+        ..PhantomOptions::default()
+    };
+    let p = generate(Organ::Hippocampus, 1004, &options).unwrap();
+    let [ni, nj, _] = p.labels.dims;
+    let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
+    for (n, _) in p.labels.data.iter().enumerate().filter(|(_, v)| **v != 0) {
+        let v = [n % ni, (n / ni) % nj, n / (ni * nj)];
+        for a in 0..3 {
+            lo[a] = lo[a].min(v[a]);
+            hi[a] = hi[a].max(v[a]);
+        }
+    }
+    let organ = WorldBox::of_voxels(&p.labels, VoxelBox { lo, hi });
+    let loose = organ.with_margin(1.5);
+    let [_, largest] = model.meta.preprocessing.organ_size_mm.unwrap();
+    assert!(
+        loose.extent().max_element() > 2.0 * largest,
+        "{:?}",
+        loose.extent()
+    );
+    let clock = || 0.0;
+    let rec = burn::tensor::read_sync(printmesh::reconstruct::reconstruct_async(
+        &model,
+        &p.image,
+        Some(loose),
+        &device,
+        &clock,
+        &mut (),
+    ))
+    .unwrap();
+    let seg = rec.segmentation_on_scan(&p.image);
+    let dice = part_dice(&rec.mesh, &seg, &p.labels).unwrap();
+    let searched = rec.mapping.world_box().extent().max_element();
+    println!(
+        "loose box {:.0} mm, network box {searched:.0} mm, organ {:.0} mm; mesh Dice {:?}",
+        loose.extent().max_element(),
+        organ.extent().max_element(),
+        dice.iter().map(|d| d.mesh).collect::<Vec<_>>()
+    );
+    assert!(
+        searched < 1.5 * organ.extent().max_element(),
+        "{searched} mm"
+    );
+    for d in &dice {
+        let m = d.mesh.unwrap_or(0.0);
+        assert!(m > 0.85, "{} mesh Dice {m}", d.name);
+    }
+}
+
 /// The other shipped models: watertight parts, shared walls, and a mesh and a segmentation
 /// that find the organ (mean Dice over parts).
 #[test]

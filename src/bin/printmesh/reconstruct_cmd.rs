@@ -80,7 +80,9 @@ pub struct ReconstructArgs {
     untangle: bool,
     /// Reconstruct only inside this box, in world millimetres (RAS, as 3D Slicer and ITK-SNAP
     /// show with RAS coordinates): x0,y0,z0,x1,y1,z1. For a scan whose field of view holds
-    /// much more than the organ (a whole chest, a whole head). Default: the whole scan.
+    /// much more than the organ (a whole chest, a whole head). A box drawn around the organ is
+    /// framed as the model was trained; one larger than any box of its training (drawn
+    /// loosely) is searched with a box of the organ's size. Default: the whole scan.
     #[arg(long, value_name = "x0,y0,z0,x1,y1,z1", allow_hyphen_values = true,
           value_parser = |s: &str| WorldBox::parse(s).map_err(|e| e.to_string()))]
     roi: Option<WorldBox>,
