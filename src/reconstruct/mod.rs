@@ -543,22 +543,23 @@ async fn network_pass(
                     let (roi, first, seg) = recentre(model, scan, guess, device).await?;
                     (Some(roi), first, seg)
                 }
-                // A box larger than any the model was trained on (drawn loosely) makes its
-                // first pass mark too much, and a crop around those marks frames more than the
-                // organ: the marks only say where to look, and the model's own passes search
-                // there with a box of the organ's size, as after a localiser.
-                (_, Some(user)) if too_loose(model, &user) => {
-                    let first = model.first_mapping(scan, Some(user))?;
-                    let (seg, _) = segment(model, scan, &first, device).await?;
-                    let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
-                    let guess = organ_sized(model, found);
-                    let (roi, first, seg) = recentre(model, scan, guess, device).await?;
-                    (Some(roi), first, seg)
-                }
                 _ => {
                     let first = model.first_mapping(scan, roi)?;
                     let (seg, _) = segment(model, scan, &first, device).await?;
-                    (roi, first, seg)
+                    match roi {
+                        // A box larger than any the model was trained on (drawn loosely)
+                        // makes its first pass mark too much, and a crop around those marks
+                        // frames more than the organ: the marks only say where to look, and
+                        // the model's own passes search there with a box of the organ's size,
+                        // as after a localiser.
+                        Some(user) if too_loose(model, &user) => {
+                            let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
+                            let guess = organ_sized(model, found);
+                            let (roi, first, seg) = recentre(model, scan, guess, device).await?;
+                            (Some(roi), first, seg)
+                        }
+                        _ => (roi, first, seg),
+                    }
                 }
             };
             timer.lap("find region");

@@ -417,16 +417,7 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
         ..PhantomOptions::default()
     };
     let p = generate(Organ::Hippocampus, 1004, &options).unwrap();
-    let [ni, nj, _] = p.labels.dims;
-    let (mut lo, mut hi) = ([usize::MAX; 3], [0; 3]);
-    for (n, _) in p.labels.data.iter().enumerate().filter(|(_, v)| **v != 0) {
-        let v = [n % ni, (n / ni) % nj, n / (ni * nj)];
-        for a in 0..3 {
-            lo[a] = lo[a].min(v[a]);
-            hi[a] = hi[a].max(v[a]);
-        }
-    }
-    let organ = WorldBox::of_voxels(&p.labels, VoxelBox { lo, hi });
+    let organ = WorldBox::of_voxels(&p.labels, VoxelBox::of_labels(&p.labels).unwrap());
     let loose = organ.with_margin(1.5);
     let [_, largest] = model.meta.preprocessing.organ_size_mm.unwrap();
     assert!(
