@@ -17,10 +17,12 @@ pub mod defaults;
 pub mod fit;
 pub mod scan_fit;
 pub mod service;
+pub mod side;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use glam::{DMat4, DVec3, Vec3};
 
+use self::side::Side;
 use crate::mesh::LabeledMesh;
 use crate::mesh::geometry::enclosed_volume;
 use crate::mesh::untangle::{UNTANGLE_PASSES, UntangleReport, untangle};
@@ -93,6 +95,26 @@ pub enum ReconstructError {
     /// Ground-truth labels that cannot be compared with the reconstruction.
     #[error("ground truth: {0}")]
     Truth(String),
+    /// A side asked of an organ that is not one of a pair (the organ's name).
+    #[error(
+        "the {0} is not one organ of a left-right pair: a side is for the hippocampus; give \
+         the organ's box instead"
+    )]
+    NotPaired(String),
+}
+
+/// Where in the scan to look for the organ.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum Region {
+    /// The whole scan.
+    #[default]
+    Whole,
+    /// Only inside this box (world mm, RAS), as `--roi` gives it.
+    Box(WorldBox),
+    /// The patient's side of the scan's midline, the other side hidden ([`side::one_side`]),
+    /// for an organ of a pair ([`crate::template::Organ::one_of_a_pair`]), as `--side` gives
+    /// it.
+    Side(Side),
 }
 
 impl ReconstructError {
@@ -383,15 +405,15 @@ pub fn reconstruct(
     burn::tensor::read_sync(reconstruct_async(
         model,
         scan,
-        None,
+        Region::Whole,
         device,
         &clock,
         &mut (),
     ))
 }
 
-/// Runs the whole pipeline on `scan`, or on the part of it inside `roi` (world mm, RAS) when
-/// given. `clock` gives seconds since any fixed instant.
+/// Runs the whole pipeline on `scan`, looking for the organ in `region`. `clock` gives
+/// seconds since any fixed instant.
 ///
 /// The network grid's axes are the world's RAS axes whatever the scan's storage order
 /// ([`GridMapping::world_aligned`]), so an LPS, permuted or oblique scan gives the same mesh
@@ -399,7 +421,7 @@ pub fn reconstruct(
 pub async fn reconstruct_async(
     model: &Model,
     scan: &ImageVolume,
-    roi: Option<WorldBox>,
+    region: Region,
     device: &Device,
     clock: &dyn Fn() -> f64,
     progress: &mut impl Progress,
@@ -409,7 +431,7 @@ pub async fn reconstruct_async(
     }
     let mut timer = Timer::new(clock);
     let (mapping, segmentation, logits_features) =
-        network_pass(model, scan, roi, device, &mut timer, progress).await?;
+        network_pass(model, scan, region, device, &mut timer, progress).await?;
     let (logits, features) = logits_features;
     let probabilities = class_probabilities(logits.clone(), &mapping).await?;
 
@@ -512,7 +534,7 @@ pub async fn reconstruct_async(
 async fn network_pass(
     model: &Model,
     scan: &ImageVolume,
-    roi: Option<WorldBox>,
+    region: Region,
     device: &Device,
     timer: &mut Timer<'_>,
     progress: &mut impl Progress,
@@ -529,9 +551,27 @@ async fn network_pass(
             scan.data[i]
         )));
     }
+    // A side hides the other half of the head from every pass, and the first look covers the
+    // side kept: as if the scan had been cropped to that side.
+    let one_side;
+    let (scan, roi, kept) = match region {
+        Region::Whole => (scan, None, None),
+        Region::Box(user) => (scan, Some(user), None),
+        Region::Side(side) => {
+            let paired = model
+                .name()
+                .parse::<crate::template::Organ>()
+                .is_ok_and(|o| o.one_of_a_pair());
+            if !paired {
+                return Err(ReconstructError::NotPaired(model.name().to_string()));
+            }
+            one_side = side::one_side(scan, side)?;
+            (&one_side.scan, None, Some(one_side.kept))
+        }
+    };
     let pre = &model.meta.preprocessing;
     let mapping = match pre.crop {
-        Crop::Full => model.first_mapping(scan, roi)?,
+        Crop::Full => model.first_mapping(scan, roi.or(kept))?,
         Crop::Labels => {
             progress.step("find region").await;
             // Without a box from the user, the localiser (if any) says where to look; inside
@@ -539,11 +579,12 @@ async fn network_pass(
             // the neighbourhood it was trained on).
             let (roi, first, seg) = match (&model.localiser, roi) {
                 (Some(localiser), None) => {
-                    let guess = localise(model, localiser, scan, device).await?;
+                    let guess = localise(model, localiser, scan, kept, device).await?;
                     let (roi, first, seg) = recentre(model, scan, guess, device).await?;
                     (Some(roi), first, seg)
                 }
                 _ => {
+                    let roi = roi.or(kept);
                     let first = model.first_mapping(scan, roi)?;
                     let (seg, _) = segment(model, scan, &first, device).await?;
                     match roi {
@@ -582,7 +623,7 @@ async fn network_pass(
     Ok((mapping, segmentation, logits_features))
 }
 
-/// The U-Net's segmentation of `scan` (inside `roi` when given) on the scan's own grid, with
+/// The U-Net's segmentation of `scan` (looking in `region`) on the scan's own grid, with
 /// no mesh: the grid found as [`reconstruct_async`] finds it, the class probabilities
 /// resampled trilinearly onto the scan, then the argmax ([`Reconstruction::segmentation_on_scan`]).
 /// It runs voxels-only weights too (every mesh loss weight 0 in training): a plain U-Net,
@@ -590,13 +631,13 @@ async fn network_pass(
 pub async fn voxel_segmentation_async(
     model: &Model,
     scan: &ImageVolume,
-    roi: Option<WorldBox>,
+    region: Region,
     device: &Device,
 ) -> Result<LabelVolume, ReconstructError> {
     let clock = || 0.0;
     let mut timer = Timer::new(&clock);
     let (mapping, _, (logits, _)) =
-        network_pass(model, scan, roi, device, &mut timer, &mut ()).await?;
+        network_pass(model, scan, region, device, &mut timer, &mut ()).await?;
     let probabilities = class_probabilities(logits, &mapping).await?;
     Ok(probabilities_to_scan(
         &probabilities,
@@ -613,7 +654,7 @@ pub fn voxel_segmentation(
     scan: &ImageVolume,
     device: &Device,
 ) -> Result<LabelVolume, ReconstructError> {
-    burn::tensor::read_sync(voxel_segmentation_async(model, scan, None, device))
+    burn::tensor::read_sync(voxel_segmentation_async(model, scan, Region::Whole, device))
 }
 
 /// `mesh` with outward normals. The losses do not see the winding (Chamfer, and normal
@@ -704,17 +745,19 @@ fn not_found(model: &Model) -> ReconstructError {
     ReconstructError::NothingFound(model.name().to_string())
 }
 
-/// Where `localiser` (trained on whole fields of view) finds `model`'s organ in `scan`: a box
-/// of the organ's mean size in training (+ the crop margin) centred on the region it marks —
-/// the centre of a coarse pass's marks is more reliable than their extent. Marks spanning a
-/// region far from the organ's size are "not found".
+/// Where `localiser` (trained on whole fields of view) finds `model`'s organ in `scan` (its
+/// field of view, or `field` when given: one side's): a box of the organ's mean size in
+/// training (+ the crop margin) centred on the region it marks — the centre of a coarse pass's
+/// marks is more reliable than their extent. Marks spanning a region far from the organ's size
+/// are "not found".
 async fn localise(
     model: &Model,
     localiser: &Model,
     scan: &ImageVolume,
+    field: Option<WorldBox>,
     device: &Device,
 ) -> Result<WorldBox, ReconstructError> {
-    let first = localiser.first_mapping(scan, None)?;
+    let first = localiser.first_mapping(scan, field)?;
     let (seg, _) = segment(localiser, scan, &first, device).await?;
     let found = organ_box(&seg, scan).ok_or_else(|| not_found(model))?;
     check_organ_size(model, found.extent().max_element(), MARKED)

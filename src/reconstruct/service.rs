@@ -12,12 +12,13 @@ use burn::tensor::Device;
 
 use super::defaults::{default_localiser, default_weights};
 use super::fit::FitReport;
-use super::{Model, PartDice, Progress, ReconstructError, Reconstruction, Timing, part_dice};
+use super::{
+    Model, PartDice, Progress, ReconstructError, Reconstruction, Region, Timing, part_dice,
+};
 use crate::mesh::LabeledMesh;
 use crate::mesh::quality::QualityReport;
 use crate::mesh::untangle::UntangleReport;
 use crate::template::Organ;
-use crate::volume::orientation::WorldBox;
 use crate::volume::{ImageVolume, LabelVolume};
 
 /// Largest weights file accepted (bytes): [`crate::limits::MAX_WEIGHTS_BYTES`].
@@ -244,9 +245,9 @@ pub fn load_model(
 pub struct Request<'a> {
     /// The scan, in its own world (RAS mm).
     pub scan: &'a ImageVolume,
-    /// Reconstruct only inside this box (world mm, RAS): the organ's neighbourhood in a
-    /// full-field scan. `None`: the whole scan.
-    pub roi: Option<WorldBox>,
+    /// Where to look for the organ: the whole scan, a box (world mm, RAS: the organ's
+    /// neighbourhood in a full-field scan) or, for an organ of a pair, the patient's side.
+    pub region: Region,
     /// Ground-truth labels on the scan's grid (label k = the model's k-th part), for Dice.
     pub truth: Option<&'a LabelVolume>,
     /// A whole-organ mask on the scan's grid (any non-zero voxel is the organ), for a scan
@@ -358,7 +359,7 @@ pub async fn run(
     }
     let warnings = super::scan_fit::scan_warnings(scan, model.training_range());
     let mut reconstruction =
-        super::reconstruct_async(model, scan, request.roi, device, clock, progress).await?;
+        super::reconstruct_async(model, scan, request.region, device, clock, progress).await?;
     let fit = if request.fit {
         progress.step("fit").await;
         Some(reconstruction.fit(clock))

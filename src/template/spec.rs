@@ -124,6 +124,13 @@ impl Organ {
         }
     }
 
+    /// Whether the template is one organ of a left-right pair (the hippocampus: a scan of the
+    /// whole head holds two, and `reconstruct --side` says which to take). The lungs' template
+    /// holds both lungs.
+    pub fn one_of_a_pair(self) -> bool {
+        matches!(self, Organ::Hippocampus)
+    }
+
     /// The built-in template spec (JSON text, embedded in the binary).
     pub fn spec_json(self) -> &'static str {
         match self {

@@ -421,8 +421,7 @@ const MIN_BODY_FRACTION: f64 = 0.01;
 /// the sorted values' tail above the threshold.
 fn body_voxels(data: &[f32], lo: f32, hi: f32) -> (Vec<f32>, f32, f32) {
     let sorted = sorted(data);
-    let (p2, p98) = (nearest_rank(&sorted, 2.0), nearest_rank(&sorted, 98.0));
-    let threshold = p2 + 0.1 * (p98 - p2);
+    let threshold = robust_range_threshold(&sorted);
     let start = sorted.partition_point(|&x| x <= threshold);
     let tail = &sorted[start..];
     if (tail.len() as f64) < MIN_BODY_FRACTION * data.len() as f64 {
@@ -434,6 +433,25 @@ fn body_voxels(data: &[f32], lo: f32, hi: f32) -> (Vec<f32>, f32, f32) {
     }
     let body = data.iter().copied().filter(|&x| x > threshold).collect();
     (body, nearest_rank(tail, lo), nearest_rank(tail, hi))
+}
+
+/// FSL's "robust range" threshold of sorted intensities: a tenth of the way from their 2nd to
+/// their 98th percentile. Above it lies the body (or head); below, the air and padding.
+fn robust_range_threshold(sorted: &[f32]) -> f32 {
+    let (p2, p98) = (nearest_rank(sorted, 2.0), nearest_rank(sorted, 98.0));
+    p2 + 0.1 * (p98 - p2)
+}
+
+/// Most voxels [`body_threshold`] sorts: a larger scan is sampled evenly, which moves a
+/// percentile by a fraction of a grey level but keeps a 500-megavoxel scan's cost bounded.
+const THRESHOLD_SAMPLES: usize = 1 << 20;
+
+/// The intensity above which a scan's voxel is the body (or head) rather than the air around
+/// it, by the threshold [`Normalisation::BodyPercentiles`] uses.
+pub fn body_threshold(data: &[f32]) -> f32 {
+    let stride = data.len().div_ceil(THRESHOLD_SAMPLES).max(1);
+    let sample: Vec<f32> = data.iter().step_by(stride).copied().collect();
+    robust_range_threshold(&sorted(&sample))
 }
 
 impl Normalisation {

@@ -9,7 +9,8 @@ use crate::mesh::LabeledMesh;
 use crate::model::conv3::kernel_isa;
 use crate::reconstruct::scan_fit::scan_warnings;
 use crate::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
-use crate::reconstruct::{self, Progress, ReconstructError};
+use crate::reconstruct::side::Side;
+use crate::reconstruct::{self, Progress, ReconstructError, Region};
 use crate::template::Organ;
 use crate::view::colour::srgb8;
 use crate::view::slices::{self, Outline, Overlay, render_slice};
@@ -95,7 +96,8 @@ impl Progress for JsProgress {
 /// Runs the whole pipeline on `volume` with the shipped model of `organ`, or `weights`; with
 /// `roi` ("x0,y0,z0,x1,y1,z1", world mm, RAS, as the command line's `--roi`) only inside that
 /// box; the mesh fitted to the U-Net's probabilities unless `fit` is false (the command line's
-/// `--no-fit`).
+/// `--no-fit`); with `side` ("left" or "right", the command line's `--side`; not with a box)
+/// the organ of a pair on the patient's side.
 /// Resolves to a [`Reconstruction`]; rejects with a typed error.
 #[wasm_bindgen]
 // The page's options are positional JavaScript arguments, optional ones last, so that older
@@ -110,6 +112,7 @@ pub fn reconstruct(
     untangle: Option<bool>,
     roi: Option<String>,
     fit: Option<bool>,
+    side: Option<String>,
 ) -> js_sys::Promise {
     let device = engine.device.clone();
     let backend = engine.backend();
@@ -126,12 +129,34 @@ pub fn reconstruct(
             ),
             None => None,
         };
+        let side = match side.as_deref().map(str::trim).filter(|t| !t.is_empty()) {
+            Some(text) => Some(
+                text.parse::<Side>()
+                    .map_err(|e| js_error(ErrorKind::Argument, e))?,
+            ),
+            None => None,
+        };
+        let region = match (roi, side) {
+            (Some(_), Some(_)) => {
+                return Err(js_error(
+                    ErrorKind::Argument,
+                    "give a region or a side, not both: the region already says where to look",
+                ));
+            }
+            (Some(roi), None) => Region::Box(roi),
+            (None, Some(side)) => Region::Side(side),
+            (None, None) => Region::Whole,
+        };
         run(
             engine,
             volume,
             &organ,
             weights,
-            Options { untangle, fit, roi },
+            Options {
+                untangle,
+                fit,
+                region,
+            },
             JsProgress(on_progress),
         )
         .await
@@ -148,7 +173,7 @@ pub fn reconstruct(
 struct Options {
     untangle: bool,
     fit: bool,
-    roi: Option<WorldBox>,
+    region: Region,
 }
 
 async fn run(
@@ -156,7 +181,11 @@ async fn run(
     volume: Rc<VolumeData>,
     organ: &str,
     weights: Option<Vec<u8>>,
-    Options { untangle, fit, roi }: Options,
+    Options {
+        untangle,
+        fit,
+        region,
+    }: Options,
     mut progress: JsProgress,
 ) -> Result<SessionData, JsValue> {
     let start = now_seconds();
@@ -185,7 +214,7 @@ async fn run(
     let load_seconds = now_seconds() - t_load;
     let request = Request {
         scan: &volume.image,
-        roi,
+        region,
         truth: volume.truth.as_ref(),
         organ_mask: None,
         fit,
@@ -273,6 +302,7 @@ fn service_error(e: ServiceError) -> JsValue {
         | ServiceError::NoShippedModel(_)
         | ServiceError::BadWeights { .. }
         | ServiceError::WrongOrgan { .. } => ErrorKind::Weights,
+        ServiceError::Reconstruct(ReconstructError::NotPaired(_)) => ErrorKind::Argument,
         ServiceError::Reconstruct(_) => ErrorKind::Reconstruct,
     };
     js_error(kind, e)

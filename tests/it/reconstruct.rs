@@ -429,7 +429,7 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
     let rec = burn::tensor::read_sync(printmesh::reconstruct::reconstruct_async(
         &model,
         &p.image,
-        Some(loose),
+        printmesh::reconstruct::Region::Box(loose),
         &device,
         &clock,
         &mut (),
@@ -452,6 +452,132 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
         let m = d.mesh.unwrap_or(0.0);
         assert!(m > 0.85, "{} mesh Dice {m}", d.name);
     }
+}
+
+/// A head holding two hippocampi, one each side of its midline (a phantom head and its mirror
+/// image side by side): `--side` reconstructs the one asked for, and the two meshes mirror
+/// each other about the midline. A side asked of the heart is refused, naming the organ.
+#[test]
+fn a_side_picks_that_side_s_hippocampus_of_a_head_that_holds_two() {
+    use printmesh::reconstruct::side::{Side, midline_x};
+    use printmesh::reconstruct::{Region, reconstruct_async};
+    use printmesh::volume::LabelVolume;
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+    let options = PhantomOptions {
+        grid: Some([96; 3]),
+        context: 2.5,
+        random_appearance: 0.3,
+        ..PhantomOptions::default()
+    };
+    let p = generate(Organ::Hippocampus, 1004, &options).unwrap();
+    let [nx, ny, nz] = p.image.dims;
+    let spacing = p.image.affine.x_axis.x;
+    assert!(
+        spacing > 0.0 && p.image.affine.y_axis.x == 0.0 && p.image.affine.z_axis.x == 0.0,
+        "the phantom is stored RAS: {:?}",
+        p.image.affine
+    );
+    // The mirror goes on the side of the field away from the hippocampus, so that the two lie
+    // well apart. `mirror_low`: the mirror image takes x below the phantom's field.
+    let labelled: Vec<usize> = (0..p.labels.data.len())
+        .filter(|&i| p.labels.data[i] != 0)
+        .map(|i| i % nx)
+        .collect();
+    let mean_i = labelled.iter().sum::<usize>() as f64 / labelled.len() as f64;
+    let mirror_low = mean_i > nx as f64 / 2.0;
+    // Doubled along x: voxel i of the head is the phantom's i − nx (mirror_low) or i, and the
+    // mirror's the phantom's reflected index.
+    let source = |i: usize| -> (usize, bool) {
+        match (mirror_low, i < nx) {
+            (true, true) => (nx - 1 - i, true),
+            (true, false) => (i - nx, false),
+            (false, true) => (i, false),
+            (false, false) => (2 * nx - 1 - i, true),
+        }
+    };
+    let mut affine = p.image.affine;
+    if mirror_low {
+        affine.w_axis.x -= nx as f64 * spacing;
+    }
+    let dims = [2 * nx, ny, nz];
+    let (mut image, mut original, mut mirrored) = (vec![], vec![], vec![]);
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..2 * nx {
+                let (si, is_mirror) = source(i);
+                let at = si + nx * (j + ny * k);
+                image.push(p.image.data[at]);
+                let label = p.labels.data[at];
+                original.push(if is_mirror { 0 } else { label });
+                mirrored.push(if is_mirror { label } else { 0 });
+            }
+        }
+    }
+    let head = ImageVolume::new(dims, image, affine).unwrap();
+    let seam = affine.w_axis.x + (nx as f64 - 0.5) * spacing;
+    let midline = midline_x(&head).unwrap();
+    assert!(
+        (midline - seam).abs() < 0.5 * spacing,
+        "{midline} against {seam}"
+    );
+    // RAS: the right is +x, so the phantom itself is the right hippocampus when the mirror
+    // took the low x.
+    let (right_truth, left_truth) = if mirror_low {
+        (original, mirrored)
+    } else {
+        (mirrored, original)
+    };
+    let clock = || 0.0;
+    let mut centroid_x = vec![];
+    for (side, truth) in [(Side::Right, right_truth), (Side::Left, left_truth)] {
+        let truth = LabelVolume::new(dims, truth, affine).unwrap();
+        let rec = burn::tensor::read_sync(reconstruct_async(
+            &model,
+            &head,
+            Region::Side(side),
+            &device,
+            &clock,
+            &mut (),
+        ))
+        .unwrap();
+        let seg = rec.segmentation_on_scan(&head);
+        let dice = part_dice(&rec.mesh, &seg, &truth).unwrap();
+        let positions = &rec.mesh.positions;
+        let x = positions.iter().map(|p| f64::from(p.x)).sum::<f64>() / positions.len() as f64;
+        println!(
+            "{side:?}: mesh centroid x {x:.1} mm (midline {midline:.1}); mesh Dice {:?}",
+            dice.iter().map(|d| d.mesh).collect::<Vec<_>>()
+        );
+        for d in &dice {
+            let m = d.mesh.unwrap_or(0.0);
+            assert!(m > 0.8, "{side:?}: {} mesh Dice {m}", d.name);
+        }
+        centroid_x.push(x);
+    }
+    let [right, left] = [centroid_x[0], centroid_x[1]];
+    assert!(right > seam && left < seam, "{right} / {left} about {seam}");
+    assert!(
+        ((right - seam) - (seam - left)).abs() < 2.0,
+        "the meshes do not mirror each other: {right} / {left} about {seam}"
+    );
+
+    let heart = shipped_model(Organ::Heart, &device).unwrap();
+    let e = burn::tensor::read_sync(reconstruct_async(
+        &heart,
+        &head,
+        Region::Side(Side::Left),
+        &device,
+        &clock,
+        &mut (),
+    ))
+    .err()
+    .unwrap();
+    assert!(
+        matches!(e, ReconstructError::NotPaired(ref o) if o == "heart"),
+        "{e}"
+    );
 }
 
 /// The other shipped models: watertight parts, shared walls, and a mesh and a segmentation

@@ -8,7 +8,8 @@ use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::scan_fit::scan_warnings;
 use printmesh::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
-use printmesh::reconstruct::{Model, PartDice};
+use printmesh::reconstruct::side::{Side, cut_x, midline_x};
+use printmesh::reconstruct::{Model, PartDice, Region};
 use printmesh::template::Organ;
 use printmesh::volume::orientation::WorldBox;
 use printmesh::volume::{
@@ -86,6 +87,13 @@ pub struct ReconstructArgs {
     #[arg(long, value_name = "x0,y0,z0,x1,y1,z1", allow_hyphen_values = true,
           value_parser = |s: &str| WorldBox::parse(s).map_err(|e| e.to_string()))]
     roi: Option<WorldBox>,
+    /// For an organ of a left-right pair (the hippocampus): reconstruct the one on the
+    /// patient's left or right. The other side of the scan's midline (the mean x of its head
+    /// or body voxels) is hidden from the network, from 10 mm past the midline on. Without it,
+    /// a scan of the whole head gives the hippocampus the localiser marks more.
+    #[arg(long, value_name = "left|right", conflicts_with = "roi",
+          value_parser = |s: &str| s.parse::<Side>().map_err(|e| e.to_string()))]
+    side: Option<Side>,
     /// Where the network runs (wgpu: the default GPU adapter).
     #[arg(long, value_enum, default_value = "cpu")]
     device: crate::DeviceArg,
@@ -155,9 +163,14 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         println!("warning: {warning}");
     }
 
+    let region = match (args.roi, args.side) {
+        (Some(roi), _) => Region::Box(roi),
+        (None, Some(side)) => Region::Side(side),
+        (None, None) => Region::Whole,
+    };
     let request = Request {
         scan: &scan,
-        roi: args.roi,
+        region,
         truth: truth.as_ref(),
         organ_mask: organ_mask.as_ref(),
         fit: args.fit || !args.no_fit,
@@ -198,6 +211,15 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
          as --roi takes it)",
         b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z
     );
+    if let (Some(side), Some(midline)) = (args.side, midline_x(&scan)) {
+        let beyond = if side == Side::Left { ">" } else { "<" };
+        println!(
+            "side: the patient's {}; midline at x = {midline:.1} mm (RAS), the scan hidden at \
+             x {beyond} {:.1} mm",
+            side.name(),
+            cut_x(side, midline)
+        );
+    }
     let mesh = &rec.mesh;
     print_quality(mesh, &outcome.quality);
     print_part_volumes(&outcome.quality);
