@@ -101,8 +101,29 @@ function refreshControls() {
   for (const id of ['slice-seg', 'slice-outline']) setDisabled(id, busy || !slices.isRec);
   for (const f of EXPORT_FORMATS) setDisabled(`export-${f}`, busy || !hasRec);
   setDisabled('export-seg', busy || !hasRec);
+  refreshSide();
   document.body.classList.toggle('busy', busy);
   document.body.setAttribute('aria-busy', busy ? 'true' : 'false');
+}
+
+/**
+ * The side picker shows for an organ of a pair (the hippocampus) and stands aside while a
+ * region is given: the region already says where to look.
+ */
+function refreshSide() {
+  byId('side-field').hidden = !sideApplies().paired;
+  setDisabled('side-select', app.busy || !sideApplies().applies);
+}
+
+/** Whether the organ chosen is one of a pair, and whether a side applies (no region given). */
+function sideApplies() {
+  const paired = (app.pairedOrgans ?? []).includes(byId('organ-select').value);
+  return { paired, applies: paired && !byId('roi').value.trim() };
+}
+
+/** The side asked for: "left", "right", or null (either; none for an unpaired organ or with a region). */
+function chosenSide() {
+  return sideApplies().applies ? byId('side-select').value || null : null;
 }
 
 /** The state to return to when nothing runs and no error is shown. */
@@ -203,6 +224,7 @@ async function chooseSeries() {
 function selectOrgan(organ) {
   const sel = byId('organ-select');
   if ([...sel.options].some((o) => o.value === organ)) sel.value = organ;
+  refreshSide();
 }
 
 // One file, a MetaImage .mhd or NRRD .nhdr with its data file (the engine picks the header and
@@ -359,6 +381,7 @@ async function reconstructOnce(organ) {
     untangle: byId('untangle').checked,
     fit: byId('fit').checked,
     roi: byId('roi').value.trim() || null,
+    side: chosenSide(),
   };
   const onProgress = (step, model) => {
     progress.step(step, model);
@@ -466,6 +489,7 @@ async function exportSegmentation() {
 function wireControls() {
   byId('load-phantom').addEventListener('click', loadPhantom);
   byId('series-select').addEventListener('change', chooseSeries);
+  byId('organ-select').addEventListener('change', refreshSide);
   byId('weights-clear').addEventListener('click', clearWeights);
   byId('reconstruct').addEventListener('click', reconstruct);
   byId('cancel').addEventListener('click', cancel);
@@ -524,7 +548,7 @@ async function start() {
   initErrors();
   legend = new Legend((id, on) => app.view?.apply((v) => v.set_class_visible(id, on), 'class visibility'));
   slices = new SliceViews((err, ctx) => showError(err, ctx));
-  region = new RegionTool(slices, { getVolume: () => app.volume, canEdit: () => !app.busy });
+  region = new RegionTool(slices, { getVolume: () => app.volume, canEdit: () => !app.busy, onChange: refreshSide });
   wireControls();
   refreshControls();
   window.addEventListener('unhandledrejection', (e) => showError(e.reason, 'unexpected'));
@@ -555,6 +579,8 @@ async function start() {
     app.limits = pm.limits();
     const organs = Array.from(pm.organs());
     if (organs.length) fillOrganSelects(organs);
+    app.pairedOrgans = Array.from(pm.paired_organs());
+    refreshSide();
   } catch (err) {
     showError(err, 'module info');
   }

@@ -140,9 +140,9 @@ const OPS = {
     return null;
   },
 
-  async reconstruct({ id, organ, weights, untangle, roi, fit }, progress) {
+  async reconstruct({ id, organ, weights, untangle, roi, fit, side }, progress) {
     if (!weights) await ensureShippedModels(organ, (model) => progress('download model', model));
-    const rec = await pm.reconstruct(engine, held(id), organ, weights, (step) => progress(step), untangle, roi, fit);
+    const rec = await pm.reconstruct(engine, held(id), organ, weights, (step) => progress(step), untangle, roi, fit, side);
     try {
       return rec.to_transfer();
     } finally {

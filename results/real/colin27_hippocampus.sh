@@ -11,8 +11,8 @@
 # Rows per weights (default: the shipped model): `--roi` = each side's AAL box + 10 % (as a user
 # would draw it), the right side's box + 40 % (drawn loosely), and the whole head given with
 # `--organ hippocampus` only (the model reconstructs one hippocampus: that row is scored against
-# the side the mesh lies in, by its centroid's x), and the right half of the head (x >= -5 mm)
-# with `--organ hippocampus` only: localisation in a field that holds only the held-out side. The shipped model trained on cases made from
+# the side the mesh lies in, by its centroid's x), and the whole head with `--side left` and
+# `--side right`: the side asked for, the other side of the midline hidden. The shipped model trained on cases made from
 # Colin27's LEFT hemisphere (models/colin27_cases.py); the right one it never saw.
 set -euo pipefail
 source "$(dirname "$0")/weights_args.sh"
@@ -31,15 +31,6 @@ labels = np.asarray(aal.dataobj)
 for value, side in ((37, "left"), (38, "right")):
     nib.save(nib.Nifti1Image((labels == value).astype(np.uint8), aal.affine),
              f"{sys.argv[3]}/{side}.nii.gz")
-# The right half of the head (x >= -5 mm, RAS): a field of view as large as a hemisphere that
-# holds only the held-out hippocampus, with its mask on the same grid.
-t1 = nib.load(sys.argv[2])
-i0 = int(round((-5.0 - t1.affine[0, 3]) / t1.affine[0, 0]))
-half = t1.affine.copy()
-half[0, 3] += i0 * t1.affine[0, 0]
-nib.save(nib.Nifti1Image(np.asarray(t1.dataobj)[i0:], half), f"{sys.argv[3]}/right_half_scan.nii.gz")
-nib.save(nib.Nifti1Image((labels[i0:] == 38).astype(np.uint8), half),
-         f"{sys.argv[3]}/right_half_mask.nii.gz")
 PY
 for side in left right; do
   python3 tests/tools/mask_box.py "$work/$side.nii.gz" > "$work/$side.roi"
@@ -50,18 +41,18 @@ python3 tests/tools/mask_box.py "$work/right.nii.gz" 0.4 > "$work/right_loose.ro
 n=0
 for i in "${!given[@]}"; do
   read -r -a wargs <<< "${model_args[$i]}"
-  for input in left right right_loose right_half whole; do
-    args=(); input_scan="$scan"
+  for input in left right right_loose side_left side_right whole; do
+    args=()
     case "$input" in
       whole) ;;
-      right_half) input_scan="$work/right_half_scan.nii.gz" ;;
+      side_*) args=(--side "${input#side_}") ;;
       *) args=(--roi "$(cat "$work/$input.roi")") ;;
     esac
     for side in left right; do
-      [ "$input" = whole ] || [ "${input%%_*}" = "$side" ] || continue
-      mask="$work/$side.nii.gz"; [ "$input" = right_half ] && mask="$work/right_half_mask.nii.gz"
+      [ "$input" = whole ] || [ "${input#side_}" = "$side" ] || [ "${input%%_*}" = "$side" ] || continue
+      mask="$work/$side.nii.gz"
       t0=$SECONDS; rc=0
-      "$bin" reconstruct "$input_scan" --organ hippocampus "${wargs[@]}" "${args[@]}" \
+      "$bin" reconstruct "$scan" --organ hippocampus "${wargs[@]}" "${args[@]}" \
         --organ-mask "$mask" -o "$work/run$n.glb" > "$work/run$n.log" 2>&1 || rc=$?
       printf '%s\t%s\t%s\t%s\t%s\n' "${given[$i]}" "$input" "$side" "$rc" "$((SECONDS - t0))" >> "$work/runs.tsv"
       n=$((n + 1))
@@ -104,7 +95,8 @@ for n, (weights, inp, side, rc, secs) in enumerate(runs):
         if side != mesh_side:
             continue
     label = {"whole": "whole head, `--organ hippocampus` only",
-             "right_half": "the right half of the head (x ≥ −5 mm), `--organ hippocampus` only"
+             "side_left": "whole head, `--side left`",
+             "side_right": "whole head, `--side right`",
              }.get(inp) or f"`--roi {rois[inp]}` ({ROI_NAME[inp]})"
     if weights != "shipped":
         label = f"`{weights}`: {label}"
@@ -137,7 +129,8 @@ image were never in training: a hippocampus the model never saw, of the same sub
 It was looked at once while the recipe was chosen: a first model trained on these cases alone
 did well on the right side's box but grew on looser boxes (on both sides), which is why the
 shipped model also sees whole cases (`full_view_fraction`, results/hippocampus/colin27/). The
-whole-head rows show both hemispheres.
+whole-head rows show both hemispheres; `--side` hides the other side of the midline (the mean
+x of the head's voxels) from 10 mm past it on.
 
 **Scan.** Colin27 (`ch2.nii.gz` of Debian's `mricron-data`): a real T1-weighted MR of one
 subject (the average of 27 scans), 181 × 217 × 181 voxels at 1 mm, stored RAS. **Reference:**
@@ -145,7 +138,7 @@ the AAL atlas (`aal.nii.gz`, same grid), drawn by hand on this brain (Tzourio-Ma
 2002): 37 Hippocampus_L, 38 Hippocampus_R. AAL's hippocampi are generous (about 7.5 mL each,
 against the 3–4 mL of a hippocampus in MSD Task04-style labels) and have no head/body split, so
 only the union of the mesh's two parts is scored, per side. The model reconstructs one
-hippocampus: the whole-head row is scored against the side its mesh lies in.
+hippocampus: the whole-head row without `--side` is scored against the side its mesh lies in.
 
 **Columns.** Union Dice and the share of the mesh's volume inside that side's AAL hippocampus,
 as `--organ-mask` prints them; the mesh's and the mask's volumes; the CLI's validity check;

@@ -117,6 +117,28 @@ pub enum Region {
     Side(Side),
 }
 
+impl Region {
+    /// The region of a box or a side, as the command line and the page take them (neither:
+    /// the whole scan).
+    ///
+    /// # Errors
+    ///
+    /// [`BoxAndSide`] for both: the box already says where to look.
+    pub fn of(roi: Option<WorldBox>, side: Option<Side>) -> Result<Self, BoxAndSide> {
+        match (roi, side) {
+            (Some(_), Some(_)) => Err(BoxAndSide),
+            (Some(roi), None) => Ok(Region::Box(roi)),
+            (None, Some(side)) => Ok(Region::Side(side)),
+            (None, None) => Ok(Region::Whole),
+        }
+    }
+}
+
+/// A box and a side given together ([`Region::of`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("give a region or a side, not both: the region already says where to look")]
+pub struct BoxAndSide;
+
 impl ReconstructError {
     /// The segmentation a "not found" pass marked ([`ReconstructError::RegionImplausible`]),
     /// on the scan's voxel grid: where the network looked instead of the organ.
@@ -1010,6 +1032,19 @@ mod tests {
 
     fn part_volumes(mesh: &LabeledMesh) -> Vec<f64> {
         mesh.quality().parts.iter().map(|p| p.volume).collect()
+    }
+
+    #[test]
+    fn a_region_is_a_box_or_a_side_never_both() {
+        let b = WorldBox::parse("0,0,0,1,2,3").unwrap();
+        assert_eq!(Region::of(None, None), Ok(Region::Whole));
+        assert_eq!(Region::of(Some(b), None), Ok(Region::Box(b)));
+        assert_eq!(
+            Region::of(None, Some(Side::Left)),
+            Ok(Region::Side(Side::Left))
+        );
+        let e = Region::of(Some(b), Some(Side::Right)).unwrap_err();
+        assert!(e.to_string().contains("not both"), "{e}");
     }
 
     #[test]

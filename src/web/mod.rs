@@ -110,6 +110,17 @@ pub fn organs() -> Vec<String> {
         .collect()
 }
 
+/// The organs whose template is one of a left-right pair (the hippocampus), for which
+/// [`crate::web::session::reconstruct`] takes a side.
+#[wasm_bindgen]
+pub fn paired_organs() -> Vec<String> {
+    crate::template::Organ::ALL
+        .iter()
+        .filter(|o| o.one_of_a_pair())
+        .map(|o| o.name().to_string())
+        .collect()
+}
+
 /// The shipped model files `organ` needs (`["heart", "heart_localiser"]`, ...): the page
 /// fetches each from `www/models/NAME.safetensors` and hands it over with
 /// [`set_shipped_model`] before reconstructing with the shipped model (the wasm build embeds

@@ -136,17 +136,7 @@ pub fn reconstruct(
             ),
             None => None,
         };
-        let region = match (roi, side) {
-            (Some(_), Some(_)) => {
-                return Err(js_error(
-                    ErrorKind::Argument,
-                    "give a region or a side, not both: the region already says where to look",
-                ));
-            }
-            (Some(roi), None) => Region::Box(roi),
-            (None, Some(side)) => Region::Side(side),
-            (None, None) => Region::Whole,
-        };
+        let region = Region::of(roi, side).map_err(|e| js_error(ErrorKind::Argument, e))?;
         run(
             engine,
             volume,

@@ -219,6 +219,41 @@ print(json.dumps({'codes': ''.join(o.aff2axcodes(f.affine)), 'shape': list(f.sha
                   'roi': ','.join(fmt(v) for v in [*w.min(0), *w.max(0)]), 'axial_index': k, 'axial': data[:, :, k].tolist()}))
 `;
 
+// A head holding two hippocampi: a phantom head (argv[1], its labels argv[2]) and its mirror
+// image side by side along x, the mirror on the side away from the phantom's hippocampus;
+// written to argv[3]. Prints the seam's world x (the midline) and the phantom hippocampus's
+// side ("right" when the mirror took the low x: RAS).
+const TWO_SIDES_PY = `
+import sys, json
+import nibabel as nib, numpy as np
+img, lab = nib.load(sys.argv[1]), nib.load(sys.argv[2])
+data, labels, a = np.asarray(img.dataobj, dtype=np.float32), np.asarray(lab.dataobj), img.affine.copy()
+assert np.allclose(a[:3, :3], np.diag(np.diag(a[:3, :3]))) and a[0, 0] > 0, a
+nx = data.shape[0]
+mirror_low = np.argwhere(labels > 0)[:, 0].mean() > nx / 2
+if mirror_low:
+    data = np.concatenate([data[::-1], data], axis=0)
+    a[0, 3] -= nx * a[0, 0]
+else:
+    data = np.concatenate([data, data[::-1]], axis=0)
+nib.save(nib.Nifti1Image(data, a), sys.argv[3])
+print(json.dumps({'seam_x': float(a[0, 3] + (nx - 0.5) * a[0, 0]), 'phantom_side': 'right' if mirror_low else 'left'}))
+`;
+
+/** The mean x of every vertex of a parsed GLB (world mm, RAS). */
+function meanX(glb) {
+  let [sum, n] = [0, 0];
+  for (const node of glb.nodes) {
+    for (const p of node.primitives) {
+      for (let i = 0; i < (p.positions?.length ?? 0); i += 3) {
+        sum += p.positions[i];
+        n++;
+      }
+    }
+  }
+  return n ? sum / n : NaN;
+}
+
 // --------------------------------------------------------------------------------------------
 // Checks and printing
 
@@ -1517,6 +1552,32 @@ async function runMode(mode, ctx) {
       check(mode, 'fit: a step of its own in the timings, and shown in #metrics', (s.timings ?? []).some((t) => t.step === 'fit') && shown.includes('vertices moved'), `${(s.timings ?? []).map((t) => t.step).join(', ')}; "${shown.trim()}"`);
     });
 
+    // ---- a side of a head that holds two hippocampi: the picker shows for the hippocampus
+    // only, stands aside while a region is given, and gives the CLI's --side mesh
+    if (runExtra && ctx.native.sides?.right) await section(mode, 'side section', async () => {
+      await page.fill('#roi', '');
+      const k = await stateCount(page);
+      await page.setInputFiles('#volume-file', ctx.twoPath);
+      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      if (!check(mode, 'side: load two_hippocampi.nii.gz', l.state !== 'error', l.sequence.join(' → '))) return;
+      await page.selectOption('#organ-select', 'heart');
+      const heartHidden = await page.isHidden('#side-field');
+      await page.selectOption('#organ-select', 'hippocampus');
+      const shown = await page.isVisible('#side-field');
+      await page.fill('#roi', '1,2,3,40,50,60');
+      const asideWithRegion = await page.isDisabled('#side-select');
+      await page.fill('#roi', '');
+      const backWithout = await page.isEnabled('#side-select');
+      check(mode, 'side: the picker is hidden for the heart, shown for the hippocampus, and disabled while a region is typed', heartHidden && shown && asideWithRegion && backWithout, `heart hidden ${heartHidden}, hippocampus shown ${shown}, disabled with a region ${asideWithRegion}, enabled after ${backWithout}`);
+      await page.selectOption('#side-select', 'right');
+      const r = await reconstruct(page);
+      const e = await errorText(page);
+      if (check(mode, 'side: reconstruct the patient\'s right hippocampus', r.state === 'done', `${r.sequence.join(' → ')} in ${fmt(r.seconds, 1)} s${r.state === 'done' ? '' : `: ${e.text}`}`)) {
+        await checkGlbMatchesNative(page, mode, modeOut, 'page_side_right.glb', ctx.native.sides.right, 'side', 'native reconstruct --side right');
+      }
+      await page.selectOption('#side-select', '');
+    });
+
     // ---- "not found": the slice views show what the network marked instead
     if (runExtra && ctx.headPath) await section(mode, 'not-found section', async () => {
       const k = await stateCount(page);
@@ -1826,6 +1887,27 @@ async function main(ctx) {
   const head = await run(BIN, ['phantom', '--organ', 'hippocampus', '--seed', '1000', '--context', '3', '-o', phDir, '--force']);
   ctx.headPath = join(phDir, 'hippocampus_1000_image.nii.gz');
   if (!check('native', 'phantom --organ hippocampus --seed 1000 --context 3', head.code === 0 && existsSync(ctx.headPath), head.stderr.trim())) ctx.headPath = null;
+  // Two hippocampi, one each side of a head's midline: the CLI's --side for each side, which
+  // the page's side picker must match.
+  const one = await run(BIN, ['phantom', '--organ', 'hippocampus', '--seed', '1004', '--grid', '96', '--context', '2.5', '--random-appearance', '0.3', '-o', phDir, '--force']);
+  ctx.twoPath = join(phDir, 'two_hippocampi.nii.gz');
+  const two = one.code === 0 ? await run('python3', ['-c', TWO_SIDES_PY, join(phDir, 'hippocampus_1004_image.nii.gz'), join(phDir, 'hippocampus_1004_label.nii.gz'), ctx.twoPath]) : one;
+  try {
+    ctx.two = two.code === 0 ? JSON.parse(two.stdout) : null;
+  } catch {
+    ctx.two = null;
+  }
+  if (check('native', 'nibabel writes a head with two hippocampi (phantom 1004 and its mirror image)', !!ctx.two, ctx.two ? `midline x ${fmt(ctx.two.seam_x, 1)} mm` : two.stderr.trim().split('\n').pop())) {
+    ctx.native.sides = {};
+    for (const side of ['left', 'right']) {
+      const r = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.twoPath, '--organ', 'hippocampus', ...PAGE_MODELS.hippocampus, '--side', side, '-o', join(nat, `native_side_${side}.glb`), '--force']);
+      const glb = r.code === 0 ? parseGlb(await readFile(join(nat, `native_side_${side}.glb`))) : null;
+      const x = glb ? meanX(glb) : NaN;
+      // RAS: the patient's right is +x.
+      const onSide = side === 'right' ? x > ctx.two.seam_x + 10 : x < ctx.two.seam_x - 10;
+      if (check('native', `reconstruct two_hippocampi.nii.gz --side ${side}: the mesh lies on that side of the midline`, r.code === 0 && onSide, r.code ? r.stderr.trim() : `mesh mean x ${fmt(x, 1)} mm, midline ${fmt(ctx.two.seam_x, 1)} mm`)) ctx.native.sides[side] = glb;
+    }
+  }
   const file = await run(BIN, ['reconstruct', ...NETWORK_MESH, ctx.phantomPath, '--organ', 'heart', ...PAGE_MODELS.heart, '-o', join(nat, 'native_file.glb'), '--force']);
   check('native', `reconstruct ${ctx.phantomName} --organ heart`, file.code === 0, `${fmt(file.seconds, 2)} s`);
   if (file.code === 0) ctx.native.file = parseGlb(await readFile(join(nat, 'native_file.glb')));

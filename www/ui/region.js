@@ -22,10 +22,12 @@ export class RegionTool {
    * `slices`: the SliceViews; `getVolume()`: the loaded wasm Volume (whose slices are shown,
    * or whose reconstruction is); `canEdit()`: false while the page is busy.
    */
-  constructor(slices, { getVolume, canEdit }) {
+  constructor(slices, { getVolume, canEdit, onChange = () => {} }) {
     this.slices = slices;
     this.getVolume = getVolume;
     this.canEdit = canEdit;
+    // Told after every change of the field (typed, drawn, cleared).
+    this.onChange = onChange;
     this.field = byId('roi');
     this.status = byId('roi-status');
     this.clearButton = byId('roi-clear');
@@ -86,6 +88,7 @@ export class RegionTool {
     const canDraw = !!this.getVolume();
     for (const v of this.slices.views) v.canvas.classList.toggle('can-draw', canDraw);
     this.slices.refreshOverlay();
+    this.onChange();
   }
 
   /** The region the field's text gives on the loaded scan, or null (empty, malformed, outside). */

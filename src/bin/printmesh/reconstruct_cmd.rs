@@ -163,11 +163,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
         println!("warning: {warning}");
     }
 
-    let region = match (args.roi, args.side) {
-        (Some(roi), _) => Region::Box(roi),
-        (None, Some(side)) => Region::Side(side),
-        (None, None) => Region::Whole,
-    };
+    let region = Region::of(args.roi, args.side).map_err(|e| e.to_string())?;
     let request = Request {
         scan: &scan,
         region,
