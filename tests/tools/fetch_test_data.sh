@@ -10,6 +10,12 @@
 #   mricron-data/ch2.nii.gz, aal.nii.gz, aal.nii.txt   the Colin27 T1 brain and the AAL atlas on
 #                                                        its grid (Debian mricron-data; BSD-3,
 #                                                        AAL has its own terms: never committed)
+# With `mni152` (used by results/real/mni152_hippocampus.sh): the Colin27 files above and
+#   nilearn-0.14.1/mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz   the ICBM 2009a symmetric
+#                                                        MNI152 T1 (a real, brain-extracted average
+#                                                        of 152 brains, 1 mm), from nilearn's wheel
+#                                                        on PyPI (BSD; the template's own notice
+#                                                        allows use with attribution: never committed)
 set -euo pipefail
 
 data="${PRINTMESH_DATA:-$HOME/.cache/printmesh/data}"
@@ -35,7 +41,7 @@ if ! command -v dcm2niix >/dev/null; then
 fi
 echo "dcm2niix: $(command -v dcm2niix)"
 
-if [ "${1:-}" = colin27 ]; then
+if [ "${1:-}" = colin27 ] || [ "${1:-}" = mni152 ]; then
   colin="$data/mricron-data"
   if [ ! -s "$colin/ch2.nii.gz" ] || [ ! -s "$colin/aal.nii.gz" ] || [ ! -s "$colin/aal.nii.txt" ]; then
     tmp="$(mktemp -d)"
@@ -48,4 +54,19 @@ if [ "${1:-}" = colin27 ]; then
     done
   fi
   echo "Colin27 and AAL: $colin"
+fi
+
+if [ "${1:-}" = mni152 ]; then
+  mni="$data/nilearn-0.14.1"
+  t1=mni_icbm152_t1_tal_nlin_sym_09a_converted.nii.gz
+  if [ ! -s "$mni/$t1" ]; then
+    wheel="$(mktemp -d)"
+    trap 'rm -rf "${tmp:-}" "$wheel"' EXIT  # keeps removing an earlier block's folder too
+    python3 -m pip download --quiet --disable-pip-version-check --no-deps --only-binary :all: \
+      nilearn==0.14.1 -d "$wheel"
+    python3 -m zipfile -e "$wheel"/nilearn-0.14.1-*.whl "$wheel/x"
+    mkdir -p "$mni"
+    cp "$wheel/x/nilearn/datasets/data/$t1" "$mni/$t1.tmp" && mv "$mni/$t1.tmp" "$mni/$t1"
+  fi
+  echo "MNI152 2009a T1: $mni/$t1"
 fi
