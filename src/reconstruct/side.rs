@@ -44,6 +44,14 @@ impl Side {
             Side::Right => "right",
         }
     }
+
+    /// The other side.
+    pub fn other(self) -> Side {
+        match self {
+            Side::Left => Side::Right,
+            Side::Right => Side::Left,
+        }
+    }
 }
 
 impl std::str::FromStr for Side {
@@ -86,6 +94,26 @@ pub fn cut_x(side: Side, midline_x: f64) -> f64 {
         Side::Left => midline_x + MIDLINE_OVERLAP_MM,
         Side::Right => midline_x - MIDLINE_OVERLAP_MM,
     }
+}
+
+/// How far from the midline an organ's centre must lie to be said to lie on one side of it
+/// (mm). A hippocampus's centre lies 20–30 mm from the midline of a whole head; in a scan of
+/// one side only, the body's mean x (what [`midline_x`] takes for the midline) lies near the
+/// organ, and no side is told.
+pub const ONE_SIDE_MM: f64 = 10.0;
+
+/// The side of the midline (`midline_x`, RAS mm) an organ centred at world x `centre_x` lies
+/// on, and how far from it (mm); `None` within [`ONE_SIDE_MM`] of it.
+pub fn side_of(centre_x: f64, midline_x: f64) -> Option<(Side, f64)> {
+    let offset = centre_x - midline_x;
+    (offset.abs() > ONE_SIDE_MM).then(|| {
+        let side = if offset > 0.0 {
+            Side::Right
+        } else {
+            Side::Left
+        };
+        (side, offset.abs())
+    })
 }
 
 /// A scan with one side hidden.
@@ -185,6 +213,18 @@ mod tests {
         assert_eq!("RIGHT".parse::<Side>(), Ok(Side::Right));
         let e = "both".parse::<Side>().unwrap_err().to_string();
         assert!(e.contains("\"both\"") && e.contains("left or right"), "{e}");
+    }
+
+    #[test]
+    fn a_centre_well_off_the_midline_lies_on_that_side() {
+        // RAS: the right is +x.
+        assert_eq!(side_of(27.0, 2.0), Some((Side::Right, 25.0)));
+        assert_eq!(side_of(-23.0, 2.0), Some((Side::Left, 25.0)));
+        // Within ONE_SIDE_MM of the midline, on either side: no side told.
+        assert_eq!(side_of(2.0 + 0.9 * ONE_SIDE_MM, 2.0), None);
+        assert_eq!(side_of(2.0 - 0.9 * ONE_SIDE_MM, 2.0), None);
+        assert_eq!(Side::Left.other(), Side::Right);
+        assert_eq!(Side::Right.other(), Side::Left);
     }
 
     #[test]

@@ -454,17 +454,18 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
     }
 }
 
-/// A head holding two hippocampi, one each side of its midline (a phantom head and its mirror
-/// image side by side): `--side` reconstructs the one asked for, and the two meshes mirror
-/// each other about the midline. A side asked of the heart is refused, naming the organ.
-#[test]
-fn a_side_picks_that_side_s_hippocampus_of_a_head_that_holds_two() {
-    use printmesh::reconstruct::side::{Side, midline_x};
-    use printmesh::reconstruct::{Region, reconstruct_async};
-    use printmesh::volume::LabelVolume;
-    let _rng = crate::common::burn_rng_shared();
-    let device = Device::flex();
-    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+/// A head holding two hippocampi, one each side of its midline: a phantom head (seed 1004,
+/// 2.5× the hippocampus's field, 30 % random contrasts) and its mirror image side by side.
+struct TwoHippocampi {
+    head: ImageVolume,
+    /// Labels of the hippocampus on the patient's right (+x) and left, on the head's grid.
+    right_truth: Vec<u16>,
+    left_truth: Vec<u16>,
+    /// World x of the plane between the two halves (RAS mm).
+    seam: f64,
+}
+
+fn two_hippocampi() -> TwoHippocampi {
     let options = PhantomOptions {
         grid: Some([96; 3]),
         context: 2.5,
@@ -517,11 +518,6 @@ fn a_side_picks_that_side_s_hippocampus_of_a_head_that_holds_two() {
     }
     let head = ImageVolume::new(dims, image, affine).unwrap();
     let seam = affine.w_axis.x + (nx as f64 - 0.5) * spacing;
-    let midline = midline_x(&head).unwrap();
-    assert!(
-        (midline - seam).abs() < 0.5 * spacing,
-        "{midline} against {seam}"
-    );
     // RAS: the right is +x, so the phantom itself is the right hippocampus when the mirror
     // took the low x.
     let (right_truth, left_truth) = if mirror_low {
@@ -529,6 +525,96 @@ fn a_side_picks_that_side_s_hippocampus_of_a_head_that_holds_two() {
     } else {
         (mirrored, original)
     };
+    TwoHippocampi {
+        head,
+        right_truth,
+        left_truth,
+        seam,
+    }
+}
+
+/// Given no side, a whole head gives one hippocampus, and the CLI says which side of the
+/// midline it lies on and how to ask for the other: the side named is the one where the
+/// U-Net's segmentation, read back from the file the CLI wrote, lies.
+#[test]
+fn without_a_side_the_cli_says_which_hippocampus_came_out() {
+    let _rng = crate::common::burn_rng_shared();
+    let TwoHippocampi { head, seam, .. } = two_hippocampi();
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| crate::common::path_str(&dir.path().join(name)).to_string();
+    write(
+        &dir.path().join("head.nii.gz"),
+        &write_nifti(&head, &WriteOptions { gzip: true }).unwrap(),
+    );
+    let out = printmesh(&[
+        "reconstruct",
+        &path("head.nii.gz"),
+        "--organ",
+        "hippocampus",
+        "--segmentation",
+        &path("seg.nii.gz"),
+        "-o",
+        &path("mesh.glb"),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seg = read_volume_path(dir.path().join("seg.nii.gz"), &ReadOptions::default())
+        .unwrap()
+        .volume;
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (idx, _) in seg.data.iter().enumerate().filter(|&(_, &l)| l != 0.0) {
+        let i = idx % seg.dims[0];
+        sum += seg
+            .affine
+            .transform_point3(glam::DVec3::new(i as f64, 0.0, 0.0))
+            .x;
+        count += 1;
+    }
+    assert!(count > 0, "an empty segmentation: {stdout}");
+    let (side, other) = if sum / count as f64 > seam {
+        ("right", "left")
+    } else {
+        ("left", "right")
+    };
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with("side: "))
+        .unwrap_or_else(|| panic!("no side line: {stdout}"));
+    assert!(
+        line.contains(&format!(" {side} of the midline"))
+            && line.contains(&format!("the patient's {side} one"))
+            && line.contains(&format!("--side {other} reconstructs the other")),
+        "segmentation on the {side} (x {:.1} against the seam {seam:.1}): {line}",
+        sum / count as f64
+    );
+}
+
+/// `--side` reconstructs the hippocampus asked for, and the two meshes mirror each other about
+/// the midline. A side asked of the heart is refused, naming the organ.
+#[test]
+fn a_side_picks_that_side_s_hippocampus_of_a_head_that_holds_two() {
+    use printmesh::reconstruct::side::{Side, midline_x};
+    use printmesh::reconstruct::{Region, reconstruct_async};
+    use printmesh::volume::LabelVolume;
+    let _rng = crate::common::burn_rng_shared();
+    let device = Device::flex();
+    let model = shipped_model(Organ::Hippocampus, &device).unwrap();
+    let TwoHippocampi {
+        head,
+        right_truth,
+        left_truth,
+        seam,
+    } = two_hippocampi();
+    let (dims, affine) = (head.dims, head.affine);
+    let midline = midline_x(&head).unwrap();
+    assert!(
+        (midline - seam).abs() < 0.5 * affine.x_axis.x,
+        "{midline} against {seam}"
+    );
     let clock = || 0.0;
     let mut centroid_x = vec![];
     for (side, truth) in [(Side::Right, right_truth), (Side::Left, left_truth)] {

@@ -8,7 +8,7 @@ use printmesh::mesh::export::{ExportFile, MeshFormat, export};
 use printmesh::phantom::{PhantomOptions, generate};
 use printmesh::reconstruct::scan_fit::scan_warnings;
 use printmesh::reconstruct::service::{self, Request, ServiceError, Weights, load_model};
-use printmesh::reconstruct::side::{Side, cut_x, midline_x};
+use printmesh::reconstruct::side::{Side, cut_x, midline_x, side_of};
 use printmesh::reconstruct::{Model, PartDice, Region};
 use printmesh::template::Organ;
 use printmesh::volume::orientation::WorldBox;
@@ -90,7 +90,8 @@ pub struct ReconstructArgs {
     /// For an organ of a left-right pair (the hippocampus): reconstruct the one on the
     /// patient's left or right. The other side of the scan's midline (the mean x of its head
     /// or body voxels) is hidden from the network, from 10 mm past the midline on. Without it,
-    /// a scan of the whole head gives the hippocampus the localiser marks more.
+    /// a scan of the whole head gives the hippocampus the localiser marks more, and the output
+    /// says which side of the midline it lies on.
     #[arg(long, value_name = "left|right", conflicts_with = "roi",
           value_parser = |s: &str| s.parse::<Side>().map_err(|e| e.to_string()))]
     side: Option<Side>,
@@ -164,6 +165,10 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     }
 
     let region = Region::of(args.roi, args.side).map_err(|e| e.to_string())?;
+    let paired = model
+        .name()
+        .parse::<Organ>()
+        .is_ok_and(|o| o.one_of_a_pair());
     let request = Request {
         scan: &scan,
         region,
@@ -207,6 +212,7 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
          as --roi takes it)",
         b.lo.x, b.lo.y, b.lo.z, b.hi.x, b.hi.y, b.hi.z
     );
+    let mesh = &rec.mesh;
     if let (Some(side), Some(midline)) = (args.side, midline_x(&scan)) {
         let beyond = if side == Side::Left { ">" } else { "<" };
         println!(
@@ -215,8 +221,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
             side.name(),
             cut_x(side, midline)
         );
+    } else if paired && let Some(midline) = midline_x(&scan) {
+        print_side_found(mesh, midline);
     }
-    let mesh = &rec.mesh;
     print_quality(mesh, &outcome.quality);
     print_part_volumes(&outcome.quality);
     if let Some(dice) = &outcome.dice {
@@ -349,4 +356,26 @@ fn read_labels(path: &PathBuf, flag: &str) -> Result<LabelVolume, String> {
     read_volume_path(path, &ReadOptions::default())
         .and_then(|s| s.volume.to_labels())
         .map_err(|e| format!("{flag} {}: {e}", path.display()))
+}
+
+/// For an organ of a pair reconstructed without `--side`: which side of the scan's midline the
+/// mesh lies on (by its vertices' mean x), so that a user of a whole head knows which one came
+/// out and how to ask for the other. Nothing when the mesh lies near the midline estimate, as
+/// it does in a scan of one side only.
+fn print_side_found(mesh: &printmesh::mesh::LabeledMesh, midline: f64) {
+    if mesh.positions.is_empty() {
+        return;
+    }
+    let n = mesh.positions.len() as f64;
+    let centre_x = mesh.positions.iter().map(|p| f64::from(p.x)).sum::<f64>() / n;
+    if let Some((side, mm)) = side_of(centre_x, midline) {
+        println!(
+            "side: the mesh lies {mm:.1} mm {} of the midline (x = {midline:.1} mm, RAS: the mean \
+             x of the scan's body); in a whole head, the patient's {} one; --side {} \
+             reconstructs the other",
+            side.name(),
+            side.name(),
+            side.other().name()
+        );
+    }
 }
