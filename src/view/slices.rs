@@ -65,6 +65,61 @@ impl Window {
     }
 }
 
+/// Where the slices along one voxel axis lie in the patient, from the scan's affine: the
+/// anatomical plane nearest to them and the patient's direction at each edge of the image
+/// ([`SlicePlane`]'s layout). A scan stored in another order than RAS (a sagittal DICOM series
+/// reads as AIL) shows its planes in another order, and mirrored: the page names them so.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct SliceOrientation {
+    /// "Sagittal", "Coronal" or "Axial": the plane whose normal lies nearest the world
+    /// direction of the voxel axis the slices fix.
+    pub plane: &'static str,
+    /// The patient's direction (R, L, A, P, S or I, RAS: R is +x) at the image's right edge:
+    /// the nearest to the direction its columns run in.
+    pub right: char,
+    /// At the left edge: the opposite of `right`.
+    pub left: char,
+    /// At the top edge: the nearest to the direction its rows run in, upwards.
+    pub top: char,
+    /// At the bottom edge: the opposite of `top`.
+    pub bottom: char,
+}
+
+impl SliceOrientation {
+    /// The orientation of `plane`'s slices of a scan with voxel → world (RAS mm) `affine`.
+    pub fn of(affine: &glam::DMat4, plane: &SlicePlane) -> Self {
+        const PLANES: [&str; 3] = ["Sagittal", "Coronal", "Axial"];
+        // The letter of each world axis's negative and positive directions.
+        const LETTERS: [[char; 2]; 3] = [['L', 'R'], ['P', 'A'], ['I', 'S']];
+        let nearest = |voxel_axis: usize| {
+            let d = affine.col(voxel_axis).truncate();
+            let a = d.abs();
+            let world = if a.x >= a.y && a.x >= a.z {
+                0
+            } else if a.y >= a.z {
+                1
+            } else {
+                2
+            };
+            (world, d[world] > 0.0)
+        };
+        let letters = |voxel_axis: usize| {
+            let (world, positive) = nearest(voxel_axis);
+            let [neg, pos] = LETTERS[world];
+            if positive { (pos, neg) } else { (neg, pos) }
+        };
+        let (right, left) = letters(plane.cols);
+        let (top, bottom) = letters(plane.rows);
+        Self {
+            plane: PLANES[nearest(plane.axis).0],
+            right,
+            left,
+            top,
+            bottom,
+        }
+    }
+}
+
 /// The segmentation overlay: labels on the scan's grid and the sRGB colour of each label value
 /// (index = label; 0, the background, is never drawn).
 pub struct Overlay<'a> {
@@ -348,6 +403,50 @@ mod tests {
             ImageVolume::new(dims, data, affine).unwrap(),
             LabelVolume::new(dims, labels, affine).unwrap(),
         )
+    }
+
+    #[test]
+    fn slices_are_named_by_the_patient_s_planes_and_directions_whatever_the_storage_order() {
+        let name = |affine: &DMat4, axis: usize| {
+            let o = SliceOrientation::of(affine, &SlicePlane::new([4, 4, 4], axis).unwrap());
+            format!("{} {}{}{}{}", o.plane, o.left, o.right, o.bottom, o.top)
+        };
+        // RAS: sagittal (columns j: P→A, rows k: I→S), coronal, axial with the patient's
+        // right on the right and anterior up.
+        let ras = DMat4::from_scale(DVec3::new(1.0, 2.0, 3.0));
+        assert_eq!(
+            [0, 1, 2].map(|a| name(&ras, a)),
+            ["Sagittal PAIS", "Coronal LRIS", "Axial LRPA"]
+        );
+        // LPS (as DICOM-derived files often are): the same planes, mirrored left-right and
+        // front-back.
+        let lps = DMat4::from_scale(DVec3::new(-1.0, -1.0, 1.0));
+        assert_eq!(
+            [0, 1, 2].map(|a| name(&lps, a)),
+            ["Sagittal APIS", "Coronal RLIS", "Axial RLAP"]
+        );
+        // A sagittal series read as AIL: i runs anterior, j inferior, k left, so the slices
+        // that fix i are coronal (columns j run inferior, rows k run left, upwards) and those
+        // that fix k are the sagittal ones it was taken in, superior at the bottom.
+        let ail = DMat4::from_cols(
+            glam::DVec4::new(0.0, 0.7, 0.0, 0.0),
+            glam::DVec4::new(0.0, 0.0, -0.7, 0.0),
+            glam::DVec4::new(-1.1, 0.0, 0.0, 0.0),
+            glam::DVec4::new(93.0, -258.0, 197.0, 1.0),
+        );
+        assert_eq!(
+            [0, 1, 2].map(|a| name(&ail, a)),
+            ["Coronal SIRL", "Axial PARL", "Sagittal PASI"]
+        );
+        // A 30° oblique axial stack is still named by its nearest plane.
+        let (s30, c30) = (0.5, 0.75f64.sqrt());
+        let oblique = DMat4::from_cols(
+            glam::DVec4::new(1.0, 0.0, 0.0, 0.0),
+            glam::DVec4::new(0.0, c30, s30, 0.0),
+            glam::DVec4::new(0.0, -s30, c30, 0.0),
+            glam::DVec4::W,
+        );
+        assert_eq!(name(&oblique, 2), "Axial LRPA");
     }
 
     #[test]

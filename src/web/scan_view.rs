@@ -8,7 +8,7 @@ use super::input::Volume;
 use super::session::SliceImage;
 use super::{ErrorKind, js_error};
 use crate::view::region::{self, format_box};
-use crate::view::slices::{Overlay, busiest_slices, render_slice};
+use crate::view::slices::{Overlay, SliceOrientation, SlicePlane, busiest_slices, render_slice};
 use crate::volume::LabelVolume;
 use crate::volume::orientation::WorldBox;
 use crate::volume::preprocess::VoxelBox;
@@ -19,6 +19,12 @@ impl Volume {
     /// Number of slices along voxel axis `axis` (0, 1, 2) of the scan.
     pub fn slice_count(&self, axis: usize) -> Result<usize, JsValue> {
         slice_count(&self.data, axis)
+    }
+
+    /// Where the slices along voxel axis `axis` lie in the patient: the nearest anatomical
+    /// plane and the direction at each edge, as JSON (www/API.md).
+    pub fn slice_orientation(&self, axis: usize) -> Result<String, JsValue> {
+        slice_orientation(&self.data, axis)
     }
 
     /// Slice `index` along voxel axis `axis`: the scan alone, in grey, exactly as a
@@ -154,6 +160,12 @@ impl MarkedScan {
         slice_count(&self.volume, axis)
     }
 
+    /// Where the slices along voxel axis `axis` lie in the patient: the nearest anatomical
+    /// plane and the direction at each edge, as JSON (www/API.md).
+    pub fn slice_orientation(&self, axis: usize) -> Result<String, JsValue> {
+        slice_orientation(&self.volume, axis)
+    }
+
     /// Along each voxel axis, the slice holding the most marks (`[i, j, k]`), for the views to
     /// show them (the middle slices may miss a small marked region); `undefined` when nothing
     /// is marked.
@@ -186,6 +198,20 @@ impl MarkedScan {
         .map(SliceImage::from)
         .map_err(|e| js_error(ErrorKind::Argument, e))
     }
+}
+
+/// Where the slices of `volume`'s scan along voxel axis `axis` lie in the patient, as JSON
+/// (`{"plane": "Coronal", "right": "R", "left": "L", "top": "S", "bottom": "I"}`,
+/// [`SliceOrientation`]), for every object the slice views show.
+pub(crate) fn slice_orientation(
+    volume: &super::input::VolumeData,
+    axis: usize,
+) -> Result<String, JsValue> {
+    let plane =
+        SlicePlane::new(volume.image.dims, axis).map_err(|e| js_error(ErrorKind::Argument, e))?;
+    let orientation = SliceOrientation::of(&volume.image.affine, &plane);
+    serde_json::to_string(&orientation)
+        .map_err(|e| js_error(ErrorKind::Viewer, format!("slice orientation: {e}")))
 }
 
 /// Number of slices of `volume`'s scan along voxel axis `axis`, for every object the slice

@@ -354,6 +354,12 @@ impl Reconstruction {
         super::scan_view::slice_count(&self.data.volume, axis)
     }
 
+    /// Where the slices along voxel axis `axis` lie in the patient: the nearest anatomical
+    /// plane and the direction at each edge, as JSON (www/API.md).
+    pub fn slice_orientation(&self, axis: usize) -> Result<String, JsValue> {
+        super::scan_view::slice_orientation(&self.data.volume, axis)
+    }
+
     /// Slice `index` along voxel axis `axis`, with the segmentation overlay and the mesh's
     /// outline where asked for.
     pub fn slice(

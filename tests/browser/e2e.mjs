@@ -730,6 +730,18 @@ async function appSnapshot(page) {
   });
 }
 
+/** Each slice view's caption and the letters at its edges: [{ caption, top, bottom, left, right }]. */
+async function sliceViews(page) {
+  return page.evaluate(() => [0, 1, 2].map((i) => {
+    const wrap = document.getElementById(`slice-${i}`).parentElement;
+    const edge = (e) => wrap.querySelector(`.slice-dir-${e}`)?.textContent ?? '';
+    return {
+      caption: document.getElementById(`slice-label-${i}`).textContent,
+      top: edge('top'), bottom: edge('bottom'), left: edge('left'), right: edge('right'),
+    };
+  }));
+}
+
 async function loadPhantom(page, organ, seed) {
   await page.selectOption('#phantom-select', organ);
   await page.fill('#phantom-seed', String(seed));
@@ -1253,6 +1265,11 @@ async function runMode(mode, ctx) {
       const load = await loadPhantom(page, 'heart', 1000);
       const loadErr = await errorText(page);
       check(mode, 'load heart phantom 1000', load.state !== 'error', `${load.sequence.join(' → ')} in ${fmt(load.seconds, 2)} s${load.state === 'error' ? `: ${loadErr.text}` : ''}`);
+      // A phantom is stored RAS: voxel axes i, j, k run right, anterior, superior.
+      const views = await sliceViews(page);
+      const lettered = views.map((v) => `${v.caption.split(' ')[0]} ${v.left}${v.right}${v.bottom}${v.top}`);
+      check(mode, 'slice views of a RAS scan: sagittal, coronal, axial, lettered with the patient\'s directions (axial: right on the right, anterior up)',
+        lettered.join(', ') === 'Sagittal PAIS, Coronal LRIS, Axial LRPA', lettered.join(', '));
       rec = await reconstruct(page);
       const recErr = await errorText(page);
       const snap = await appSnapshot(page);
@@ -1739,6 +1756,16 @@ async function runMode(mode, ctx) {
       const e = await errorText(page);
       const infoD = await page.locator('#volume-info').textContent().catch(() => '');
       if (!check(mode, 'load the DICOM folder patient27 via #volume-folder', l.state !== 'error' && /DICOM MRI? series/.test(infoD) && /510×640×83 voxels/.test(infoD), `${l.sequence.join(' → ')} in ${fmt(l.seconds, 1)} s: "${l.state === 'error' ? e.text : infoD}"`)) return;
+      // The series is 83 sagittal slices (../shared/DATA.md): the view along the axis of 83
+      // slices is the sagittal one, lettered anterior/posterior and superior/inferior only.
+      const views = await sliceViews(page);
+      const counts = await page.evaluate(() => [0, 1, 2].map((i) => Number(document.getElementById(`slice-index-${i}`).max) + 1));
+      const sag = views[counts.indexOf(83)];
+      const planes = views.map((v) => v.caption.split(' ')[0]);
+      const letters = sag ? [sag.left, sag.right, sag.top, sag.bottom].sort().join('') : '';
+      check(mode, 'slice views of the sagittal DICOM series: the 83-slice view named Sagittal, lettered A, P, S, I; the three planes distinct',
+        sag && sag.caption.startsWith('Sagittal') && letters === 'AIPS' && new Set(planes).size === 3,
+        `${views.map((v, i) => `${counts[i]} slices: ${v.caption} ${v.left}${v.right}${v.bottom}${v.top}`).join('; ')}`);
       await page.selectOption('#organ-select', 'heart');
       const r = await reconstruct(page);
       const eb = await errorText(page);

@@ -1,4 +1,6 @@
-// The three slice views (#slice-0/1/2: sagittal, coronal, axial, along the scan's voxel axes):
+// The three slice views (#slice-0/1/2: along the scan's voxel axes i, j, k; a RAS-stored scan
+// shows them sagittal, coronal, axial, another storage order in another order, each view named
+// by the patient's plane it shows and lettered at its edges with the patient's directions):
 // the loaded scan alone (volume.slice()) until it is reconstructed, then the reconstruction's
 // slices with the segmentation overlay and the mesh's outline (rec.slice()). Both render the
 // same grey image, orientation and pixel aspect, so nothing moves when the overlays appear.
@@ -10,6 +12,10 @@ export const AXES = [
   { name: 'Coronal', letter: 'y' },
   { name: 'Axial', letter: 'z' },
 ];
+
+// The patient's directions the edge letters stand for (RAS: R is +x).
+const DIRECTION = { R: 'right', L: 'left', A: 'anterior', P: 'posterior', S: 'superior', I: 'inferior' };
+const EDGES = ['top', 'bottom', 'left', 'right'];
 
 export class SliceViews {
   constructor(onError) {
@@ -27,6 +33,14 @@ export class SliceViews {
       input: byId(`slice-index-${i}`),
       label: byId(`slice-label-${i}`),
       offscreen: document.createElement('canvas'),
+      orientation: null, // the shown scan's slice_orientation(i), parsed
+      edges: Object.fromEntries(EDGES.map((edge) => {
+        const letter = document.createElement('span');
+        letter.className = `slice-dir slice-dir-${edge}`;
+        letter.setAttribute('aria-hidden', 'true');
+        byId(`slice-${i}`).parentElement.append(letter);
+        return [edge, letter];
+      })),
       image: null, // { width, height, aspect } of the last drawn slice
       fit: null, // where the image lies in the canvas: { x, y, w, h } in device pixels
       count: 0,
@@ -83,6 +97,15 @@ export class SliceViews {
     this.views.forEach((v, i) => {
       const n = counts[i];
       v.count = n;
+      v.orientation = null;
+      if (source) {
+        try {
+          v.orientation = JSON.parse(source.slice_orientation(i));
+        } catch (err) {
+          this.onError(err, `${v.name} slice orientation`);
+        }
+      }
+      for (const edge of EDGES) v.edges[edge].textContent = v.orientation?.[edge] ?? '';
       v.input.min = '0';
       v.input.max = String(Math.max(0, n - 1));
       if (!source) {
@@ -153,9 +176,12 @@ export class SliceViews {
     if (!this.source) return;
     const index = this.index(axis);
     const last = Math.max(0, v.count - 1);
-    v.label.textContent = `${v.name} (${v.letter}) · ${index} / ${last}`;
+    const o = v.orientation;
+    const plane = o?.plane ?? v.name;
+    v.label.textContent = `${plane} · ${index} / ${last}`;
+    const where = o ? `; the patient's ${DIRECTION[o.right]} on the right, ${DIRECTION[o.top]} up` : '';
     const extra = this.describe?.(axis, index);
-    v.canvas.setAttribute('aria-label', `${v.name} slice ${index} of 0–${last}${extra ? `; ${extra}` : ''}`);
+    v.canvas.setAttribute('aria-label', `${plane} slice ${index} of 0–${last}${where}${extra ? `; ${extra}` : ''}`);
   }
 
   #render(v, axis) {
