@@ -11,30 +11,30 @@
 //! Every mapping between image pixels and voxels goes through [`SlicePlane`], the layout the
 //! slices are rendered with, so a box lands on the pixels it was drawn over.
 
-use super::slices::{SliceError, SlicePlane};
+use super::slices::SlicePlane;
 use crate::volume::Volume;
 use crate::volume::orientation::WorldBox;
 use crate::volume::preprocess::VoxelBox;
 use glam::DVec3;
 
-/// The region a rectangle dragged on a slice along `axis` selects, on a scan of `dims` voxels.
+/// The region a rectangle dragged on a slice laid out as `plane` selects, on a scan of `dims`
+/// voxels.
 ///
-/// `rect` is `[x0, y0, x1, y1]`, two opposite corners in image pixels ([`SlicePlane`]'s
-/// coordinates, in either order). The voxels whose pixels the rectangle touches, clipped to the
+/// `rect` is `[x0, y0, x1, y1]`, two opposite corners in image pixels (`plane`'s coordinates,
+/// in either order). The voxels whose pixels the rectangle touches, clipped to the
 /// image, give the region's range along the image's two axes; along `axis` the range is
 /// `current`'s, or every slice when there is no current region. `Ok(None)` when the rectangle
 /// misses the image or touches fewer than two voxels along either of its axes (a click, not a
 /// box: a one-voxel range has no extent in the world).
 pub fn drag(
     dims: [usize; 3],
-    axis: usize,
+    plane: &SlicePlane,
     rect: [f64; 4],
     current: Option<VoxelBox>,
-) -> Result<Option<VoxelBox>, SliceError> {
-    let plane = SlicePlane::new(dims, axis)?;
+) -> Option<VoxelBox> {
     let [x0, y0, x1, y1] = rect;
     if !rect.iter().all(|v| v.is_finite()) || plane.width == 0 || plane.height == 0 {
-        return Ok(None);
+        return None;
     }
     // The pixels touched: [floor(min), ceil(max) - 1], clipped to the image.
     let touched = |a: f64, b: f64, n: usize| -> Option<(usize, usize)> {
@@ -45,9 +45,9 @@ pub fn drag(
     let (Some((u0, u1)), Some((r0, r1))) =
         (touched(x0, x1, plane.width), touched(y0, y1, plane.height))
     else {
-        return Ok(None);
+        return None;
     };
-    // Two opposite corner pixels → their voxels (rows run upwards, so the order flips there).
+    // Two opposite corner pixels → their voxels (an axis the image runs backwards flips).
     let a = plane.voxel(0, u0, r0);
     let b = plane.voxel(0, u1, r1);
     let mut region = current.unwrap_or_else(|| VoxelBox::all(dims));
@@ -55,19 +55,18 @@ pub fn drag(
         region.lo[c] = a[c].min(b[c]);
         region.hi[c] = a[c].max(b[c]);
     }
-    Ok(Some(region))
+    Some(region)
 }
 
 /// The rectangle `[x0, y0, x1, y1]` (image pixels, `x0 < x1`, `y0 < y1`) that `region` covers
-/// on the slices along `axis` of a scan of `dims` voxels: the outer edges of its voxels'
-/// pixels, so [`drag`] over it gives the region back.
-pub fn slice_rect(dims: [usize; 3], axis: usize, region: VoxelBox) -> Result<[f64; 4], SliceError> {
-    let plane = SlicePlane::new(dims, axis)?;
+/// on the slices laid out as `plane`: the outer edges of its voxels' pixels, so [`drag`] over
+/// it gives the region back.
+pub fn slice_rect(plane: &SlicePlane, region: VoxelBox) -> [f64; 4] {
     let (c, r) = (plane.cols, plane.rows);
     // The voxels' outer faces are half a voxel beyond their centres.
     let (xa, ya) = plane.image_point(region.lo[c] as f64 - 0.5, region.lo[r] as f64 - 0.5);
     let (xb, yb) = plane.image_point(region.hi[c] as f64 + 0.5, region.hi[r] as f64 + 0.5);
-    Ok([xa.min(xb), ya.min(yb), xa.max(xb), ya.max(yb)])
+    [xa.min(xb), ya.min(yb), xa.max(xb), ya.max(yb)]
 }
 
 /// The voxels of `scan` that a world box (RAS mm) selects: its 8 corners mapped to continuous
@@ -124,6 +123,11 @@ mod tests {
     use crate::volume::ImageVolume;
     use glam::DMat4;
 
+    /// The slices along `axis` of `s` in its voxel order ([`SlicePlane::new`]).
+    fn plane(s: &ImageVolume, axis: usize) -> SlicePlane {
+        SlicePlane::new(s.dims, axis).unwrap()
+    }
+
     fn scan(dims: [usize; 3], affine: DMat4) -> ImageVolume {
         ImageVolume::new(dims, vec![0.0; dims.iter().product()], affine).unwrap()
     }
@@ -167,9 +171,7 @@ mod tests {
         let s = lps();
         // Axial (axis 2): columns are i (0..40), rows are j upwards (row 0 is j = 29).
         // Pixels u 5..=24, rows 3..=10 → i 5..=24, j 19..=26.
-        let r = drag(s.dims, 2, centres(24, 10, 5, 3), None)
-            .unwrap()
-            .unwrap();
+        let r = drag(s.dims, &plane(&s, 2), centres(24, 10, 5, 3), None).unwrap();
         assert_eq!(r.lo, [5, 19, 0]);
         assert_eq!(r.hi, [24, 26, 19]);
         // By hand: x = 10 − 2 i ∈ {0, −38}; y = 20 − 1.5 j ∈ {−8.5, −19}; z = −30 + 3 k ∈ {−30, 27}.
@@ -181,21 +183,19 @@ mod tests {
         let back = voxel_box(&s, WorldBox::parse(&format_box(&w)).unwrap());
         assert_eq!(back, Some(r));
         // And the rectangle drawn for it is the pixels' outer edges.
-        assert_eq!(slice_rect(s.dims, 2, r).unwrap(), [5.0, 3.0, 25.0, 11.0]);
+        assert_eq!(slice_rect(&plane(&s, 2), r), [5.0, 3.0, 25.0, 11.0]);
 
         // A drag on the sagittal view (axis 0: columns j, rows k upwards, row 0 = k 19) then
         // refines y and z and keeps x: pixels u 2..=12 → j 2..=12, rows 4..=15 → k 4..=15.
-        let r2 = drag(s.dims, 0, centres(2, 4, 12, 15), Some(r))
-            .unwrap()
-            .unwrap();
+        let r2 = drag(s.dims, &plane(&s, 0), centres(2, 4, 12, 15), Some(r)).unwrap();
         assert_eq!(r2.lo, [5, 2, 4]);
         assert_eq!(r2.hi, [24, 12, 15]);
         let w2 = WorldBox::of_voxels(&s, r2);
         // y = 20 − 1.5 j ∈ {17, 2}; z = −30 + 3 k ∈ {−18, 15}.
         assert_eq!(format_box(&w2), "-38.0,2.0,-18.0,0.0,17.0,15.0");
-        assert_eq!(slice_rect(s.dims, 0, r2).unwrap(), [2.0, 4.0, 13.0, 16.0]);
+        assert_eq!(slice_rect(&plane(&s, 0), r2), [2.0, 4.0, 13.0, 16.0]);
         // The coronal view (axis 1: columns i, rows k) shows the box over i 5..=24, k 4..=15.
-        assert_eq!(slice_rect(s.dims, 1, r2).unwrap(), [5.0, 4.0, 25.0, 16.0]);
+        assert_eq!(slice_rect(&plane(&s, 1), r2), [5.0, 4.0, 25.0, 16.0]);
     }
 
     #[test]
@@ -203,9 +203,7 @@ mod tests {
         let s = permuted();
         // Axis 0 (fixes i): columns j (24), rows k upwards (32 rows, row 0 = k 31).
         // Pixels u 4..=9 → j 4..=9; rows 1..=20 → k 11..=30.
-        let r = drag(s.dims, 0, [4.2, 1.9, 9.9, 20.1], None)
-            .unwrap()
-            .unwrap();
+        let r = drag(s.dims, &plane(&s, 0), [4.2, 1.9, 9.9, 20.1], None).unwrap();
         assert_eq!(r.lo, [0, 4, 11]);
         assert_eq!(r.hi, [15, 9, 30]);
         // By hand: x = −12 + 0.5 k ∈ {−6.5, 3}; y = 5 − 2 i ∈ {5, −25}; z = 40 − j ∈ {36, 31}.
@@ -232,14 +230,22 @@ mod tests {
 
     #[test]
     fn the_drawn_rectangle_covers_exactly_the_pixels_that_show_the_region() {
-        let s = permuted();
         let r = VoxelBox {
             lo: [3, 5, 7],
-            hi: [9, 20, 25],
+            hi: [9, 20, 15],
         };
-        for axis in 0..3 {
-            let plane = SlicePlane::new(s.dims, axis).unwrap();
-            let [x0, y0, x1, y1] = slice_rect(s.dims, axis, r).unwrap();
+        // In voxel order and in the patient's orientation, on a permuted and an LPS scan.
+        let oriented = |s: &ImageVolume, axis| SlicePlane::oriented(s.dims, &s.affine, axis);
+        let (p, l) = (permuted(), lps());
+        for (s, plane) in (0..3).flat_map(|axis| {
+            [
+                (&p, plane(&p, axis)),
+                (&p, oriented(&p, axis).unwrap()),
+                (&l, oriented(&l, axis).unwrap()),
+            ]
+        }) {
+            let axis = plane.axis;
+            let [x0, y0, x1, y1] = slice_rect(&plane, r);
             for row in 0..plane.height {
                 for u in 0..plane.width {
                     // The voxel the renderer puts at this pixel, on a slice through the box.
@@ -251,10 +257,40 @@ mod tests {
                 }
             }
             // Dragging over the rectangle gives the region back.
-            assert_eq!(
-                drag(s.dims, axis, [x0, y0, x1, y1], Some(r)).unwrap(),
-                Some(r)
+            assert_eq!(drag(s.dims, &plane, [x0, y0, x1, y1], Some(r)), Some(r));
+        }
+    }
+
+    #[test]
+    fn in_the_patient_s_orientation_the_image_s_right_and_top_are_the_patient_s() {
+        // The LPS scan's axial view: columns would run to the patient's left and rows to the
+        // front in voxel order; oriented, the image's right is the patient's right (+x) and its
+        // top anterior (+y), as for a RAS scan. A sagittal view: anterior right, superior up.
+        let s = lps();
+        let world = |plane: &SlicePlane, u: usize, row: usize| {
+            let v = plane.voxel(0, u, row).map(|c| c as f64);
+            s.affine.transform_point3(DVec3::from_array(v))
+        };
+        for (axis, across, up) in [(2, 0, 1), (0, 1, 2), (1, 0, 2)] {
+            let p = SlicePlane::oriented(s.dims, &s.affine, axis).unwrap();
+            let (w, h) = (p.width - 1, p.height - 1);
+            assert!(
+                world(&p, w, 0)[across] > world(&p, 0, 0)[across],
+                "axis {axis}"
             );
+            assert!(world(&p, 0, 0)[up] > world(&p, 0, h)[up], "axis {axis}");
+            // A drag over the image's right half selects the patient's right half.
+            let r = drag(
+                s.dims,
+                &p,
+                [p.width as f64 / 2.0, 0.0, p.width as f64, p.height as f64],
+                None,
+            )
+            .unwrap();
+            let half = WorldBox::of_voxels(&s, r);
+            let all = WorldBox::of_voxels(&s, VoxelBox::all(s.dims));
+            assert_eq!(half.hi[across], all.hi[across], "axis {axis}");
+            assert!(half.lo[across] > all.lo[across], "axis {axis}");
         }
     }
 
@@ -262,18 +298,28 @@ mod tests {
     fn clicks_and_drags_beside_the_image_select_nothing() {
         let s = lps();
         // Inside one pixel: one voxel along both axes.
-        assert_eq!(drag(s.dims, 2, [3.2, 4.1, 3.8, 4.9], None).unwrap(), None);
+        assert_eq!(
+            drag(s.dims, &plane(&s, 2), [3.2, 4.1, 3.8, 4.9], None),
+            None
+        );
         // One column wide.
-        assert_eq!(drag(s.dims, 2, [3.2, 1.0, 3.8, 9.0], None).unwrap(), None);
+        assert_eq!(
+            drag(s.dims, &plane(&s, 2), [3.2, 1.0, 3.8, 9.0], None),
+            None
+        );
         // Entirely left of the image (negative x), or below it.
-        assert_eq!(drag(s.dims, 2, [-9.0, 1.0, -1.0, 9.0], None).unwrap(), None);
-        assert_eq!(drag(s.dims, 2, [1.0, 31.0, 9.0, 40.0], None).unwrap(), None);
+        assert_eq!(
+            drag(s.dims, &plane(&s, 2), [-9.0, 1.0, -1.0, 9.0], None),
+            None
+        );
+        assert_eq!(
+            drag(s.dims, &plane(&s, 2), [1.0, 31.0, 9.0, 40.0], None),
+            None
+        );
         // Overhanging the image: clipped to it.
-        let r = drag(s.dims, 2, [-5.0, -5.0, 100.0, 2.0], None)
-            .unwrap()
-            .unwrap();
+        let r = drag(s.dims, &plane(&s, 2), [-5.0, -5.0, 100.0, 2.0], None).unwrap();
         assert_eq!((r.lo, r.hi), ([0, 28, 0], [39, 29, 19]));
-        assert!(drag(s.dims, 3, [0.0, 0.0, 5.0, 5.0], None).is_err());
+        assert!(SlicePlane::new(s.dims, 3).is_err());
     }
 
     #[test]

@@ -1,11 +1,13 @@
 //! The three orthogonal slices of a scan as RGBA images: the scan in grey (a robust window),
 //! the segmentation overlaid in the class colours, and the mesh's cross-section outline.
 //!
-//! Slices follow the scan's voxel axes (no resampling, so every pixel is a voxel): axis 0 fixes
-//! i (columns j, rows k), axis 1 fixes j (columns i, rows k), axis 2 fixes k (columns i, rows
-//! j); the row axis points up (row 0 is its last index), so a RAS-stored scan shows superior up
-//! and anterior up in the axial view. [`SlicePlane`] is that layout, the one mapping between
-//! image pixels and voxels (the rendering here and the regions of [`super::region`] use it).
+//! A slice is one slice along a voxel axis (no resampling, so every pixel is a voxel), shown
+//! in the patient's orientation of the plane nearest to it ([`SlicePlane::oriented`]: a sagittal
+//! view anterior right and superior up, a coronal one the patient's right on the right and
+//! superior up, an axial one the right on the right and anterior up), so a scan stored LPS or
+//! as a sagittal DICOM series (AIL) looks as a RAS one does. [`SlicePlane`] is that layout, the
+//! one mapping between image pixels and voxels (the rendering here and the regions of
+//! [`super::region`] use it); [`SliceOrientation`] names it for the page.
 
 use crate::mesh::LabeledMesh;
 use crate::volume::{ImageVolume, LabelVolume};
@@ -91,27 +93,21 @@ impl SliceOrientation {
         const PLANES: [&str; 3] = ["Sagittal", "Coronal", "Axial"];
         // The letter of each world axis's negative and positive directions.
         const LETTERS: [[char; 2]; 3] = [['L', 'R'], ['P', 'A'], ['I', 'S']];
-        let nearest = |voxel_axis: usize| {
-            let d = affine.col(voxel_axis).truncate();
-            let a = d.abs();
-            let world = if a.x >= a.y && a.x >= a.z {
-                0
-            } else if a.y >= a.z {
-                1
-            } else {
-                2
-            };
-            (world, d[world] > 0.0)
-        };
-        let letters = |voxel_axis: usize| {
-            let (world, positive) = nearest(voxel_axis);
+        // The letters (towards increasing, towards decreasing) along a voxel axis, swapped
+        // when the image runs it backwards.
+        let letters = |voxel_axis: usize, backwards: bool| {
+            let (world, positive) = nearest_world_axis(affine, voxel_axis);
             let [neg, pos] = LETTERS[world];
-            if positive { (pos, neg) } else { (neg, pos) }
+            if positive != backwards {
+                (pos, neg)
+            } else {
+                (neg, pos)
+            }
         };
-        let (right, left) = letters(plane.cols);
-        let (top, bottom) = letters(plane.rows);
+        let (right, left) = letters(plane.cols, plane.cols_reversed);
+        let (top, bottom) = letters(plane.rows, !plane.rows_up);
         Self {
-            plane: PLANES[nearest(plane.axis).0],
+            plane: PLANES[nearest_world_axis(affine, plane.axis).0],
             right,
             left,
             top,
@@ -166,14 +162,15 @@ pub enum SliceError {
 }
 
 /// How the slices along one voxel axis are laid out as images: which voxel axes the columns
-/// and rows follow, and the image size.
+/// and rows follow, in which direction, and the image size.
 ///
 /// Image coordinates are continuous pixels: `(0, 0)` is the top-left corner of the image,
 /// x grows to the right and y downwards, and pixel `(u, row)` covers `[u, u + 1) × [row, row +
-/// 1)`. The columns follow voxel axis `cols` in increasing order; the rows follow voxel axis
-/// `rows` upwards (row 0 shows its last index). So the centre of pixel `(u, row)` is the centre
-/// of voxel `u` along `cols` and `height - 1 - row` along `rows`; there is no other flip, and
-/// a pixel is one voxel (its height / width on screen is the spacing of `rows` / `cols`).
+/// 1)`. The columns follow voxel axis `cols`, in increasing order unless `cols_reversed`; the
+/// rows follow voxel axis `rows` upwards (row 0 shows its last index) when `rows_up`, else
+/// downwards. A pixel is one voxel (its height / width on screen is the spacing of `rows` /
+/// `cols`). [`SlicePlane::new`] is the scan's voxel order (columns increasing, rows up);
+/// [`SlicePlane::oriented`] the patient's view of the plane, whatever the storage order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SlicePlane {
     /// The voxel axis the slice fixes (0 = i, 1 = j, 2 = k).
@@ -186,6 +183,10 @@ pub struct SlicePlane {
     pub width: usize,
     /// Rows: the scan's voxels along `rows`.
     pub height: usize,
+    /// Whether the columns run from the last voxel along `cols` to the first.
+    pub cols_reversed: bool,
+    /// Whether the rows run upwards (row 0 shows the last voxel along `rows`).
+    pub rows_up: bool,
 }
 
 impl SlicePlane {
@@ -203,28 +204,108 @@ impl SlicePlane {
             rows,
             width: dims[cols],
             height: dims[rows],
+            cols_reversed: false,
+            rows_up: true,
         })
+    }
+
+    /// The layout that shows the patient's plane nearest to these slices as a RAS-stored scan
+    /// shows it in voxel order, whatever the storage order of a scan with voxel → world (RAS
+    /// mm) `affine`: a sagittal view with anterior on the right and superior up, a coronal one
+    /// with the patient's right on the right and superior up, an axial one with the right on
+    /// the right and anterior up. Each in-plane voxel axis goes along the image's axis nearest
+    /// its world direction, mirrored where it runs the other way.
+    pub fn oriented(
+        dims: [usize; 3],
+        affine: &glam::DMat4,
+        axis: usize,
+    ) -> Result<Self, SliceError> {
+        let mut plane = Self::new(dims, axis)?;
+        // The world axes (0 = x, 1 = y, 2 = z) the image's columns and rows show, by plane.
+        let (across, up) = match nearest_world_axis(affine, axis).0 {
+            0 => (1, 2),
+            1 => (0, 2),
+            _ => (0, 1),
+        };
+        let [a, b] = [plane.cols, plane.rows];
+        let (wa, wb) = (
+            nearest_world_axis(affine, a).0,
+            nearest_world_axis(affine, b).0,
+        );
+        if wa == up && wb == across {
+            (plane.cols, plane.rows) = (b, a);
+        } else if !(wa == across && wb == up) {
+            return Ok(plane); // no axis near the plane's own two: keep the voxel order
+        }
+        plane.width = dims[plane.cols];
+        plane.height = dims[plane.rows];
+        plane.cols_reversed = !nearest_world_axis(affine, plane.cols).1;
+        plane.rows_up = nearest_world_axis(affine, plane.rows).1;
+        Ok(plane)
     }
 
     /// The voxel (i, j, k) that pixel `(u, row)` of slice `index` shows.
     pub fn voxel(&self, index: usize, u: usize, row: usize) -> [usize; 3] {
         let mut ijk = [0; 3];
         ijk[self.axis] = index;
-        ijk[self.cols] = u;
-        ijk[self.rows] = self.height - 1 - row;
+        ijk[self.cols] = if self.cols_reversed {
+            self.width - 1 - u
+        } else {
+            u
+        };
+        ijk[self.rows] = if self.rows_up {
+            self.height - 1 - row
+        } else {
+            row
+        };
         ijk
     }
 
     /// The continuous voxel coordinates (along `cols`, along `rows`) of image point `(x, y)`.
     pub fn voxel_coords(&self, x: f64, y: f64) -> (f64, f64) {
-        (x - 0.5, self.height as f64 - 0.5 - y)
+        let flip = |v: f64, n: usize, reversed: bool| {
+            if reversed {
+                n as f64 - 0.5 - v
+            } else {
+                v - 0.5
+            }
+        };
+        (
+            flip(x, self.width, self.cols_reversed),
+            flip(y, self.height, self.rows_up),
+        )
     }
 
     /// The image point of continuous voxel coordinates `(c, r)` (along `cols`, `rows`): the
     /// inverse of [`SlicePlane::voxel_coords`].
     pub fn image_point(&self, c: f64, r: f64) -> (f64, f64) {
-        (c + 0.5, self.height as f64 - 0.5 - r)
+        let flip = |v: f64, n: usize, reversed: bool| {
+            if reversed {
+                n as f64 - 0.5 - v
+            } else {
+                v + 0.5
+            }
+        };
+        (
+            flip(c, self.width, self.cols_reversed),
+            flip(r, self.height, self.rows_up),
+        )
     }
+}
+
+/// The world axis (0 = x, 1 = y, 2 = z, RAS) nearest to the direction of voxel axis
+/// `voxel_axis` under `affine`, and whether the voxel axis runs its positive way.
+fn nearest_world_axis(affine: &glam::DMat4, voxel_axis: usize) -> (usize, bool) {
+    let d = affine.col(voxel_axis).truncate();
+    let a = d.abs();
+    let world = if a.x >= a.y && a.x >= a.z {
+        0
+    } else if a.y >= a.z {
+        1
+    } else {
+        2
+    };
+    (world, d[world] > 0.0)
 }
 
 /// Slice `index` along voxel axis `axis` (0 = i, 1 = j, 2 = k) of `scan` in grey through
@@ -238,7 +319,7 @@ pub fn render_slice(
     overlay: Option<&Overlay>,
     outline: Option<&Outline>,
 ) -> Result<SliceImage, SliceError> {
-    let plane = SlicePlane::new(scan.dims, axis)?;
+    let plane = SlicePlane::oriented(scan.dims, &scan.affine, axis)?;
     if index >= scan.dims[axis] {
         return Err(SliceError::Index {
             index,
@@ -407,9 +488,17 @@ mod tests {
 
     #[test]
     fn slices_are_named_by_the_patient_s_planes_and_directions_whatever_the_storage_order() {
+        // In voxel order (SlicePlane::new); `oriented` below shows every plane the same way.
         let name = |affine: &DMat4, axis: usize| {
             let o = SliceOrientation::of(affine, &SlicePlane::new([4, 4, 4], axis).unwrap());
             format!("{} {}{}{}{}", o.plane, o.left, o.right, o.bottom, o.top)
+        };
+        let oriented = |affine: &DMat4| {
+            [0, 1, 2].map(|axis| {
+                let plane = SlicePlane::oriented([4, 5, 6], affine, axis).unwrap();
+                let o = SliceOrientation::of(affine, &plane);
+                format!("{} {}{}{}{}", o.plane, o.left, o.right, o.bottom, o.top)
+            })
         };
         // RAS: sagittal (columns j: P→A, rows k: I→S), coronal, axial with the patient's
         // right on the right and anterior up.
@@ -447,6 +536,20 @@ mod tests {
             glam::DVec4::W,
         );
         assert_eq!(name(&oblique, 2), "Axial LRPA");
+        // Oriented, each storage order shows each plane as RAS does, the views in its order.
+        assert_eq!(
+            oriented(&ras),
+            ["Sagittal PAIS", "Coronal LRIS", "Axial LRPA"]
+        );
+        assert_eq!(
+            oriented(&lps),
+            ["Sagittal PAIS", "Coronal LRIS", "Axial LRPA"]
+        );
+        assert_eq!(
+            oriented(&ail),
+            ["Coronal LRIS", "Axial LRPA", "Sagittal PAIS"]
+        );
+        assert_eq!(oriented(&oblique)[2], "Axial LRPA");
     }
 
     #[test]

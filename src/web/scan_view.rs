@@ -74,8 +74,8 @@ impl Volume {
         current: Option<Vec<u32>>,
     ) -> Result<JsValue, JsValue> {
         let current = current.map(|v| self.voxel_box(&v)).transpose()?;
-        let region = region::drag(self.data.image.dims, axis, [x0, y0, x1, y1], current)
-            .map_err(|e| js_error(ErrorKind::Argument, e))?;
+        let plane = slice_plane(&self.data, axis)?;
+        let region = region::drag(self.data.image.dims, &plane, [x0, y0, x1, y1], current);
         Ok(region.map_or(JsValue::UNDEFINED, |r| self.region_object(r)))
     }
 
@@ -97,9 +97,7 @@ impl Volume {
     /// the slice image's pixels, the outer edges of its voxels (`x0 < x1`, `y0 < y1`).
     pub fn region_slice_rect(&self, axis: usize, voxels: Vec<u32>) -> Result<Vec<f64>, JsValue> {
         let r = self.voxel_box(&voxels)?;
-        region::slice_rect(self.data.image.dims, axis, r)
-            .map(|rect| rect.to_vec())
-            .map_err(|e| js_error(ErrorKind::Argument, e))
+        Ok(region::slice_rect(&slice_plane(&self.data, axis)?, r).to_vec())
     }
 }
 
@@ -207,11 +205,17 @@ pub(crate) fn slice_orientation(
     volume: &super::input::VolumeData,
     axis: usize,
 ) -> Result<String, JsValue> {
-    let plane =
-        SlicePlane::new(volume.image.dims, axis).map_err(|e| js_error(ErrorKind::Argument, e))?;
-    let orientation = SliceOrientation::of(&volume.image.affine, &plane);
+    let orientation = SliceOrientation::of(&volume.image.affine, &slice_plane(volume, axis)?);
     serde_json::to_string(&orientation)
         .map_err(|e| js_error(ErrorKind::Viewer, format!("slice orientation: {e}")))
+}
+
+/// How the page lays out `volume`'s slices along voxel axis `axis`: in the patient's
+/// orientation ([`SlicePlane::oriented`], as [`render_slice`] draws them), for the regions
+/// drawn on them and the letters at their edges.
+fn slice_plane(volume: &super::input::VolumeData, axis: usize) -> Result<SlicePlane, JsValue> {
+    SlicePlane::oriented(volume.image.dims, &volume.image.affine, axis)
+        .map_err(|e| js_error(ErrorKind::Argument, e))
 }
 
 /// Number of slices of `volume`'s scan along voxel axis `axis`, for every object the slice

@@ -884,7 +884,17 @@ function painted(page) {
  * spacing (the page fits the image, centred, keeping the pixel aspect): CSS px of the canvas's
  * box, image size, and the image-pixel → page mapping.
  */
-async function sliceGeometry(page, axis, shape, zooms) {
+// Whether a voxel axis stored with this axis code (nibabel's) runs the way the page's view of a
+// plane shows rightwards or upwards: the patient's right, anterior, superior.
+const VIEW_WAY = { R: true, L: false, A: true, P: false, S: true, I: false };
+
+/**
+ * Where the slices along `axis` of a scan of `shape` voxels (spacing `zooms`, nibabel's axis
+ * `codes`) lie on the page: each plane as on a RAS scan, so a voxel axis stored L, P or I runs
+ * right to left, or top to bottom along the rows (for the scans here, whose columns and rows
+ * are the plane's own two axes).
+ */
+async function sliceGeometry(page, axis, shape, zooms, codes = 'RAS') {
   const canvas = page.locator(`#slice-${axis}`);
   await canvas.scrollIntoViewIfNeeded();
   const box = await canvas.boundingBox();
@@ -897,15 +907,16 @@ async function sliceGeometry(page, axis, shape, zooms) {
   const oy = (box.height - h * aspect * s) / 2;
   // Image pixel coordinates (x right, y down, pixel (u, row) covers [u, u+1) × [row, row+1)).
   const toPage = (x, y) => [box.x + ox + x * s, box.y + oy + y * aspect * s];
-  // The image row of voxel index `v` along the rows axis (which points up).
-  const rowOf = (v) => h - 1 - v;
-  return { box, w, h, c, r, toPage, rowOf };
+  // The image column and row of voxel index `v` along the columns and rows axes.
+  const colOf = (v) => (VIEW_WAY[codes[c]] ? v : w - 1 - v);
+  const rowOf = (v) => (VIEW_WAY[codes[r]] ? h - 1 - v : v);
+  return { box, w, h, c, r, toPage, colOf, rowOf };
 }
 
 /** Drags on `#slice-<axis>` from the centre of one voxel to the centre of another. */
 async function dragVoxels(page, geo, cols, rows) {
-  const [x0, y0] = geo.toPage(cols[0] + 0.5, geo.rowOf(rows[1]) + 0.5);
-  const [x1, y1] = geo.toPage(cols[1] + 0.5, geo.rowOf(rows[0]) + 0.5);
+  const [x0, y0] = geo.toPage(geo.colOf(cols[0]) + 0.5, geo.rowOf(rows[1]) + 0.5);
+  const [x1, y1] = geo.toPage(geo.colOf(cols[1]) + 0.5, geo.rowOf(rows[0]) + 0.5);
   await page.mouse.move(x0, y0);
   await page.mouse.down();
   await page.mouse.move((x0 + x1) / 2, (y0 + y1) / 3, { steps: 4 });
@@ -973,8 +984,9 @@ async function regionSection(page, mode, ctx, modeOut) {
   await page.selectOption('#organ-select', 'heart');
 
   // The scan on the slice views before any reconstruction of it: the axial view at the middle
-  // slice against nibabel's voxels (columns i, rows j upwards), and the same picture rotated by
-  // 180° (what a view ignoring the LPS storage would show) for contrast.
+  // slice against nibabel's voxels shown as on a RAS scan (LPS: i runs right to left, j top to
+  // bottom), and the same picture rotated by 180° (what a view in the file's voxel order would
+  // show) for contrast.
   await page.evaluate((v) => {
     const el = document.getElementById('slice-index-2');
     el.value = String(v);
@@ -982,7 +994,7 @@ async function regionSection(page, mode, ctx, modeOut) {
   }, R.axial_index);
   await painted(page);
   const seg = await page.locator('#slice-seg').isDisabled();
-  const axial = await sliceGeometry(page, 2, R.shape, R.zooms);
+  const axial = await sliceGeometry(page, 2, R.shape, R.zooms, R.codes);
   const px = (await canvasPixels(page, true))[2];
   const got = [];
   const want = [];
@@ -990,7 +1002,7 @@ async function regionSection(page, mode, ctx, modeOut) {
   const scale = px.width / axial.box.width;
   for (let j = 2; j < ny - 2; j += 3) {
     for (let i = 2; i < nx - 2; i += 3) {
-      const [cx, cy] = axial.toPage(i + 0.5, axial.rowOf(j) + 0.5);
+      const [cx, cy] = axial.toPage(axial.colOf(i) + 0.5, axial.rowOf(j) + 0.5);
       const x = Math.floor((cx - axial.box.x) * scale);
       const y = Math.floor((cy - axial.box.y) * scale);
       got.push(px.bytes[(y * px.width + x) * 4]);
@@ -1000,11 +1012,11 @@ async function regionSection(page, mode, ctx, modeOut) {
   }
   const rho = correlation(got, want);
   const rhoRot = correlation(got, rotated);
-  check(mode, 'region: the slice views show the loaded scan before reconstructing (axial slice = nibabel\'s voxels, columns i, rows j up)', seg && rho > 0.95 && rho > rhoRot + 0.1, `overlay toggles disabled ${seg}; correlation with nibabel's slice ${R.axial_index}: ${fmt(rho)} (rotated 180°: ${fmt(rhoRot)}), ${got.length} pixels`);
+  check(mode, 'region: the slice views show the loaded scan before reconstructing (axial slice = nibabel\'s voxels, the patient\'s right on the right, anterior up)', seg && rho > 0.95 && rho > rhoRot + 0.1, `overlay toggles disabled ${seg}; correlation with nibabel's slice ${R.axial_index}: ${fmt(rho)} (rotated 180°: ${fmt(rhoRot)}), ${got.length} pixels`);
 
   // Two drags: axial, then sagittal.
   for (const d of REGION_DRAGS) {
-    await dragVoxels(page, await sliceGeometry(page, d.axis, R.shape, R.zooms), d.cols, d.rows);
+    await dragVoxels(page, await sliceGeometry(page, d.axis, R.shape, R.zooms, R.codes), d.cols, d.rows);
   }
   await painted(page);
   const roi = await page.inputValue('#roi');
@@ -1017,10 +1029,12 @@ async function regionSection(page, mode, ctx, modeOut) {
   const where = [];
   let placed = true;
   for (const axis of [0, 1, 2]) {
-    const g = await sliceGeometry(page, axis, R.shape, R.zooms);
+    const g = await sliceGeometry(page, axis, R.shape, R.zooms, R.codes);
     const { lo, hi } = REGION_VOXELS;
-    const [ax, ay] = g.toPage(lo[g.c], g.rowOf(hi[g.r]));
-    const [bx, by] = g.toPage(hi[g.c] + 1, g.rowOf(lo[g.r]) + 1);
+    const cols = [g.colOf(lo[g.c]), g.colOf(hi[g.c])].sort((a, b) => a - b);
+    const rows = [g.rowOf(lo[g.r]), g.rowOf(hi[g.r])].sort((a, b) => a - b);
+    const [ax, ay] = g.toPage(cols[0], rows[0]);
+    const [bx, by] = g.toPage(cols[1] + 1, rows[1] + 1);
     const sc = drawn[axis].width / g.box.width;
     const expect = [(ax - g.box.x) * sc, (ay - g.box.y) * sc, (bx - g.box.x) * sc, (by - g.box.y) * sc];
     const bb = drawn[axis].bbox;
@@ -1757,15 +1771,15 @@ async function runMode(mode, ctx) {
       const infoD = await page.locator('#volume-info').textContent().catch(() => '');
       if (!check(mode, 'load the DICOM folder patient27 via #volume-folder', l.state !== 'error' && /DICOM MRI? series/.test(infoD) && /510×640×83 voxels/.test(infoD), `${l.sequence.join(' → ')} in ${fmt(l.seconds, 1)} s: "${l.state === 'error' ? e.text : infoD}"`)) return;
       // The series is 83 sagittal slices (../shared/DATA.md): the view along the axis of 83
-      // slices is the sagittal one, lettered anterior/posterior and superior/inferior only.
+      // slices is the sagittal one, and every plane is shown as a RAS scan shows it (anterior
+      // right and superior up on the sagittal view; the patient's right on the right).
       const views = await sliceViews(page);
       const counts = await page.evaluate(() => [0, 1, 2].map((i) => Number(document.getElementById(`slice-index-${i}`).max) + 1));
-      const sag = views[counts.indexOf(83)];
-      const planes = views.map((v) => v.caption.split(' ')[0]);
-      const letters = sag ? [sag.left, sag.right, sag.top, sag.bottom].sort().join('') : '';
-      check(mode, 'slice views of the sagittal DICOM series: the 83-slice view named Sagittal, lettered A, P, S, I; the three planes distinct',
-        sag && sag.caption.startsWith('Sagittal') && letters === 'AIPS' && new Set(planes).size === 3,
-        `${views.map((v, i) => `${counts[i]} slices: ${v.caption} ${v.left}${v.right}${v.bottom}${v.top}`).join('; ')}`);
+      const lettered = views.map((v) => `${v.caption.split(' ')[0]} ${v.left}${v.right}${v.bottom}${v.top}`);
+      const sag = lettered[counts.indexOf(83)];
+      check(mode, 'slice views of the sagittal DICOM series: the 83-slice view is Sagittal, and every plane is shown as on a RAS scan',
+        sag === 'Sagittal PAIS' && [...lettered].sort().join(', ') === 'Axial LRPA, Coronal LRIS, Sagittal PAIS',
+        `${views.map((v, i) => `${counts[i]} slices: ${lettered[i]}`).join('; ')}`);
       await page.selectOption('#organ-select', 'heart');
       const r = await reconstruct(page);
       const eb = await errorText(page);

@@ -1,6 +1,7 @@
 // The three slice views (#slice-0/1/2: along the scan's voxel axes i, j, k; a RAS-stored scan
-// shows them sagittal, coronal, axial, another storage order in another order, each view named
-// by the patient's plane it shows and lettered at its edges with the patient's directions):
+// shows them sagittal, coronal, axial, another storage order in another order; each view shows
+// its plane as a RAS scan does (the wasm lays it out), named and lettered at its edges with the
+// patient's directions):
 // the loaded scan alone (volume.slice()) until it is reconstructed, then the reconstruction's
 // slices with the segmentation overlay and the mesh's outline (rec.slice()). Both render the
 // same grey image, orientation and pixel aspect, so nothing moves when the overlays appear.
