@@ -268,6 +268,14 @@ impl Model {
     pub fn name(&self) -> &str {
         &self.template.spec.organ
     }
+
+    /// Whether the template is one organ of a left-right pair
+    /// ([`crate::template::Organ::one_of_a_pair`]), so that a side of the scan can be asked for.
+    pub fn one_of_a_pair(&self) -> bool {
+        self.name()
+            .parse::<crate::template::Organ>()
+            .is_ok_and(|o| o.one_of_a_pair())
+    }
 }
 
 /// Dice of one part against ground truth, for the mesh and for the U-Net's segmentation.
@@ -580,11 +588,7 @@ async fn network_pass(
         Region::Whole => (scan, None, None),
         Region::Box(user) => (scan, Some(user), None),
         Region::Side(side) => {
-            let paired = model
-                .name()
-                .parse::<crate::template::Organ>()
-                .is_ok_and(|o| o.one_of_a_pair());
-            if !paired {
+            if !model.one_of_a_pair() {
                 return Err(ReconstructError::NotPaired(model.name().to_string()));
             }
             one_side = side::one_side(scan, side)?;

@@ -742,6 +742,13 @@ async function sliceViews(page) {
   }));
 }
 
+/** Opens `files` (a path or several) through #volume-file and waits for the page to settle. */
+async function loadFile(page, files) {
+  const k = await stateCount(page);
+  await page.setInputFiles('#volume-file', files);
+  return waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+}
+
 async function loadPhantom(page, organ, seed) {
   await page.selectOption('#phantom-select', organ);
   await page.fill('#phantom-seed', String(seed));
@@ -975,9 +982,7 @@ async function regionSection(page, mode, ctx, modeOut) {
   const R = ctx.region;
   const [nx, ny, nz] = R.shape;
   await page.fill('#roi', '');
-  const k = await stateCount(page);
-  await page.setInputFiles('#volume-file', ctx.lpsPath);
-  const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+  const l = await loadFile(page, ctx.lpsPath);
   const e = await errorText(page);
   const infoL = await page.locator('#volume-info').textContent().catch(() => '');
   if (!check(mode, 'region: load heart_1_lps.nii.gz (stored LPS)', l.state !== 'error' && /LPS/.test(infoL), `${l.sequence.join(' → ')}: "${l.state === 'error' ? e.text : infoL}"`)) return;
@@ -1587,9 +1592,7 @@ async function runMode(mode, ctx) {
     // only, stands aside while a region is given, and gives the CLI's --side mesh
     if (runExtra && ctx.native.sides?.right) await section(mode, 'side section', async () => {
       await page.fill('#roi', '');
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', ctx.twoPath);
-      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const l = await loadFile(page, ctx.twoPath);
       if (!check(mode, 'side: load two_hippocampi.nii.gz', l.state !== 'error', l.sequence.join(' → '))) return;
       await page.selectOption('#organ-select', 'heart');
       const heartHidden = await page.isHidden('#side-field');
@@ -1611,9 +1614,7 @@ async function runMode(mode, ctx) {
 
     // ---- "not found": the slice views show what the network marked instead
     if (runExtra && ctx.headPath) await section(mode, 'not-found section', async () => {
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', ctx.headPath);
-      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const l = await loadFile(page, ctx.headPath);
       if (!check(mode, 'not found: load a hippocampus inside a whole head', l.state !== 'error', l.sequence.join(' → '))) return;
       const colourful = async () => (await page.evaluate(() => [0, 1, 2].map((i) => {
         const c = document.getElementById(`slice-${i}`);
@@ -1644,9 +1645,7 @@ async function runMode(mode, ctx) {
 
     // ---- a real NIfTI through the real reader
     if (runExtra) await section(mode, 'real-file section', async () => {
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', ctx.phantomPath);
-      const l3 = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const l3 = await loadFile(page, ctx.phantomPath);
       const e3 = await errorText(page);
       check(mode, `load ${ctx.phantomName} via #volume-file`, l3.state !== 'error', `${l3.sequence.join(' → ')} in ${fmt(l3.seconds, 2)} s${l3.state === 'error' ? `: ${e3.text}` : ''}`);
       if (l3.state !== 'error') {
@@ -1669,9 +1668,7 @@ async function runMode(mode, ctx) {
     // ---- a scan unlike the training data: the page shows the CLI's warnings
     if (mode === 'cpu' && ctx.thickWarnings?.length) await section(mode, 'scan warnings section', async () => {
       await page.fill('#roi', '');
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', ctx.thickPath);
-      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const l = await loadFile(page, ctx.thickPath);
       if (!check(mode, 'warnings: load heart_1_thick.nii.gz', l.state !== 'error', l.sequence.join(' → '))) return;
       await page.selectOption('#organ-select', 'heart');
       const r = await reconstruct(page);
@@ -1702,9 +1699,7 @@ async function runMode(mode, ctx) {
     // ---- a DICOM series as a .zip: read as its folder, the mesh as the folder's native one
     if (runExtra && ctx.native.dicom && existsSync(ctx.dicomZip ?? '')) await section(mode, 'DICOM zip section', async () => {
       await page.fill('#roi', '');
-      const k = await stateCount(page);
-      await page.setInputFiles('#volume-file', ctx.dicomZip);
-      const l = await waitTerminal(page, k, ['ready', 'done', 'error'], STEP_TIMEOUT_MS);
+      const l = await loadFile(page, ctx.dicomZip);
       const e = await errorText(page);
       const infoZ = await page.locator('#volume-info').textContent().catch(() => '');
       if (!check(mode, 'open patient27.zip (the DICOM folder zipped) via #volume-file', l.state !== 'error' && /DICOM MRI? series/.test(infoZ) && /510×640×83 voxels/.test(infoZ), `${l.sequence.join(' → ')}: "${l.state === 'error' ? e.text : infoZ}"`)) return;

@@ -398,6 +398,18 @@ fn shipped_heart_pair_finds_the_heart_inside_a_torso() {
     }
 }
 
+/// A hippocampus phantom in a head (seed 1004, a 96³ field 2.5× the hippocampus's, 30 %
+/// random contrasts): the field a localiser or a loose box faces.
+fn hippocampus_in_a_head() -> printmesh::phantom::Phantom {
+    let options = PhantomOptions {
+        grid: Some([96; 3]),
+        context: 2.5,
+        random_appearance: 0.3,
+        ..PhantomOptions::default()
+    };
+    generate(Organ::Hippocampus, 1004, &options).unwrap()
+}
+
 /// A box drawn far too loosely (the hippocampus's box grown by 150 % on every side: about
 /// twice as large as any box of training) is searched with a box of the hippocampus's size,
 /// not framed whole: the mesh matches the truth as it does with a tight box, and the
@@ -410,13 +422,7 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
     let _rng = crate::common::burn_rng_shared();
     let device = Device::flex();
     let model = shipped_model(Organ::Hippocampus, &device).unwrap();
-    let options = PhantomOptions {
-        grid: Some([96; 3]),
-        context: 2.5,
-        random_appearance: 0.3,
-        ..PhantomOptions::default()
-    };
-    let p = generate(Organ::Hippocampus, 1004, &options).unwrap();
+    let p = hippocampus_in_a_head();
     let organ = WorldBox::of_voxels(&p.labels, VoxelBox::of_labels(&p.labels).unwrap());
     let loose = organ.with_margin(1.5);
     let [_, largest] = model.meta.preprocessing.organ_size_mm.unwrap();
@@ -454,8 +460,8 @@ fn a_box_drawn_far_too_loosely_is_searched_not_framed() {
     }
 }
 
-/// A head holding two hippocampi, one each side of its midline: a phantom head (seed 1004,
-/// 2.5× the hippocampus's field, 30 % random contrasts) and its mirror image side by side.
+/// A head holding two hippocampi, one each side of its midline: [`hippocampus_in_a_head`] and
+/// its mirror image side by side.
 struct TwoHippocampi {
     head: ImageVolume,
     /// Labels of the hippocampus on the patient's right (+x) and left, on the head's grid.
@@ -466,13 +472,7 @@ struct TwoHippocampi {
 }
 
 fn two_hippocampi() -> TwoHippocampi {
-    let options = PhantomOptions {
-        grid: Some([96; 3]),
-        context: 2.5,
-        random_appearance: 0.3,
-        ..PhantomOptions::default()
-    };
-    let p = generate(Organ::Hippocampus, 1004, &options).unwrap();
+    let p = hippocampus_in_a_head();
     let [nx, ny, nz] = p.image.dims;
     let spacing = p.image.affine.x_axis.x;
     assert!(

@@ -165,10 +165,6 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
     }
 
     let region = Region::of(args.roi, args.side).map_err(|e| e.to_string())?;
-    let paired = model
-        .name()
-        .parse::<Organ>()
-        .is_ok_and(|o| o.one_of_a_pair());
     let request = Request {
         scan: &scan,
         region,
@@ -221,7 +217,9 @@ pub fn run(args: ReconstructArgs) -> Result<(), String> {
             side.name(),
             cut_x(side, midline)
         );
-    } else if paired && let Some(midline) = midline_x(&scan) {
+    } else if model.one_of_a_pair()
+        && let Some(midline) = midline_x(&scan)
+    {
         print_side_found(mesh, midline);
     }
     print_quality(mesh, &outcome.quality);
